@@ -1,0 +1,487 @@
+//! Service names, limits and the iceoryx2 set-up shared by every process of a run.
+//!
+//! Every pub-sub service that wakes someone has an event service of the same name beside it:
+//! the sender publishes, then notifies; the receiver sleeps on a WaitSet attached to its
+//! listener and drains its subscriber. All limits derive from the scenario alone, so that every
+//! process opens every service with the same settings whatever order they start in.
+
+use crate::messages::*;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::path::{Path, PathBuf};
+
+pub type Svc = ipc::Service;
+
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    #[error("{what}: {message}")]
+    Setup { what: String, message: String },
+}
+
+/// Wraps an iceoryx2 error with what was being done.
+pub fn ctx<T, E: core::fmt::Debug>(
+    r: Result<T, E>,
+    what: impl FnOnce() -> String,
+) -> Result<T, IpcError> {
+    r.map_err(|e| IpcError::Setup {
+        what: what(),
+        message: format!("{e:?}"),
+    })
+}
+
+pub mod names {
+    pub const PLANT_STATE: &str = "plant/state";
+    pub const TRACKER_TRIGGER: &str = "tracker/trigger";
+    pub const TRACKER_ACK: &str = "tracker/ack";
+    pub const LEADER_STATE: &str = "leader/state";
+    pub const MISSION: &str = "mission";
+    pub const READY: &str = "station/ready";
+    pub const START: &str = "station/start";
+
+    pub fn pose(robot: usize) -> String {
+        format!("robot/{robot}/pose")
+    }
+    pub fn neighbours(robot: usize) -> String {
+        format!("robot/{robot}/neighbours")
+    }
+    pub fn cmd(robot: usize) -> String {
+        format!("robot/{robot}/cmd")
+    }
+}
+
+/// Process name of robot `id`: `leader` for 0, `follower-<id>` otherwise.
+pub fn robot_name(id: usize) -> String {
+    if id == 0 {
+        "leader".to_string()
+    } else {
+        format!("follower-{id}")
+    }
+}
+
+/// Ready ids: 0 plant, 1 tracker, 2 + robot id for the robots.
+pub fn ready_id_of_robot(robot: usize) -> usize {
+    2 + robot
+}
+pub const READY_PLANT: usize = 0;
+pub const READY_TRACKER: usize = 1;
+
+/// How many extra observers (station, recorders, external clients) every service admits.
+pub const OBSERVERS: usize = 8;
+
+/// Limits derived from the fleet size.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    pub robots: usize,
+}
+
+impl Limits {
+    pub fn new(robots: usize) -> Self {
+        Self { robots }
+    }
+    fn nodes(&self) -> usize {
+        self.robots + 4 + OBSERVERS
+    }
+}
+
+/// iceoryx2 configuration of one run: its own prefix and root, so runs never see each other.
+pub fn run_config(prefix: &str, root: &Path) -> Result<Config, IpcError> {
+    let mut c = Config::default();
+    c.global.prefix = ctx(FileName::new(prefix.as_bytes()), || {
+        format!("prefix {prefix}")
+    })?;
+    let mut root_s = root.to_string_lossy().to_string();
+    if !root_s.ends_with('/') {
+        root_s.push('/');
+    }
+    let p = ctx(iceoryx2::prelude::Path::new(root_s.as_bytes()), || {
+        format!("root path {root_s}")
+    })?;
+    c.global.set_root_path(&p);
+    Ok(c)
+}
+
+/// The run's iceoryx2 config file, where `iox2` finds it when started from the run folder.
+pub fn config_file(run_dir: &Path) -> PathBuf {
+    run_dir.join("config").join("iceoryx2.toml")
+}
+
+pub fn write_config_file(run_dir: &Path, prefix: &str, root: &Path) -> std::io::Result<()> {
+    let path = config_file(run_dir);
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let mut root_s = root.to_string_lossy().to_string();
+    if !root_s.ends_with('/') {
+        root_s.push('/');
+    }
+    std::fs::write(
+        path,
+        format!(
+            "# iceoryx2 settings of this run; `iox2 node list` from this folder shows the fleet.\n[global]\nprefix = \"{prefix}\"\nroot-path = \"{root_s}\"\n"
+        ),
+    )
+}
+
+pub fn load_config(run_dir: &Path) -> Result<Config, IpcError> {
+    let path = config_file(run_dir);
+    let text = path.to_string_lossy().to_string();
+    let fp = ctx(FilePath::new(text.as_bytes()), || {
+        format!("config path {text}")
+    })?;
+    ctx(Config::from_file(&fp), || format!("reading {text}"))
+}
+
+pub fn create_node(config: &Config, name: &str) -> Result<Node<Svc>, IpcError> {
+    let node_name = ctx(NodeName::new(name), || format!("node name {name}"))?;
+    ctx(
+        NodeBuilder::new()
+            .config(config)
+            .name(&node_name)
+            .create::<Svc>(),
+        || format!("creating node {name}"),
+    )
+}
+
+fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+    ctx(ServiceName::new(name), || format!("service name {name}"))
+}
+
+/// Shape of a pub-sub service.
+#[derive(Debug, Clone, Copy)]
+pub struct PubSubSpec {
+    pub max_publishers: usize,
+    pub max_subscribers: usize,
+    pub buffer: usize,
+    pub history: usize,
+}
+
+/// Shape of an event service.
+#[derive(Debug, Clone, Copy)]
+pub struct EventSpec {
+    pub max_notifiers: usize,
+    pub max_listeners: usize,
+    pub max_event_id: usize,
+}
+
+impl Limits {
+    /// `robot/<id>/{pose,neighbours,cmd}`: one writer, the robot and observers read.
+    pub fn per_robot(&self) -> PubSubSpec {
+        PubSubSpec {
+            max_publishers: 1,
+            max_subscribers: 2 + OBSERVERS,
+            buffer: 16,
+            history: 0,
+        }
+    }
+    /// `leader/state`: one writer, every follower reads.
+    pub fn broadcast(&self) -> PubSubSpec {
+        PubSubSpec {
+            max_publishers: 1,
+            max_subscribers: self.robots + OBSERVERS,
+            buffer: 16,
+            history: 0,
+        }
+    }
+    /// `plant/state`: the tracker, the station and observers read. Its buffer holds the states
+    /// between two camera triggers that a late tracker has not read yet.
+    pub fn plant_state(&self) -> PubSubSpec {
+        PubSubSpec {
+            max_publishers: 1,
+            max_subscribers: 2 + OBSERVERS,
+            buffer: 64,
+            history: 0,
+        }
+    }
+    pub fn mission(&self) -> PubSubSpec {
+        PubSubSpec {
+            max_publishers: 1,
+            max_subscribers: 1 + OBSERVERS,
+            buffer: 2,
+            history: 1,
+        }
+    }
+    pub fn event_one_to_one(&self) -> EventSpec {
+        EventSpec {
+            max_notifiers: 2,
+            max_listeners: 2 + OBSERVERS,
+            max_event_id: 8,
+        }
+    }
+    pub fn event_one_to_many(&self) -> EventSpec {
+        EventSpec {
+            max_notifiers: 2,
+            max_listeners: self.robots + OBSERVERS,
+            max_event_id: 8,
+        }
+    }
+    pub fn event_ready(&self) -> EventSpec {
+        EventSpec {
+            max_notifiers: self.robots + 4 + OBSERVERS,
+            max_listeners: 2,
+            max_event_id: self.robots + 4,
+        }
+    }
+}
+
+pub type PubFactory<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>;
+pub type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Svc>;
+pub type StateFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    Svc,
+    [RobotState],
+    PlantStateHeader,
+>;
+
+pub fn open_pubsub<T: core::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<Svc>,
+    limits: &Limits,
+    name: &str,
+    spec: PubSubSpec,
+) -> Result<PubFactory<T>, IpcError> {
+    let sn = service_name(name)?;
+    ctx(
+        node.service_builder(&sn)
+            .publish_subscribe::<T>()
+            .max_publishers(spec.max_publishers)
+            .max_subscribers(spec.max_subscribers)
+            .subscriber_max_buffer_size(spec.buffer)
+            .history_size(spec.history)
+            .max_nodes(limits.nodes())
+            .enable_safe_overflow(true)
+            .open_or_create(),
+        || format!("opening service {name}"),
+    )
+}
+
+pub fn open_plant_state(node: &Node<Svc>, limits: &Limits) -> Result<StateFactory, IpcError> {
+    let spec = limits.plant_state();
+    let sn = service_name(names::PLANT_STATE)?;
+    ctx(
+        node.service_builder(&sn)
+            .publish_subscribe::<[RobotState]>()
+            .user_header::<PlantStateHeader>()
+            .max_publishers(spec.max_publishers)
+            .max_subscribers(spec.max_subscribers)
+            .subscriber_max_buffer_size(spec.buffer)
+            .history_size(spec.history)
+            .max_nodes(limits.nodes())
+            .enable_safe_overflow(true)
+            .open_or_create(),
+        || format!("opening service {}", names::PLANT_STATE),
+    )
+}
+
+pub fn open_event(
+    node: &Node<Svc>,
+    limits: &Limits,
+    name: &str,
+    spec: EventSpec,
+) -> Result<EventFactory, IpcError> {
+    let sn = service_name(name)?;
+    ctx(
+        node.service_builder(&sn)
+            .event()
+            .max_notifiers(spec.max_notifiers)
+            .max_listeners(spec.max_listeners)
+            .event_id_max_value(spec.max_event_id)
+            .max_nodes(limits.nodes())
+            .open_or_create(),
+        || format!("opening event service {name}"),
+    )
+}
+
+/// A publisher and the notifier that wakes its readers.
+pub struct Outbox<T: core::fmt::Debug + ZeroCopySend + 'static> {
+    pub name: String,
+    pub publisher: Publisher<Svc, T, ()>,
+    pub notifier: Notifier<Svc>,
+}
+
+impl<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> Outbox<T> {
+    pub fn open(
+        node: &Node<Svc>,
+        limits: &Limits,
+        name: &str,
+        spec: PubSubSpec,
+        event: EventSpec,
+    ) -> Result<Self, IpcError> {
+        let ps = open_pubsub::<T>(node, limits, name, spec)?;
+        let ev = open_event(node, limits, name, event)?;
+        Ok(Self {
+            name: name.to_string(),
+            publisher: ctx(ps.publisher_builder().create(), || {
+                format!("publisher on {name}")
+            })?,
+            notifier: ctx(ev.notifier_builder().create(), || {
+                format!("notifier on {name}")
+            })?,
+        })
+    }
+
+    /// Publishes without waking anyone.
+    pub fn publish_quiet(&self, value: T) -> Result<(), IpcError> {
+        ctx(self.publisher.send_copy(value), || {
+            format!("sending on {}", self.name)
+        })?;
+        Ok(())
+    }
+
+    pub fn notify(&self) -> Result<(), IpcError> {
+        ctx(self.notifier.notify(), || {
+            format!("notifying {}", self.name)
+        })?;
+        Ok(())
+    }
+
+    pub fn send(&self, value: T) -> Result<(), IpcError> {
+        self.publish_quiet(value)?;
+        self.notify()
+    }
+}
+
+/// A subscriber and the listener that wakes on it.
+pub struct Inbox<T: core::fmt::Debug + ZeroCopySend + 'static> {
+    pub name: String,
+    pub subscriber: Subscriber<Svc, T, ()>,
+    pub listener: Listener<Svc>,
+}
+
+impl<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> Inbox<T> {
+    pub fn open(
+        node: &Node<Svc>,
+        limits: &Limits,
+        name: &str,
+        spec: PubSubSpec,
+        event: EventSpec,
+    ) -> Result<Self, IpcError> {
+        let ps = open_pubsub::<T>(node, limits, name, spec)?;
+        let ev = open_event(node, limits, name, event)?;
+        Ok(Self {
+            name: name.to_string(),
+            subscriber: ctx(ps.subscriber_builder().create(), || {
+                format!("subscriber on {name}")
+            })?,
+            listener: ctx(ev.listener_builder().create(), || {
+                format!("listener on {name}")
+            })?,
+        })
+    }
+
+    /// Consumes pending wake-ups, so the WaitSet does not fire again at once.
+    pub fn clear_events(&self) -> Result<(), IpcError> {
+        ctx(self.listener.try_wait(|_| {}), || {
+            format!("draining events of {}", self.name)
+        })?;
+        Ok(())
+    }
+
+    /// Every sample received since the last call, oldest first.
+    pub fn drain(&self, mut f: impl FnMut(T)) -> Result<(), IpcError> {
+        loop {
+            match ctx(self.subscriber.receive(), || {
+                format!("receiving on {}", self.name)
+            })? {
+                Some(s) => f(*s.payload()),
+                None => return Ok(()),
+            }
+        }
+    }
+}
+
+/// Subscriber-only access (no wake-ups), e.g. the neighbours beside a pose.
+pub fn subscriber<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<Svc>,
+    limits: &Limits,
+    name: &str,
+    spec: PubSubSpec,
+) -> Result<Subscriber<Svc, T, ()>, IpcError> {
+    let ps = open_pubsub::<T>(node, limits, name, spec)?;
+    ctx(ps.subscriber_builder().create(), || {
+        format!("subscriber on {name}")
+    })
+}
+
+pub fn publisher<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<Svc>,
+    limits: &Limits,
+    name: &str,
+    spec: PubSubSpec,
+) -> Result<Publisher<Svc, T, ()>, IpcError> {
+    let ps = open_pubsub::<T>(node, limits, name, spec)?;
+    ctx(ps.publisher_builder().create(), || {
+        format!("publisher on {name}")
+    })
+}
+
+pub fn notifier(
+    node: &Node<Svc>,
+    limits: &Limits,
+    name: &str,
+    spec: EventSpec,
+) -> Result<Notifier<Svc>, IpcError> {
+    let ev = open_event(node, limits, name, spec)?;
+    ctx(ev.notifier_builder().create(), || {
+        format!("notifier on {name}")
+    })
+}
+
+pub fn listener(
+    node: &Node<Svc>,
+    limits: &Limits,
+    name: &str,
+    spec: EventSpec,
+) -> Result<Listener<Svc>, IpcError> {
+    let ev = open_event(node, limits, name, spec)?;
+    ctx(ev.listener_builder().create(), || {
+        format!("listener on {name}")
+    })
+}
+
+/// Tells the station that this process has opened all its ports.
+pub fn announce_ready(node: &Node<Svc>, limits: &Limits, ready_id: usize) -> Result<(), IpcError> {
+    let n = notifier(node, limits, names::READY, limits.event_ready())?;
+    ctx(
+        n.notify_with_custom_event_id(EventId::new(ready_id)),
+        || "announcing readiness".to_string(),
+    )?;
+    Ok(())
+}
+
+pub fn new_waitset() -> Result<WaitSet<Svc>, IpcError> {
+    ctx(WaitSetBuilder::new().create::<Svc>(), || {
+        "creating a WaitSet".to_string()
+    })
+}
+
+/// True once SIGTERM or SIGINT has reached this process.
+pub fn termination_requested() -> bool {
+    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+}
+
+/// Sleeps on the WaitSet until something fires or `timeout` passes, calling `on` for each fired
+/// attachment. Returns false once the process has been asked to terminate.
+pub fn wait_once(
+    waitset: &WaitSet<Svc>,
+    timeout: std::time::Duration,
+    mut on: impl FnMut(WaitSetAttachmentId<Svc>),
+) -> Result<bool, IpcError> {
+    use iceoryx2::waitset::WaitSetRunResult;
+    let r = ctx(
+        waitset.wait_and_process_once_with_timeout(
+            |id| {
+                on(id);
+                CallbackProgression::Continue
+            },
+            timeout,
+        ),
+        || "waiting on the WaitSet".to_string(),
+    )?;
+    Ok(!(termination_requested()
+        || matches!(
+            r,
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+        )))
+}

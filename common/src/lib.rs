@@ -1,0 +1,9 @@
+//! What every ringleader process shares: wire types, the scenario model, the paper's control
+//! laws as pure functions, service naming and the iceoryx2 set-up.
+
+pub mod control;
+pub mod ipc;
+pub mod messages;
+pub mod process;
+pub mod scenario;
+pub mod trajectory;

@@ -1,0 +1,221 @@
+//! Wire types. Every hot-path message is `#[repr(C)]`, `Copy` and `ZeroCopySend` with a stable
+//! `type_name`, so that any language that can lay out a C struct can join a fleet (README,
+//! "Wire types"). Vectors are `[f64; 2]` in cm, cm/s or cm/s²; times are simulated seconds.
+
+use iceoryx2::prelude::ZeroCopySend;
+use nalgebra::Vector2;
+
+/// Robot status bits carried in `RobotState::status`.
+pub mod status {
+    /// No command has reached the plant yet; the robot is held at rest.
+    pub const WAITING: u32 = 1 << 0;
+    /// The last fresh command is older than `plant.command_timeout`; the brake fallback applies.
+    pub const BRAKING: u32 = 1 << 1;
+    /// The command was scaled down to `plant.u_max` this tick.
+    pub const U_SATURATED: u32 = 1 << 2;
+    /// The velocity was scaled down to `plant.v_max` this tick.
+    pub const V_SATURATED: u32 = 1 << 3;
+}
+
+/// One robot's true state in `plant/state` (a slice of these, index = robot id).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("RobotState")]
+pub struct RobotState {
+    pub q: [f64; 2],
+    pub v: [f64; 2],
+    /// The input applied over the tick that starts at this state (after limits and fallback).
+    pub u: [f64; 2],
+    pub status: u32,
+    pub robot: u32,
+}
+
+/// User header of `plant/state`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("PlantStateHeader")]
+pub struct PlantStateHeader {
+    pub tick: u64,
+    pub t: f64,
+    /// CLOCK_MONOTONIC nanoseconds when the sample was published.
+    pub stamp_ns: u64,
+    pub robots: u32,
+    /// 1 when the plant has reached the end of the scenario and this is the last state.
+    pub finished: u32,
+}
+
+/// What the camera saw of one robot, on `robot/<id>/pose`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("Pose")]
+pub struct Pose {
+    pub frame: u64,
+    /// Simulated time at which the frame was captured.
+    pub t_capture: f64,
+    pub stamp_ns: u64,
+    pub q: [f64; 2],
+    pub v: [f64; 2],
+    pub robot: u32,
+    /// 0 when the frame missed this robot (dropout) or no velocity estimate exists yet.
+    pub valid: u32,
+}
+
+pub const MAX_NEIGHBOURS: usize = 32;
+
+/// A follower's range-sensor view (Assumption 3), on `robot/<id>/neighbours`.
+/// `rel[j] = q_self − q_other` for the first `count` followers within R_d, in robot-id order.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("Neighbours")]
+pub struct Neighbours {
+    pub frame: u64,
+    pub stamp_ns: u64,
+    pub rel: [[f64; 2]; MAX_NEIGHBOURS],
+    pub robot: u32,
+    pub count: u32,
+    /// Robots within R_d that did not fit in `rel`.
+    pub overflow: u32,
+    /// 0 when the frame missed this robot itself, so no view could be formed.
+    pub valid: u32,
+}
+
+impl Default for Neighbours {
+    fn default() -> Self {
+        Self {
+            frame: 0,
+            stamp_ns: 0,
+            rel: [[0.0; 2]; MAX_NEIGHBOURS],
+            robot: 0,
+            count: 0,
+            overflow: 0,
+            valid: 0,
+        }
+    }
+}
+
+/// The leader's broadcast on `leader/state`: its state as it knows it from the camera.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("LeaderState")]
+pub struct LeaderState {
+    pub frame: u64,
+    pub t_capture: f64,
+    pub stamp_ns: u64,
+    pub heartbeat: u64,
+    pub q: [f64; 2],
+    pub v: [f64; 2],
+    pub valid: u32,
+    pub _pad: u32,
+}
+
+/// A controller's answer to a frame, on `robot/<id>/cmd`. The terms are carried beside their sum
+/// so that a recording explains itself.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("Command")]
+pub struct Command {
+    pub frame: u64,
+    pub seq: u64,
+    pub stamp_ns: u64,
+    /// The control input, before the plant's limits.
+    pub u: [f64; 2],
+    /// Leader: curve tracking. Follower: region (eq. 7–8).
+    pub tracking: [f64; 2],
+    pub damping: [f64; 2],
+    /// Follower only: eq. (9)–(10).
+    pub avoidance: [f64; 2],
+    /// eq. (3) for the leader, eq. (13) for a follower.
+    pub circulation: [f64; 2],
+    /// Follower only: Remark 2 compensation.
+    pub centripetal: [f64; 2],
+    pub robot: u32,
+    /// 0: the controller had no usable input for this frame; the plant keeps the previous command.
+    pub valid: u32,
+}
+
+/// The tracker's acknowledgement to the plant (lockstep): it has handled `tick`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("TrackerAck")]
+pub struct TrackerAck {
+    pub tick: u64,
+    /// The frame published at this tick, or `NO_FRAME`.
+    pub frame: u64,
+}
+
+pub const NO_FRAME: u64 = u64::MAX;
+
+pub mod curve_kind {
+    pub const CIRCLE: u32 = 0;
+    pub const ELLIPSE: u32 = 1;
+}
+
+/// The mission from the station to the leader alone (Assumption 1), on `mission`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("Mission")]
+pub struct Mission {
+    pub center: [f64; 2],
+    /// Circle: [r, r]. Ellipse: [a, b].
+    pub semi_axes: [f64; 2],
+    pub k: f64,
+    pub b: f64,
+    pub omega: f64,
+    pub kind: u32,
+    pub _pad: u32,
+}
+
+pub fn vec2(a: [f64; 2]) -> Vector2<f64> {
+    Vector2::new(a[0], a[1])
+}
+
+pub fn arr2(v: Vector2<f64>) -> [f64; 2] {
+    [v.x, v.y]
+}
+
+/// CLOCK_MONOTONIC in nanoseconds, the publish stamp of every message.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// True when every component is finite: messages from other processes are checked before use.
+pub fn all_finite(values: &[[f64; 2]]) -> bool {
+    values.iter().all(|v| v[0].is_finite() && v[1].is_finite())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vector_conversions_round_trip() {
+        let a = [1.5, -2.25];
+        assert_eq!(arr2(vec2(a)), a);
+        let v = Vector2::new(-0.1, 3e9);
+        assert_eq!(vec2(arr2(v)), v);
+    }
+
+    #[test]
+    fn non_finite_values_are_detected() {
+        assert!(all_finite(&[[0.0, 1.0], [2.0, -3.0]]));
+        assert!(!all_finite(&[[0.0, f64::NAN]]));
+        assert!(!all_finite(&[[f64::INFINITY, 0.0]]));
+    }
+
+    #[test]
+    fn wire_layouts_are_stable() {
+        // External clients mirror these sizes (README, "Wire types").
+        assert_eq!(core::mem::size_of::<RobotState>(), 56);
+        assert_eq!(core::mem::size_of::<PlantStateHeader>(), 32);
+        assert_eq!(core::mem::size_of::<Pose>(), 64);
+        assert_eq!(core::mem::size_of::<LeaderState>(), 72);
+        assert_eq!(core::mem::size_of::<Command>(), 128);
+        assert_eq!(core::mem::size_of::<Mission>(), 64);
+    }
+}

@@ -1,0 +1,116 @@
+//! The frame every ringleader process shares: logging, the run context and exit codes.
+
+use crate::ipc::{self, IpcError, Limits};
+use crate::scenario::{Overrides, Scenario, ScenarioError};
+use std::path::{Path, PathBuf};
+
+/// Exit codes of every ringleader binary (README, "Exit codes").
+pub mod exit_code {
+    pub const OK: i32 = 0;
+    /// Anything not covered below.
+    pub const FAILURE: i32 = 1;
+    /// The scenario or the command line is invalid.
+    pub const CONFIG_INVALID: i32 = 2;
+    /// iceoryx2 could not be set up (services, ports, nodes).
+    pub const IPC_SETUP_FAILED: i32 = 3;
+    /// A process this one depends on went away.
+    pub const PEER_LOST: i32 = 4;
+    /// A child of the station failed.
+    pub const CHILD_FAILED: i32 = 5;
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error("{0}")]
+    PeerLost(String),
+    #[error("{0}")]
+    ChildFailed(String),
+    #[error("{what}")]
+    Io {
+        what: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    Other(String),
+}
+
+impl RunError {
+    pub fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> RunError {
+        let what = what.into();
+        move |source| RunError::Io { what, source }
+    }
+
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            RunError::Scenario(_) => exit_code::CONFIG_INVALID,
+            RunError::Ipc(_) => exit_code::IPC_SETUP_FAILED,
+            RunError::PeerLost(_) => exit_code::PEER_LOST,
+            RunError::ChildFailed(_) => exit_code::CHILD_FAILED,
+            RunError::Io { .. } | RunError::Other(_) => exit_code::FAILURE,
+        }
+    }
+}
+
+/// Prints the whole error chain, as `{:#}` does for anyhow.
+pub fn report(program: &str, err: &dyn std::error::Error) {
+    let mut msg = format!("{program}: error: {err}");
+    let mut src = err.source();
+    while let Some(s) = src {
+        msg.push_str(&format!(": {s}"));
+        src = s.source();
+    }
+    eprintln!("{msg}");
+}
+
+/// Logs to stderr, filtered by RUST_LOG (default `info`). iceoryx2 logs through `tracing` too,
+/// at the level of IOX2_LOG_LEVEL (default warn).
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_target(false)
+        .try_init();
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Warn);
+}
+
+/// File names inside a run folder.
+pub mod files {
+    pub const RESOLVED_SCENARIO: &str = "scenario.resolved.toml";
+    pub const TRAJECTORY: &str = "trajectory.csv";
+    pub const PLANT_REPORT: &str = "plant-report.json";
+    pub const SUMMARY: &str = "summary.json";
+    pub const LOGS: &str = "logs";
+}
+
+/// What a child process of a run needs: the resolved scenario and the run's iceoryx2 config.
+pub struct RunContext {
+    pub run_dir: PathBuf,
+    pub scenario: Scenario,
+    pub config: iceoryx2::config::Config,
+    pub limits: Limits,
+}
+
+impl RunContext {
+    pub fn open(run_dir: &Path) -> Result<Self, RunError> {
+        let scenario = Scenario::load(
+            &run_dir.join(files::RESOLVED_SCENARIO),
+            &Overrides::default(),
+        )?;
+        let config = ipc::load_config(run_dir)?;
+        let limits = Limits::new(scenario.robot_count());
+        Ok(Self {
+            run_dir: run_dir.to_path_buf(),
+            scenario,
+            config,
+            limits,
+        })
+    }
+}

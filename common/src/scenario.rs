@@ -1,0 +1,1063 @@
+//! Scenario files (DESIGN.md, "Scenario files"), in two stages: a raw serde model that refuses
+//! unknown keys, then a validated, resolved `Scenario` that every process uses.
+
+use crate::control::{Barrier, CurveSpec, FollowerGains, LeaderGains, Ring};
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("cannot read scenario {path}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("scenario {path} is not valid TOML for ringleader: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{field} {message}")]
+    Invalid { field: String, message: String },
+}
+
+fn invalid(field: impl Into<String>, message: impl Into<String>) -> ScenarioError {
+    ScenarioError::Invalid {
+        field: field.into(),
+        message: message.into(),
+    }
+}
+
+/// A number for every follower, or one per follower.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum PerFollower {
+    One(f64),
+    Each(Vec<f64>),
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawScenario {
+    pub name: Option<String>,
+    pub duration: Option<f64>,
+    pub seed: Option<u64>,
+    pub clock: Option<RawClock>,
+    pub plant: Option<RawPlant>,
+    pub tracker: Option<RawTracker>,
+    pub curve: Option<RawCurve>,
+    pub leader: Option<RawLeader>,
+    pub followers: Option<RawFollowers>,
+    pub region: Option<RawRegion>,
+    pub avoidance: Option<RawAvoidance>,
+    pub record: Option<RawRecord>,
+    pub summary: Option<RawSummary>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<RawFault>,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawClock {
+    pub mode: Option<String>,
+    pub speed: Option<f64>,
+    pub lockstep_timeout: Option<f64>,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPlant {
+    pub rate_hz: Option<f64>,
+    pub u_max: Option<f64>,
+    pub v_max: Option<f64>,
+    pub command_timeout: Option<f64>,
+    pub brake: Option<f64>,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTracker {
+    pub rate_hz: Option<f64>,
+    pub latency: Option<f64>,
+    pub noise_std: Option<f64>,
+    pub dropout: Option<f64>,
+    pub velocity: Option<String>,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawCurve {
+    pub kind: Option<String>,
+    pub center: Option<[f64; 2]>,
+    pub radius: Option<f64>,
+    pub semi_axes: Option<[f64; 2]>,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLeader {
+    pub k: Option<f64>,
+    pub b: Option<f64>,
+    pub omega: Option<f64>,
+    pub start: Option<[f64; 2]>,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawBox {
+    pub min: [f64; 2],
+    pub max: [f64; 2],
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFollowers {
+    pub count: Option<i64>,
+    pub k1: Option<f64>,
+    pub k2: Option<f64>,
+    pub b: Option<PerFollower>,
+    pub omega: Option<PerFollower>,
+    pub centripetal: Option<PerFollower>,
+    pub start_box: Option<RawBox>,
+    pub start: Option<Vec<[f64; 2]>>,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRegion {
+    pub r_outer: Option<f64>,
+    pub r_inner: Option<f64>,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawAvoidance {
+    pub k: Option<f64>,
+    pub sensing_range: Option<f64>,
+    pub safe_distance: Option<f64>,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRecord {
+    pub trajectory_interval: Option<f64>,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSummary {
+    pub settle_after: Option<f64>,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFault {
+    pub at: f64,
+    pub target: String,
+    pub action: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ClockMode {
+    Lockstep,
+    Realtime,
+}
+
+impl ClockMode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ClockMode::Lockstep => "lockstep",
+            ClockMode::Realtime => "realtime",
+        }
+    }
+}
+
+impl std::str::FromStr for ClockMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "lockstep" => Ok(ClockMode::Lockstep),
+            "realtime" => Ok(ClockMode::Realtime),
+            other => Err(format!(
+                "unknown clock mode \"{other}\", expected \"lockstep\" or \"realtime\""
+            )),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VelocityMode {
+    /// The true velocity, as if the camera measured it perfectly.
+    Ideal,
+    /// Differences of consecutive measured positions, as a real camera.
+    Difference,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaultAction {
+    Kill,
+    Stop,
+    Continue,
+    Restart,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fault {
+    pub at: f64,
+    pub target: String,
+    pub action: FaultAction,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantSpec {
+    pub rate_hz: u32,
+    pub u_max: Option<f64>,
+    pub v_max: Option<f64>,
+    pub command_timeout: f64,
+    pub brake: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackerSpec {
+    pub rate_hz: u32,
+    pub latency: f64,
+    pub noise_std: f64,
+    pub dropout: f64,
+    pub velocity: VelocityMode,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct FollowerSpec {
+    pub gains: FollowerGains,
+    pub start: [f64; 2],
+}
+
+/// A validated scenario with every default and every seeded start resolved.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    pub name: String,
+    pub duration: f64,
+    pub seed: u64,
+    pub clock: ClockMode,
+    pub speed: f64,
+    /// Wall-clock seconds the lockstep plant waits for a controller before it treats it as dead
+    /// for that tick.
+    pub lockstep_timeout: f64,
+    pub plant: PlantSpec,
+    pub tracker: TrackerSpec,
+    pub curve: CurveSpec,
+    pub leader: LeaderGains,
+    pub leader_start: [f64; 2],
+    pub followers: Vec<FollowerSpec>,
+    pub ring: Ring,
+    pub barrier: Barrier,
+    pub trajectory_interval: f64,
+    pub settle_after: f64,
+    pub faults: Vec<Fault>,
+}
+
+/// Overrides from the command line, applied before validation.
+#[derive(Debug, Clone, Default)]
+pub struct Overrides {
+    pub duration: Option<f64>,
+    pub clock: Option<ClockMode>,
+    pub speed: Option<f64>,
+}
+
+fn finite(field: &str, x: f64) -> Result<f64, ScenarioError> {
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err(invalid(field, format!("must be a finite number, got {x}")))
+    }
+}
+
+fn positive(field: &str, x: f64) -> Result<f64, ScenarioError> {
+    finite(field, x)?;
+    if x > 0.0 {
+        Ok(x)
+    } else {
+        Err(invalid(field, format!("must be positive, got {x}")))
+    }
+}
+
+fn non_negative(field: &str, x: f64) -> Result<f64, ScenarioError> {
+    finite(field, x)?;
+    if x >= 0.0 {
+        Ok(x)
+    } else {
+        Err(invalid(field, format!("must not be negative, got {x}")))
+    }
+}
+
+fn finite2(field: &str, x: [f64; 2]) -> Result<[f64; 2], ScenarioError> {
+    if x[0].is_finite() && x[1].is_finite() {
+        Ok(x)
+    } else {
+        Err(invalid(
+            field,
+            format!("must be two finite numbers, got [{}, {}]", x[0], x[1]),
+        ))
+    }
+}
+
+fn rate(field: &str, x: f64) -> Result<u32, ScenarioError> {
+    positive(field, x)?;
+    if x.fract() != 0.0 || x > 1e7 {
+        return Err(invalid(
+            field,
+            format!("must be a whole number of Hz up to 1e7, got {x}"),
+        ));
+    }
+    Ok(x as u32)
+}
+
+/// A time that must be a whole number of plant ticks.
+fn whole_ticks(field: &str, seconds: f64, rate_hz: u32) -> Result<u64, ScenarioError> {
+    let ticks = seconds * rate_hz as f64;
+    let rounded = ticks.round();
+    if (ticks - rounded).abs() > 1e-6 * rounded.max(1.0) {
+        return Err(invalid(
+            field,
+            format!(
+                "{seconds} s is not a whole number of plant ticks at plant.rate_hz = {rate_hz}"
+            ),
+        ));
+    }
+    Ok(rounded as u64)
+}
+
+fn per_follower(
+    field: &str,
+    value: Option<&PerFollower>,
+    default: f64,
+    n: usize,
+) -> Result<Vec<f64>, ScenarioError> {
+    let values = match value {
+        None => vec![default; n],
+        Some(PerFollower::One(x)) => vec![*x; n],
+        Some(PerFollower::Each(list)) => {
+            if list.len() != n {
+                return Err(invalid(
+                    field,
+                    format!(
+                        "has {} values, expected {n} (followers.count) or a single number",
+                        list.len()
+                    ),
+                ));
+            }
+            list.clone()
+        }
+    };
+    for (i, x) in values.iter().enumerate() {
+        finite(&format!("{field}[{i}]"), *x)?;
+    }
+    Ok(values)
+}
+
+impl Scenario {
+    /// Reads, parses and validates a scenario file.
+    pub fn load(path: &Path, overrides: &Overrides) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, path, overrides)
+    }
+
+    pub fn parse(
+        text: &str,
+        path: &Path,
+        overrides: &Overrides,
+    ) -> Result<Scenario, ScenarioError> {
+        let raw: RawScenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Self::from_raw(raw, overrides)
+    }
+
+    pub fn from_raw(raw: RawScenario, ov: &Overrides) -> Result<Scenario, ScenarioError> {
+        let name = raw.name.clone().unwrap_or_else(|| "scenario".to_string());
+        if name.is_empty()
+            || !name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
+        {
+            return Err(invalid(
+                "name",
+                format!(
+                    "\"{name}\" must be non-empty and use only letters, digits, '-', '_' and '.'"
+                ),
+            ));
+        }
+        let duration = positive("duration", ov.duration.or(raw.duration).unwrap_or(60.0))?;
+        let seed = raw.seed.unwrap_or(1);
+
+        let clock = raw.clock.clone().unwrap_or_default();
+        let mode = match (ov.clock, clock.mode.as_deref()) {
+            (Some(m), _) => m,
+            (None, None) => ClockMode::Lockstep,
+            (None, Some(s)) => s.parse().map_err(|e: String| invalid("clock.mode", e))?,
+        };
+        let speed = positive("clock.speed", ov.speed.or(clock.speed).unwrap_or(1.0))?;
+        let lockstep_timeout = positive(
+            "clock.lockstep_timeout",
+            clock.lockstep_timeout.unwrap_or(2.0),
+        )?;
+
+        let p = raw.plant.clone().unwrap_or_default();
+        let plant_rate = rate("plant.rate_hz", p.rate_hz.unwrap_or(1000.0))?;
+        let plant = PlantSpec {
+            rate_hz: plant_rate,
+            u_max: p.u_max.map(|x| positive("plant.u_max", x)).transpose()?,
+            v_max: p.v_max.map(|x| positive("plant.v_max", x)).transpose()?,
+            command_timeout: positive("plant.command_timeout", p.command_timeout.unwrap_or(0.2))?,
+            brake: non_negative("plant.brake", p.brake.unwrap_or(5.0))?,
+        };
+        whole_ticks("duration", duration, plant_rate)?;
+
+        let t = raw.tracker.clone().unwrap_or_default();
+        let tracker_rate = rate("tracker.rate_hz", t.rate_hz.unwrap_or(plant_rate as f64))?;
+        if plant_rate % tracker_rate != 0 {
+            return Err(invalid(
+                "tracker.rate_hz",
+                format!(
+                    "{tracker_rate} Hz must divide plant.rate_hz = {plant_rate} Hz, so frames fall on plant ticks"
+                ),
+            ));
+        }
+        let latency = non_negative("tracker.latency", t.latency.unwrap_or(0.0))?;
+        whole_ticks("tracker.latency", latency, plant_rate)?;
+        let dropout = non_negative("tracker.dropout", t.dropout.unwrap_or(0.0))?;
+        if dropout >= 1.0 {
+            return Err(invalid(
+                "tracker.dropout",
+                format!("is a probability in [0, 1), got {dropout}"),
+            ));
+        }
+        let velocity = match t.velocity.as_deref().unwrap_or("ideal") {
+            "ideal" => VelocityMode::Ideal,
+            "difference" => VelocityMode::Difference,
+            other => {
+                return Err(invalid(
+                    "tracker.velocity",
+                    format!("unknown mode \"{other}\", expected \"ideal\" or \"difference\""),
+                ))
+            }
+        };
+        let tracker = TrackerSpec {
+            rate_hz: tracker_rate,
+            latency,
+            noise_std: non_negative("tracker.noise_std", t.noise_std.unwrap_or(0.0))?,
+            dropout,
+            velocity,
+        };
+
+        let c = raw.curve.clone().unwrap_or_default();
+        let center = finite2("curve.center", c.center.unwrap_or([0.0, 0.0]))?;
+        let curve = match c.kind.as_deref().unwrap_or("circle") {
+            "circle" => {
+                if c.semi_axes.is_some() {
+                    return Err(invalid(
+                        "curve.semi_axes",
+                        "is for kind = \"ellipse\"; a circle takes radius",
+                    ));
+                }
+                CurveSpec::Circle {
+                    center,
+                    radius: positive("curve.radius", c.radius.unwrap_or(200.0))?,
+                }
+            }
+            "ellipse" => {
+                if c.radius.is_some() {
+                    return Err(invalid(
+                        "curve.radius",
+                        "is for kind = \"circle\"; an ellipse takes semi_axes = [a, b]",
+                    ));
+                }
+                let ax = c.semi_axes.ok_or_else(|| {
+                    invalid("curve.semi_axes", "is required for kind = \"ellipse\"")
+                })?;
+                CurveSpec::Ellipse {
+                    center,
+                    semi_axes: [
+                        positive("curve.semi_axes[0]", ax[0])?,
+                        positive("curve.semi_axes[1]", ax[1])?,
+                    ],
+                }
+            }
+            other => {
+                return Err(invalid(
+                    "curve.kind",
+                    format!("unknown curve \"{other}\", expected \"circle\" or \"ellipse\""),
+                ))
+            }
+        };
+
+        let l = raw.leader.clone().unwrap_or_default();
+        let leader = LeaderGains {
+            k: positive("leader.k", l.k.unwrap_or(5e-5))?,
+            b: positive("leader.b", l.b.unwrap_or(5.0))?,
+            omega: finite("leader.omega", l.omega.unwrap_or(20.0))?,
+        };
+        let leader_start = finite2("leader.start", l.start.unwrap_or([5.0, 3.0]))?;
+
+        let f = raw.followers.clone().unwrap_or_default();
+        let count = f.count.unwrap_or(8);
+        if count < 1 {
+            return Err(invalid(
+                "followers.count",
+                format!("must be at least 1, got {count}"),
+            ));
+        }
+        if count > 4096 {
+            return Err(invalid(
+                "followers.count",
+                format!("{count} is more than 4096"),
+            ));
+        }
+        let n = count as usize;
+        let k1 = positive("followers.k1", f.k1.unwrap_or(6.0))?;
+        let k2 = positive("followers.k2", f.k2.unwrap_or(6.0))?;
+        let b = per_follower("followers.b", f.b.as_ref(), 2.0, n)?;
+        for (i, x) in b.iter().enumerate() {
+            positive(&format!("followers.b[{i}]"), *x)?;
+        }
+        let omega = per_follower("followers.omega", f.omega.as_ref(), 100.0, n)?;
+        let centripetal = per_follower("followers.centripetal", f.centripetal.as_ref(), 0.0, n)?;
+        let starts: Vec<[f64; 2]> = match (&f.start, &f.start_box) {
+            (Some(_), Some(_)) => {
+                return Err(invalid(
+                    "followers.start",
+                    "and followers.start_box exclude each other; give one",
+                ))
+            }
+            (Some(list), None) => {
+                if list.len() != n {
+                    return Err(invalid(
+                        "followers.start",
+                        format!(
+                            "has {} positions, expected {n} (followers.count)",
+                            list.len()
+                        ),
+                    ));
+                }
+                for (i, s) in list.iter().enumerate() {
+                    finite2(&format!("followers.start[{i}]"), *s)?;
+                }
+                list.clone()
+            }
+            (None, bx) => {
+                let bx = bx.clone().unwrap_or(RawBox {
+                    min: [-150.0, -150.0],
+                    max: [150.0, 150.0],
+                });
+                finite2("followers.start_box.min", bx.min)?;
+                finite2("followers.start_box.max", bx.max)?;
+                if !(bx.min[0] < bx.max[0] && bx.min[1] < bx.max[1]) {
+                    return Err(invalid(
+                        "followers.start_box",
+                        "needs min below max on both axes",
+                    ));
+                }
+                // Its own stream of the scenario seed, so that tracker noise never shifts starts.
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+                rng.set_stream(1);
+                (0..n)
+                    .map(|_| {
+                        [
+                            rng.gen_range(bx.min[0]..bx.max[0]),
+                            rng.gen_range(bx.min[1]..bx.max[1]),
+                        ]
+                    })
+                    .collect()
+            }
+        };
+        let followers = (0..n)
+            .map(|i| FollowerSpec {
+                gains: FollowerGains {
+                    k1,
+                    k2,
+                    b: b[i],
+                    omega: omega[i],
+                    centripetal: centripetal[i],
+                },
+                start: starts[i],
+            })
+            .collect();
+
+        let r = raw.region.clone().unwrap_or_default();
+        let ring = Ring {
+            r_outer: positive("region.r_outer", r.r_outer.unwrap_or(60.0))?,
+            r_inner: positive("region.r_inner", r.r_inner.unwrap_or(20.0))?,
+        };
+        if ring.r_outer <= ring.r_inner {
+            return Err(invalid(
+                "region.r_outer",
+                format!(
+                    "must be larger than region.r_inner ({} ≤ {})",
+                    ring.r_outer, ring.r_inner
+                ),
+            ));
+        }
+
+        let a = raw.avoidance.clone().unwrap_or_default();
+        let barrier = Barrier {
+            k: non_negative("avoidance.k", a.k.unwrap_or(20.0))?,
+            sensing_range: positive("avoidance.sensing_range", a.sensing_range.unwrap_or(25.0))?,
+            safe_distance: positive("avoidance.safe_distance", a.safe_distance.unwrap_or(10.0))?,
+        };
+        if barrier.sensing_range <= barrier.safe_distance {
+            return Err(invalid(
+                "avoidance.sensing_range",
+                format!(
+                    "must be larger than avoidance.safe_distance ({} ≤ {})",
+                    barrier.sensing_range, barrier.safe_distance
+                ),
+            ));
+        }
+
+        let rec = raw.record.clone().unwrap_or_default();
+        let trajectory_interval = positive(
+            "record.trajectory_interval",
+            rec.trajectory_interval.unwrap_or(0.1),
+        )?;
+        whole_ticks(
+            "record.trajectory_interval",
+            trajectory_interval,
+            plant_rate,
+        )?;
+
+        let s = raw.summary.clone().unwrap_or_default();
+        let mut settle_after = non_negative(
+            "summary.settle_after",
+            s.settle_after.unwrap_or(duration / 2.0),
+        )?;
+        // A shorter run asked for on the command line still gets a settled half to check.
+        if settle_after >= duration && ov.duration.is_some() {
+            settle_after = duration / 2.0;
+        }
+        if settle_after >= duration {
+            return Err(invalid(
+                "summary.settle_after",
+                format!("{settle_after} s must be before the end of the run ({duration} s)"),
+            ));
+        }
+
+        let mut faults = Vec::new();
+        for (i, fault) in raw.faults.iter().enumerate() {
+            let field = format!("faults[{i}]");
+            non_negative(&format!("{field}.at"), fault.at)?;
+            if fault.at > duration {
+                return Err(invalid(
+                    format!("{field}.at"),
+                    format!("{} s is after the end of the run ({duration} s)", fault.at),
+                ));
+            }
+            let action =
+                match fault.action.as_str() {
+                    "kill" => FaultAction::Kill,
+                    "stop" => FaultAction::Stop,
+                    "continue" => FaultAction::Continue,
+                    "restart" => FaultAction::Restart,
+                    other => return Err(invalid(
+                        format!("{field}.action"),
+                        format!(
+                            "unknown action \"{other}\", expected kill, stop, continue or restart"
+                        ),
+                    )),
+                };
+            if !is_robot_target(&fault.target, n) {
+                return Err(invalid(
+                    format!("{field}.target"),
+                    format!(
+                        "\"{}\" is not a robot of this fleet (leader or follower-1 … follower-{n})",
+                        fault.target
+                    ),
+                ));
+            }
+            faults.push(Fault {
+                at: fault.at,
+                target: fault.target.clone(),
+                action,
+            });
+        }
+        faults.sort_by(|a, b| a.at.total_cmp(&b.at));
+
+        Ok(Scenario {
+            name,
+            duration,
+            seed,
+            clock: mode,
+            speed,
+            lockstep_timeout,
+            plant,
+            tracker,
+            curve,
+            leader,
+            leader_start,
+            followers,
+            ring,
+            barrier,
+            trajectory_interval,
+            settle_after,
+            faults,
+        })
+    }
+
+    pub fn follower_count(&self) -> usize {
+        self.followers.len()
+    }
+
+    pub fn robot_count(&self) -> usize {
+        self.followers.len() + 1
+    }
+
+    pub fn dt(&self) -> f64 {
+        1.0 / self.plant.rate_hz as f64
+    }
+
+    pub fn total_ticks(&self) -> u64 {
+        (self.duration * self.plant.rate_hz as f64).round() as u64
+    }
+
+    pub fn ticks(&self, seconds: f64) -> u64 {
+        (seconds * self.plant.rate_hz as f64).round() as u64
+    }
+
+    pub fn camera(&self) -> CameraSchedule {
+        CameraSchedule {
+            decimation: (self.plant.rate_hz / self.tracker.rate_hz) as u64,
+            latency_ticks: self.ticks(self.tracker.latency),
+        }
+    }
+
+    /// The scenario as a raw file with every default and seeded start written out, so that
+    /// every process of a run reads the very same numbers.
+    pub fn to_resolved_toml(&self) -> String {
+        let each = |f: &dyn Fn(&FollowerSpec) -> f64| {
+            PerFollower::Each(self.followers.iter().map(f).collect())
+        };
+        let (kind, radius, semi_axes, center) = match self.curve {
+            CurveSpec::Circle { center, radius } => ("circle", Some(radius), None, center),
+            CurveSpec::Ellipse { center, semi_axes } => ("ellipse", None, Some(semi_axes), center),
+        };
+        let raw = RawScenario {
+            name: Some(self.name.clone()),
+            duration: Some(self.duration),
+            seed: Some(self.seed),
+            clock: Some(RawClock {
+                mode: Some(self.clock.as_str().to_string()),
+                speed: Some(self.speed),
+                lockstep_timeout: Some(self.lockstep_timeout),
+            }),
+            plant: Some(RawPlant {
+                rate_hz: Some(self.plant.rate_hz as f64),
+                u_max: self.plant.u_max,
+                v_max: self.plant.v_max,
+                command_timeout: Some(self.plant.command_timeout),
+                brake: Some(self.plant.brake),
+            }),
+            tracker: Some(RawTracker {
+                rate_hz: Some(self.tracker.rate_hz as f64),
+                latency: Some(self.tracker.latency),
+                noise_std: Some(self.tracker.noise_std),
+                dropout: Some(self.tracker.dropout),
+                velocity: Some(
+                    match self.tracker.velocity {
+                        VelocityMode::Ideal => "ideal",
+                        VelocityMode::Difference => "difference",
+                    }
+                    .to_string(),
+                ),
+            }),
+            curve: Some(RawCurve {
+                kind: Some(kind.to_string()),
+                center: Some(center),
+                radius,
+                semi_axes,
+            }),
+            leader: Some(RawLeader {
+                k: Some(self.leader.k),
+                b: Some(self.leader.b),
+                omega: Some(self.leader.omega),
+                start: Some(self.leader_start),
+            }),
+            followers: Some(RawFollowers {
+                count: Some(self.followers.len() as i64),
+                k1: Some(self.followers[0].gains.k1),
+                k2: Some(self.followers[0].gains.k2),
+                b: Some(each(&|f| f.gains.b)),
+                omega: Some(each(&|f| f.gains.omega)),
+                centripetal: Some(each(&|f| f.gains.centripetal)),
+                start_box: None,
+                start: Some(self.followers.iter().map(|f| f.start).collect()),
+            }),
+            region: Some(RawRegion {
+                r_outer: Some(self.ring.r_outer),
+                r_inner: Some(self.ring.r_inner),
+            }),
+            avoidance: Some(RawAvoidance {
+                k: Some(self.barrier.k),
+                sensing_range: Some(self.barrier.sensing_range),
+                safe_distance: Some(self.barrier.safe_distance),
+            }),
+            record: Some(RawRecord {
+                trajectory_interval: Some(self.trajectory_interval),
+            }),
+            summary: Some(RawSummary {
+                settle_after: Some(self.settle_after),
+            }),
+            faults: self
+                .faults
+                .iter()
+                .map(|f| RawFault {
+                    at: f.at,
+                    target: f.target.clone(),
+                    action: match f.action {
+                        FaultAction::Kill => "kill",
+                        FaultAction::Stop => "stop",
+                        FaultAction::Continue => "continue",
+                        FaultAction::Restart => "restart",
+                    }
+                    .to_string(),
+                })
+                .collect(),
+        };
+        toml::to_string(&raw).unwrap_or_else(|e| format!("# could not serialise: {e}\n"))
+    }
+}
+
+/// `leader`, or `follower-<i>` with 1 ≤ i ≤ n.
+pub fn is_robot_target(target: &str, n: usize) -> bool {
+    target == "leader"
+        || target
+            .strip_prefix("follower-")
+            .and_then(|i| i.parse::<usize>().ok())
+            .is_some_and(|i| (1..=n).contains(&i) && !target.contains('+'))
+}
+
+/// When the camera captures and when each frame reaches the robots, in plant ticks. The plant and
+/// the tracker both derive it from the scenario, so lockstep needs no extra handshake to agree.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CameraSchedule {
+    pub decimation: u64,
+    pub latency_ticks: u64,
+}
+
+impl CameraSchedule {
+    pub fn is_capture(&self, tick: u64) -> bool {
+        tick % self.decimation == 0
+    }
+
+    /// The frame that reaches the robots at `tick`, if one does. Frame f is captured at tick
+    /// f·decimation and published `latency_ticks` later.
+    pub fn frame_published_at(&self, tick: u64) -> Option<u64> {
+        let c = tick.checked_sub(self.latency_ticks)?;
+        if c % self.decimation == 0 {
+            Some(c / self.decimation)
+        } else {
+            None
+        }
+    }
+
+    pub fn capture_tick(&self, frame: u64) -> u64 {
+        frame * self.decimation
+    }
+
+    /// Ticks at which the plant must hand its state to the tracker.
+    pub fn needs_tracker(&self, tick: u64) -> bool {
+        self.is_capture(tick) || self.frame_published_at(tick).is_some()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse(text, Path::new("test.toml"), &Overrides::default())
+    }
+
+    fn err(text: &str) -> String {
+        match parse(text) {
+            Ok(_) => panic!("accepted:\n{text}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn an_empty_file_takes_every_default() {
+        let s = parse("").expect("defaults are valid");
+        assert_eq!(s.followers.len(), 8);
+        assert_eq!(s.clock, ClockMode::Lockstep);
+        assert_eq!(s.plant.rate_hz, 1000);
+    }
+
+    #[test]
+    fn unknown_keys_are_refused_by_name() {
+        let e = err("[plant]\nrate_hz = 1000\nfrobnicate = 3\n");
+        assert!(e.contains("frobnicate"), "{e}");
+        let e = err("colour = \"red\"\n");
+        assert!(e.contains("colour"), "{e}");
+    }
+
+    #[test]
+    fn ring_must_have_outer_above_inner() {
+        let e = err("[region]\nr_outer = 20.0\nr_inner = 20.0\n");
+        assert!(e.contains("region.r_outer"), "{e}");
+        let e = err("[region]\nr_outer = 10.0\nr_inner = 20.0\n");
+        assert!(e.contains("region.r_outer"), "{e}");
+    }
+
+    #[test]
+    fn negative_rates_are_refused() {
+        let e = err("[plant]\nrate_hz = -1000\n");
+        assert!(e.contains("plant.rate_hz") && e.contains("positive"), "{e}");
+        let e = err("[tracker]\nrate_hz = -30\n");
+        assert!(e.contains("tracker.rate_hz"), "{e}");
+    }
+
+    #[test]
+    fn nan_is_refused_by_field() {
+        let e = err("[leader]\nk = nan\n");
+        assert!(e.contains("leader.k"), "{e}");
+        let e = err("[followers]\nb = [1.0, 2.0, nan, 1.0, 1.0, 1.0, 1.0, 1.0]\n");
+        assert!(e.contains("followers.b[2]"), "{e}");
+        let e = err("[leader]\nstart = [nan, 0.0]\n");
+        assert!(e.contains("leader.start"), "{e}");
+    }
+
+    #[test]
+    fn per_follower_lists_must_match_the_count() {
+        let e = err("[followers]\ncount = 3\nb = [1.0, 2.0]\n");
+        assert!(e.contains("followers.b has 2 values, expected 3"), "{e}");
+        let e = err("[followers]\ncount = 2\nstart = [[0.0, 0.0]]\n");
+        assert!(e.contains("followers.start"), "{e}");
+    }
+
+    #[test]
+    fn zero_followers_are_refused() {
+        let e = err("[followers]\ncount = 0\n");
+        assert!(e.contains("followers.count"), "{e}");
+    }
+
+    #[test]
+    fn a_missing_file_names_the_path() {
+        let e = Scenario::load(
+            Path::new("/nonexistent/ringleader.toml"),
+            &Overrides::default(),
+        )
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+        assert!(e.contains("/nonexistent/ringleader.toml"), "{e}");
+    }
+
+    #[test]
+    fn tracker_rate_must_divide_plant_rate() {
+        let e = err("[tracker]\nrate_hz = 70\n");
+        assert!(e.contains("tracker.rate_hz"), "{e}");
+    }
+
+    #[test]
+    fn latency_must_fall_on_a_tick() {
+        let e = err("[plant]\nrate_hz = 100\n[tracker]\nrate_hz = 50\nlatency = 0.0155\n");
+        assert!(e.contains("tracker.latency"), "{e}");
+    }
+
+    #[test]
+    fn unknown_enumerations_are_named() {
+        assert!(err("[clock]\nmode = \"fast\"\n").contains("clock.mode"));
+        assert!(err("[tracker]\nvelocity = \"kalman\"\n").contains("tracker.velocity"));
+        assert!(err("[curve]\nkind = \"square\"\n").contains("curve.kind"));
+        assert!(
+            err("[[faults]]\nat = 1.0\ntarget = \"follower-9\"\naction = \"kill\"\n")
+                .contains("faults[0].target")
+        );
+        assert!(
+            err("[[faults]]\nat = 1.0\ntarget = \"leader\"\naction = \"smash\"\n")
+                .contains("faults[0].action")
+        );
+    }
+
+    #[test]
+    fn numbers_or_lists_and_seeded_boxes_resolve() {
+        let s = parse("seed = 7\n[followers]\ncount = 3\nb = 2.5\nomega = [1.0, 2.0, 3.0]\n")
+            .expect("valid");
+        assert!(s.followers.iter().all(|f| f.gains.b == 2.5));
+        assert_eq!(s.followers[2].gains.omega, 3.0);
+        let again = parse("seed = 7\n[followers]\ncount = 3\nb = 2.5\nomega = [1.0, 2.0, 3.0]\n")
+            .expect("valid");
+        assert_eq!(s.followers[1].start, again.followers[1].start);
+        let other = parse("seed = 8\n[followers]\ncount = 3\n").expect("valid");
+        assert_ne!(s.followers[0].start, other.followers[0].start);
+        for f in &s.followers {
+            assert!(f.start[0].abs() <= 150.0 && f.start[1].abs() <= 150.0);
+        }
+    }
+
+    #[test]
+    fn overrides_replace_file_values() {
+        let s = Scenario::parse(
+            "duration = 300.0\n[clock]\nmode = \"lockstep\"\n",
+            Path::new("x"),
+            &Overrides {
+                duration: Some(5.0),
+                clock: Some(ClockMode::Realtime),
+                speed: Some(4.0),
+            },
+        )
+        .expect("valid");
+        assert_eq!(
+            (s.duration, s.clock, s.speed),
+            (5.0, ClockMode::Realtime, 4.0)
+        );
+        assert!(Scenario::parse(
+            "",
+            Path::new("x"),
+            &Overrides {
+                duration: Some(-1.0),
+                ..Default::default()
+            }
+        )
+        .is_err());
+    }
+
+    #[test]
+    fn the_resolved_file_reads_back_identically() {
+        let s = parse(
+            "seed = 3\n[curve]\nkind = \"ellipse\"\nsemi_axes = [200.0, 120.0]\n[followers]\ncount = 4\n[[faults]]\nat = 2.0\ntarget = \"follower-2\"\naction = \"kill\"\n",
+        )
+        .expect("valid");
+        let back = parse(&s.to_resolved_toml()).expect("resolved file is valid");
+        assert_eq!(s, back);
+    }
+
+    #[test]
+    fn camera_schedule_delays_frames_by_whole_ticks() {
+        let c = CameraSchedule {
+            decimation: 33,
+            latency_ticks: 50,
+        };
+        assert!(c.is_capture(0) && c.is_capture(66) && !c.is_capture(1));
+        assert_eq!(c.frame_published_at(49), None);
+        assert_eq!(c.frame_published_at(50), Some(0));
+        assert_eq!(c.frame_published_at(83), Some(1));
+        assert!(c.needs_tracker(33) && c.needs_tracker(83) && !c.needs_tracker(84));
+        let perfect = CameraSchedule {
+            decimation: 1,
+            latency_ticks: 0,
+        };
+        assert_eq!(perfect.frame_published_at(17), Some(17));
+    }
+
+    #[test]
+    fn robot_targets_are_recognised() {
+        assert!(is_robot_target("leader", 3));
+        assert!(is_robot_target("follower-3", 3));
+        assert!(!is_robot_target("follower-4", 3));
+        assert!(!is_robot_target("follower-0", 3));
+        assert!(!is_robot_target("plant", 3));
+    }
+}

@@ -1,0 +1,248 @@
+//! The leader process: eq. (2)–(5). It alone learns the curve, from the station's mission
+//! (Assumption 1); it answers each camera frame with a command and broadcasts its state to the
+//! followers.
+
+use common::control::{leader_control, CurveSpec, LeaderGains};
+use common::ipc::{self, names, Inbox, Outbox};
+use common::messages::*;
+use common::process::{RunContext, RunError};
+use std::path::Path;
+use std::time::Duration;
+
+/// The mission as the leader's control law needs it, checked: a mission from another process is
+/// untrusted input.
+pub fn mission_to_law(m: &Mission) -> Result<(CurveSpec, LeaderGains), String> {
+    let numbers = [
+        m.center[0],
+        m.center[1],
+        m.semi_axes[0],
+        m.semi_axes[1],
+        m.k,
+        m.b,
+        m.omega,
+    ];
+    if !numbers.iter().all(|x| x.is_finite()) {
+        return Err("mission carries a non-finite number".into());
+    }
+    if !(m.semi_axes[0] > 0.0 && m.semi_axes[1] > 0.0 && m.k > 0.0 && m.b > 0.0) {
+        return Err("mission has a non-positive size or gain".into());
+    }
+    let curve = match m.kind {
+        curve_kind::CIRCLE => CurveSpec::Circle {
+            center: m.center,
+            radius: m.semi_axes[0],
+        },
+        curve_kind::ELLIPSE => CurveSpec::Ellipse {
+            center: m.center,
+            semi_axes: m.semi_axes,
+        },
+        k => return Err(format!("mission has unknown curve kind {k}")),
+    };
+    Ok((
+        curve,
+        LeaderGains {
+            k: m.k,
+            b: m.b,
+            omega: m.omega,
+        },
+    ))
+}
+
+/// The mission the station sends for a curve and gains.
+pub fn mission_of(curve: &CurveSpec, gains: &LeaderGains) -> Mission {
+    let (kind, center, semi_axes) = match *curve {
+        CurveSpec::Circle { center, radius } => (curve_kind::CIRCLE, center, [radius, radius]),
+        CurveSpec::Ellipse { center, semi_axes } => (curve_kind::ELLIPSE, center, semi_axes),
+    };
+    Mission {
+        center,
+        semi_axes,
+        k: gains.k,
+        b: gains.b,
+        omega: gains.omega,
+        kind,
+        _pad: 0,
+    }
+}
+
+/// One leader step: the broadcast and the command that answer a pose.
+pub fn step(
+    law: Option<&(CurveSpec, LeaderGains)>,
+    pose: &Pose,
+    heartbeat: u64,
+) -> (LeaderState, Command) {
+    let usable = pose.valid != 0 && all_finite(&[pose.q, pose.v]);
+    let broadcast = LeaderState {
+        frame: pose.frame,
+        t_capture: pose.t_capture,
+        stamp_ns: monotonic_ns(),
+        heartbeat,
+        q: pose.q,
+        v: pose.v,
+        valid: usable as u32,
+        _pad: 0,
+    };
+    let mut cmd = Command {
+        frame: pose.frame,
+        seq: pose.frame,
+        robot: 0,
+        ..Default::default()
+    };
+    if let (true, Some((curve, gains))) = (usable, law) {
+        let t = leader_control(curve, gains, vec2(pose.q), vec2(pose.v));
+        cmd.u = arr2(t.u);
+        cmd.tracking = arr2(t.tracking);
+        cmd.damping = arr2(t.damping);
+        cmd.circulation = arr2(t.circulation);
+        cmd.valid = 1;
+    }
+    cmd.stamp_ns = monotonic_ns();
+    (broadcast, cmd)
+}
+
+pub fn run(run_dir: &Path) -> Result<(), RunError> {
+    let rc = RunContext::open(run_dir)?;
+    let lim = rc.limits;
+    let node = ipc::create_node(&rc.config, "leader")?;
+
+    let mission = Inbox::<Mission>::open(
+        &node,
+        &lim,
+        names::MISSION,
+        lim.mission(),
+        lim.event_one_to_one(),
+    )?;
+    let pose = Inbox::<Pose>::open(
+        &node,
+        &lim,
+        &names::pose(0),
+        lim.per_robot(),
+        lim.event_one_to_one(),
+    )?;
+    let broadcast = Outbox::<LeaderState>::open(
+        &node,
+        &lim,
+        names::LEADER_STATE,
+        lim.broadcast(),
+        lim.event_one_to_many(),
+    )?;
+    let cmd = Outbox::<Command>::open(
+        &node,
+        &lim,
+        &names::cmd(0),
+        lim.per_robot(),
+        lim.event_one_to_one(),
+    )?;
+
+    let waitset = ipc::new_waitset()?;
+    let mg = ipc::ctx(waitset.attach_notification(&mission.listener), || {
+        "attach mission".into()
+    })?;
+    let pg = ipc::ctx(waitset.attach_notification(&pose.listener), || {
+        "attach pose".into()
+    })?;
+    ipc::announce_ready(&node, &lim, ipc::ready_id_of_robot(0))?;
+
+    let mut law: Option<(CurveSpec, LeaderGains)> = None;
+    let mut heartbeat = 0u64;
+    let mut last_frame: Option<u64> = None;
+    let mut running = true;
+    while running {
+        running = ipc::wait_once(&waitset, Duration::from_secs(1), |id| {
+            if id.has_event_from(&mg) {
+                let _ = mission.clear_events();
+            }
+            if id.has_event_from(&pg) {
+                let _ = pose.clear_events();
+            }
+        })?;
+        mission.drain(|m| match mission_to_law(&m) {
+            Ok(l) => {
+                tracing::info!(curve = ?l.0, "mission received");
+                law = Some(l);
+            }
+            Err(e) => tracing::warn!("mission refused: {e}"),
+        })?;
+        let mut latest: Option<Pose> = None;
+        pose.drain(|p| {
+            if p.robot == 0 && last_frame.is_none_or(|f| p.frame > f) {
+                latest = Some(p);
+            }
+        })?;
+        if let Some(p) = latest {
+            heartbeat += 1;
+            let (b, c) = step(law.as_ref(), &p, heartbeat);
+            // Followers first: they are the ones waiting on this frame.
+            broadcast.send(b)?;
+            cmd.send(c)?;
+            last_frame = Some(p.frame);
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mission_round_trips_and_rejects_garbage() {
+        let curve = CurveSpec::Ellipse {
+            center: [1.0, 2.0],
+            semi_axes: [3.0, 4.0],
+        };
+        let g = LeaderGains {
+            k: 1.0,
+            b: 2.0,
+            omega: -3.0,
+        };
+        assert_eq!(mission_to_law(&mission_of(&curve, &g)), Ok((curve, g)));
+        let mut bad = mission_of(&curve, &g);
+        bad.k = f64::NAN;
+        assert!(mission_to_law(&bad).is_err());
+        bad = mission_of(&curve, &g);
+        bad.kind = 9;
+        assert!(mission_to_law(&bad).is_err());
+    }
+
+    #[test]
+    fn without_a_mission_or_a_pose_the_leader_holds() {
+        let p = Pose {
+            frame: 3,
+            valid: 1,
+            ..Default::default()
+        };
+        let (b, c) = step(None, &p, 1);
+        assert_eq!((b.valid, c.valid, c.frame), (1, 0, 3));
+        let law = mission_to_law(&mission_of(
+            &CurveSpec::Circle {
+                center: [0.0, 0.0],
+                radius: 200.0,
+            },
+            &LeaderGains {
+                k: 5e-5,
+                b: 5.0,
+                omega: 20.0,
+            },
+        ))
+        .expect("valid");
+        let dropped = Pose { valid: 0, ..p };
+        let (b, c) = step(Some(&law), &dropped, 2);
+        assert_eq!((b.valid, c.valid), (0, 0));
+        let nan = Pose {
+            q: [f64::NAN, 0.0],
+            ..p
+        };
+        assert_eq!(step(Some(&law), &nan, 3).1.valid, 0);
+        let (_, c) = step(
+            Some(&law),
+            &Pose {
+                q: [200.0, 0.0],
+                ..p
+            },
+            4,
+        );
+        assert_eq!(c.valid, 1);
+        assert!((c.u[1] + 20.0).abs() < 1e-12);
+    }
+}

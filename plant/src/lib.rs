@@ -1,0 +1,450 @@
+//! The plant process: the world. It owns the true state, applies the robots' commands under the
+//! watchdog and limits, and paces the fleet: by absolute wall-clock deadlines in realtime, by
+//! waiting for the tracker and every live controller in lockstep (DESIGN.md, "Clocks").
+
+pub mod stats;
+pub mod world;
+
+use common::control::V2;
+use common::ipc::{self, ctx, names, Inbox, Svc};
+use common::messages::*;
+use common::process::{files, RunContext, RunError};
+use common::scenario::ClockMode;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
+use stats::*;
+use std::io::Write;
+use std::path::Path;
+use std::time::{Duration, Instant};
+use world::World;
+
+struct Ports {
+    state: Publisher<Svc, [RobotState], PlantStateHeader>,
+    state_event: iceoryx2::port::notifier::Notifier<Svc>,
+    trigger: iceoryx2::port::notifier::Notifier<Svc>,
+    ack: Inbox<TrackerAck>,
+    cmds: Vec<Inbox<Command>>,
+    start: iceoryx2::port::listener::Listener<Svc>,
+}
+
+pub fn run(run_dir: &Path) -> Result<(), RunError> {
+    let rc = RunContext::open(run_dir)?;
+    let s = &rc.scenario;
+    let lim = rc.limits;
+    let node = ipc::create_node(&rc.config, "plant")?;
+    let n = s.robot_count();
+
+    let state_svc = ipc::open_plant_state(&node, &lim)?;
+    let ports = Ports {
+        state: ctx(
+            state_svc
+                .publisher_builder()
+                .initial_max_slice_len(n)
+                .create(),
+            || "publisher on plant/state".to_string(),
+        )?,
+        state_event: ipc::notifier(&node, &lim, names::PLANT_STATE, lim.event_one_to_one())?,
+        trigger: ipc::notifier(&node, &lim, names::TRACKER_TRIGGER, lim.event_one_to_one())?,
+        ack: Inbox::open(
+            &node,
+            &lim,
+            names::TRACKER_ACK,
+            lim.per_robot(),
+            lim.event_one_to_one(),
+        )?,
+        cmds: (0..n)
+            .map(|i| {
+                Inbox::open(
+                    &node,
+                    &lim,
+                    &names::cmd(i),
+                    lim.per_robot(),
+                    lim.event_one_to_one(),
+                )
+            })
+            .collect::<Result<_, _>>()?,
+        start: ipc::listener(&node, &lim, names::START, lim.event_one_to_one())?,
+    };
+
+    let waitset = ipc::new_waitset()?;
+    let start_guard = ctx(waitset.attach_notification(&ports.start), || {
+        "attach start".into()
+    })?;
+    let ack_guard = ctx(waitset.attach_notification(&ports.ack.listener), || {
+        "attach ack".into()
+    })?;
+    let cmd_guards = ports
+        .cmds
+        .iter()
+        .map(|c| {
+            ctx(waitset.attach_notification(&c.listener), || {
+                "attach cmd".into()
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+
+    ipc::announce_ready(&node, &lim, ipc::READY_PLANT)?;
+    tracing::info!(
+        robots = n,
+        clock = s.clock.as_str(),
+        "plant ready, waiting for the station"
+    );
+
+    // Wait for the station's go: every process has opened its ports by then.
+    let mut started = false;
+    while !started {
+        let r = ctx(
+            waitset.wait_and_process_once_with_timeout(
+                |id| {
+                    if id.has_event_from(&start_guard) {
+                        started = true;
+                    }
+                    CallbackProgression::Continue
+                },
+                Duration::from_secs(1),
+            ),
+            || "waiting for start".into(),
+        )?;
+        if ipc::termination_requested() || is_terminated(r) {
+            return Ok(());
+        }
+    }
+    let _ = ports.start.try_wait(|_| {});
+
+    let mut sim = Sim::new(&rc)?;
+    let schedule = s.camera();
+    let total = s.total_ticks();
+    let period = Duration::from_secs_f64(s.dt() / s.speed);
+    let lockstep_timeout = Duration::from_secs_f64(s.lockstep_timeout);
+    let mut lateness = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
+        .map_err(|e| RunError::Other(format!("histogram: {e}")))?;
+    let mut responsive = vec![true; n];
+
+    let t0 = Instant::now();
+    let mut tick: u64 = 0;
+    loop {
+        if ipc::termination_requested() {
+            tracing::warn!(tick, "terminated before the end of the scenario");
+            sim.write_outputs(&rc, t0.elapsed(), &lateness)?;
+            return Ok(());
+        }
+        if s.clock == ClockMode::Realtime {
+            let deadline = t0 + period.mul_f64(tick as f64);
+            sleep_until(deadline);
+            let late = Instant::now().saturating_duration_since(deadline);
+            let _ = lateness.record((late.as_nanos() as u64).max(1));
+            if late > period {
+                sim.report.deadline_misses += 1;
+            }
+        }
+        let finished = tick == total;
+        publish_state(&ports, &sim.world, tick, tick as f64 * s.dt(), finished)?;
+        if finished {
+            // The final state is logged with the input that would be held over the next tick.
+            sim.world.inputs(tick);
+            sim.log(tick)?;
+            break;
+        }
+
+        let frame = schedule.frame_published_at(tick);
+        if schedule.needs_tracker(tick) {
+            ctx(ports.trigger.notify(), || "trigger tracker".into())?;
+        }
+        match s.clock {
+            ClockMode::Lockstep => {
+                if schedule.needs_tracker(tick) {
+                    wait_for_ack(&waitset, &ack_guard, &ports, tick, lockstep_timeout)?;
+                }
+                if let Some(f) = frame {
+                    sim.report.frames_published += 1;
+                    let mut pending: Vec<bool> = responsive.clone();
+                    let deadline = Instant::now() + lockstep_timeout;
+                    loop {
+                        for (i, inbox) in ports.cmds.iter().enumerate() {
+                            inbox.drain(|c| {
+                                if let Some(c) = sim.accept(i, &c, tick) {
+                                    if c.frame == f {
+                                        pending[i] = false;
+                                        responsive[i] = true;
+                                    }
+                                }
+                            })?;
+                        }
+                        if !pending.iter().any(|p| *p) {
+                            break;
+                        }
+                        let now = Instant::now();
+                        if now >= deadline {
+                            for (i, p) in pending.iter().enumerate() {
+                                if *p {
+                                    tracing::warn!(robot = i, frame = f, "no answer within clock.lockstep_timeout; treated as dead for this frame");
+                                    responsive[i] = false;
+                                    sim.report.commands.lockstep_timeouts += 1;
+                                }
+                            }
+                            break;
+                        }
+                        let r = ctx(
+                            waitset.wait_and_process_once_with_timeout(
+                                |id| {
+                                    for (i, g) in cmd_guards.iter().enumerate() {
+                                        if id.has_event_from(g) {
+                                            let _ = ports.cmds[i].listener.try_wait(|_| {});
+                                        }
+                                    }
+                                    if id.has_event_from(&ack_guard) {
+                                        let _ = ports.ack.listener.try_wait(|_| {});
+                                    }
+                                    CallbackProgression::Continue
+                                },
+                                deadline - now,
+                            ),
+                            || "waiting for commands".into(),
+                        )?;
+                        if is_terminated(r) {
+                            break;
+                        }
+                    }
+                }
+            }
+            ClockMode::Realtime => {
+                for (i, inbox) in ports.cmds.iter().enumerate() {
+                    let _ = inbox.listener.try_wait(|_| {});
+                    inbox.drain(|c| {
+                        let _ = sim.accept(i, &c, tick);
+                    })?;
+                }
+                if frame.is_some() {
+                    sim.report.frames_published += 1;
+                }
+            }
+        }
+
+        sim.world.inputs(tick);
+        sim.observe(tick);
+        sim.log(tick)?;
+        sim.world.integrate();
+        tick += 1;
+    }
+    sim.write_outputs(&rc, t0.elapsed(), &lateness)?;
+    tracing::info!(ticks = total, "plant finished");
+    Ok(())
+}
+
+fn is_terminated(r: iceoryx2::waitset::WaitSetRunResult) -> bool {
+    matches!(
+        r,
+        iceoryx2::waitset::WaitSetRunResult::TerminationRequest
+            | iceoryx2::waitset::WaitSetRunResult::Interrupt
+    )
+}
+
+fn wait_for_ack(
+    waitset: &WaitSet<Svc>,
+    guard: &WaitSetGuard<Svc>,
+    ports: &Ports,
+    tick: u64,
+    timeout: Duration,
+) -> Result<(), RunError> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let mut done = false;
+        ports.ack.drain(|a| {
+            if a.tick == tick {
+                done = true;
+            }
+        })?;
+        if done {
+            return Ok(());
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            tracing::warn!(
+                tick,
+                "tracker did not acknowledge within clock.lockstep_timeout"
+            );
+            return Ok(());
+        }
+        let r = ctx(
+            waitset.wait_and_process_once_with_timeout(
+                |id| {
+                    if id.has_event_from(guard) {
+                        let _ = ports.ack.listener.try_wait(|_| {});
+                    }
+                    CallbackProgression::Continue
+                },
+                deadline - now,
+            ),
+            || "waiting for the tracker".into(),
+        )?;
+        if is_terminated(r) {
+            return Ok(());
+        }
+    }
+}
+
+fn publish_state(
+    ports: &Ports,
+    world: &World,
+    tick: u64,
+    t: f64,
+    finished: bool,
+) -> Result<(), RunError> {
+    let n = world.robots.len();
+    let mut sample = ctx(ports.state.loan_slice_uninit(n), || {
+        "loan plant/state".into()
+    })?;
+    *sample.user_header_mut() = PlantStateHeader {
+        tick,
+        t,
+        stamp_ns: monotonic_ns(),
+        robots: n as u32,
+        finished: finished as u32,
+    };
+    let sample = sample.write_from_fn(|i| world.wire_state(i));
+    ctx(sample.send(), || "send plant/state".into())?;
+    ctx(ports.state_event.notify(), || "notify plant/state".into())?;
+    Ok(())
+}
+
+/// Sleeps to an absolute CLOCK_MONOTONIC deadline, so that lateness never accumulates.
+fn sleep_until(deadline: Instant) {
+    let now = Instant::now();
+    if deadline <= now {
+        return;
+    }
+    let target = monotonic_ns() + (deadline - now).as_nanos() as u64;
+    let ts = libc::timespec {
+        tv_sec: (target / 1_000_000_000) as libc::time_t,
+        tv_nsec: (target % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: clock_nanosleep reads the timespec we own; EINTR only ends the sleep early.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
+    }
+}
+
+struct Sim {
+    world: World,
+    report: PlantReport,
+    safety: Safety,
+    csv: std::io::BufWriter<std::fs::File>,
+    log_every: u64,
+    dt: f64,
+    last_seq: Vec<Option<u64>>,
+}
+
+impl Sim {
+    fn new(rc: &RunContext) -> Result<Self, RunError> {
+        let s = &rc.scenario;
+        let path = rc.run_dir.join(files::TRAJECTORY);
+        let file = std::fs::File::create(&path)
+            .map_err(RunError::io(format!("creating {}", path.display())))?;
+        let mut csv = std::io::BufWriter::with_capacity(1 << 20, file);
+        let _ = writeln!(csv, "t,robot,x,y,vx,vy,ux,uy,status");
+        Ok(Sim {
+            world: World::new(s),
+            report: PlantReport {
+                clock: s.clock.as_str().to_string(),
+                robots: vec![RobotCounters::default(); s.robot_count()],
+                ..Default::default()
+            },
+            safety: Safety::new(s.barrier.safe_distance, s.settle_after),
+            csv,
+            log_every: s.ticks(s.trajectory_interval).max(1),
+            dt: s.dt(),
+            last_seq: vec![None; s.robot_count()],
+        })
+    }
+
+    /// Checks a command from robot `i`'s service before it may move the robot. Returns it when
+    /// it is well-formed and new.
+    fn accept(&mut self, i: usize, c: &Command, tick: u64) -> Option<Command> {
+        let counters = &mut self.report.commands;
+        if c.robot as usize != i {
+            counters.rejected_wrong_robot += 1;
+            tracing::warn!(
+                service = i,
+                claimed = c.robot,
+                "command names another robot; dropped"
+            );
+            return None;
+        }
+        if self.last_seq[i].is_some_and(|s| c.seq <= s) {
+            counters.stale += 1;
+            return None;
+        }
+        if !all_finite(&[c.u]) {
+            counters.rejected_non_finite += 1;
+            tracing::warn!(robot = i, "command is not finite; dropped");
+            return None;
+        }
+        self.last_seq[i] = Some(c.seq);
+        if c.valid == 0 {
+            counters.held += 1;
+        } else {
+            counters.accepted += 1;
+            self.world.set_command(i, vec2(c.u), tick);
+        }
+        Some(*c)
+    }
+
+    fn observe(&mut self, tick: u64) {
+        let q: Vec<[f64; 2]> = self.world.robots.iter().map(|r| [r.q.x, r.q.y]).collect();
+        self.safety.observe(tick as f64 * self.dt, &q);
+        count_status(
+            &mut self.report.robots,
+            self.world.robots.iter().map(|r| r.status),
+        );
+    }
+
+    fn log(&mut self, tick: u64) -> Result<(), RunError> {
+        if tick % self.log_every != 0 {
+            return Ok(());
+        }
+        let t = tick as f64 * self.dt;
+        for (i, r) in self.world.robots.iter().enumerate() {
+            let u: V2 = r.applied;
+            writeln!(
+                self.csv,
+                "{t},{i},{},{},{},{},{},{},{}",
+                r.q.x, r.q.y, r.v.x, r.v.y, u.x, u.y, r.status
+            )
+            .map_err(RunError::io("writing trajectory.csv"))?;
+        }
+        Ok(())
+    }
+
+    fn write_outputs(
+        &mut self,
+        rc: &RunContext,
+        wall: Duration,
+        lateness: &hdrhistogram::Histogram<u64>,
+    ) -> Result<(), RunError> {
+        self.csv
+            .flush()
+            .map_err(RunError::io("writing trajectory.csv"))?;
+        self.safety.finish();
+        let s = &rc.scenario;
+        let r = &mut self.report;
+        r.ticks = s.total_ticks();
+        r.simulated_seconds = s.duration;
+        r.wall_seconds = wall.as_secs_f64();
+        r.speedup = s.duration / wall.as_secs_f64().max(1e-9);
+        r.tick_lateness = (s.clock == ClockMode::Realtime).then(|| Percentiles::of(lateness));
+        r.min_pairwise = self.safety.min.clone();
+        r.min_pairwise_after_settle = self.safety.min_after_settle.clone();
+        r.steps_below_safe_distance = self.safety.steps_below;
+        r.below_safe_distance = std::mem::take(&mut self.safety.events);
+        let json = serde_json::to_string_pretty(&r)
+            .map_err(|e| RunError::Other(format!("plant report: {e}")))?;
+        std::fs::write(rc.run_dir.join(files::PLANT_REPORT), json)
+            .map_err(RunError::io("writing plant-report.json"))?;
+        Ok(())
+    }
+}

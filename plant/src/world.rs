@@ -1,0 +1,151 @@
+//! The world as the plant integrates it: N+1 double integrators (eq. 1) under a zero-order hold,
+//! with actuator and speed limits and the command watchdog (DESIGN.md, "The sampled-data loop").
+
+use common::control::{saturate, V2};
+use common::messages::{status, RobotState};
+use common::scenario::Scenario;
+
+#[derive(Debug, Clone, Copy)]
+pub struct Robot {
+    pub q: V2,
+    pub v: V2,
+    /// The latest fresh command and the tick it arrived at.
+    pub command: Option<(V2, u64)>,
+    /// What was applied over the last tick.
+    pub applied: V2,
+    pub status: u32,
+}
+
+pub struct World {
+    pub robots: Vec<Robot>,
+    pub dt: f64,
+    pub u_max: Option<f64>,
+    pub v_max: Option<f64>,
+    pub timeout_ticks: u64,
+    pub brake: f64,
+}
+
+impl World {
+    pub fn new(s: &Scenario) -> Self {
+        let mut starts = vec![s.leader_start];
+        starts.extend(s.followers.iter().map(|f| f.start));
+        let robots = starts
+            .into_iter()
+            .map(|q| Robot {
+                q: V2::new(q[0], q[1]),
+                v: V2::zeros(),
+                command: None,
+                applied: V2::zeros(),
+                status: status::WAITING,
+            })
+            .collect();
+        World {
+            robots,
+            dt: s.dt(),
+            u_max: s.plant.u_max,
+            v_max: s.plant.v_max,
+            // "older than command_timeout": a command exactly that old still holds.
+            timeout_ticks: s.ticks(s.plant.command_timeout),
+            brake: s.plant.brake,
+        }
+    }
+
+    pub fn set_command(&mut self, robot: usize, u: V2, tick: u64) {
+        self.robots[robot].command = Some((u, tick));
+    }
+
+    /// Step 1 of the loop: the input each robot gets over tick `tick`, after the watchdog and
+    /// the actuator limit.
+    pub fn inputs(&mut self, tick: u64) {
+        for r in &mut self.robots {
+            let (raw, st) = match r.command {
+                None => (-self.brake * r.v, status::WAITING),
+                Some((_, at)) if tick - at > self.timeout_ticks => {
+                    (-self.brake * r.v, status::BRAKING)
+                }
+                Some((u, _)) => (u, 0),
+            };
+            let (u, hit) = saturate(raw, self.u_max);
+            r.applied = u;
+            r.status = st | if hit { status::U_SATURATED } else { 0 };
+        }
+    }
+
+    /// Steps 2–3: exact integration of eq. (1) under the zero-order hold, then the speed limit.
+    pub fn integrate(&mut self) {
+        let dt = self.dt;
+        for r in &mut self.robots {
+            let u = r.applied;
+            r.q += r.v * dt + 0.5 * u * dt * dt;
+            r.v += u * dt;
+            let (v, hit) = saturate(r.v, self.v_max);
+            r.v = v;
+            if hit {
+                r.status |= status::V_SATURATED;
+            }
+        }
+    }
+
+    pub fn wire_state(&self, i: usize) -> RobotState {
+        let r = &self.robots[i];
+        RobotState {
+            q: [r.q.x, r.q.y],
+            v: [r.v.x, r.v.y],
+            u: [r.applied.x, r.applied.y],
+            status: r.status,
+            robot: i as u32,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use common::scenario::Overrides;
+    use std::path::Path;
+
+    fn world(extra: &str) -> World {
+        let text = format!("[followers]\ncount = 1\nstart = [[0.0, 0.0]]\n{extra}");
+        let s = Scenario::parse(&text, Path::new("t"), &Overrides::default()).expect("valid");
+        World::new(&s)
+    }
+
+    #[test]
+    fn zero_order_hold_is_exact_for_constant_input() {
+        let mut w = world("[plant]\nrate_hz = 10\n");
+        w.set_command(1, V2::new(2.0, 0.0), 0);
+        for k in 0..10 {
+            w.inputs(k);
+            w.set_command(1, V2::new(2.0, 0.0), k);
+            w.integrate();
+        }
+        // q = ½ a t² and v = a t after 1 s
+        assert!((w.robots[1].q.x - 1.0).abs() < 1e-12);
+        assert!((w.robots[1].v.x - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn stale_commands_fall_back_to_the_brake() {
+        let mut w = world("[plant]\nrate_hz = 100\ncommand_timeout = 0.05\nbrake = 5.0\n");
+        w.robots[1].v = V2::new(10.0, 0.0);
+        w.set_command(1, V2::new(1.0, 0.0), 0);
+        w.inputs(5);
+        assert_eq!(w.robots[1].applied, V2::new(1.0, 0.0));
+        w.inputs(6);
+        assert_eq!(w.robots[1].status & status::BRAKING, status::BRAKING);
+        assert_eq!(w.robots[1].applied, V2::new(-50.0, 0.0));
+    }
+
+    #[test]
+    fn limits_scale_input_and_speed() {
+        let mut w = world("[plant]\nrate_hz = 10\nu_max = 1.0\nv_max = 0.5\n");
+        w.set_command(1, V2::new(30.0, 40.0), 0);
+        w.inputs(0);
+        assert!((w.robots[1].applied.norm() - 1.0).abs() < 1e-12);
+        for _ in 0..20 {
+            w.integrate();
+        }
+        assert!((w.robots[1].v.norm() - 0.5).abs() < 1e-12);
+        assert_ne!(w.robots[1].status & status::V_SATURATED, 0);
+    }
+}

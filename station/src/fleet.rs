@@ -1,0 +1,318 @@
+//! Launching and supervising the fleet: one OS process per robot, each in its own process group,
+//! stopped with SIGTERM, a grace period, then SIGKILL; and the run's iceoryx2 resources removed
+//! afterwards, whatever happened.
+
+use common::ipc::{self, Svc};
+use common::process::{files, RunError};
+use iceoryx2::prelude::*;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// Identity of one run's iceoryx2 domain.
+#[derive(Debug, Clone)]
+pub struct Domain {
+    pub prefix: String,
+    pub root: PathBuf,
+}
+
+impl Domain {
+    /// A fresh prefix and root, unique per run, short enough for unix socket paths.
+    pub fn fresh() -> Self {
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos())
+            .unwrap_or(0);
+        let mix = (nanos as u64) ^ ((std::process::id() as u64) << 32) ^ (nanos >> 64) as u64;
+        let id = format!(
+            "{:08x}",
+            (mix ^ (mix >> 29)).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32
+        );
+        Domain {
+            prefix: format!("rl{id}_"),
+            root: PathBuf::from(format!("/tmp/ringleader/{id}/")),
+        }
+    }
+
+    /// Reads the domain back from a run folder's iceoryx2 config.
+    pub fn of_run(run_dir: &Path) -> Result<Self, RunError> {
+        let c = ipc::load_config(run_dir)?;
+        Ok(Domain {
+            prefix: c.global.prefix.to_string(),
+            root: PathBuf::from(c.global.root_path().to_string()),
+        })
+    }
+
+    /// Files of this domain left in /dev/shm.
+    pub fn shm_files(&self) -> Vec<PathBuf> {
+        let mut out = vec![];
+        if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+            for e in rd.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&self.prefix) {
+                    out.push(e.path());
+                }
+            }
+        }
+        out.sort();
+        out
+    }
+
+    /// Files (not directories) left under the root.
+    pub fn root_files(&self) -> Vec<PathBuf> {
+        fn walk(p: &Path, out: &mut Vec<PathBuf>) {
+            if let Ok(rd) = std::fs::read_dir(p) {
+                for e in rd.flatten() {
+                    let path = e.path();
+                    if path.is_dir() {
+                        walk(&path, out);
+                    } else {
+                        out.push(path);
+                    }
+                }
+            }
+        }
+        let mut out = vec![];
+        walk(&self.root, &mut out);
+        out
+    }
+
+    /// Removes what dead nodes left, then every file of the domain. Only call once no process
+    /// of the run is alive: deleting shared memory under a live process corrupts it.
+    pub fn remove_all(&self, config: &iceoryx2::config::Config) -> CleanupReport {
+        let mut report = CleanupReport::default();
+        let _ = Node::<Svc>::list(config, |state| {
+            match state {
+                NodeState::Dead(view) => {
+                    report.dead_nodes_cleaned += 1;
+                    let _ = view.try_remove_stale_resources();
+                }
+                NodeState::Alive(_) => report.alive_nodes_seen += 1,
+                _ => {}
+            }
+            CallbackProgression::Continue
+        });
+        for f in self.shm_files() {
+            if std::fs::remove_file(&f).is_ok() {
+                report.shm_files_removed += 1;
+            }
+        }
+        report.root_files_removed = self.root_files().len();
+        let _ = std::fs::remove_dir_all(&self.root);
+        // Leave /tmp/ringleader itself when other runs use it.
+        if let Some(parent) = self.root.parent() {
+            let _ = std::fs::remove_dir(parent);
+        }
+        report.shm_files_left = self.shm_files().len();
+        report.root_left = self.root.exists();
+        report
+    }
+}
+
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct CleanupReport {
+    pub dead_nodes_cleaned: usize,
+    pub alive_nodes_seen: usize,
+    pub shm_files_removed: usize,
+    pub root_files_removed: usize,
+    pub shm_files_left: usize,
+    pub root_left: bool,
+}
+
+/// One process of the fleet.
+pub struct Member {
+    pub name: String,
+    pub binary: String,
+    pub args: Vec<String>,
+    pub child: Option<Child>,
+    pub pid: Option<u32>,
+    pub exit: Option<ExitStatus>,
+    pub started: Instant,
+    /// CPU time and peak RSS of the last incarnation, from wait4.
+    pub usage: Option<Usage>,
+}
+
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct Usage {
+    pub cpu_seconds: f64,
+    pub wall_seconds: f64,
+    pub cpu_percent: f64,
+    pub peak_rss_kib: u64,
+}
+
+/// Reaps `pid` if it has exited, with its resource usage.
+fn reap(pid: u32, block: bool) -> Option<(ExitStatus, libc::rusage)> {
+    use std::os::unix::process::ExitStatusExt;
+    let mut status = 0;
+    // SAFETY: rusage is plain data that wait4 fills in.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    let flags = if block { 0 } else { libc::WNOHANG };
+    // SAFETY: waits only on our own child.
+    let r = unsafe { libc::wait4(pid as i32, &mut status, flags, &mut ru) };
+    (r == pid as i32).then(|| (ExitStatus::from_raw(status), ru))
+}
+
+impl Member {
+    pub fn alive(&self) -> bool {
+        self.child.is_some() && self.exit.is_none()
+    }
+
+    fn finish(&mut self, st: ExitStatus, ru: libc::rusage) {
+        let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+        let cpu = tv(ru.ru_utime) + tv(ru.ru_stime);
+        let wall = self.started.elapsed().as_secs_f64();
+        self.exit = Some(st);
+        self.usage = Some(Usage {
+            cpu_seconds: cpu,
+            wall_seconds: wall,
+            cpu_percent: 100.0 * cpu / wall.max(1e-9),
+            peak_rss_kib: ru.ru_maxrss.max(0) as u64,
+        });
+    }
+}
+
+/// The children of a run. Dropping it stops and reaps every one of them.
+pub struct Fleet {
+    pub members: Vec<Member>,
+    bin_dir: PathBuf,
+    log_dir: PathBuf,
+}
+
+/// Where the sibling binaries live: next to `ringleader` itself.
+pub fn bin_dir() -> Result<PathBuf, RunError> {
+    let exe = std::env::current_exe().map_err(RunError::io("locating the ringleader binary"))?;
+    exe.parent()
+        .map(Path::to_path_buf)
+        .ok_or_else(|| RunError::Other("the ringleader binary has no folder".into()))
+}
+
+impl Fleet {
+    pub fn new(run_dir: &Path) -> Result<Self, RunError> {
+        let log_dir = run_dir.join(files::LOGS);
+        std::fs::create_dir_all(&log_dir)
+            .map_err(RunError::io(format!("creating {}", log_dir.display())))?;
+        Ok(Fleet {
+            members: vec![],
+            bin_dir: bin_dir()?,
+            log_dir,
+        })
+    }
+
+    pub fn add(&mut self, name: &str, binary: &str, args: Vec<String>) {
+        self.members.push(Member {
+            name: name.to_string(),
+            binary: binary.to_string(),
+            args,
+            child: None,
+            pid: None,
+            exit: None,
+            started: Instant::now(),
+            usage: None,
+        });
+    }
+
+    pub fn spawn(&mut self, index: usize) -> Result<(), RunError> {
+        let m = &mut self.members[index];
+        let exe = self.bin_dir.join(&m.binary);
+        if !exe.exists() {
+            return Err(RunError::ChildFailed(format!(
+                "{} not found next to ringleader (build the whole workspace: cargo build --release)",
+                exe.display()
+            )));
+        }
+        let log_path = self.log_dir.join(format!("{}.log", m.name));
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log_path)
+            .map_err(RunError::io(format!("opening {}", log_path.display())))?;
+        let log2 = log
+            .try_clone()
+            .map_err(RunError::io("duplicating a log file"))?;
+        let mut cmd = Command::new(&exe);
+        cmd.args(&m.args)
+            .stdin(Stdio::null())
+            .stdout(log)
+            .stderr(log2)
+            .process_group(0);
+        // SAFETY: only async-signal-safe calls between fork and exec. The robots must not
+        // outlive a station that was SIGKILLed.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+                if libc::getppid() == 1 {
+                    libc::_exit(1);
+                }
+                Ok(())
+            });
+        }
+        let child = cmd
+            .spawn()
+            .map_err(RunError::io(format!("starting {}", exe.display())))?;
+        m.pid = Some(child.id());
+        m.child = Some(child);
+        m.exit = None;
+        m.started = Instant::now();
+        Ok(())
+    }
+
+    /// Reaps children that have exited; returns the indices that just did.
+    pub fn poll(&mut self) -> Vec<usize> {
+        let mut out = vec![];
+        for (i, m) in self.members.iter_mut().enumerate() {
+            if m.exit.is_some() {
+                continue;
+            }
+            if let Some(pid) = m.pid {
+                if let Some((st, ru)) = reap(pid, false) {
+                    m.finish(st, ru);
+                    out.push(i);
+                }
+            }
+        }
+        out
+    }
+
+    pub fn signal(&self, index: usize, sig: i32) {
+        if let (Some(pid), true) = (self.members[index].pid, self.members[index].alive()) {
+            // The child leads its own process group; signal the group.
+            // SAFETY: kill has no memory effects.
+            unsafe { libc::kill(-(pid as i32), sig) };
+        }
+    }
+
+    /// SIGTERM to everyone still alive, `grace` to exit, then SIGKILL; every child is reaped.
+    pub fn stop_all(&mut self, grace: Duration) {
+        for i in 0..self.members.len() {
+            self.signal(i, libc::SIGCONT);
+            self.signal(i, libc::SIGTERM);
+        }
+        let deadline = Instant::now() + grace;
+        while self.members.iter().any(Member::alive) && Instant::now() < deadline {
+            self.poll();
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        for i in 0..self.members.len() {
+            self.signal(i, libc::SIGKILL);
+        }
+        for m in &mut self.members {
+            if m.exit.is_none() {
+                if let Some((st, ru)) = m.pid.and_then(|pid| reap(pid, true)) {
+                    m.finish(st, ru);
+                }
+            }
+        }
+    }
+
+    pub fn by_name(&self, name: &str) -> Option<usize> {
+        self.members.iter().position(|m| m.name == name)
+    }
+}
+
+impl Drop for Fleet {
+    fn drop(&mut self) {
+        if self.members.iter().any(Member::alive) {
+            self.stop_all(Duration::from_secs(2));
+        }
+    }
+}

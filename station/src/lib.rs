@@ -1,0 +1,429 @@
+//! The station: the paper's mission planning station and the user's entry point. It launches a
+//! process per robot, hands the curve to the leader alone, supervises the run, and reports.
+
+pub mod fleet;
+pub mod summary;
+
+use common::ipc::{self, names, Outbox};
+use common::messages::*;
+use common::process::{files, RunError};
+use common::scenario::{ClockMode, FaultAction, Overrides, Scenario};
+use fleet::{Domain, Fleet};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub scenario: PathBuf,
+    pub out: Option<PathBuf>,
+    pub overrides: Overrides,
+    pub progress: bool,
+}
+
+/// `runs/<name>-<UTC time>` from the current time, e.g. `runs/paper-simulation-20261213T051500Z`.
+pub fn default_run_dir(name: &str) -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0) as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + (m <= 2) as i64;
+    PathBuf::from("runs").join(format!(
+        "{name}-{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    ))
+}
+
+fn prepare_run_dir(dir: &Path) -> Result<(), RunError> {
+    if dir.exists() {
+        let busy = std::fs::read_dir(dir)
+            .map_err(RunError::io(format!("reading {}", dir.display())))?
+            .next()
+            .is_some();
+        if busy {
+            return Err(RunError::Other(format!(
+                "run folder {} already holds files; choose another --out",
+                dir.display()
+            )));
+        }
+    }
+    std::fs::create_dir_all(dir).map_err(RunError::io(format!("creating {}", dir.display())))
+}
+
+/// The outcome of `ringleader run`.
+pub struct RunOutcome {
+    pub run_dir: PathBuf,
+    pub summary: summary::Summary,
+    pub table: String,
+}
+
+pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
+    let s = Scenario::load(&opts.scenario, &opts.overrides)?;
+    let run_dir = opts.out.clone().unwrap_or_else(|| default_run_dir(&s.name));
+    prepare_run_dir(&run_dir)?;
+    let run_dir = run_dir
+        .canonicalize()
+        .map_err(RunError::io(format!("resolving {}", run_dir.display())))?;
+    std::fs::write(run_dir.join(files::RESOLVED_SCENARIO), s.to_resolved_toml())
+        .map_err(RunError::io("writing the resolved scenario"))?;
+    let domain = Domain::fresh();
+    ipc::write_config_file(&run_dir, &domain.prefix, &domain.root)
+        .map_err(RunError::io("writing config/iceoryx2.toml"))?;
+    let config = ipc::load_config(&run_dir)?;
+
+    let result = supervise(&s, &run_dir, &config, opts.progress);
+    // Every child is gone once `supervise` returns (its Fleet is dropped); only now may the
+    // run's shared memory be removed.
+    let cleanup = domain.remove_all(&config);
+    if cleanup.shm_files_left > 0 || cleanup.root_left {
+        tracing::warn!(?cleanup, "iceoryx2 files of the run are left");
+    }
+    let (plant_report, usage) = result?;
+
+    let traj = common::trajectory::Trajectory::load(&run_dir.join(files::TRAJECTORY))
+        .map_err(|e| RunError::Other(e.to_string()))?;
+    let report_path = run_dir.join(files::PLANT_REPORT);
+    let mut plant: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&report_path)
+            .map_err(RunError::io(format!("reading {}", report_path.display())))?,
+    )
+    .map_err(|e| RunError::Other(format!("{}: {e}", report_path.display())))?;
+    let _ = plant_report;
+    plant["processes"] = serde_json::to_value(&usage).unwrap_or_default();
+    let mut sum = summary::summarise(&s, &traj, plant, &run_dir.display().to_string());
+    sum.cleanup = serde_json::to_value(&cleanup).unwrap_or_default();
+    let json = serde_json::to_string_pretty(&sum).map_err(|e| RunError::Other(e.to_string()))?;
+    std::fs::write(run_dir.join(files::SUMMARY), json)
+        .map_err(RunError::io("writing summary.json"))?;
+    let table = summary::table(&sum, &s) + &usage_table(&usage);
+    Ok(RunOutcome {
+        run_dir,
+        summary: sum,
+        table,
+    })
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ProcessUsage {
+    pub name: String,
+    pub pid: Option<u32>,
+    pub cpu_percent: f64,
+    pub cpu_seconds: f64,
+    pub peak_rss_kib: u64,
+}
+
+fn usage_table(u: &[ProcessUsage]) -> String {
+    let cpu: f64 = u.iter().map(|p| p.cpu_percent).sum();
+    let rss = u.iter().map(|p| p.peak_rss_kib).max().unwrap_or(0);
+    let mut by_kind: Vec<(&str, f64, u64)> = vec![];
+    for p in u {
+        let kind = if p.name.starts_with("follower-") {
+            "followers (each, max)"
+        } else {
+            p.name.as_str()
+        };
+        match by_kind.iter_mut().find(|k| k.0 == kind) {
+            Some(k) => {
+                k.1 = k.1.max(p.cpu_percent);
+                k.2 = k.2.max(p.peak_rss_kib);
+            }
+            None => by_kind.push((kind, p.cpu_percent, p.peak_rss_kib)),
+        }
+    }
+    let parts: Vec<String> = by_kind
+        .iter()
+        .map(|(k, c, r)| format!("{k} {c:.0}% {:.1} MiB", *r as f64 / 1024.0))
+        .collect();
+    format!(
+        "processes  {} processes, {:.0}% CPU in all, largest peak RSS {:.1} MiB: {}\n",
+        u.len(),
+        cpu,
+        rss as f64 / 1024.0,
+        parts.join(", ")
+    )
+}
+
+type Supervised = (serde_json::Value, Vec<ProcessUsage>);
+
+fn supervise(
+    s: &Scenario,
+    run_dir: &Path,
+    config: &iceoryx2::config::Config,
+    progress: bool,
+) -> Result<Supervised, RunError> {
+    let lim = ipc::Limits::new(s.robot_count());
+    let node = ipc::create_node(config, "station")?;
+    let mission = Outbox::<Mission>::open(
+        &node,
+        &lim,
+        names::MISSION,
+        lim.mission(),
+        lim.event_one_to_one(),
+    )?;
+    let ready = ipc::listener(&node, &lim, names::READY, lim.event_ready())?;
+    let start = ipc::notifier(&node, &lim, names::START, lim.event_one_to_one())?;
+    let state_svc = ipc::open_plant_state(&node, &lim)?;
+    let state = ipc::ctx(state_svc.subscriber_builder().create(), || {
+        "subscriber on plant/state".into()
+    })?;
+
+    let run_arg = run_dir.display().to_string();
+    let mut fleet = Fleet::new(run_dir)?;
+    fleet.add("plant", "plant", vec!["--run".into(), run_arg.clone()]);
+    fleet.add("tracker", "tracker", vec!["--run".into(), run_arg.clone()]);
+    fleet.add("leader", "leader", vec!["--run".into(), run_arg.clone()]);
+    for i in 1..=s.follower_count() {
+        fleet.add(
+            &ipc::robot_name(i),
+            "follower",
+            vec![
+                "--run".into(),
+                run_arg.clone(),
+                "--id".into(),
+                i.to_string(),
+            ],
+        );
+    }
+    for i in 0..fleet.members.len() {
+        fleet.spawn(i)?;
+    }
+    write_pids(run_dir, &fleet);
+
+    let waitset = ipc::new_waitset()?;
+    let rg = ipc::ctx(waitset.attach_notification(&ready), || {
+        "attach ready".into()
+    })?;
+    let tick_guard = ipc::ctx(waitset.attach_interval(Duration::from_millis(100)), || {
+        "attach interval".into()
+    })?;
+
+    // Ready: every process has opened its ports, so nothing it publishes from now on is lost.
+    let expected = fleet.members.len();
+    let mut seen = vec![false; expected];
+    let ready_deadline =
+        Instant::now() + Duration::from_secs(30) + Duration::from_millis(200 * expected as u64);
+    while seen.iter().any(|x| !x) {
+        let mut interrupted = false;
+        let running = ipc::wait_once(&waitset, Duration::from_millis(200), |id| {
+            if id.has_event_from(&rg) {
+                let _ = ready.try_wait(|a| {
+                    let i = a.id.as_value();
+                    if i < expected {
+                        seen[i] = true;
+                    }
+                });
+            }
+            let _ = id.has_event_from(&tick_guard);
+        })?;
+        if !running {
+            interrupted = true;
+        }
+        if interrupted {
+            return Err(RunError::Other(
+                "interrupted while the fleet was starting".into(),
+            ));
+        }
+        for i in fleet.poll() {
+            return Err(RunError::ChildFailed(format!(
+                "{} exited while starting ({}); see {}/logs/{}.log",
+                fleet.members[i].name,
+                describe(fleet.members[i].exit),
+                run_dir.display(),
+                fleet.members[i].name
+            )));
+        }
+        if Instant::now() > ready_deadline {
+            let missing: Vec<&str> = seen
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| !**s)
+                .map(|(i, _)| fleet.members[i].name.as_str())
+                .collect();
+            return Err(RunError::ChildFailed(format!(
+                "not ready in time: {}",
+                missing.join(", ")
+            )));
+        }
+    }
+
+    // Assumption 1: the curve goes to the leader alone.
+    mission.send(leader::mission_of(&s.curve, &s.leader))?;
+    ipc::ctx(start.notify(), || "starting the plant".into())?;
+    tracing::info!(processes = expected, "fleet started");
+
+    let bar = progress_bar(s, progress);
+    let plant = 0usize;
+    let mut faults = s.faults.clone().into_iter().peekable();
+    let mut sim_t = 0.0;
+    let started = Instant::now();
+    loop {
+        let running = ipc::wait_once(&waitset, Duration::from_millis(250), |_| {})?;
+        if !running {
+            bar.abandon_with_message("interrupted");
+            return Err(RunError::Other("interrupted".into()));
+        }
+        loop {
+            match ipc::ctx(state.receive(), || "receiving plant/state".into())? {
+                Some(sample) => sim_t = sample.user_header().t,
+                None => break,
+            }
+        }
+        bar.set_position((sim_t * 10.0) as u64);
+        if s.clock == ClockMode::Lockstep {
+            let el = started.elapsed().as_secs_f64();
+            bar.set_message(format!("{:.1}× real time", sim_t / el.max(1e-9)));
+        }
+        while let Some(f) = faults.next_if(|f| f.at <= sim_t) {
+            inject(&mut fleet, &f.target, f.action, sim_t, run_dir)?;
+        }
+        for i in fleet.poll() {
+            let m = &fleet.members[i];
+            if i == plant {
+                if m.exit.is_some_and(|e| e.success()) {
+                    bar.finish_and_clear();
+                    fleet.stop_all(Duration::from_secs(3));
+                    let usage = collect_usage(&fleet);
+                    return Ok((serde_json::Value::Null, usage));
+                }
+                return Err(RunError::ChildFailed(format!(
+                    "the plant failed ({}); see {}/logs/plant.log",
+                    describe(m.exit),
+                    run_dir.display()
+                )));
+            }
+            if !s.faults.iter().any(|f| f.target == m.name) {
+                bar.abandon();
+                return Err(RunError::ChildFailed(format!(
+                    "{} exited during the run ({}); see {}/logs/{}.log",
+                    m.name,
+                    describe(m.exit),
+                    run_dir.display(),
+                    m.name
+                )));
+            }
+            tracing::warn!(process = %m.name, t = sim_t, "process exited ({})", describe(m.exit));
+        }
+    }
+}
+
+fn inject(
+    fleet: &mut Fleet,
+    target: &str,
+    action: FaultAction,
+    t: f64,
+    run_dir: &Path,
+) -> Result<(), RunError> {
+    let Some(i) = fleet.by_name(target) else {
+        return Ok(());
+    };
+    tracing::warn!(target, ?action, t, "injecting fault");
+    match action {
+        FaultAction::Kill => fleet.signal(i, libc::SIGKILL),
+        FaultAction::Stop => fleet.signal(i, libc::SIGSTOP),
+        FaultAction::Continue => fleet.signal(i, libc::SIGCONT),
+        FaultAction::Restart => {
+            fleet.signal(i, libc::SIGKILL);
+            if let Some(pid) = fleet.members[i].pid {
+                // SAFETY: reaps our own child.
+                unsafe { libc::waitpid(pid as i32, std::ptr::null_mut(), 0) };
+            }
+            fleet.spawn(i)?;
+            write_pids(run_dir, fleet);
+        }
+    }
+    Ok(())
+}
+
+fn collect_usage(fleet: &Fleet) -> Vec<ProcessUsage> {
+    fleet
+        .members
+        .iter()
+        .map(|m| ProcessUsage {
+            name: m.name.clone(),
+            pid: m.pid,
+            cpu_percent: m.usage.map_or(0.0, |u| u.cpu_percent),
+            cpu_seconds: m.usage.map_or(0.0, |u| u.cpu_seconds),
+            peak_rss_kib: m.usage.map_or(0, |u| u.peak_rss_kib),
+        })
+        .collect()
+}
+
+fn describe(st: Option<std::process::ExitStatus>) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match st {
+        Some(s) if s.code().is_some() => format!("exit status {}", s.code().unwrap_or(-1)),
+        Some(s) => format!("killed by signal {}", s.signal().unwrap_or(0)),
+        None => "still running".into(),
+    }
+}
+
+/// `RUN_DIR/pids.json`, so that `ringleader clean` can find what a killed station left.
+fn write_pids(run_dir: &Path, fleet: &Fleet) {
+    let list: Vec<serde_json::Value> = fleet
+        .members
+        .iter()
+        .map(|m| serde_json::json!({"name": m.name, "pid": m.pid}))
+        .collect();
+    let _ = std::fs::write(
+        run_dir.join("pids.json"),
+        serde_json::to_string_pretty(
+            &serde_json::json!({"station": std::process::id(), "processes": list}),
+        )
+        .unwrap_or_default(),
+    );
+}
+
+fn progress_bar(s: &Scenario, show: bool) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new((s.duration * 10.0) as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {prefix} [{bar:40}] {pos_s} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("{} ({})", s.name, s.clock.as_str()));
+    bar
+}
+
+/// `ringleader clean --run DIR`: stops what a run left running and removes its iceoryx2 files.
+pub fn clean(run_dir: &Path) -> Result<fleet::CleanupReport, RunError> {
+    let domain = Domain::of_run(run_dir)?;
+    let config = ipc::load_config(run_dir)?;
+    if let Ok(text) = std::fs::read_to_string(run_dir.join("pids.json")) {
+        if let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) {
+            for p in v["processes"].as_array().into_iter().flatten() {
+                if let Some(pid) = p["pid"].as_u64() {
+                    if process_belongs_to_run(pid as i32, run_dir) {
+                        // SAFETY: kill has no memory effects.
+                        unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+                    }
+                }
+            }
+        }
+    }
+    Ok(domain.remove_all(&config))
+}
+
+/// True when `pid` is a ringleader process started for `run_dir` (its command line names it).
+fn process_belongs_to_run(pid: i32, run_dir: &Path) -> bool {
+    let Ok(cmdline) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+        return false;
+    };
+    let dir = run_dir
+        .canonicalize()
+        .unwrap_or_else(|_| run_dir.to_path_buf());
+    String::from_utf8_lossy(&cmdline).contains(&*dir.to_string_lossy())
+}

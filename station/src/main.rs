@@ -1,0 +1,100 @@
+use clap::{Parser, Subcommand};
+use common::process::exit_code;
+use common::scenario::{ClockMode, Overrides};
+use std::path::PathBuf;
+
+/// ringleader: a team of robots as a real multi-process system (Lin, Sanchez-Porras & Liu 2015).
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Launch the fleet of a scenario, run it to its end and report.
+    Run {
+        /// Scenario file (TOML), e.g. scenarios/paper-simulation.toml.
+        scenario: PathBuf,
+        /// Run folder [default: runs/<name>-<UTC time>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override clock.mode.
+        #[arg(long, value_parser = parse_clock)]
+        clock: Option<ClockMode>,
+        /// Override clock.speed (realtime: simulated seconds per wall second).
+        #[arg(long)]
+        speed: Option<f64>,
+        /// Override duration (simulated seconds).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Stop what a run left behind (e.g. after the station was SIGKILLed) and remove its
+    /// iceoryx2 files.
+    Clean {
+        #[arg(long)]
+        run: PathBuf,
+    },
+}
+
+fn parse_clock(s: &str) -> Result<ClockMode, String> {
+    s.parse()
+}
+
+fn main() {
+    let cli = Cli::parse();
+    common::process::init_tracing();
+    let code = match cli.command {
+        Cmd::Run {
+            scenario,
+            out,
+            clock,
+            speed,
+            duration,
+            quiet,
+        } => {
+            let opts = station::RunOptions {
+                scenario,
+                out,
+                overrides: Overrides {
+                    duration,
+                    clock,
+                    speed,
+                },
+                progress: !quiet,
+            };
+            match station::run(&opts) {
+                Ok(o) => {
+                    print!("{}", o.table);
+                    println!("outputs in {}", o.run_dir.display());
+                    exit_code::OK
+                }
+                Err(e) => {
+                    common::process::report("ringleader", &e);
+                    e.exit_code()
+                }
+            }
+        }
+        Cmd::Clean { run } => match station::clean(&run) {
+            Ok(r) => {
+                println!(
+                    "cleaned {}: {} dead nodes, {} shared-memory files, {} files under the iceoryx2 root",
+                    run.display(),
+                    r.dead_nodes_cleaned,
+                    r.shm_files_removed,
+                    r.root_files_removed
+                );
+                exit_code::OK
+            }
+            Err(e) => {
+                common::process::report("ringleader", &e);
+                e.exit_code()
+            }
+        },
+    };
+    std::process::exit(code);
+}

@@ -1,0 +1,403 @@
+//! The tracker process: the overhead camera and the followers' range sensors. It captures the
+//! plant's true state on the camera's ticks, adds seeded Gaussian noise and dropouts, estimates
+//! velocity, holds each frame in a delay line for the latency (in simulated time), then hands
+//! every robot its pose and every follower its view of the followers within R_d.
+
+use common::ipc::{self, ctx, names, Outbox, Svc};
+use common::messages::*;
+use common::process::{RunContext, RunError};
+use common::scenario::{CameraSchedule, ClockMode, Scenario, VelocityMode};
+use iceoryx2::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use std::collections::VecDeque;
+use std::path::Path;
+use std::time::Duration;
+
+/// One robot as the camera measured it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measurement {
+    pub q: [f64; 2],
+    pub v: [f64; 2],
+    /// false when the frame missed this robot.
+    pub seen: bool,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    pub number: u64,
+    pub t_capture: f64,
+    pub robots: Vec<Measurement>,
+    /// Per follower (index = robot id, 0 unused): q_i − q_j of followers within R_d.
+    pub neighbours: Vec<Vec<[f64; 2]>>,
+}
+
+/// The camera model, free of I/O so that it can be tested and replayed.
+pub struct Camera {
+    rng: rand_chacha::ChaCha8Rng,
+    noise: Normal<f64>,
+    dropout: f64,
+    velocity: VelocityMode,
+    sensing_range: f64,
+    last_seen: Vec<Option<([f64; 2], f64)>>,
+    pub schedule: CameraSchedule,
+    queue: VecDeque<Frame>,
+}
+
+impl Camera {
+    pub fn new(s: &Scenario) -> Result<Self, RunError> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed);
+        // Stream 1 seeds the start box; the camera has its own.
+        rng.set_stream(2);
+        Ok(Camera {
+            rng,
+            noise: Normal::new(0.0, s.tracker.noise_std)
+                .map_err(|e| RunError::Other(format!("tracker.noise_std: {e}")))?,
+            dropout: s.tracker.dropout,
+            velocity: s.tracker.velocity,
+            sensing_range: s.barrier.sensing_range,
+            last_seen: vec![None; s.robot_count()],
+            schedule: s.camera(),
+            queue: VecDeque::new(),
+        })
+    }
+
+    /// Captures the state of `tick` into the delay line.
+    pub fn capture(&mut self, tick: u64, t: f64, truth: &[RobotState]) {
+        let mut robots = Vec::with_capacity(truth.len());
+        for (i, r) in truth.iter().enumerate() {
+            // Always draw the same numbers per robot and frame, so that one robot's dropout
+            // never shifts another robot's noise.
+            let missed = self.rng.gen::<f64>() < self.dropout;
+            let nx = self.noise.sample(&mut self.rng);
+            let ny = self.noise.sample(&mut self.rng);
+            let q = [r.q[0] + nx, r.q[1] + ny];
+            let v = match self.velocity {
+                VelocityMode::Ideal => r.v,
+                VelocityMode::Difference => match self.last_seen[i] {
+                    Some((q0, t0)) if t > t0 => {
+                        [(q[0] - q0[0]) / (t - t0), (q[1] - q0[1]) / (t - t0)]
+                    }
+                    // The first sighting has no difference yet; robots start at rest.
+                    _ => [0.0, 0.0],
+                },
+            };
+            if !missed {
+                self.last_seen[i] = Some((q, t));
+            }
+            robots.push(Measurement {
+                q,
+                v,
+                seen: !missed,
+            });
+        }
+        // Range sensing is on board: it sees every follower within R_d, whatever the camera missed.
+        let r2 = self.sensing_range * self.sensing_range;
+        let mut neighbours = vec![Vec::new(); robots.len()];
+        for i in 1..robots.len() {
+            for j in 1..robots.len() {
+                if i == j {
+                    continue;
+                }
+                let d = [
+                    robots[i].q[0] - robots[j].q[0],
+                    robots[i].q[1] - robots[j].q[1],
+                ];
+                if d[0] * d[0] + d[1] * d[1] < r2 {
+                    neighbours[i].push(d);
+                }
+            }
+        }
+        let number = tick / self.schedule.decimation;
+        self.queue.push_back(Frame {
+            number,
+            t_capture: t,
+            robots,
+            neighbours,
+        });
+    }
+
+    /// The frame due at `tick`, if any, out of the delay line.
+    pub fn due(&mut self, tick: u64) -> Option<Frame> {
+        let f = self.schedule.frame_published_at(tick)?;
+        while let Some(front) = self.queue.front() {
+            if front.number < f {
+                self.queue.pop_front();
+            } else {
+                break;
+            }
+        }
+        if self.queue.front().is_some_and(|x| x.number == f) {
+            self.queue.pop_front()
+        } else {
+            None
+        }
+    }
+}
+
+pub fn run(run_dir: &Path) -> Result<(), RunError> {
+    let rc = RunContext::open(run_dir)?;
+    let s = &rc.scenario;
+    let lim = rc.limits;
+    let n = s.robot_count();
+    let node = ipc::create_node(&rc.config, "tracker")?;
+
+    let state_svc = ipc::open_plant_state(&node, &lim)?;
+    let state_sub = ctx(state_svc.subscriber_builder().create(), || {
+        "subscriber on plant/state".into()
+    })?;
+    let trigger = ipc::listener(&node, &lim, names::TRACKER_TRIGGER, lim.event_one_to_one())?;
+    let poses = (0..n)
+        .map(|i| {
+            Outbox::<Pose>::open(
+                &node,
+                &lim,
+                &names::pose(i),
+                lim.per_robot(),
+                lim.event_one_to_one(),
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let views = (1..n)
+        .map(|i| ipc::publisher::<Neighbours>(&node, &lim, &names::neighbours(i), lim.per_robot()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let ack = Outbox::<TrackerAck>::open(
+        &node,
+        &lim,
+        names::TRACKER_ACK,
+        lim.per_robot(),
+        lim.event_one_to_one(),
+    )?;
+
+    let waitset = ipc::new_waitset()?;
+    let guard = ctx(waitset.attach_notification(&trigger), || {
+        "attach trigger".into()
+    })?;
+    ipc::announce_ready(&node, &lim, ipc::READY_TRACKER)?;
+
+    let mut camera = Camera::new(s)?;
+    let mut overflow_warned = false;
+    let mut finished = false;
+    while !finished {
+        let mut woke = false;
+        let r = ctx(
+            waitset.wait_and_process_once_with_timeout(
+                |id| {
+                    if id.has_event_from(&guard) {
+                        woke = true;
+                    }
+                    CallbackProgression::Continue
+                },
+                Duration::from_secs(1),
+            ),
+            || "waiting for the plant".into(),
+        )?;
+        if ipc::termination_requested()
+            || matches!(
+                r,
+                iceoryx2::waitset::WaitSetRunResult::TerminationRequest
+                    | iceoryx2::waitset::WaitSetRunResult::Interrupt
+            )
+        {
+            break;
+        }
+        if !woke {
+            continue;
+        }
+        let _ = trigger.try_wait(|_| {});
+        loop {
+            let Some(sample) = ctx(state_sub.receive(), || "receiving plant/state".into())? else {
+                break;
+            };
+            let h = *sample.user_header();
+            let truth = sample.payload();
+            if truth.len() != n {
+                tracing::warn!(
+                    got = truth.len(),
+                    expected = n,
+                    "plant/state has the wrong number of robots; ignored"
+                );
+                continue;
+            }
+            if !truth.iter().all(|r| all_finite(&[r.q, r.v])) {
+                tracing::warn!(tick = h.tick, "plant/state is not finite; ignored");
+                continue;
+            }
+            if camera.schedule.is_capture(h.tick) {
+                camera.capture(h.tick, h.t, truth);
+            }
+            if let Some(frame) = camera.due(h.tick) {
+                publish_frame(&frame, &poses, &views, &mut overflow_warned)?;
+            }
+            if s.clock == ClockMode::Lockstep && camera.schedule.needs_tracker(h.tick) {
+                ack.send(TrackerAck {
+                    tick: h.tick,
+                    frame: camera
+                        .schedule
+                        .frame_published_at(h.tick)
+                        .unwrap_or(NO_FRAME),
+                })?;
+            }
+            if h.finished != 0 {
+                finished = true;
+            }
+        }
+    }
+    tracing::info!("tracker finished");
+    Ok(())
+}
+
+fn publish_frame(
+    frame: &Frame,
+    poses: &[Outbox<Pose>],
+    views: &[iceoryx2::port::publisher::Publisher<Svc, Neighbours, ()>],
+    overflow_warned: &mut bool,
+) -> Result<(), RunError> {
+    let stamp = monotonic_ns();
+    // The view first: a follower woken by its pose finds the view of the same frame waiting.
+    for (k, view) in views.iter().enumerate() {
+        let i = k + 1;
+        let rel = &frame.neighbours[i];
+        let mut msg = Neighbours {
+            frame: frame.number,
+            stamp_ns: stamp,
+            robot: i as u32,
+            count: rel.len().min(MAX_NEIGHBOURS) as u32,
+            overflow: rel.len().saturating_sub(MAX_NEIGHBOURS) as u32,
+            valid: 1,
+            ..Default::default()
+        };
+        for (slot, d) in msg.rel.iter_mut().zip(rel.iter()) {
+            *slot = *d;
+        }
+        if msg.overflow > 0 && !*overflow_warned {
+            tracing::warn!(
+                robot = i,
+                overflow = msg.overflow,
+                "more neighbours within R_d than the view holds"
+            );
+            *overflow_warned = true;
+        }
+        ctx(view.send_copy(msg), || {
+            format!("sending robot/{i}/neighbours")
+        })?;
+    }
+    for (i, outbox) in poses.iter().enumerate() {
+        let m = frame.robots[i];
+        outbox.send(Pose {
+            frame: frame.number,
+            t_capture: frame.t_capture,
+            stamp_ns: stamp,
+            q: m.q,
+            v: m.v,
+            robot: i as u32,
+            valid: m.seen as u32,
+        })?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use common::scenario::Overrides;
+
+    fn scenario(extra: &str) -> Scenario {
+        let text = format!(
+            "seed = 5\n[plant]\nrate_hz = 100\n[followers]\ncount = 3\nstart = [[0.0, 0.0], [10.0, 0.0], [100.0, 0.0]]\n{extra}"
+        );
+        Scenario::parse(&text, Path::new("t"), &Overrides::default()).expect("valid")
+    }
+
+    fn truth() -> Vec<RobotState> {
+        [[50.0, 50.0], [0.0, 0.0], [10.0, 0.0], [100.0, 0.0]]
+            .iter()
+            .enumerate()
+            .map(|(i, q)| RobotState {
+                q: *q,
+                v: [1.0, 2.0],
+                robot: i as u32,
+                ..Default::default()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_perfect_camera_reports_the_truth_on_the_same_tick() {
+        let mut c = Camera::new(&scenario("")).expect("camera");
+        c.capture(0, 0.0, &truth());
+        let f = c.due(0).expect("frame due at once");
+        assert_eq!(f.robots[2].q, [10.0, 0.0]);
+        assert_eq!(f.robots[2].v, [1.0, 2.0]);
+        // followers 1 and 2 are 10 cm apart, inside R_d = 25; follower 3 is alone
+        assert_eq!(f.neighbours[1], vec![[-10.0, 0.0]]);
+        assert_eq!(f.neighbours[2], vec![[10.0, 0.0]]);
+        assert!(f.neighbours[3].is_empty());
+    }
+
+    #[test]
+    fn latency_delays_frames_in_simulated_time() {
+        let mut c =
+            Camera::new(&scenario("[tracker]\nrate_hz = 50\nlatency = 0.03\n")).expect("camera");
+        c.capture(0, 0.0, &truth());
+        assert!(c.due(0).is_none());
+        assert!(c.due(2).is_none());
+        c.capture(2, 0.02, &truth());
+        let f = c.due(3).expect("frame 0 after 3 ticks");
+        assert_eq!((f.number, f.t_capture), (0, 0.0));
+        assert_eq!(c.due(5).map(|f| f.number), Some(1));
+    }
+
+    #[test]
+    fn noise_is_seeded_and_gaussian() {
+        let s = scenario("[tracker]\nnoise_std = 0.3\n");
+        let (mut a, mut b) = (Camera::new(&s).expect("a"), Camera::new(&s).expect("b"));
+        let mut errs = vec![];
+        for k in 0..2000 {
+            a.capture(k, k as f64 * 0.01, &truth());
+            b.capture(k, k as f64 * 0.01, &truth());
+            let (fa, fb) = (a.due(k).expect("a"), b.due(k).expect("b"));
+            assert_eq!(fa, fb, "same seed, same frames");
+            errs.push(fa.robots[0].q[0] - 50.0);
+        }
+        let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+        let std = (errs.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / errs.len() as f64).sqrt();
+        assert!(mean.abs() < 0.03, "mean {mean}");
+        assert!((std - 0.3).abs() < 0.03, "std {std}");
+    }
+
+    #[test]
+    fn dropouts_miss_robots_at_the_configured_rate() {
+        let s = scenario("[tracker]\ndropout = 0.2\n");
+        let mut c = Camera::new(&s).expect("camera");
+        let mut missed = 0;
+        for k in 0..5000 {
+            c.capture(k, k as f64 * 0.01, &truth());
+            missed += c
+                .due(k)
+                .expect("frame")
+                .robots
+                .iter()
+                .filter(|m| !m.seen)
+                .count();
+        }
+        let rate = missed as f64 / 20000.0;
+        assert!((rate - 0.2).abs() < 0.02, "rate {rate}");
+    }
+
+    #[test]
+    fn velocity_by_differences_follows_the_measured_motion() {
+        let s = scenario("[tracker]\nvelocity = \"difference\"\n");
+        let mut c = Camera::new(&s).expect("camera");
+        let mut t = truth();
+        c.capture(0, 0.0, &t);
+        assert_eq!(c.due(0).expect("f0").robots[0].v, [0.0, 0.0]);
+        t[0].q = [50.5, 49.0];
+        c.capture(1, 0.01, &t);
+        let v = c.due(1).expect("f1").robots[0].v;
+        assert!(
+            (v[0] - 50.0).abs() < 1e-9 && (v[1] + 100.0).abs() < 1e-9,
+            "{v:?}"
+        );
+    }
+}

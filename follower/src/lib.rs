@@ -129,13 +129,9 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
     let lim = rc.limits;
     let name = ipc::robot_name(id);
     let node = ipc::create_node(&rc.config, &name)?;
-    let pose = Inbox::<Pose>::open(
-        &node,
-        &lim,
-        &names::pose(id),
-        lim.per_robot(),
-        lim.event_one_to_one(),
-    )?;
+    // The pose needs no wake-up of its own: the tracker publishes it before the leader's pose,
+    // so it is here by the time the leader's broadcast of the same frame wakes us.
+    let pose = ipc::subscriber::<Pose>(&node, &lim, &names::pose(id), lim.per_robot())?;
     let view = ipc::subscriber::<Neighbours>(&node, &lim, &names::neighbours(id), lim.per_robot())?;
     let leader = Inbox::<LeaderState>::open(
         &node,
@@ -153,9 +149,6 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
     )?;
 
     let waitset = ipc::new_waitset()?;
-    let pg = ipc::ctx(waitset.attach_notification(&pose.listener), || {
-        "attach pose".into()
-    })?;
     let lg = ipc::ctx(waitset.attach_notification(&leader.listener), || {
         "attach leader".into()
     })?;
@@ -165,18 +158,17 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
     let mut running = true;
     while running {
         running = ipc::wait_once(&waitset, Duration::from_secs(1), |wid| {
-            if wid.has_event_from(&pg) {
-                let _ = pose.clear_events();
-            }
             if wid.has_event_from(&lg) {
                 let _ = leader.clear_events();
             }
         })?;
-        pose.drain(|p| {
-            if p.robot as usize == id {
-                matcher.pose(p);
+        loop {
+            match ipc::ctx(pose.receive(), || "receiving pose".into())? {
+                Some(p) if p.robot as usize == id => matcher.pose(*p),
+                Some(_) => {}
+                None => break,
             }
-        })?;
+        }
         loop {
             match ipc::ctx(view.receive(), || "receiving neighbours".into())? {
                 Some(v) if v.robot as usize == id => matcher.view(*v),

@@ -1,1 +1,259 @@
+//! The end-to-end harness: unique run folders, the real binaries started as separate processes,
+//! and everything they printed shown when an assertion fails. Also the independent
+//! single-process implementation of DESIGN.md's sampled-data loop that lockstep must equal.
 
+pub mod reference;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Where the release binaries are (`cargo build --release` puts them there).
+pub fn bin_dir() -> PathBuf {
+    if let Ok(d) = std::env::var("RINGLEADER_BIN_DIR") {
+        return PathBuf::from(d);
+    }
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/release");
+    for b in ["ringleader", "plant", "tracker", "leader", "follower"] {
+        assert!(
+            dir.join(b).exists(),
+            "{} is missing: build the workspace first with `cargo build --release`",
+            dir.join(b).display()
+        );
+    }
+    dir
+}
+
+pub fn ringleader() -> Command {
+    let mut c = Command::new(bin_dir().join("ringleader"));
+    c.env("RUST_LOG", "warn");
+    c
+}
+
+/// A fresh folder for one test, removed when the test passes.
+pub struct TestDir {
+    pub path: PathBuf,
+    keep: bool,
+}
+
+impl TestDir {
+    pub fn new(name: &str) -> Self {
+        static N: AtomicUsize = AtomicUsize::new(0);
+        let path = std::env::temp_dir().join(format!(
+            "ringleader-tests/{name}-{}-{}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::SeqCst)
+        ));
+        let _ = std::fs::remove_dir_all(&path);
+        std::fs::create_dir_all(&path).expect("create test folder");
+        TestDir { path, keep: false }
+    }
+
+    pub fn file(&self, name: &str, text: &str) -> PathBuf {
+        let p = self.path.join(name);
+        std::fs::write(&p, text).expect("write test file");
+        p
+    }
+
+    pub fn run_dir(&self, name: &str) -> PathBuf {
+        self.path.join(name)
+    }
+}
+
+impl Drop for TestDir {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.keep = true;
+            eprintln!("test folder kept for inspection: {}", self.path.display());
+        }
+        if !self.keep {
+            let _ = std::fs::remove_dir_all(&self.path);
+        }
+    }
+}
+
+/// A finished command, printed whole when a check on it fails.
+pub struct Ran {
+    pub cmd: String,
+    pub out: Output,
+    pub run_dir: Option<PathBuf>,
+}
+
+impl Ran {
+    pub fn stdout(&self) -> String {
+        String::from_utf8_lossy(&self.out.stdout).to_string()
+    }
+    pub fn stderr(&self) -> String {
+        String::from_utf8_lossy(&self.out.stderr).to_string()
+    }
+    pub fn describe(&self) -> String {
+        let mut s = format!(
+            "command: {}\nstatus: {}\n--- stdout\n{}\n--- stderr\n{}\n",
+            self.cmd,
+            self.out.status,
+            self.stdout(),
+            self.stderr()
+        );
+        if let Some(d) = &self.run_dir {
+            if let Ok(rd) = std::fs::read_dir(d.join("logs")) {
+                for e in rd.flatten() {
+                    let text = std::fs::read_to_string(e.path()).unwrap_or_default();
+                    let tail: Vec<&str> = text.lines().rev().take(15).collect();
+                    s += &format!("--- {}\n", e.path().display());
+                    for l in tail.iter().rev() {
+                        s += l;
+                        s.push('\n');
+                    }
+                }
+            }
+        }
+        s
+    }
+    pub fn expect_success(self) -> Self {
+        assert!(self.out.status.success(), "command failed\n{}", self.describe());
+        self
+    }
+    pub fn code(&self) -> Option<i32> {
+        self.out.status.code()
+    }
+}
+
+pub fn run_cmd(mut c: Command, run_dir: Option<&Path>) -> Ran {
+    let cmd = format!("{c:?}");
+    let out = c.output().expect("start ringleader");
+    Ran {
+        cmd,
+        out,
+        run_dir: run_dir.map(Path::to_path_buf),
+    }
+}
+
+/// `ringleader run SCENARIO --out RUN --quiet ARGS…`.
+pub fn run_scenario(scenario: &Path, run_dir: &Path, args: &[&str]) -> Ran {
+    let mut c = ringleader();
+    c.arg("run").arg(scenario).arg("--out").arg(run_dir).arg("--quiet").args(args);
+    run_cmd(c, Some(run_dir))
+}
+
+pub fn summary(run_dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(run_dir.join("summary.json")).expect("summary.json exists");
+    serde_json::from_str(&text).expect("summary.json is JSON")
+}
+
+pub fn trajectory(run_dir: &Path) -> common::trajectory::Trajectory {
+    common::trajectory::Trajectory::load(&run_dir.join("trajectory.csv")).expect("trajectory.csv parses")
+}
+
+pub fn scenario_of_run(run_dir: &Path) -> common::scenario::Scenario {
+    common::scenario::Scenario::load(
+        &run_dir.join("scenario.resolved.toml"),
+        &common::scenario::Overrides::default(),
+    )
+    .expect("resolved scenario is valid")
+}
+
+/// What a run may leave behind, and must not: live processes, shared memory, iceoryx2 files.
+pub fn leftovers(run_dir: &Path) -> Vec<String> {
+    let mut left = vec![];
+    let cfg = std::fs::read_to_string(run_dir.join("config/iceoryx2.toml")).unwrap_or_default();
+    let field = |k: &str| {
+        cfg.lines()
+            .find(|l| l.starts_with(k))
+            .and_then(|l| l.split('"').nth(1))
+            .map(str::to_string)
+    };
+    if let Some(prefix) = field("prefix") {
+        for e in std::fs::read_dir("/dev/shm").into_iter().flatten().flatten() {
+            let n = e.file_name().to_string_lossy().to_string();
+            if n.starts_with(&prefix) {
+                left.push(format!("/dev/shm/{n}"));
+            }
+        }
+    } else {
+        left.push("no config/iceoryx2.toml in the run folder".into());
+    }
+    if let Some(root) = field("root-path") {
+        if Path::new(&root).exists() {
+            left.push(format!("iceoryx2 root {root} still exists"));
+        }
+    }
+    if let Ok(text) = std::fs::read_to_string(run_dir.join("pids.json")) {
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+        for p in v["processes"].as_array().into_iter().flatten() {
+            if let Some(pid) = p["pid"].as_u64() {
+                if process_alive(pid as i32) {
+                    left.push(format!("process {} (pid {pid}) is alive", p["name"]));
+                }
+            }
+        }
+    }
+    left
+}
+
+/// Alive and not a zombie.
+pub fn process_alive(pid: i32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => stat
+            .rsplit(')')
+            .next()
+            .and_then(|rest| rest.split_whitespace().next())
+            .is_some_and(|state| state != "Z" && state != "X"),
+        Err(_) => false,
+    }
+}
+
+pub fn assert_clean(run_dir: &Path) {
+    let left = leftovers(run_dir);
+    assert!(left.is_empty(), "the run left things behind:\n{}", left.join("\n"));
+}
+
+/// Largest |Δq| between two trajectories, row by row; panics if their shapes differ.
+pub fn max_position_difference(a: &common::trajectory::Trajectory, b: &common::trajectory::Trajectory) -> f64 {
+    assert_eq!(a.steps.len(), b.steps.len(), "different numbers of logged steps");
+    let mut worst: f64 = 0.0;
+    for (sa, sb) in a.steps.iter().zip(&b.steps) {
+        assert_eq!(sa.len(), sb.len());
+        for (ra, rb) in sa.iter().zip(sb) {
+            assert_eq!((ra.t, ra.robot), (rb.t, rb.robot));
+            let d = ((ra.q[0] - rb.q[0]).powi(2) + (ra.q[1] - rb.q[1]).powi(2)).sqrt();
+            worst = worst.max(d);
+        }
+    }
+    worst
+}
+
+/// Test scenarios derive from the shipped presets, with some lines replaced.
+pub fn preset(name: &str) -> String {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios").join(name);
+    std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// Replaces the value of `key` inside `[section]` (or at the top when section is "").
+pub fn set(toml_text: &str, section: &str, key: &str, value: &str) -> String {
+    let mut out = vec![];
+    let mut current = String::new();
+    let mut done = false;
+    for line in toml_text.lines() {
+        let t = line.trim_start();
+        if t.starts_with('[') {
+            if !done && current == section {
+                out.push(format!("{key} = {value}"));
+                done = true;
+            }
+            current = t.trim_matches(|c| c == '[' || c == ']').split(']').next().unwrap_or("").to_string();
+        }
+        if !done && current == section && t.starts_with(&format!("{key} ")) || !done && current == section && t.starts_with(&format!("{key}=")) {
+            out.push(format!("{key} = {value}"));
+            done = true;
+            continue;
+        }
+        out.push(line.to_string());
+    }
+    if !done {
+        if current != section {
+            out.push(format!("[{section}]"));
+        }
+        out.push(format!("{key} = {value}"));
+    }
+    out.join("\n") + "\n"
+}

@@ -282,9 +282,12 @@ fn publish_frame(
             format!("sending robot/{i}/neighbours")
         })?;
     }
-    for (i, outbox) in poses.iter().enumerate() {
+    // Followers' poses go out quietly and before the leader's: a follower wakes on the leader's
+    // broadcast of this frame, which can only come after its own pose is in its queue. One
+    // wake-up per follower and frame instead of two.
+    for (i, outbox) in poses.iter().enumerate().skip(1).chain(poses.iter().enumerate().take(1)) {
         let m = frame.robots[i];
-        outbox.send(Pose {
+        let pose = Pose {
             frame: frame.number,
             t_capture: frame.t_capture,
             stamp_ns: stamp,
@@ -292,7 +295,12 @@ fn publish_frame(
             v: m.v,
             robot: i as u32,
             valid: m.seen as u32,
-        })?;
+        };
+        if i == 0 {
+            outbox.send(pose)?;
+        } else {
+            outbox.publish_quiet(pose)?;
+        }
     }
     Ok(())
 }

@@ -120,6 +120,9 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         .map_err(|e| RunError::Other(format!("histogram: {e}")))?;
     let mut responsive = vec![true; n];
 
+    if s.clock == ClockMode::Realtime {
+        realtime_priority();
+    }
     let t0 = Instant::now();
     let mut tick: u64 = 0;
     loop {
@@ -305,6 +308,22 @@ fn publish_state(
     ctx(sample.send(), || "send plant/state".into())?;
     ctx(ports.state_event.notify(), || "notify plant/state".into())?;
     Ok(())
+}
+
+/// Tightens the plant's wake-ups for realtime: no timer slack (50 µs by default), and SCHED_FIFO
+/// when the system allows it, so that followers and the tracker never delay a tick. The plant
+/// sleeps between ticks, so it cannot starve them.
+fn realtime_priority() {
+    // SAFETY: plain syscalls on this process with valid arguments.
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1, 0, 0, 0);
+        let param = libc::sched_param { sched_priority: 10 };
+        if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) != 0 {
+            tracing::info!("SCHED_FIFO not permitted; the plant runs at normal priority");
+        } else {
+            tracing::info!("plant runs SCHED_FIFO priority 10");
+        }
+    }
 }
 
 /// Sleeps to an absolute CLOCK_MONOTONIC deadline, so that lateness never accumulates.

@@ -654,19 +654,20 @@ impl Scenario {
                     format!("{} s is after the end of the run ({duration} s)", fault.at),
                 ));
             }
-            let action =
-                match fault.action.as_str() {
-                    "kill" => FaultAction::Kill,
-                    "stop" => FaultAction::Stop,
-                    "continue" => FaultAction::Continue,
-                    "restart" => FaultAction::Restart,
-                    other => return Err(invalid(
+            let action = match fault.action.as_str() {
+                "kill" => FaultAction::Kill,
+                "stop" => FaultAction::Stop,
+                "continue" => FaultAction::Continue,
+                "restart" => FaultAction::Restart,
+                other => {
+                    return Err(invalid(
                         format!("{field}.action"),
                         format!(
                             "unknown action \"{other}\", expected kill, stop, continue or restart"
                         ),
-                    )),
-                };
+                    ))
+                }
+            };
             if !is_robot_target(&fault.target, n) {
                 return Err(invalid(
                     format!("{field}.target"),
@@ -847,14 +848,14 @@ pub struct CameraSchedule {
 
 impl CameraSchedule {
     pub fn is_capture(&self, tick: u64) -> bool {
-        tick % self.decimation == 0
+        tick.is_multiple_of(self.decimation)
     }
 
     /// The frame that reaches the robots at `tick`, if one does. Frame f is captured at tick
     /// f·decimation and published `latency_ticks` later.
     pub fn frame_published_at(&self, tick: u64) -> Option<u64> {
         let c = tick.checked_sub(self.latency_ticks)?;
-        if c % self.decimation == 0 {
+        if c.is_multiple_of(self.decimation) {
             Some(c / self.decimation)
         } else {
             None

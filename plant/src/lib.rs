@@ -356,6 +356,7 @@ struct Sim {
     log_every: u64,
     dt: f64,
     last_seq: Vec<Option<u64>>,
+    last_flush: Instant,
 }
 
 impl Sim {
@@ -378,6 +379,7 @@ impl Sim {
             log_every: s.ticks(s.trajectory_interval).max(1),
             dt: s.dt(),
             last_seq: vec![None; s.robot_count()],
+            last_flush: Instant::now(),
         })
     }
 
@@ -423,7 +425,7 @@ impl Sim {
     }
 
     fn log(&mut self, tick: u64) -> Result<(), RunError> {
-        if tick % self.log_every != 0 {
+        if !tick.is_multiple_of(self.log_every) {
             return Ok(());
         }
         let t = tick as f64 * self.dt;
@@ -435,6 +437,13 @@ impl Sim {
                 r.q.x, r.q.y, r.v.x, r.v.y, u.x, u.y, r.status
             )
             .map_err(RunError::io("writing trajectory.csv"))?;
+        }
+        // Readers may follow the file during a run.
+        if self.last_flush.elapsed() > Duration::from_secs(1) {
+            self.csv
+                .flush()
+                .map_err(RunError::io("writing trajectory.csv"))?;
+            self.last_flush = Instant::now();
         }
         Ok(())
     }

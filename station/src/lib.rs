@@ -204,9 +204,6 @@ fn supervise(
     let rg = ipc::ctx(waitset.attach_notification(&ready), || {
         "attach ready".into()
     })?;
-    let tick_guard = ipc::ctx(waitset.attach_interval(Duration::from_millis(100)), || {
-        "attach interval".into()
-    })?;
 
     // Ready: every process has opened its ports, so nothing it publishes from now on is lost.
     let expected = fleet.members.len();
@@ -214,7 +211,6 @@ fn supervise(
     let ready_deadline =
         Instant::now() + Duration::from_secs(30) + Duration::from_millis(200 * expected as u64);
     while seen.iter().any(|x| !x) {
-        let mut interrupted = false;
         let running = ipc::wait_once(&waitset, Duration::from_millis(200), |id| {
             if id.has_event_from(&rg) {
                 let _ = ready.try_wait(|a| {
@@ -224,17 +220,13 @@ fn supervise(
                     }
                 });
             }
-            let _ = id.has_event_from(&tick_guard);
         })?;
         if !running {
-            interrupted = true;
-        }
-        if interrupted {
             return Err(RunError::Other(
                 "interrupted while the fleet was starting".into(),
             ));
         }
-        for i in fleet.poll() {
+        if let Some(i) = fleet.poll().into_iter().next() {
             return Err(RunError::ChildFailed(format!(
                 "{} exited while starting ({}); see {}/logs/{}.log",
                 fleet.members[i].name,
@@ -273,11 +265,8 @@ fn supervise(
             bar.abandon_with_message("interrupted");
             return Err(RunError::Other("interrupted".into()));
         }
-        loop {
-            match ipc::ctx(state.receive(), || "receiving plant/state".into())? {
-                Some(sample) => sim_t = sample.user_header().t,
-                None => break,
-            }
+        while let Some(sample) = ipc::ctx(state.receive(), || "receiving plant/state".into())? {
+            sim_t = sample.user_header().t;
         }
         bar.set_position((sim_t * 10.0) as u64);
         if s.clock == ClockMode::Lockstep {

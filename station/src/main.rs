@@ -24,10 +24,10 @@ enum Cmd {
         #[arg(long, value_parser = parse_clock)]
         clock: Option<ClockMode>,
         /// Override clock.speed (realtime: simulated seconds per wall second).
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         speed: Option<f64>,
         /// Override duration (simulated seconds).
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         duration: Option<f64>,
         /// No progress bar.
         #[arg(long)]

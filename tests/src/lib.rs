@@ -110,7 +110,11 @@ impl Ran {
         s
     }
     pub fn expect_success(self) -> Self {
-        assert!(self.out.status.success(), "command failed\n{}", self.describe());
+        assert!(
+            self.out.status.success(),
+            "command failed\n{}",
+            self.describe()
+        );
         self
     }
     pub fn code(&self) -> Option<i32> {
@@ -131,7 +135,12 @@ pub fn run_cmd(mut c: Command, run_dir: Option<&Path>) -> Ran {
 /// `ringleader run SCENARIO --out RUN --quiet ARGS…`.
 pub fn run_scenario(scenario: &Path, run_dir: &Path, args: &[&str]) -> Ran {
     let mut c = ringleader();
-    c.arg("run").arg(scenario).arg("--out").arg(run_dir).arg("--quiet").args(args);
+    c.arg("run")
+        .arg(scenario)
+        .arg("--out")
+        .arg(run_dir)
+        .arg("--quiet")
+        .args(args);
     run_cmd(c, Some(run_dir))
 }
 
@@ -141,7 +150,8 @@ pub fn summary(run_dir: &Path) -> serde_json::Value {
 }
 
 pub fn trajectory(run_dir: &Path) -> common::trajectory::Trajectory {
-    common::trajectory::Trajectory::load(&run_dir.join("trajectory.csv")).expect("trajectory.csv parses")
+    common::trajectory::Trajectory::load(&run_dir.join("trajectory.csv"))
+        .expect("trajectory.csv parses")
 }
 
 pub fn scenario_of_run(run_dir: &Path) -> common::scenario::Scenario {
@@ -163,7 +173,11 @@ pub fn leftovers(run_dir: &Path) -> Vec<String> {
             .map(str::to_string)
     };
     if let Some(prefix) = field("prefix") {
-        for e in std::fs::read_dir("/dev/shm").into_iter().flatten().flatten() {
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
             let n = e.file_name().to_string_lossy().to_string();
             if n.starts_with(&prefix) {
                 left.push(format!("/dev/shm/{n}"));
@@ -204,12 +218,23 @@ pub fn process_alive(pid: i32) -> bool {
 
 pub fn assert_clean(run_dir: &Path) {
     let left = leftovers(run_dir);
-    assert!(left.is_empty(), "the run left things behind:\n{}", left.join("\n"));
+    assert!(
+        left.is_empty(),
+        "the run left things behind:\n{}",
+        left.join("\n")
+    );
 }
 
 /// Largest |Δq| between two trajectories, row by row; panics if their shapes differ.
-pub fn max_position_difference(a: &common::trajectory::Trajectory, b: &common::trajectory::Trajectory) -> f64 {
-    assert_eq!(a.steps.len(), b.steps.len(), "different numbers of logged steps");
+pub fn max_position_difference(
+    a: &common::trajectory::Trajectory,
+    b: &common::trajectory::Trajectory,
+) -> f64 {
+    assert_eq!(
+        a.steps.len(),
+        b.steps.len(),
+        "different numbers of logged steps"
+    );
     let mut worst: f64 = 0.0;
     for (sa, sb) in a.steps.iter().zip(&b.steps) {
         assert_eq!(sa.len(), sb.len());
@@ -224,7 +249,9 @@ pub fn max_position_difference(a: &common::trajectory::Trajectory, b: &common::t
 
 /// Test scenarios derive from the shipped presets, with some lines replaced.
 pub fn preset(name: &str) -> String {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios").join(name);
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../scenarios")
+        .join(name);
     std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
@@ -240,9 +267,15 @@ pub fn set(toml_text: &str, section: &str, key: &str, value: &str) -> String {
                 out.push(format!("{key} = {value}"));
                 done = true;
             }
-            current = t.trim_matches(|c| c == '[' || c == ']').split(']').next().unwrap_or("").to_string();
+            current = t
+                .trim_matches(|c| c == '[' || c == ']')
+                .split(']')
+                .next()
+                .unwrap_or("")
+                .to_string();
         }
-        if !done && current == section && t.starts_with(&format!("{key} ")) || !done && current == section && t.starts_with(&format!("{key}=")) {
+        let is_key = t.starts_with(&format!("{key} ")) || t.starts_with(&format!("{key}="));
+        if !done && current == section && is_key {
             out.push(format!("{key} = {value}"));
             done = true;
             continue;

@@ -36,7 +36,8 @@ pub fn run(s: &Scenario) -> Trajectory {
                     .filter(|d| d.norm_squared() < r2)
                     .collect();
                 let g = &s.followers[i - 1].gains;
-                u[i] = follower_control(g, &s.ring, &s.barrier, q[i], v[i], q[0], v[0], &neighbours).u;
+                u[i] =
+                    follower_control(g, &s.ring, &s.barrier, q[i], v[i], q[0], v[0], &neighbours).u;
             }
             for ui in u.iter_mut() {
                 *ui = limit(*ui, s.plant.u_max);

@@ -8,7 +8,8 @@ fn f(v: &serde_json::Value, path: &[&str]) -> f64 {
     for p in path {
         x = &x[*p];
     }
-    x.as_f64().unwrap_or_else(|| panic!("{path:?} is not a number in the summary: {x}"))
+    x.as_f64()
+        .unwrap_or_else(|| panic!("{path:?} is not a number in the summary: {x}"))
 }
 
 /// A perfect camera: frames every tick, no latency, no noise, true velocities.
@@ -56,7 +57,10 @@ fn lockstep_runs_are_byte_identical_with_noise() {
     let ta = std::fs::read(a.join("trajectory.csv")).expect("a");
     let tb = std::fs::read(b.join("trajectory.csv")).expect("b");
     assert!(ta.len() > 1000);
-    assert!(ta == tb, "trajectories differ between two runs of the same seed");
+    assert!(
+        ta == tb,
+        "trajectories differ between two runs of the same seed"
+    );
     // A different seed gives a different run: the noise is really there.
     let sc2 = dir.file("noisy2.toml", &set(&text, "", "seed", "99"));
     let c = dir.run_dir("c");
@@ -69,16 +73,25 @@ fn lockstep_runs_are_byte_identical_with_noise() {
 
 fn check_leader(sum: &serde_json::Value, max_distance: f64, speed_tol: f64, direction: &str) {
     let l = &sum["leader"];
-    assert!(f(l, &["curve_distance_max"]) <= max_distance, "leader off the curve: {l}");
+    assert!(
+        f(l, &["curve_distance_max"]) <= max_distance,
+        "leader off the curve: {l}"
+    );
     let target = f(l, &["speed_target"]);
-    assert!((f(l, &["speed_mean"]) - target).abs() <= speed_tol * target, "leader speed: {l}");
+    assert!(
+        (f(l, &["speed_mean"]) - target).abs() <= speed_tol * target,
+        "leader speed: {l}"
+    );
     assert_eq!(l["circulation"], direction, "{l}");
 }
 
 fn check_followers(sum: &serde_json::Value, r_in: f64, r_out: f64, tol: f64, direction: &str) {
     for fl in sum["followers"].as_array().expect("followers") {
         let (lo, hi) = (f(fl, &["rho_min"]), f(fl, &["rho_max"]));
-        assert!(lo >= r_in - tol && hi <= r_out + tol, "follower left the ring: {fl}");
+        assert!(
+            lo >= r_in - tol && hi <= r_out + tol,
+            "follower left the ring: {fl}"
+        );
         assert_eq!(fl["circulation"], direction, "{fl}");
     }
 }
@@ -94,16 +107,30 @@ fn paper_simulation_reproduces_figures_5_to_8() {
     let sum = summary(&run);
     check_leader(&sum, 0.5, 0.01, "clockwise");
     // within 1% at every logged step, not only on average
-    assert!(f(&sum["leader"], &["speed_error_max_percent"]) <= 1.0, "{}", sum["leader"]);
+    assert!(
+        f(&sum["leader"], &["speed_error_max_percent"]) <= 1.0,
+        "{}",
+        sum["leader"]
+    );
     check_followers(&sum, 20.0, 60.0, 0.5, "clockwise");
     let after = f(&sum["plant"], &["min_pairwise_after_settle", "distance"]);
-    assert!(after >= 10.0, "followers closer than r_d after settling: {after}");
+    assert!(
+        after >= 10.0,
+        "followers closer than r_d after settling: {after}"
+    );
     // The transient is reported: the whole-run minimum and every step below r_d.
     let whole = f(&sum["plant"], &["min_pairwise", "distance"]);
     assert!(whole <= after);
-    let below = sum["plant"]["steps_below_safe_distance"].as_u64().expect("count");
-    let events = sum["plant"]["below_safe_distance"].as_array().expect("events");
-    let event_steps: u64 = events.iter().map(|e| e["steps"].as_u64().unwrap_or(0)).sum();
+    let below = sum["plant"]["steps_below_safe_distance"]
+        .as_u64()
+        .expect("count");
+    let events = sum["plant"]["below_safe_distance"]
+        .as_array()
+        .expect("events");
+    let event_steps: u64 = events
+        .iter()
+        .map(|e| e["steps"].as_u64().unwrap_or(0))
+        .sum();
     assert_eq!(below, event_steps);
     assert_eq!(below == 0, whole >= 10.0);
     assert!(f(&sum["plant"], &["speedup"]) > 0.0);
@@ -159,7 +186,12 @@ fn realtime_fleet_keeps_the_paper_checks_at_speed_4() {
     let text = set(&text, "summary", "settle_after", "30.0");
     let sc = dir.file("rt.toml", &text);
     let run = dir.run_dir("run");
-    run_scenario(&sc, &run, &["--clock", "realtime", "--speed", "4", "--duration", "60"]).expect_success();
+    run_scenario(
+        &sc,
+        &run,
+        &["--clock", "realtime", "--speed", "4", "--duration", "60"],
+    )
+    .expect_success();
     let sum = summary(&run);
     assert_eq!(sum["clock"], "realtime");
     check_leader(&sum, 2.0, 0.04, "clockwise");
@@ -181,10 +213,13 @@ fn two_runs_at_once_do_not_see_each_other() {
     let base = set(&base, "", "duration", "8.0");
     let base = set(&base, "summary", "settle_after", "4.0");
     let sa = dir.file("a.toml", &set(&base, "", "seed", "11"));
-    let sb = dir.file("b.toml", &set(&set(&base, "", "seed", "12"), "followers", "count", "5").replace(
-        "b = [1.75, 2.25, 2.75, 3.25, 3.75, 4.25, 4.75, 1.75]",
-        "b = 2.5",
-    ));
+    let sb = dir.file(
+        "b.toml",
+        &set(&set(&base, "", "seed", "12"), "followers", "count", "5").replace(
+            "b = [1.75, 2.25, 2.75, 3.25, 3.75, 4.25, 4.75, 1.75]",
+            "b = 2.5",
+        ),
+    );
     let (ra, rb) = (dir.run_dir("a"), dir.run_dir("b"));
     let (ra2, rb2) = (ra.clone(), rb.clone());
     let ta = std::thread::spawn(move || run_scenario(&sa, &ra2, &[]));
@@ -194,7 +229,11 @@ fn two_runs_at_once_do_not_see_each_other() {
     for run in [&ra, &rb] {
         let fleet = trajectory(run);
         let worst = max_position_difference(&fleet, &reference::run(&scenario_of_run(run)));
-        assert!(worst <= 1e-6, "{}: differs from its own loop by {worst}", run.display());
+        assert!(
+            worst <= 1e-6,
+            "{}: differs from its own loop by {worst}",
+            run.display()
+        );
         assert_clean(run);
     }
     assert_eq!(trajectory(&ra).robots(), 9);

@@ -285,7 +285,12 @@ fn publish_frame(
     // Followers' poses go out quietly and before the leader's: a follower wakes on the leader's
     // broadcast of this frame, which can only come after its own pose is in its queue. One
     // wake-up per follower and frame instead of two.
-    for (i, outbox) in poses.iter().enumerate().skip(1).chain(poses.iter().enumerate().take(1)) {
+    for (i, outbox) in poses
+        .iter()
+        .enumerate()
+        .skip(1)
+        .chain(poses.iter().enumerate().take(1))
+    {
         let m = frame.robots[i];
         let pose = Pose {
             frame: frame.number,

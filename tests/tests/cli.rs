@@ -1,0 +1,142 @@
+//! Bad input on the command line and in scenario files: a clear error that names what is wrong,
+//! the documented exit code, and nothing started or left behind.
+
+use tests::*;
+
+const CONFIG_INVALID: i32 = 2;
+
+fn refused(name: &str, scenario: &str, args: &[&str], expect: &[&str]) {
+    let dir = TestDir::new(name);
+    let sc = dir.file("bad.toml", scenario);
+    let run = dir.run_dir("run");
+    let ran = run_scenario(&sc, &run, args);
+    assert_eq!(ran.code(), Some(CONFIG_INVALID), "{}", ran.describe());
+    let err = ran.stderr();
+    for e in expect {
+        assert!(
+            err.contains(e),
+            "error should mention {e:?}\n{}",
+            ran.describe()
+        );
+    }
+    assert!(!err.contains("panicked"), "{}", ran.describe());
+    assert!(
+        !run.exists(),
+        "a refused scenario must not create its run folder"
+    );
+}
+
+#[test]
+fn unknown_key_is_refused_by_name() {
+    refused(
+        "unknown-key",
+        "[plant]\nrate_hz = 1000\nratehz = 5\n",
+        &[],
+        &["ratehz"],
+    );
+}
+
+#[test]
+fn outer_radius_not_above_inner_is_refused() {
+    refused(
+        "ring",
+        "[region]\nr_outer = 20.0\nr_inner = 30.0\n",
+        &[],
+        &["region.r_outer"],
+    );
+}
+
+#[test]
+fn negative_rate_is_refused() {
+    refused(
+        "rate",
+        "[tracker]\nrate_hz = -30\n",
+        &[],
+        &["tracker.rate_hz", "positive"],
+    );
+}
+
+#[test]
+fn nan_is_refused() {
+    refused(
+        "nan",
+        "[avoidance]\nk = nan\n",
+        &[],
+        &["avoidance.k", "finite"],
+    );
+}
+
+#[test]
+fn list_of_the_wrong_length_is_refused() {
+    refused(
+        "list",
+        "[followers]\ncount = 4\nomega = [1.0, 2.0, 3.0]\n",
+        &[],
+        &["followers.omega has 3 values, expected 4"],
+    );
+}
+
+#[test]
+fn zero_followers_are_refused() {
+    refused(
+        "zero",
+        "[followers]\ncount = 0\n",
+        &[],
+        &["followers.count"],
+    );
+}
+
+#[test]
+fn bad_overrides_are_refused() {
+    refused("speed", "", &["--speed", "-2"], &["clock.speed"]);
+    refused("duration", "", &["--duration", "nan"], &["duration"]);
+    // clap refuses an unknown clock mode itself, with its usage exit code (2)
+    refused("clock", "", &["--clock", "fast"], &["lockstep"]);
+}
+
+#[test]
+fn missing_scenario_file_is_named() {
+    let dir = TestDir::new("missing");
+    let run = dir.run_dir("run");
+    let ran = run_scenario(&dir.path.join("nowhere.toml"), &run, &[]);
+    assert_eq!(ran.code(), Some(CONFIG_INVALID), "{}", ran.describe());
+    assert!(ran.stderr().contains("nowhere.toml"), "{}", ran.describe());
+    assert!(!run.exists());
+}
+
+#[test]
+fn a_non_empty_run_folder_is_not_overwritten() {
+    let dir = TestDir::new("busy");
+    let sc = dir.file("ok.toml", "duration = 1.0\n[followers]\ncount = 1\n");
+    let run = dir.run_dir("run");
+    std::fs::create_dir_all(&run).expect("mkdir");
+    std::fs::write(run.join("precious.txt"), "keep me").expect("write");
+    let ran = run_scenario(&sc, &run, &[]);
+    assert!(!ran.out.status.success(), "{}", ran.describe());
+    assert!(
+        ran.stderr().contains("already holds files"),
+        "{}",
+        ran.describe()
+    );
+    assert_eq!(
+        std::fs::read_to_string(run.join("precious.txt"))
+            .ok()
+            .as_deref(),
+        Some("keep me")
+    );
+}
+
+#[test]
+fn every_binary_explains_itself() {
+    for b in ["ringleader", "plant", "tracker", "leader", "follower"] {
+        let out = std::process::Command::new(bin_dir().join(b))
+            .arg("--help")
+            .output()
+            .expect("run");
+        assert!(out.status.success(), "{b} --help failed");
+        assert!(
+            String::from_utf8_lossy(&out.stdout).contains("--"),
+            "{b} --help says nothing"
+        );
+    }
+}

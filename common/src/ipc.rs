@@ -379,16 +379,21 @@ impl<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> Inbox<T> {
     }
 
     /// Every sample received since the last call, oldest first.
-    pub fn drain(&self, mut f: impl FnMut(T)) -> Result<(), IpcError> {
-        loop {
-            match ctx(self.subscriber.receive(), || {
-                format!("receiving on {}", self.name)
-            })? {
-                Some(s) => f(*s.payload()),
-                None => return Ok(()),
-            }
-        }
+    pub fn drain(&self, f: impl FnMut(T)) -> Result<(), IpcError> {
+        drain(&self.subscriber, &self.name, f)
     }
+}
+
+/// Every sample a subscriber holds, oldest first, copied out.
+pub fn drain<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    subscriber: &Subscriber<Svc, T, ()>,
+    name: &str,
+    mut f: impl FnMut(T),
+) -> Result<(), IpcError> {
+    while let Some(s) = ctx(subscriber.receive(), || format!("receiving on {name}"))? {
+        f(*s.payload());
+    }
+    Ok(())
 }
 
 /// Subscriber-only access (no wake-ups), e.g. the neighbours beside a pose.

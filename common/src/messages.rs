@@ -217,5 +217,11 @@ mod tests {
         assert_eq!(core::mem::size_of::<LeaderState>(), 72);
         assert_eq!(core::mem::size_of::<Command>(), 128);
         assert_eq!(core::mem::size_of::<Mission>(), 64);
+        assert_eq!(core::mem::size_of::<Neighbours>(), 544);
+        assert_eq!(core::mem::size_of::<TrackerAck>(), 16);
+        assert_eq!(core::mem::offset_of!(Neighbours, robot), 528);
+        assert_eq!(core::mem::offset_of!(Command, robot), 120);
+        assert_eq!(core::mem::offset_of!(Pose, robot), 56);
+        assert_eq!(core::mem::offset_of!(RobotState, status), 48);
     }
 }

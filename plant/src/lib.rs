@@ -23,7 +23,9 @@ struct Ports {
     state_event: iceoryx2::port::notifier::Notifier<Svc>,
     trigger: iceoryx2::port::notifier::Notifier<Svc>,
     ack: Inbox<TrackerAck>,
-    cmds: Vec<Inbox<Command>>,
+    cmds: Vec<iceoryx2::port::subscriber::Subscriber<Svc, Command, ()>>,
+    /// Lockstep only: the realtime plant never waits for commands, it takes what is there.
+    cmd_listeners: Vec<iceoryx2::port::listener::Listener<Svc>>,
     start: iceoryx2::port::listener::Listener<Svc>,
 }
 
@@ -53,16 +55,14 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             lim.event_one_to_one(),
         )?,
         cmds: (0..n)
-            .map(|i| {
-                Inbox::open(
-                    &node,
-                    &lim,
-                    &names::cmd(i),
-                    lim.per_robot(),
-                    lim.event_one_to_one(),
-                )
-            })
+            .map(|i| ipc::subscriber(&node, &lim, &names::cmd(i), lim.per_robot()))
             .collect::<Result<_, _>>()?,
+        cmd_listeners: match s.clock {
+            ClockMode::Lockstep => (0..n)
+                .map(|i| ipc::listener(&node, &lim, &names::cmd(i), lim.event_one_to_one()))
+                .collect::<Result<_, _>>()?,
+            ClockMode::Realtime => vec![],
+        },
         start: ipc::listener(&node, &lim, names::START, lim.event_one_to_one())?,
     };
 
@@ -74,13 +74,9 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         "attach ack".into()
     })?;
     let cmd_guards = ports
-        .cmds
+        .cmd_listeners
         .iter()
-        .map(|c| {
-            ctx(waitset.attach_notification(&c.listener), || {
-                "attach cmd".into()
-            })
-        })
+        .map(|l| ctx(waitset.attach_notification(l), || "attach cmd".into()))
         .collect::<Result<Vec<_>, _>>()?;
 
     ipc::announce_ready(&node, &lim, ipc::READY_PLANT)?;
@@ -163,8 +159,8 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
                     let mut pending: Vec<bool> = responsive.clone();
                     let deadline = Instant::now() + lockstep_timeout;
                     loop {
-                        for (i, inbox) in ports.cmds.iter().enumerate() {
-                            inbox.drain(|c| {
+                        for (i, sub) in ports.cmds.iter().enumerate() {
+                            ipc::drain(sub, "robot/<id>/cmd", |c| {
                                 if let Some(c) = sim.accept(i, &c, tick) {
                                     if c.frame == f {
                                         pending[i] = false;
@@ -192,7 +188,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
                                 |id| {
                                     for (i, g) in cmd_guards.iter().enumerate() {
                                         if id.has_event_from(g) {
-                                            let _ = ports.cmds[i].listener.try_wait(|_| {});
+                                            let _ = ports.cmd_listeners[i].try_wait(|_| {});
                                         }
                                     }
                                     if id.has_event_from(&ack_guard) {
@@ -211,9 +207,8 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
                 }
             }
             ClockMode::Realtime => {
-                for (i, inbox) in ports.cmds.iter().enumerate() {
-                    let _ = inbox.listener.try_wait(|_| {});
-                    inbox.drain(|c| {
+                for (i, sub) in ports.cmds.iter().enumerate() {
+                    ipc::drain(sub, "robot/<id>/cmd", |c| {
                         let _ = sim.accept(i, &c, tick);
                     })?;
                 }

@@ -39,6 +39,11 @@ pub mod names {
     pub const LEADER_STATE: &str = "leader/state";
     pub const MISSION: &str = "mission";
     pub const READY: &str = "station/ready";
+    pub const FLEET: &str = "station/fleet";
+    pub const PAUSE: &str = "plant/pause";
+    pub const RESUME: &str = "station/resume";
+    pub const CONTROL: &str = "station/control";
+    pub const CONTROL_REPLY: &str = "station/control-reply";
     pub const START: &str = "station/start";
 
     pub fn pose(robot: usize) -> String {
@@ -455,6 +460,16 @@ pub fn announce_ready(node: &Node<Svc>, limits: &Limits, ready_id: usize) -> Res
     Ok(())
 }
 
+pub fn attach<'w, 'a>(
+    waitset: &'w WaitSet<Svc>,
+    listener: &'a Listener<Svc>,
+    what: &str,
+) -> Result<WaitSetGuard<'w, 'a, Svc>, IpcError> {
+    ctx(waitset.attach_notification(listener), || {
+        format!("attaching {what} to a WaitSet")
+    })
+}
+
 pub fn new_waitset() -> Result<WaitSet<Svc>, IpcError> {
     ctx(WaitSetBuilder::new().create::<Svc>(), || {
         "creating a WaitSet".to_string()
@@ -489,4 +504,78 @@ pub fn wait_once(
             r,
             WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
         )))
+}
+
+pub type FleetFactory =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], FleetHeader>;
+
+/// `station/fleet`: the station's word on which processes run (`liveness::*`, index = robot id,
+/// then the tracker). It keeps its last sample for late joiners, such as a restarted robot.
+pub fn open_fleet(node: &Node<Svc>, limits: &Limits) -> Result<FleetFactory, IpcError> {
+    let sn = service_name(names::FLEET)?;
+    ctx(
+        node.service_builder(&sn)
+            .publish_subscribe::<[u8]>()
+            .user_header::<FleetHeader>()
+            .max_publishers(1)
+            .max_subscribers(limits.robots + 4 + OBSERVERS)
+            .subscriber_max_buffer_size(4)
+            .history_size(1)
+            .max_nodes(limits.nodes())
+            .enable_safe_overflow(true)
+            .open_or_create(),
+        || format!("opening service {}", names::FLEET),
+    )
+}
+
+/// A reader's view of `station/fleet`.
+pub struct FleetView {
+    subscriber: Subscriber<Svc, [u8], FleetHeader>,
+    current: Vec<u8>,
+    epoch: u64,
+}
+
+/// The listener that wakes a reader of `station/fleet` when it changes.
+pub fn fleet_listener(node: &Node<Svc>, limits: &Limits) -> Result<Listener<Svc>, IpcError> {
+    listener(node, limits, names::FLEET, limits.event_one_to_many())
+}
+
+impl FleetView {
+    /// `robots` robots plus the tracker; everyone counts as running until the station says
+    /// otherwise.
+    pub fn open(node: &Node<Svc>, limits: &Limits, robots: usize) -> Result<Self, IpcError> {
+        let svc = open_fleet(node, limits)?;
+        Ok(Self {
+            subscriber: ctx(svc.subscriber_builder().create(), || {
+                "subscriber on station/fleet".into()
+            })?,
+            current: vec![liveness::RUNNING; robots + 1],
+            epoch: 0,
+        })
+    }
+
+    /// The newest state, if it changed since the last call.
+    pub fn refresh_if_changed(&mut self) -> Result<Option<Vec<u8>>, IpcError> {
+        let mut changed = false;
+        while let Some(s) = ctx(self.subscriber.receive(), || {
+            "receiving station/fleet".into()
+        })? {
+            let h = *s.user_header();
+            if h.epoch > self.epoch && s.payload().len() == self.current.len() {
+                self.epoch = h.epoch;
+                self.current.copy_from_slice(s.payload());
+                changed = true;
+            }
+        }
+        Ok(changed.then(|| self.current.clone()))
+    }
+
+    pub fn refresh(&mut self) -> Result<Vec<u8>, IpcError> {
+        self.refresh_if_changed()?;
+        Ok(self.current.clone())
+    }
+
+    pub fn is_running(&self, index: usize) -> bool {
+        self.current.get(index) == Some(&liveness::RUNNING)
+    }
 }

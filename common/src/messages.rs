@@ -15,6 +15,71 @@ pub mod status {
     pub const U_SATURATED: u32 = 1 << 2;
     /// The velocity was scaled down to `plant.v_max` this tick.
     pub const V_SATURATED: u32 = 1 << 3;
+    /// The robot's controller process is down (killed, exited) or frozen (SIGSTOP), as the
+    /// station knows it. The robot is still in the world: an obstacle the others sense.
+    pub const PROCESS_DOWN: u32 = 1 << 4;
+}
+
+/// What the station knows of each process of the fleet, in `station/fleet` (a slice of u8,
+/// index = robot id, then the tracker at index N+1).
+pub mod liveness {
+    pub const RUNNING: u8 = 0;
+    pub const STOPPED: u8 = 1;
+    pub const DOWN: u8 = 2;
+}
+
+/// User header of `station/fleet`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("FleetHeader")]
+pub struct FleetHeader {
+    /// Increases with every change.
+    pub epoch: u64,
+    /// The plant tick at which the change took effect (lockstep), or the last tick seen.
+    pub tick: u64,
+}
+
+/// The lockstep plant pauses at `tick` for the station to apply faults (`plant/pause`), and
+/// the station answers on `station/resume` once every fault of that tick has taken effect.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("PauseAt")]
+pub struct PauseAt {
+    pub tick: u64,
+    pub t: f64,
+    /// Fleet epoch after the faults (station → plant), 0 from the plant.
+    pub epoch: u64,
+}
+
+pub mod control_action {
+    pub const KILL: u32 = 0;
+    pub const STOP: u32 = 1;
+    pub const CONTINUE: u32 = 2;
+    pub const RESTART: u32 = 3;
+}
+
+/// A fault asked for by hand (`ringleader kill|stop|continue|restart`), on `station/control`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("ControlRequest")]
+pub struct ControlRequest {
+    pub id: u64,
+    /// `leader`, `follower-<i>` or `tracker`, NUL-padded ASCII.
+    pub target: [u8; 32],
+    pub action: u32,
+    pub _pad: u32,
+}
+
+/// The station's answer on `station/control-reply`: 0 applied, otherwise refused.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("ControlReply")]
+pub struct ControlReply {
+    pub id: u64,
+    /// Simulated time at which it took effect.
+    pub t: f64,
+    pub result: u32,
+    pub _pad: u32,
 }
 
 /// One robot's true state in `plant/state` (a slice of these, index = robot id).

@@ -119,6 +119,7 @@ pub struct RawFollowers {
     pub centripetal: Option<PerFollower>,
     pub start_box: Option<RawBox>,
     pub start: Option<Vec<[f64; 2]>>,
+    pub leader_timeout: Option<f64>,
 }
 
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -248,6 +249,8 @@ pub struct Scenario {
     pub leader: LeaderGains,
     pub leader_start: [f64; 2],
     pub followers: Vec<FollowerSpec>,
+    /// Simulated seconds without a fresh leader broadcast after which followers brake in place.
+    pub leader_timeout: f64,
     pub ring: Ring,
     pub barrier: Barrier,
     pub trajectory_interval: f64,
@@ -586,6 +589,8 @@ impl Scenario {
             })
             .collect();
 
+        let leader_timeout = positive("followers.leader_timeout", f.leader_timeout.unwrap_or(0.5))?;
+
         let r = raw.region.clone().unwrap_or_default();
         let ring = Ring {
             r_outer: positive("region.r_outer", r.r_outer.unwrap_or(60.0))?,
@@ -668,11 +673,11 @@ impl Scenario {
                     ))
                 }
             };
-            if !is_robot_target(&fault.target, n) {
+            if fault_target_index(&fault.target, n).is_none() {
                 return Err(invalid(
                     format!("{field}.target"),
                     format!(
-                        "\"{}\" is not a robot of this fleet (leader or follower-1 … follower-{n})",
+                        "\"{}\" is not a process of this fleet (leader, follower-1 … follower-{n}, tracker)",
                         fault.target
                     ),
                 ));
@@ -698,6 +703,7 @@ impl Scenario {
             leader,
             leader_start,
             followers,
+            leader_timeout,
             ring,
             barrier,
             trajectory_interval,
@@ -793,6 +799,7 @@ impl Scenario {
                 centripetal: Some(each(&|f| f.gains.centripetal)),
                 start_box: None,
                 start: Some(self.followers.iter().map(|f| f.start).collect()),
+                leader_timeout: Some(self.leader_timeout),
             }),
             region: Some(RawRegion {
                 r_outer: Some(self.ring.r_outer),
@@ -829,13 +836,18 @@ impl Scenario {
     }
 }
 
-/// `leader`, or `follower-<i>` with 1 ≤ i ≤ n.
-pub fn is_robot_target(target: &str, n: usize) -> bool {
-    target == "leader"
-        || target
+/// The liveness index of a fault target: the robot id for `leader` (0) and `follower-<i>`
+/// (1 ≤ i ≤ n), n + 1 for `tracker`.
+pub fn fault_target_index(target: &str, n: usize) -> Option<usize> {
+    match target {
+        "leader" => Some(0),
+        "tracker" => Some(n + 1),
+        _ => target
             .strip_prefix("follower-")
+            .filter(|i| i.bytes().all(|b| b.is_ascii_digit()))
             .and_then(|i| i.parse::<usize>().ok())
-            .is_some_and(|i| (1..=n).contains(&i) && !target.contains('+'))
+            .filter(|i| (1..=n).contains(i)),
+    }
 }
 
 /// When the camera captures and when each frame reaches the robots, in plant ticks. The plant and
@@ -1054,11 +1066,13 @@ mod tests {
     }
 
     #[test]
-    fn robot_targets_are_recognised() {
-        assert!(is_robot_target("leader", 3));
-        assert!(is_robot_target("follower-3", 3));
-        assert!(!is_robot_target("follower-4", 3));
-        assert!(!is_robot_target("follower-0", 3));
-        assert!(!is_robot_target("plant", 3));
+    fn fault_targets_are_recognised() {
+        assert_eq!(fault_target_index("leader", 3), Some(0));
+        assert_eq!(fault_target_index("follower-3", 3), Some(3));
+        assert_eq!(fault_target_index("tracker", 3), Some(4));
+        assert_eq!(fault_target_index("follower-4", 3), None);
+        assert_eq!(fault_target_index("follower-0", 3), None);
+        assert_eq!(fault_target_index("follower-+1", 3), None);
+        assert_eq!(fault_target_index("plant", 3), None);
     }
 }

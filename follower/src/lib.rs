@@ -61,6 +61,48 @@ impl Follower {
         cmd.stamp_ns = monotonic_ns();
         cmd
     }
+
+    /// Without a leader to follow: brake in place with the follower's own damping, rather than
+    /// chase a ghost.
+    pub fn brake(&self, pose: &Pose) -> Command {
+        let usable = pose.valid != 0 && all_finite(&[pose.v]);
+        let u = [-self.gains.b * pose.v[0], -self.gains.b * pose.v[1]];
+        Command {
+            frame: pose.frame,
+            seq: pose.frame,
+            robot: self.id as u32,
+            u: if usable { u } else { [0.0; 2] },
+            damping: if usable { u } else { [0.0; 2] },
+            valid: usable as u32,
+            stamp_ns: monotonic_ns(),
+            ..Default::default()
+        }
+    }
+}
+
+/// What a follower does with a frame for which no broadcast has come.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Silence {
+    /// The broadcast may still come: wait for it.
+    Wait,
+    /// Answer without moving the command (the plant keeps the last one).
+    Hold,
+    /// The leader has been silent longer than `followers.leader_timeout`: brake in place.
+    Brake,
+}
+
+/// `leader_may_come`: lockstep and the station reports the leader running, so its broadcast of
+/// this frame is certain to come. Otherwise the age of the newest broadcast decides.
+pub fn on_silence(leader_may_come: bool, lockstep: bool, age: f64, leader_timeout: f64) -> Silence {
+    if leader_may_come {
+        Silence::Wait
+    } else if age > leader_timeout {
+        Silence::Brake
+    } else if lockstep {
+        Silence::Hold
+    } else {
+        Silence::Wait
+    }
 }
 
 /// Matches poses, views and broadcasts by frame; they arrive in any order.
@@ -70,6 +112,8 @@ pub struct FrameMatcher {
     views: VecDeque<Neighbours>,
     leader: Option<LeaderState>,
     last_answered: Option<u64>,
+    /// Capture time of the newest valid broadcast.
+    leader_seen: Option<f64>,
 }
 
 const KEEP: usize = 8;
@@ -90,7 +134,23 @@ impl FrameMatcher {
     pub fn leader(&mut self, l: LeaderState) {
         if self.leader.is_none_or(|x| l.frame >= x.frame) {
             self.leader = Some(l);
+            if l.valid != 0 && l.t_capture.is_finite() {
+                self.leader_seen = Some(l.t_capture);
+            }
         }
+    }
+
+    /// The newest pose not answered yet, and how long the leader has been silent at it.
+    pub fn unanswered(&self) -> Option<(Pose, f64)> {
+        let p = *self.poses.back()?;
+        if self.last_answered.is_some_and(|f| p.frame <= f) {
+            return None;
+        }
+        Some((p, p.t_capture - self.leader_seen.unwrap_or(0.0)))
+    }
+
+    pub fn answered(&mut self, frame: u64) {
+        self.last_answered = Some(frame);
     }
 
     /// The newest unanswered frame for which pose and broadcast are both here.
@@ -129,9 +189,19 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
     let lim = rc.limits;
     let name = ipc::robot_name(id);
     let node = ipc::create_node(&rc.config, &name)?;
-    // The pose needs no wake-up of its own: the tracker publishes it before the leader's pose,
-    // so it is here by the time the leader's broadcast of the same frame wakes us.
-    let pose = ipc::subscriber::<Pose>(&node, &lim, &names::pose(id), lim.per_robot())?;
+    // Normally the leader's broadcast wakes us: the tracker publishes our pose before the
+    // leader's, quietly. It wakes us on our pose only when the leader may be silent.
+    let pose = Inbox::<Pose>::open(
+        &node,
+        &lim,
+        &names::pose(id),
+        lim.per_robot(),
+        lim.event_one_to_one(),
+    )?;
+    let mut fleet = ipc::FleetView::open(&node, &lim, s.robot_count())?;
+    let fleet_events = ipc::fleet_listener(&node, &lim)?;
+    let lockstep = s.clock == common::scenario::ClockMode::Lockstep;
+    let leader_timeout = s.leader_timeout;
     let view = ipc::subscriber::<Neighbours>(&node, &lim, &names::neighbours(id), lim.per_robot())?;
     let leader = Inbox::<LeaderState>::open(
         &node,
@@ -152,6 +222,12 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
     let lg = ipc::ctx(waitset.attach_notification(&leader.listener), || {
         "attach leader".into()
     })?;
+    let pg = ipc::ctx(waitset.attach_notification(&pose.listener), || {
+        "attach pose".into()
+    })?;
+    let fg = ipc::ctx(waitset.attach_notification(&fleet_events), || {
+        "attach fleet".into()
+    })?;
     ipc::announce_ready(&node, &lim, ipc::ready_id_of_robot(id))?;
 
     let mut matcher = FrameMatcher::default();
@@ -161,14 +237,19 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
             if wid.has_event_from(&lg) {
                 let _ = leader.clear_events();
             }
-        })?;
-        loop {
-            match ipc::ctx(pose.receive(), || "receiving pose".into())? {
-                Some(p) if p.robot as usize == id => matcher.pose(*p),
-                Some(_) => {}
-                None => break,
+            if wid.has_event_from(&pg) {
+                let _ = pose.clear_events();
             }
-        }
+            if wid.has_event_from(&fg) {
+                let _ = fleet_events.try_wait(|_| {});
+            }
+        })?;
+        fleet.refresh_if_changed()?;
+        pose.drain(|p| {
+            if p.robot as usize == id {
+                matcher.pose(p);
+            }
+        })?;
         loop {
             match ipc::ctx(view.receive(), || "receiving neighbours".into())? {
                 Some(v) if v.robot as usize == id => matcher.view(*v),
@@ -179,6 +260,26 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
         leader.drain(|l| matcher.leader(l))?;
         if let Some((p, l, v)) = matcher.ready() {
             cmd.send(me.step(&p, &l, v.as_ref()))?;
+        } else if let Some((p, age)) = matcher.unanswered() {
+            let leader_may_come = lockstep && fleet.is_running(0);
+            match on_silence(leader_may_come, lockstep, age, leader_timeout) {
+                Silence::Wait => {}
+                Silence::Hold => {
+                    matcher.answered(p.frame);
+                    cmd.send(Command {
+                        frame: p.frame,
+                        seq: p.frame,
+                        robot: id as u32,
+                        valid: 0,
+                        stamp_ns: monotonic_ns(),
+                        ..Default::default()
+                    })?;
+                }
+                Silence::Brake => {
+                    matcher.answered(p.frame);
+                    cmd.send(me.brake(&p))?;
+                }
+            }
         }
     }
     Ok(())
@@ -238,6 +339,45 @@ mod tests {
             ..Default::default()
         });
         assert_eq!(m.ready().map(|r| r.0.frame), Some(2));
+    }
+
+    #[test]
+    fn a_silent_leader_is_waited_for_then_braked_for() {
+        // lockstep with the leader running: its broadcast is certain to come
+        assert_eq!(on_silence(true, true, 10.0, 0.5), Silence::Wait);
+        // leader down: hold until the timeout, then brake
+        assert_eq!(on_silence(false, true, 0.2, 0.5), Silence::Hold);
+        assert_eq!(on_silence(false, true, 0.6, 0.5), Silence::Brake);
+        // realtime: wait for the broadcast until it is stale
+        assert_eq!(on_silence(false, false, 0.2, 0.5), Silence::Wait);
+        assert_eq!(on_silence(false, false, 0.6, 0.5), Silence::Brake);
+        let f = follower();
+        let p = Pose {
+            frame: 9,
+            v: [3.0, -1.0],
+            valid: 1,
+            ..Default::default()
+        };
+        let c = f.brake(&p);
+        assert_eq!((c.u, c.valid, c.frame), ([-6.0, 2.0], 1, 9));
+        let mut m = FrameMatcher::default();
+        m.leader(LeaderState {
+            frame: 1,
+            t_capture: 1.0,
+            valid: 1,
+            ..Default::default()
+        });
+        m.pose(Pose {
+            frame: 5,
+            t_capture: 1.7,
+            valid: 1,
+            ..Default::default()
+        });
+        let (p, age) = m.unanswered().expect("frame 5 is open");
+        assert_eq!(p.frame, 5);
+        assert!((age - 0.7).abs() < 1e-12);
+        m.answered(5);
+        assert!(m.unanswered().is_none());
     }
 
     #[test]

@@ -6,7 +6,7 @@ pub mod stats;
 pub mod world;
 
 use common::control::V2;
-use common::ipc::{self, ctx, names, Inbox, Svc};
+use common::ipc::{self, ctx, names, Inbox, Outbox, Svc};
 use common::messages::*;
 use common::process::{files, RunContext, RunError};
 use common::scenario::ClockMode;
@@ -16,6 +16,7 @@ use stats::*;
 use std::io::Write;
 use std::path::Path;
 use std::time::{Duration, Instant};
+use world::CommandGate;
 use world::World;
 
 struct Ports {
@@ -27,6 +28,41 @@ struct Ports {
     /// Lockstep only: the realtime plant never waits for commands, it takes what is there.
     cmd_listeners: Vec<iceoryx2::port::listener::Listener<Svc>>,
     start: iceoryx2::port::listener::Listener<Svc>,
+    pause: Outbox<PauseAt>,
+    resume: Inbox<PauseAt>,
+    fleet_events: iceoryx2::port::listener::Listener<Svc>,
+}
+
+/// What the lockstep plant waits on, with the guards that tell which one fired.
+struct Waits<'w, 'a> {
+    waitset: &'w WaitSet<Svc>,
+    ack: WaitSetGuard<'w, 'a, Svc>,
+    cmds: Vec<WaitSetGuard<'w, 'a, Svc>>,
+    resume: WaitSetGuard<'w, 'a, Svc>,
+    fleet: WaitSetGuard<'w, 'a, Svc>,
+}
+
+impl Waits<'_, '_> {
+    /// Sleeps until something arrives or `deadline`; consumes the wake-ups. False on SIGTERM.
+    fn wait(&self, ports: &Ports, deadline: Instant) -> Result<bool, RunError> {
+        let timeout = deadline.saturating_duration_since(Instant::now());
+        Ok(ipc::wait_once(self.waitset, timeout, |id| {
+            for (i, g) in self.cmds.iter().enumerate() {
+                if id.has_event_from(g) {
+                    let _ = ports.cmd_listeners[i].try_wait(|_| {});
+                }
+            }
+            if id.has_event_from(&self.ack) {
+                let _ = ports.ack.clear_events();
+            }
+            if id.has_event_from(&self.resume) {
+                let _ = ports.resume.clear_events();
+            }
+            if id.has_event_from(&self.fleet) {
+                let _ = ports.fleet_events.try_wait(|_| {});
+            }
+        })?)
+    }
 }
 
 pub fn run(run_dir: &Path) -> Result<(), RunError> {
@@ -64,20 +100,38 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             ClockMode::Realtime => vec![],
         },
         start: ipc::listener(&node, &lim, names::START, lim.event_one_to_one())?,
+        pause: Outbox::open(
+            &node,
+            &lim,
+            names::PAUSE,
+            lim.per_robot(),
+            lim.event_one_to_one(),
+        )?,
+        resume: Inbox::open(
+            &node,
+            &lim,
+            names::RESUME,
+            lim.per_robot(),
+            lim.event_one_to_one(),
+        )?,
+        fleet_events: ipc::fleet_listener(&node, &lim)?,
     };
+    let mut fleet = ipc::FleetView::open(&node, &lim, n)?;
 
     let waitset = ipc::new_waitset()?;
-    let start_guard = ctx(waitset.attach_notification(&ports.start), || {
-        "attach start".into()
-    })?;
-    let ack_guard = ctx(waitset.attach_notification(&ports.ack.listener), || {
-        "attach ack".into()
-    })?;
-    let cmd_guards = ports
-        .cmd_listeners
-        .iter()
-        .map(|l| ctx(waitset.attach_notification(l), || "attach cmd".into()))
-        .collect::<Result<Vec<_>, _>>()?;
+    let attach = |l, what| ipc::attach(&waitset, l, what);
+    let start_guard = attach(&ports.start, "start")?;
+    let waits = Waits {
+        waitset: &waitset,
+        ack: attach(&ports.ack.listener, "ack")?,
+        cmds: ports
+            .cmd_listeners
+            .iter()
+            .map(|l| attach(l, "cmd"))
+            .collect::<Result<Vec<_>, _>>()?,
+        resume: attach(&ports.resume.listener, "resume")?,
+        fleet: attach(&ports.fleet_events, "fleet")?,
+    };
 
     ipc::announce_ready(&node, &lim, ipc::READY_PLANT)?;
     tracing::info!(
@@ -89,19 +143,12 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     // Wait for the station's go: every process has opened its ports by then.
     let mut started = false;
     while !started {
-        let r = ctx(
-            waitset.wait_and_process_once_with_timeout(
-                |id| {
-                    if id.has_event_from(&start_guard) {
-                        started = true;
-                    }
-                    CallbackProgression::Continue
-                },
-                Duration::from_secs(1),
-            ),
-            || "waiting for start".into(),
-        )?;
-        if ipc::termination_requested() || is_terminated(r) {
+        let running = ipc::wait_once(&waitset, Duration::from_secs(1), |id| {
+            if id.has_event_from(&start_guard) {
+                started = true;
+            }
+        })?;
+        if !running {
             return Ok(());
         }
     }
@@ -114,7 +161,12 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     let lockstep_timeout = Duration::from_secs_f64(s.lockstep_timeout);
     let mut lateness = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
         .map_err(|e| RunError::Other(format!("histogram: {e}")))?;
-    let mut responsive = vec![true; n];
+    // Scheduled faults happen at exact ticks: the plant pauses there for the station.
+    let fault_ticks: std::collections::BTreeSet<u64> =
+        s.faults.iter().map(|f| s.ticks(f.at)).collect();
+    let tracker_index = n;
+    let mut alive = fleet.refresh()?;
+    let mut hand_pause = false;
 
     if s.clock == ClockMode::Realtime {
         realtime_priority();
@@ -136,8 +188,28 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
                 sim.report.deadline_misses += 1;
             }
         }
+        let t = tick as f64 * s.dt();
+        if s.clock == ClockMode::Lockstep {
+            // A hand-made fault asks the plant to pause at the next tick.
+            ports.resume.drain(|m| {
+                if m.tick == HAND_PAUSE {
+                    hand_pause = true;
+                }
+            })?;
+            if fault_ticks.contains(&tick) || hand_pause {
+                hand_pause = false;
+                if !pause_for_station(&ports, &waits, tick, t)? {
+                    continue;
+                }
+            }
+        }
+        if let Some(a) = fleet.refresh_if_changed()? {
+            alive = a;
+        }
+        sim.mark_processes(&alive);
+
         let finished = tick == total;
-        publish_state(&ports, &sim.world, tick, tick as f64 * s.dt(), finished)?;
+        publish_state(&ports, &sim.world, tick, t, finished)?;
         if finished {
             // The final state is logged with the input that would be held over the next tick.
             sim.world.inputs(tick);
@@ -145,73 +217,37 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             break;
         }
 
-        let frame = schedule.frame_published_at(tick);
-        if schedule.needs_tracker(tick) {
+        let tracker_up = alive.get(tracker_index) == Some(&liveness::RUNNING);
+        let frame = schedule.frame_published_at(tick).filter(|_| tracker_up);
+        if tracker_up && schedule.needs_tracker(tick) {
             ctx(ports.trigger.notify(), || "trigger tracker".into())?;
         }
         match s.clock {
             ClockMode::Lockstep => {
-                if schedule.needs_tracker(tick) {
-                    wait_for_ack(&waitset, &ack_guard, &ports, tick, lockstep_timeout)?;
+                if tracker_up && schedule.needs_tracker(tick) {
+                    wait_for_ack(&waits, &ports, tick, lockstep_timeout)?;
                 }
                 if let Some(f) = frame {
                     sim.report.frames_published += 1;
-                    let mut pending: Vec<bool> = responsive.clone();
-                    let deadline = Instant::now() + lockstep_timeout;
-                    loop {
-                        for (i, sub) in ports.cmds.iter().enumerate() {
-                            ipc::drain(sub, "robot/<id>/cmd", |c| {
-                                if let Some(c) = sim.accept(i, &c, tick) {
-                                    if c.frame == f {
-                                        pending[i] = false;
-                                        responsive[i] = true;
-                                    }
-                                }
-                            })?;
-                        }
-                        if !pending.iter().any(|p| *p) {
-                            break;
-                        }
-                        let now = Instant::now();
-                        if now >= deadline {
-                            for (i, p) in pending.iter().enumerate() {
-                                if *p {
-                                    tracing::warn!(robot = i, frame = f, "no answer within clock.lockstep_timeout; treated as dead for this frame");
-                                    responsive[i] = false;
-                                    sim.report.commands.lockstep_timeouts += 1;
-                                }
-                            }
-                            break;
-                        }
-                        let r = ctx(
-                            waitset.wait_and_process_once_with_timeout(
-                                |id| {
-                                    for (i, g) in cmd_guards.iter().enumerate() {
-                                        if id.has_event_from(g) {
-                                            let _ = ports.cmd_listeners[i].try_wait(|_| {});
-                                        }
-                                    }
-                                    if id.has_event_from(&ack_guard) {
-                                        let _ = ports.ack.listener.try_wait(|_| {});
-                                    }
-                                    CallbackProgression::Continue
-                                },
-                                deadline - now,
-                            ),
-                            || "waiting for commands".into(),
-                        )?;
-                        if is_terminated(r) {
-                            break;
-                        }
-                    }
+                    collect_answers(
+                        &mut sim,
+                        &ports,
+                        &waits,
+                        &mut fleet,
+                        &mut alive,
+                        tick,
+                        f,
+                        lockstep_timeout,
+                    )?;
                 }
             }
             ClockMode::Realtime => {
                 for (i, sub) in ports.cmds.iter().enumerate() {
                     ipc::drain(sub, "robot/<id>/cmd", |c| {
-                        let _ = sim.accept(i, &c, tick);
+                        let _ = sim.gate.accept(i, &c);
                     })?;
                 }
+                sim.apply_accepted(tick);
                 if frame.is_some() {
                     sim.report.frames_published += 1;
                 }
@@ -229,17 +265,80 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     Ok(())
 }
 
-fn is_terminated(r: iceoryx2::waitset::WaitSetRunResult) -> bool {
-    matches!(
-        r,
-        iceoryx2::waitset::WaitSetRunResult::TerminationRequest
-            | iceoryx2::waitset::WaitSetRunResult::Interrupt
-    )
+/// `PauseAt::tick` of a station's request to pause at the next tick (a fault made by hand).
+pub const HAND_PAUSE: u64 = u64::MAX;
+
+/// Lockstep: hands tick `tick` to the station and sleeps until it has applied every fault due
+/// there. No wall-clock timeout decides anything here; only the station's answer does.
+fn pause_for_station(ports: &Ports, waits: &Waits, tick: u64, t: f64) -> Result<bool, RunError> {
+    ports.pause.send(PauseAt { tick, t, epoch: 0 })?;
+    loop {
+        let mut resumed = false;
+        ports.resume.drain(|m| resumed |= m.tick == tick)?;
+        if resumed {
+            return Ok(true);
+        }
+        if !waits.wait(ports, Instant::now() + Duration::from_secs(1))? {
+            return Ok(false);
+        }
+    }
+}
+
+/// Lockstep: waits until every robot the station reports running has answered frame `f`.
+#[allow(clippy::too_many_arguments)]
+fn collect_answers(
+    sim: &mut Sim,
+    ports: &Ports,
+    waits: &Waits,
+    fleet: &mut ipc::FleetView,
+    alive: &mut Vec<u8>,
+    tick: u64,
+    f: u64,
+    timeout: Duration,
+) -> Result<(), RunError> {
+    let n = ports.cmds.len();
+    let mut answered = vec![false; n];
+    let deadline = Instant::now() + timeout;
+    loop {
+        for (i, sub) in ports.cmds.iter().enumerate() {
+            ipc::drain(sub, "robot/<id>/cmd", |c| {
+                if let Some(c) = sim.gate.accept(i, &c) {
+                    answered[i] |= c.frame == f;
+                }
+            })?;
+        }
+        if let Some(a) = fleet.refresh_if_changed()? {
+            *alive = a;
+        }
+        let pending: Vec<usize> = (0..n)
+            .filter(|&i| !answered[i] && alive.get(i) == Some(&liveness::RUNNING))
+            .collect();
+        if pending.is_empty() {
+            break;
+        }
+        if Instant::now() >= deadline {
+            // Last resort for a robot that died behind the station's back and was not yet
+            // reported: its command is held, then the watchdog brakes it.
+            for i in pending {
+                tracing::warn!(
+                    robot = i,
+                    frame = f,
+                    "no answer within clock.lockstep_timeout"
+                );
+                sim.gate.counters.lockstep_timeouts += 1;
+            }
+            break;
+        }
+        if !waits.wait(ports, deadline)? {
+            break;
+        }
+    }
+    sim.apply_accepted(tick);
+    Ok(())
 }
 
 fn wait_for_ack(
-    waitset: &WaitSet<Svc>,
-    guard: &WaitSetGuard<Svc>,
+    waits: &Waits,
     ports: &Ports,
     tick: u64,
     timeout: Duration,
@@ -247,35 +346,18 @@ fn wait_for_ack(
     let deadline = Instant::now() + timeout;
     loop {
         let mut done = false;
-        ports.ack.drain(|a| {
-            if a.tick == tick {
-                done = true;
-            }
-        })?;
+        ports.ack.drain(|a| done |= a.tick == tick)?;
         if done {
             return Ok(());
         }
-        let now = Instant::now();
-        if now >= deadline {
+        if Instant::now() >= deadline {
             tracing::warn!(
                 tick,
                 "tracker did not acknowledge within clock.lockstep_timeout"
             );
             return Ok(());
         }
-        let r = ctx(
-            waitset.wait_and_process_once_with_timeout(
-                |id| {
-                    if id.has_event_from(guard) {
-                        let _ = ports.ack.listener.try_wait(|_| {});
-                    }
-                    CallbackProgression::Continue
-                },
-                deadline - now,
-            ),
-            || "waiting for the tracker".into(),
-        )?;
-        if is_terminated(r) {
+        if !waits.wait(ports, deadline)? {
             return Ok(());
         }
     }
@@ -350,8 +432,9 @@ struct Sim {
     csv: std::io::BufWriter<std::fs::File>,
     log_every: u64,
     dt: f64,
-    last_seq: Vec<Option<u64>>,
+    gate: CommandGate,
     last_flush: Instant,
+    last_status: Vec<u32>,
 }
 
 impl Sim {
@@ -373,46 +456,45 @@ impl Sim {
             csv,
             log_every: s.ticks(s.trajectory_interval).max(1),
             dt: s.dt(),
-            last_seq: vec![None; s.robot_count()],
+            gate: CommandGate::new(s.robot_count()),
             last_flush: Instant::now(),
+            last_status: vec![status::WAITING; s.robot_count()],
         })
     }
 
-    /// Checks a command from robot `i`'s service before it may move the robot. Returns it when
-    /// it is well-formed and new.
-    fn accept(&mut self, i: usize, c: &Command, tick: u64) -> Option<Command> {
-        let counters = &mut self.report.commands;
-        if c.robot as usize != i {
-            counters.rejected_wrong_robot += 1;
-            tracing::warn!(
-                service = i,
-                claimed = c.robot,
-                "command names another robot; dropped"
-            );
-            return None;
+    /// Applies the commands the gate let through since the last tick.
+    fn apply_accepted(&mut self, tick: u64) {
+        for (i, u) in self.gate.take() {
+            self.world.set_command(i, u, tick);
         }
-        if self.last_seq[i].is_some_and(|s| c.seq <= s) {
-            counters.stale += 1;
-            return None;
+    }
+
+    /// Marks robots whose process is down or frozen, and logs every change of a robot's
+    /// process state or watchdog state.
+    fn mark_processes(&mut self, alive: &[u8]) {
+        for (i, r) in self.world.robots.iter_mut().enumerate() {
+            r.down = alive.get(i).is_some_and(|a| *a != liveness::RUNNING);
         }
-        if !all_finite(&[c.u]) {
-            counters.rejected_non_finite += 1;
-            tracing::warn!(robot = i, "command is not finite; dropped");
-            return None;
-        }
-        self.last_seq[i] = Some(c.seq);
-        if c.valid == 0 {
-            counters.held += 1;
-        } else {
-            counters.accepted += 1;
-            self.world.set_command(i, vec2(c.u), tick);
-        }
-        Some(*c)
     }
 
     fn observe(&mut self, tick: u64) {
+        let t = tick as f64 * self.dt;
         let q: Vec<[f64; 2]> = self.world.robots.iter().map(|r| [r.q.x, r.q.y]).collect();
-        self.safety.observe(tick as f64 * self.dt, &q);
+        self.safety.observe(t, &q);
+        const TRACKED: u32 = status::WAITING | status::BRAKING | status::PROCESS_DOWN;
+        for (i, r) in self.world.robots.iter().enumerate() {
+            let (old, new) = (self.last_status[i] & TRACKED, r.status & TRACKED);
+            if old != new {
+                self.report.status_changes.push(StatusChange {
+                    robot: i,
+                    t,
+                    braking: new & status::BRAKING != 0,
+                    waiting: new & status::WAITING != 0,
+                    process_down: new & status::PROCESS_DOWN != 0,
+                });
+                self.last_status[i] = r.status;
+            }
+        }
         count_status(
             &mut self.report.robots,
             self.world.robots.iter().map(|r| r.status),
@@ -464,6 +546,7 @@ impl Sim {
         r.min_pairwise_after_settle = self.safety.min_after_settle.clone();
         r.steps_below_safe_distance = self.safety.steps_below;
         r.below_safe_distance = std::mem::take(&mut self.safety.events);
+        r.commands = self.gate.counters.clone();
         let json = serde_json::to_string_pretty(&r)
             .map_err(|e| RunError::Other(format!("plant report: {e}")))?;
         std::fs::write(rc.run_dir.join(files::PLANT_REPORT), json)

@@ -41,6 +41,16 @@ pub struct CommandCounters {
     pub lockstep_timeouts: u64,
 }
 
+/// A robot's process or watchdog state changed at `t` (the state it has from then on).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct StatusChange {
+    pub robot: usize,
+    pub t: f64,
+    pub braking: bool,
+    pub waiting: bool,
+    pub process_down: bool,
+}
+
 #[derive(Debug, Clone, Serialize, Default)]
 pub struct Percentiles {
     pub count: u64,
@@ -82,6 +92,7 @@ pub struct PlantReport {
     pub below_safe_distance: Vec<BelowSafeDistance>,
     pub robots: Vec<RobotCounters>,
     pub commands: CommandCounters,
+    pub status_changes: Vec<StatusChange>,
 }
 
 /// Tracks every follower pair below r_d, tick by tick.

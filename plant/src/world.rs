@@ -1,8 +1,9 @@
 //! The world as the plant integrates it: N+1 double integrators (eq. 1) under a zero-order hold,
 //! with actuator and speed limits and the command watchdog (DESIGN.md, "The sampled-data loop").
 
+use crate::stats::CommandCounters;
 use common::control::{saturate, V2};
-use common::messages::{status, RobotState};
+use common::messages::{all_finite, status, Command, RobotState};
 use common::scenario::Scenario;
 
 #[derive(Debug, Clone, Copy)]
@@ -14,6 +15,8 @@ pub struct Robot {
     /// What was applied over the last tick.
     pub applied: V2,
     pub status: u32,
+    /// The station reports the robot's process down or frozen.
+    pub down: bool,
 }
 
 pub struct World {
@@ -37,6 +40,7 @@ impl World {
                 command: None,
                 applied: V2::zeros(),
                 status: status::WAITING,
+                down: false,
             })
             .collect();
         World {
@@ -67,7 +71,9 @@ impl World {
             };
             let (u, hit) = saturate(raw, self.u_max);
             r.applied = u;
-            r.status = st | if hit { status::U_SATURATED } else { 0 };
+            r.status = st
+                | if hit { status::U_SATURATED } else { 0 }
+                | if r.down { status::PROCESS_DOWN } else { 0 };
         }
     }
 
@@ -95,6 +101,64 @@ impl World {
             status: r.status,
             robot: i as u32,
         }
+    }
+}
+
+/// The plant's side of the safe command path: robot k's service must carry robot k's finite,
+/// new commands. Everything else is dropped and counted.
+pub struct CommandGate {
+    last_seq: Vec<Option<u64>>,
+    pending: Vec<Option<V2>>,
+    pub counters: CommandCounters,
+}
+
+impl CommandGate {
+    pub fn new(robots: usize) -> Self {
+        Self {
+            last_seq: vec![None; robots],
+            pending: vec![None; robots],
+            counters: CommandCounters::default(),
+        }
+    }
+
+    /// Checks a command read from robot `i`'s service; returns it when it is well-formed and
+    /// new (a `valid = 0` answer counts as an answer that keeps the previous command).
+    pub fn accept(&mut self, i: usize, c: &Command) -> Option<Command> {
+        if c.robot as usize != i {
+            self.counters.rejected_wrong_robot += 1;
+            tracing::warn!(
+                service = i,
+                claimed = c.robot,
+                "command names another robot; dropped"
+            );
+            return None;
+        }
+        if self.last_seq[i].is_some_and(|s| c.seq <= s) {
+            self.counters.stale += 1;
+            return None;
+        }
+        if !all_finite(&[c.u]) {
+            self.counters.rejected_non_finite += 1;
+            tracing::warn!(robot = i, "command is not finite; dropped");
+            return None;
+        }
+        self.last_seq[i] = Some(c.seq);
+        if c.valid == 0 {
+            self.counters.held += 1;
+        } else {
+            self.counters.accepted += 1;
+            self.pending[i] = Some(V2::new(c.u[0], c.u[1]));
+        }
+        Some(*c)
+    }
+
+    /// The fresh commands accepted since the last call.
+    pub fn take(&mut self) -> Vec<(usize, V2)> {
+        self.pending
+            .iter_mut()
+            .enumerate()
+            .filter_map(|(i, p)| p.take().map(|u| (i, u)))
+            .collect()
     }
 }
 
@@ -134,6 +198,50 @@ mod tests {
         w.inputs(6);
         assert_eq!(w.robots[1].status & status::BRAKING, status::BRAKING);
         assert_eq!(w.robots[1].applied, V2::new(-50.0, 0.0));
+    }
+
+    #[test]
+    fn the_gate_drops_foreign_non_finite_and_old_commands() {
+        let mut g = CommandGate::new(3);
+        let cmd = |robot: u32, seq: u64, u: [f64; 2]| Command {
+            robot,
+            seq,
+            frame: seq,
+            u,
+            valid: 1,
+            ..Default::default()
+        };
+        assert!(g.accept(1, &cmd(1, 5, [1.0, 2.0])).is_some());
+        assert!(
+            g.accept(1, &cmd(2, 6, [1.0, 2.0])).is_none(),
+            "names another robot"
+        );
+        assert!(
+            g.accept(1, &cmd(1, 5, [1.0, 2.0])).is_none(),
+            "same sequence number"
+        );
+        assert!(
+            g.accept(1, &cmd(1, 4, [1.0, 2.0])).is_none(),
+            "older sequence number"
+        );
+        assert!(g.accept(1, &cmd(1, 7, [f64::NAN, 0.0])).is_none());
+        assert!(g.accept(1, &cmd(1, 8, [f64::INFINITY, 0.0])).is_none());
+        assert!(g.accept(2, &cmd(2, 1, [0.5, 0.0])).is_some());
+        let c = &g.counters;
+        assert_eq!(
+            (
+                c.accepted,
+                c.rejected_wrong_robot,
+                c.stale,
+                c.rejected_non_finite
+            ),
+            (2, 1, 2, 2)
+        );
+        assert_eq!(
+            g.take(),
+            vec![(1, V2::new(1.0, 2.0)), (2, V2::new(0.5, 0.0))]
+        );
+        assert!(g.take().is_empty());
     }
 
     #[test]

@@ -175,6 +175,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     })?;
     ipc::announce_ready(&node, &lim, ipc::READY_TRACKER)?;
 
+    let mut fleet = ipc::FleetView::open(&node, &lim, n)?;
     let mut camera = Camera::new(s)?;
     let mut overflow_warned = false;
     let mut finished = false;
@@ -205,6 +206,11 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             continue;
         }
         let _ = trigger.try_wait(|_| {});
+        fleet.refresh_if_changed()?;
+        // A follower normally wakes on the leader's broadcast. When no broadcast will come (the
+        // leader is down, as the station reports in lockstep; or may be, in realtime) its own
+        // pose must wake it, so that it can notice the silence and brake.
+        let wake_followers = s.clock == ClockMode::Realtime || !fleet.is_running(0);
         loop {
             let Some(sample) = ctx(state_sub.receive(), || "receiving plant/state".into())? else {
                 break;
@@ -227,7 +233,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
                 camera.capture(h.tick, h.t, truth);
             }
             if let Some(frame) = camera.due(h.tick) {
-                publish_frame(&frame, &poses, &views, &mut overflow_warned)?;
+                publish_frame(&frame, &poses, &views, wake_followers, &mut overflow_warned)?;
             }
             if s.clock == ClockMode::Lockstep && camera.schedule.needs_tracker(h.tick) {
                 ack.send(TrackerAck {
@@ -251,6 +257,7 @@ fn publish_frame(
     frame: &Frame,
     poses: &[Outbox<Pose>],
     views: &[iceoryx2::port::publisher::Publisher<Svc, Neighbours, ()>],
+    wake_followers: bool,
     overflow_warned: &mut bool,
 ) -> Result<(), RunError> {
     let stamp = monotonic_ns();
@@ -301,7 +308,7 @@ fn publish_frame(
             robot: i as u32,
             valid: m.seen as u32,
         };
-        if i == 0 {
+        if i == 0 || wake_followers {
             outbox.send(pose)?;
         } else {
             outbox.publish_quiet(pose)?;

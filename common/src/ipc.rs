@@ -222,6 +222,30 @@ impl Limits {
             max_event_id: 8,
         }
     }
+    /// `station/control`: hand-made fault requests from any number of `ringleader` commands.
+    pub fn control(&self) -> PubSubSpec {
+        PubSubSpec {
+            max_publishers: OBSERVERS,
+            max_subscribers: 2,
+            buffer: 16,
+            history: 0,
+        }
+    }
+    pub fn control_reply(&self) -> PubSubSpec {
+        PubSubSpec {
+            max_publishers: 1,
+            max_subscribers: OBSERVERS,
+            buffer: 16,
+            history: 0,
+        }
+    }
+    pub fn event_control(&self) -> EventSpec {
+        EventSpec {
+            max_notifiers: OBSERVERS + 1,
+            max_listeners: 2,
+            max_event_id: 8,
+        }
+    }
     pub fn event_ready(&self) -> EventSpec {
         EventSpec {
             max_notifiers: self.robots + 4 + OBSERVERS,
@@ -482,14 +506,15 @@ pub fn termination_requested() -> bool {
 }
 
 /// Sleeps on the WaitSet until something fires or `timeout` passes, calling `on` for each fired
-/// attachment. Returns false once the process has been asked to terminate.
+/// attachment. Returns false once the process has been asked to terminate (SIGTERM, SIGINT).
+/// Any other signal that interrupts the wait (SIGCONT after a SIGSTOP fault, SIGCHLD) is not a
+/// reason to stop, even though the WaitSet reports it as `Interrupt`.
 pub fn wait_once(
     waitset: &WaitSet<Svc>,
     timeout: std::time::Duration,
     mut on: impl FnMut(WaitSetAttachmentId<Svc>),
 ) -> Result<bool, IpcError> {
-    use iceoryx2::waitset::WaitSetRunResult;
-    let r = ctx(
+    ctx(
         waitset.wait_and_process_once_with_timeout(
             |id| {
                 on(id);
@@ -499,11 +524,7 @@ pub fn wait_once(
         ),
         || "waiting on the WaitSet".to_string(),
     )?;
-    Ok(!(termination_requested()
-        || matches!(
-            r,
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-        )))
+    Ok(!termination_requested())
 }
 
 pub type FleetFactory =

@@ -51,6 +51,9 @@ pub struct PauseAt {
     pub epoch: u64,
 }
 
+/// `PauseAt::tick` of the station's request to pause at the next tick (a fault made by hand).
+pub const HAND_PAUSE: u64 = u64::MAX;
+
 pub mod control_action {
     pub const KILL: u32 = 0;
     pub const STOP: u32 = 1;

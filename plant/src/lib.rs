@@ -197,9 +197,9 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
                 }
             })?;
             if fault_ticks.contains(&tick) || hand_pause {
-                hand_pause = false;
-                if !pause_for_station(&ports, &waits, tick, t)? {
-                    continue;
+                match pause_for_station(&ports, &waits, tick, t)? {
+                    Some(again) => hand_pause = again,
+                    None => continue,
                 }
             }
         }
@@ -265,21 +265,28 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     Ok(())
 }
 
-/// `PauseAt::tick` of a station's request to pause at the next tick (a fault made by hand).
-pub const HAND_PAUSE: u64 = u64::MAX;
-
 /// Lockstep: hands tick `tick` to the station and sleeps until it has applied every fault due
 /// there. No wall-clock timeout decides anything here; only the station's answer does.
-fn pause_for_station(ports: &Ports, waits: &Waits, tick: u64, t: f64) -> Result<bool, RunError> {
+/// Returns None on SIGTERM, else whether another pause was asked for meanwhile.
+fn pause_for_station(
+    ports: &Ports,
+    waits: &Waits,
+    tick: u64,
+    t: f64,
+) -> Result<Option<bool>, RunError> {
     ports.pause.send(PauseAt { tick, t, epoch: 0 })?;
+    let mut again = false;
     loop {
         let mut resumed = false;
-        ports.resume.drain(|m| resumed |= m.tick == tick)?;
+        ports.resume.drain(|m| {
+            resumed |= m.tick == tick;
+            again |= m.tick == HAND_PAUSE;
+        })?;
         if resumed {
-            return Ok(true);
+            return Ok(Some(again));
         }
         if !waits.wait(ports, Instant::now() + Duration::from_secs(1))? {
-            return Ok(false);
+            return Ok(None);
         }
     }
 }

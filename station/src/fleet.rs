@@ -80,18 +80,12 @@ impl Domain {
     /// Removes what dead nodes left, then every file of the domain. Only call once no process
     /// of the run is alive: deleting shared memory under a live process corrupts it.
     pub fn remove_all(&self, config: &iceoryx2::config::Config) -> CleanupReport {
-        let mut report = CleanupReport::default();
-        let _ = Node::<Svc>::list(config, |state| {
-            match state {
-                NodeState::Dead(view) => {
-                    report.dead_nodes_cleaned += 1;
-                    let _ = view.try_remove_stale_resources();
-                }
-                NodeState::Alive(_) => report.alive_nodes_seen += 1,
-                _ => {}
-            }
-            CallbackProgression::Continue
-        });
+        let (dead, alive) = cleanup_dead_nodes(config);
+        let mut report = CleanupReport {
+            dead_nodes_cleaned: dead,
+            alive_nodes_seen: alive,
+            ..Default::default()
+        };
         for f in self.shm_files() {
             if std::fs::remove_file(&f).is_ok() {
                 report.shm_files_removed += 1;
@@ -107,6 +101,24 @@ impl Domain {
         report.root_left = self.root.exists();
         report
     }
+}
+
+/// Removes what dead nodes of the run left (their ports, connections and shared memory), so
+/// that a restarted process never trips over stale state. Returns (dead cleaned, alive seen).
+pub fn cleanup_dead_nodes(config: &iceoryx2::config::Config) -> (usize, usize) {
+    let (mut dead, mut alive) = (0, 0);
+    let _ = Node::<Svc>::list(config, |state| {
+        match state {
+            NodeState::Dead(view) => {
+                dead += 1;
+                let _ = view.try_remove_stale_resources();
+            }
+            NodeState::Alive(_) => alive += 1,
+            _ => {}
+        }
+        CallbackProgression::Continue
+    });
+    (dead, alive)
 }
 
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -138,6 +150,26 @@ pub struct Usage {
     pub wall_seconds: f64,
     pub cpu_percent: f64,
     pub peak_rss_kib: u64,
+}
+
+/// Blocks until `pid` reports the state `flag` asks for. Returns the exit status when the
+/// process ended instead (it is reaped then).
+fn wait_state(pid: i32, flag: i32, is: fn(i32) -> bool) -> Option<ExitStatus> {
+    use std::os::unix::process::ExitStatusExt;
+    loop {
+        let mut status = 0;
+        // SAFETY: waits on our own child.
+        let r = unsafe { libc::waitpid(pid, &mut status, flag) };
+        if r != pid {
+            return None;
+        }
+        if libc::WIFEXITED(status) || libc::WIFSIGNALED(status) {
+            return Some(ExitStatus::from_raw(status));
+        }
+        if is(status) {
+            return None;
+        }
+    }
 }
 
 /// Reaps `pid` if it has exited, with its resource usage.
@@ -301,6 +333,43 @@ impl Fleet {
                     m.finish(st, ru);
                 }
             }
+        }
+    }
+
+    /// SIGKILL and reap: when it returns, the process is gone.
+    pub fn kill_and_reap(&mut self, index: usize) {
+        if !self.members[index].alive() {
+            return;
+        }
+        self.signal(index, libc::SIGCONT);
+        self.signal(index, libc::SIGKILL);
+        let m = &mut self.members[index];
+        if let Some((st, ru)) = m.pid.and_then(|pid| reap(pid, true)) {
+            m.finish(st, ru);
+        }
+    }
+
+    /// SIGSTOP, and wait until the kernel reports the process stopped.
+    pub fn stop_and_wait(&mut self, index: usize) {
+        if !self.members[index].alive() {
+            return;
+        }
+        self.signal(index, libc::SIGSTOP);
+        if let Some(pid) = self.members[index].pid {
+            self.members[index].exit =
+                wait_state(pid as i32, libc::WUNTRACED, |s| libc::WIFSTOPPED(s));
+        }
+    }
+
+    /// SIGCONT, and wait until the kernel reports the process running again.
+    pub fn continue_and_wait(&mut self, index: usize) {
+        if !self.members[index].alive() {
+            return;
+        }
+        self.signal(index, libc::SIGCONT);
+        if let Some(pid) = self.members[index].pid {
+            self.members[index].exit =
+                wait_state(pid as i32, libc::WCONTINUED, |s| libc::WIFCONTINUED(s));
         }
     }
 

@@ -1,16 +1,16 @@
 //! The station: the paper's mission planning station and the user's entry point. It launches a
 //! process per robot, hands the curve to the leader alone, supervises the run, and reports.
 
+pub mod control;
 pub mod fleet;
 pub mod summary;
+pub mod supervisor;
 
-use common::ipc::{self, names, Outbox};
-use common::messages::*;
+use common::ipc;
 use common::process::{files, RunError};
-use common::scenario::{ClockMode, FaultAction, Overrides, Scenario};
+use common::scenario::{Overrides, Scenario};
 use fleet::{Domain, Fleet};
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone)]
 pub struct RunOptions {
@@ -82,14 +82,15 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         .map_err(RunError::io("writing config/iceoryx2.toml"))?;
     let config = ipc::load_config(&run_dir)?;
 
-    let result = supervise(&s, &run_dir, &config, opts.progress);
+    let result = supervisor::supervise(&s, &run_dir, &config, opts.progress)
+        .map(|(fleet, outcome)| (collect_usage(&fleet), outcome));
     // Every child is gone once `supervise` returns (its Fleet is dropped); only now may the
     // run's shared memory be removed.
     let cleanup = domain.remove_all(&config);
     if cleanup.shm_files_left > 0 || cleanup.root_left {
         tracing::warn!(?cleanup, "iceoryx2 files of the run are left");
     }
-    let (plant_report, usage) = result?;
+    let (usage, outcome) = result?;
 
     let traj = common::trajectory::Trajectory::load(&run_dir.join(files::TRAJECTORY))
         .map_err(|e| RunError::Other(e.to_string()))?;
@@ -99,9 +100,14 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
             .map_err(RunError::io(format!("reading {}", report_path.display())))?,
     )
     .map_err(|e| RunError::Other(format!("{}: {e}", report_path.display())))?;
-    let _ = plant_report;
     plant["processes"] = serde_json::to_value(&usage).unwrap_or_default();
-    let mut sum = summary::summarise(&s, &traj, plant, &run_dir.display().to_string());
+    let mut sum = summary::summarise(
+        &s,
+        &traj,
+        plant,
+        &outcome.faults,
+        &run_dir.display().to_string(),
+    );
     sum.cleanup = serde_json::to_value(&cleanup).unwrap_or_default();
     let json = serde_json::to_string_pretty(&sum).map_err(|e| RunError::Other(e.to_string()))?;
     std::fs::write(run_dir.join(files::SUMMARY), json)
@@ -154,186 +160,6 @@ fn usage_table(u: &[ProcessUsage]) -> String {
     )
 }
 
-type Supervised = (serde_json::Value, Vec<ProcessUsage>);
-
-fn supervise(
-    s: &Scenario,
-    run_dir: &Path,
-    config: &iceoryx2::config::Config,
-    progress: bool,
-) -> Result<Supervised, RunError> {
-    let lim = ipc::Limits::new(s.robot_count());
-    let node = ipc::create_node(config, "station")?;
-    let mission = Outbox::<Mission>::open(
-        &node,
-        &lim,
-        names::MISSION,
-        lim.mission(),
-        lim.event_one_to_one(),
-    )?;
-    let ready = ipc::listener(&node, &lim, names::READY, lim.event_ready())?;
-    let start = ipc::notifier(&node, &lim, names::START, lim.event_one_to_one())?;
-    let state_svc = ipc::open_plant_state(&node, &lim)?;
-    let state = ipc::ctx(state_svc.subscriber_builder().create(), || {
-        "subscriber on plant/state".into()
-    })?;
-
-    let run_arg = run_dir.display().to_string();
-    let mut fleet = Fleet::new(run_dir)?;
-    fleet.add("plant", "plant", vec!["--run".into(), run_arg.clone()]);
-    fleet.add("tracker", "tracker", vec!["--run".into(), run_arg.clone()]);
-    fleet.add("leader", "leader", vec!["--run".into(), run_arg.clone()]);
-    for i in 1..=s.follower_count() {
-        fleet.add(
-            &ipc::robot_name(i),
-            "follower",
-            vec![
-                "--run".into(),
-                run_arg.clone(),
-                "--id".into(),
-                i.to_string(),
-            ],
-        );
-    }
-    for i in 0..fleet.members.len() {
-        fleet.spawn(i)?;
-    }
-    write_pids(run_dir, &fleet);
-
-    let waitset = ipc::new_waitset()?;
-    let rg = ipc::ctx(waitset.attach_notification(&ready), || {
-        "attach ready".into()
-    })?;
-
-    // Ready: every process has opened its ports, so nothing it publishes from now on is lost.
-    let expected = fleet.members.len();
-    let mut seen = vec![false; expected];
-    let ready_deadline =
-        Instant::now() + Duration::from_secs(30) + Duration::from_millis(200 * expected as u64);
-    while seen.iter().any(|x| !x) {
-        let running = ipc::wait_once(&waitset, Duration::from_millis(200), |id| {
-            if id.has_event_from(&rg) {
-                let _ = ready.try_wait(|a| {
-                    let i = a.id.as_value();
-                    if i < expected {
-                        seen[i] = true;
-                    }
-                });
-            }
-        })?;
-        if !running {
-            return Err(RunError::Other(
-                "interrupted while the fleet was starting".into(),
-            ));
-        }
-        if let Some(i) = fleet.poll().into_iter().next() {
-            return Err(RunError::ChildFailed(format!(
-                "{} exited while starting ({}); see {}/logs/{}.log",
-                fleet.members[i].name,
-                describe(fleet.members[i].exit),
-                run_dir.display(),
-                fleet.members[i].name
-            )));
-        }
-        if Instant::now() > ready_deadline {
-            let missing: Vec<&str> = seen
-                .iter()
-                .enumerate()
-                .filter(|(_, s)| !**s)
-                .map(|(i, _)| fleet.members[i].name.as_str())
-                .collect();
-            return Err(RunError::ChildFailed(format!(
-                "not ready in time: {}",
-                missing.join(", ")
-            )));
-        }
-    }
-
-    // Assumption 1: the curve goes to the leader alone.
-    mission.send(leader::mission_of(&s.curve, &s.leader))?;
-    ipc::ctx(start.notify(), || "starting the plant".into())?;
-    tracing::info!(processes = expected, "fleet started");
-
-    let bar = progress_bar(s, progress);
-    let plant = 0usize;
-    let mut faults = s.faults.clone().into_iter().peekable();
-    let mut sim_t = 0.0;
-    let started = Instant::now();
-    loop {
-        let running = ipc::wait_once(&waitset, Duration::from_millis(250), |_| {})?;
-        if !running {
-            bar.abandon_with_message("interrupted");
-            return Err(RunError::Other("interrupted".into()));
-        }
-        while let Some(sample) = ipc::ctx(state.receive(), || "receiving plant/state".into())? {
-            sim_t = sample.user_header().t;
-        }
-        bar.set_position((sim_t * 10.0) as u64);
-        if s.clock == ClockMode::Lockstep {
-            let el = started.elapsed().as_secs_f64();
-            bar.set_message(format!("{:.1}× real time", sim_t / el.max(1e-9)));
-        }
-        while let Some(f) = faults.next_if(|f| f.at <= sim_t) {
-            inject(&mut fleet, &f.target, f.action, sim_t, run_dir)?;
-        }
-        for i in fleet.poll() {
-            let m = &fleet.members[i];
-            if i == plant {
-                if m.exit.is_some_and(|e| e.success()) {
-                    bar.finish_and_clear();
-                    fleet.stop_all(Duration::from_secs(3));
-                    let usage = collect_usage(&fleet);
-                    return Ok((serde_json::Value::Null, usage));
-                }
-                return Err(RunError::ChildFailed(format!(
-                    "the plant failed ({}); see {}/logs/plant.log",
-                    describe(m.exit),
-                    run_dir.display()
-                )));
-            }
-            if !s.faults.iter().any(|f| f.target == m.name) {
-                bar.abandon();
-                return Err(RunError::ChildFailed(format!(
-                    "{} exited during the run ({}); see {}/logs/{}.log",
-                    m.name,
-                    describe(m.exit),
-                    run_dir.display(),
-                    m.name
-                )));
-            }
-            tracing::warn!(process = %m.name, t = sim_t, "process exited ({})", describe(m.exit));
-        }
-    }
-}
-
-fn inject(
-    fleet: &mut Fleet,
-    target: &str,
-    action: FaultAction,
-    t: f64,
-    run_dir: &Path,
-) -> Result<(), RunError> {
-    let Some(i) = fleet.by_name(target) else {
-        return Ok(());
-    };
-    tracing::warn!(target, ?action, t, "injecting fault");
-    match action {
-        FaultAction::Kill => fleet.signal(i, libc::SIGKILL),
-        FaultAction::Stop => fleet.signal(i, libc::SIGSTOP),
-        FaultAction::Continue => fleet.signal(i, libc::SIGCONT),
-        FaultAction::Restart => {
-            fleet.signal(i, libc::SIGKILL);
-            if let Some(pid) = fleet.members[i].pid {
-                // SAFETY: reaps our own child.
-                unsafe { libc::waitpid(pid as i32, std::ptr::null_mut(), 0) };
-            }
-            fleet.spawn(i)?;
-            write_pids(run_dir, fleet);
-        }
-    }
-    Ok(())
-}
-
 fn collect_usage(fleet: &Fleet) -> Vec<ProcessUsage> {
     fleet
         .members
@@ -348,7 +174,7 @@ fn collect_usage(fleet: &Fleet) -> Vec<ProcessUsage> {
         .collect()
 }
 
-fn describe(st: Option<std::process::ExitStatus>) -> String {
+pub(crate) fn describe(st: Option<std::process::ExitStatus>) -> String {
     use std::os::unix::process::ExitStatusExt;
     match st {
         Some(s) if s.code().is_some() => format!("exit status {}", s.code().unwrap_or(-1)),
@@ -358,7 +184,7 @@ fn describe(st: Option<std::process::ExitStatus>) -> String {
 }
 
 /// `RUN_DIR/pids.json`, so that `ringleader clean` can find what a killed station left.
-fn write_pids(run_dir: &Path, fleet: &Fleet) {
+pub(crate) fn write_pids(run_dir: &Path, fleet: &Fleet) {
     let list: Vec<serde_json::Value> = fleet
         .members
         .iter()
@@ -373,7 +199,7 @@ fn write_pids(run_dir: &Path, fleet: &Fleet) {
     );
 }
 
-fn progress_bar(s: &Scenario, show: bool) -> indicatif::ProgressBar {
+pub(crate) fn progress_bar(s: &Scenario, show: bool) -> indicatif::ProgressBar {
     if !show {
         return indicatif::ProgressBar::hidden();
     }

@@ -1,6 +1,6 @@
 use clap::{Parser, Subcommand};
 use common::process::exit_code;
-use common::scenario::{ClockMode, Overrides};
+use common::scenario::{ClockMode, FaultAction, Overrides};
 use std::path::PathBuf;
 
 /// ringleader: a team of robots as a real multi-process system (Lin, Sanchez-Porras & Liu 2015).
@@ -33,12 +33,54 @@ enum Cmd {
         #[arg(long)]
         quiet: bool,
     },
+    /// SIGKILL a process of a running fleet (leader, follower-<i>, tracker).
+    Kill {
+        target: String,
+        #[arg(long)]
+        run: PathBuf,
+    },
+    /// SIGSTOP (freeze) a process of a running fleet.
+    Stop {
+        target: String,
+        #[arg(long)]
+        run: PathBuf,
+    },
+    /// SIGCONT a frozen process of a running fleet.
+    Continue {
+        target: String,
+        #[arg(long)]
+        run: PathBuf,
+    },
+    /// Start a process of a running fleet again (killing it first if it still runs).
+    Restart {
+        target: String,
+        #[arg(long)]
+        run: PathBuf,
+    },
+    /// List the fleet's processes, their pids and their health.
+    Status {
+        #[arg(long)]
+        run: PathBuf,
+    },
     /// Stop what a run left behind (e.g. after the station was SIGKILLed) and remove its
     /// iceoryx2 files.
     Clean {
         #[arg(long)]
         run: PathBuf,
     },
+}
+
+fn hand(run: &std::path::Path, target: &str, action: FaultAction) -> i32 {
+    match station::control::request(run, target, action) {
+        Ok(r) => {
+            println!("{target}: {action:?} took effect at t = {:.3} s", r.t);
+            exit_code::OK
+        }
+        Err(e) => {
+            common::process::report("ringleader", &e);
+            e.exit_code()
+        }
+    }
 }
 
 fn parse_clock(s: &str) -> Result<ClockMode, String> {
@@ -79,6 +121,20 @@ fn main() {
                 }
             }
         }
+        Cmd::Kill { target, run } => hand(&run, &target, FaultAction::Kill),
+        Cmd::Stop { target, run } => hand(&run, &target, FaultAction::Stop),
+        Cmd::Continue { target, run } => hand(&run, &target, FaultAction::Continue),
+        Cmd::Restart { target, run } => hand(&run, &target, FaultAction::Restart),
+        Cmd::Status { run } => match station::control::status(&run) {
+            Ok(t) => {
+                print!("{t}");
+                exit_code::OK
+            }
+            Err(e) => {
+                common::process::report("ringleader", &e);
+                e.exit_code()
+            }
+        },
         Cmd::Clean { run } => match station::clean(&run) {
             Ok(r) => {
                 println!(

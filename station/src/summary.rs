@@ -49,9 +49,159 @@ pub struct Summary {
     pub run_dir: String,
     pub leader: LeaderSummary,
     pub followers: Vec<FollowerSummary>,
+    /// Every fault: when it was injected, detected, and when the robot rejoined, with ring
+    /// occupancy and minimum distance among the living followers during the outage and after.
+    pub faults: Vec<FaultSummary>,
     /// From the plant, which sees every tick.
     pub plant: Value,
     pub cleanup: Value,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Window {
+    pub from: f64,
+    pub to: f64,
+    /// Fraction of (living follower, logged step) pairs inside [r_inner, r_outer].
+    pub living_in_ring_fraction: f64,
+    /// Closest two living followers came at a logged step, cm.
+    pub living_min_pairwise: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultSummary {
+    #[serde(flatten)]
+    pub record: crate::supervisor::FaultRecord,
+    /// When the plant's watchdog started braking the robot (its commands had stopped).
+    pub braking_at: Option<f64>,
+    /// When the robot was back: commanded again (leader, tracker) or back inside the ring
+    /// (followers), after the restart or continue that ended this outage.
+    pub rejoined_at: Option<f64>,
+    pub during: Option<Window>,
+    pub after: Option<Window>,
+}
+
+fn window(s: &Scenario, traj: &Trajectory, from: f64, to: f64) -> Option<Window> {
+    let (r_in, r_out) = (s.ring.r_inner, s.ring.r_outer);
+    let (mut inside, mut total, mut min) = (0usize, 0usize, f64::INFINITY);
+    for st in traj
+        .steps
+        .iter()
+        .filter(|st| st[0].t >= from && st[0].t <= to)
+    {
+        let l = &st[0];
+        let living: Vec<&common::trajectory::Row> = st[1..]
+            .iter()
+            .filter(|r| r.status & common::messages::status::PROCESS_DOWN == 0)
+            .collect();
+        for (k, f) in living.iter().enumerate() {
+            let rho = ((f.q[0] - l.q[0]).powi(2) + (f.q[1] - l.q[1]).powi(2)).sqrt();
+            total += 1;
+            inside += (r_in..=r_out).contains(&rho) as usize;
+            for g in &living[k + 1..] {
+                min = min.min(((f.q[0] - g.q[0]).powi(2) + (f.q[1] - g.q[1]).powi(2)).sqrt());
+            }
+        }
+    }
+    (total > 0).then(|| Window {
+        from,
+        to,
+        living_in_ring_fraction: inside as f64 / total as f64,
+        living_min_pairwise: min.is_finite().then_some(min),
+    })
+}
+
+fn robot_of(target: &str) -> Option<usize> {
+    if target == "leader" {
+        Some(0)
+    } else {
+        target
+            .strip_prefix("follower-")
+            .and_then(|i| i.parse().ok())
+    }
+}
+
+pub fn fault_summaries(
+    s: &Scenario,
+    traj: &Trajectory,
+    plant: &Value,
+    faults: &[crate::supervisor::FaultRecord],
+) -> Vec<FaultSummary> {
+    let changes: Vec<(usize, f64, bool, bool, bool)> = plant["status_changes"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|c| {
+            Some((
+                c["robot"].as_u64()? as usize,
+                c["t"].as_f64()?,
+                c["braking"].as_bool()?,
+                c["waiting"].as_bool()?,
+                c["process_down"].as_bool()?,
+            ))
+        })
+        .collect();
+    let end = s.duration;
+    faults
+        .iter()
+        .enumerate()
+        .map(|(k, f)| {
+            let robot = robot_of(&f.target);
+            let next_same = faults[k + 1..].iter().find(|g| g.target == f.target);
+            let horizon = next_same.map_or(end, |g| g.injected_at);
+            let revives = matches!(f.action.as_str(), "restart" | "continue");
+            let braking_at = robot.filter(|_| !revives).and_then(|r| {
+                changes
+                    .iter()
+                    .find(|c| c.0 == r && c.1 >= f.injected_at && c.1 <= horizon && c.2)
+                    .map(|c| c.1)
+            });
+            // The fault that ends this outage: this one if it revives, else the next on the target.
+            let revive = if revives {
+                Some(f)
+            } else {
+                next_same.filter(|g| matches!(g.action.as_str(), "restart" | "continue"))
+            };
+            let rejoined_at = revive.and_then(|g| {
+                let commanding = match robot {
+                    Some(r) => changes
+                        .iter()
+                        .filter(|c| c.0 == r && c.1 >= g.injected_at)
+                        .find(|c| !c.2 && !c.3 && !c.4)
+                        .map(|c| c.1)
+                        .or_else(|| {
+                            // Never braked: the watchdog did not notice the outage at all.
+                            let braked = changes
+                                .iter()
+                                .any(|c| c.0 == r && c.1 >= f.injected_at && c.2);
+                            (!braked).then_some(g.injected_at)
+                        })?,
+                    None => g.injected_at,
+                };
+                match robot {
+                    Some(r) if r > 0 => traj
+                        .steps
+                        .iter()
+                        .filter(|st| st[0].t >= commanding)
+                        .find(|st| {
+                            let (l, q) = (&st[0], &st[r]);
+                            let rho =
+                                ((q.q[0] - l.q[0]).powi(2) + (q.q[1] - l.q[1]).powi(2)).sqrt();
+                            (s.ring.r_inner..=s.ring.r_outer).contains(&rho)
+                        })
+                        .map(|st| st[0].t),
+                    _ => Some(commanding),
+                }
+            });
+            let to = rejoined_at.unwrap_or(end);
+            FaultSummary {
+                record: f.clone(),
+                braking_at,
+                rejoined_at,
+                during: window(s, traj, f.injected_at, to),
+                after: rejoined_at.and_then(|r| window(s, traj, r, end)),
+            }
+        })
+        .collect()
 }
 
 fn direction(signed: f64) -> String {
@@ -64,7 +214,13 @@ fn direction(signed: f64) -> String {
     }
 }
 
-pub fn summarise(s: &Scenario, traj: &Trajectory, plant: Value, run_dir: &str) -> Summary {
+pub fn summarise(
+    s: &Scenario,
+    traj: &Trajectory,
+    plant: Value,
+    faults: &[crate::supervisor::FaultRecord],
+    run_dir: &str,
+) -> Summary {
     let center = s.curve.center();
     let target = s.leader.omega.abs() / s.leader.b;
     let settled: Vec<&Vec<common::trajectory::Row>> = traj
@@ -150,6 +306,7 @@ pub fn summarise(s: &Scenario, traj: &Trajectory, plant: Value, run_dir: &str) -
         run_dir: run_dir.to_string(),
         leader,
         followers,
+        faults: fault_summaries(s, traj, &plant, faults),
         plant,
         cleanup: Value::Null,
     }
@@ -202,6 +359,25 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
         s.barrier.safe_distance,
         g("steps_below_safe_distance")
     );
+    for fs in &sum.faults {
+        let t = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2} s"));
+        let r = &fs.record;
+        out += &format!(
+            "fault      {} {} ({}) at {:.2} s; watchdog brakes {}; rejoined {}{}\n",
+            r.target,
+            r.action,
+            r.origin,
+            r.injected_at,
+            t(fs.braking_at),
+            t(fs.rejoined_at),
+            fs.during.as_ref().map_or(String::new(), |w| format!(
+                "; during: {:.1}% of living followers in ring, min distance {}",
+                100.0 * w.living_in_ring_fraction,
+                w.living_min_pairwise
+                    .map_or("-".into(), |d| format!("{d:.2} cm"))
+            ))
+        );
+    }
     let speed = g("speedup").as_f64().unwrap_or(0.0);
     out += &format!(
         "timing     wall {:.2} s, {:.2}× real time, {} deadline misses",

@@ -7,7 +7,6 @@ use common::ipc::{self, ctx, names, Outbox, Svc};
 use common::messages::*;
 use common::process::{RunContext, RunError};
 use common::scenario::{CameraSchedule, ClockMode, Scenario, VelocityMode};
-use iceoryx2::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use std::collections::VecDeque;
@@ -181,25 +180,9 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     let mut finished = false;
     while !finished {
         let mut woke = false;
-        let r = ctx(
-            waitset.wait_and_process_once_with_timeout(
-                |id| {
-                    if id.has_event_from(&guard) {
-                        woke = true;
-                    }
-                    CallbackProgression::Continue
-                },
-                Duration::from_secs(1),
-            ),
-            || "waiting for the plant".into(),
-        )?;
-        if ipc::termination_requested()
-            || matches!(
-                r,
-                iceoryx2::waitset::WaitSetRunResult::TerminationRequest
-                    | iceoryx2::waitset::WaitSetRunResult::Interrupt
-            )
-        {
+        if !ipc::wait_once(&waitset, Duration::from_secs(1), |id| {
+            woke |= id.has_event_from(&guard)
+        })? {
             break;
         }
         if !woke {

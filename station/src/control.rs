@@ -1,0 +1,230 @@
+//! Faults by hand, from another terminal, while a run is on: `ringleader kill|stop|continue|
+//! restart TARGET --run RUN_DIR`, and `ringleader status --run RUN_DIR`. The request goes to the
+//! run's station over iceoryx2, which applies it as it applies scheduled faults (in lockstep at
+//! the plant's next tick) and answers when it has taken effect.
+
+use common::ipc::{self, names, Inbox, Limits, Outbox};
+use common::messages::*;
+use common::process::{files, RunError};
+use common::scenario::{fault_target_index, FaultAction, Overrides, Scenario};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+fn run_scenario(run_dir: &Path) -> Result<Scenario, RunError> {
+    Ok(Scenario::load(
+        &run_dir.join(files::RESOLVED_SCENARIO),
+        &Overrides::default(),
+    )?)
+}
+
+pub fn request(
+    run_dir: &Path,
+    target: &str,
+    action: FaultAction,
+) -> Result<ControlReply, RunError> {
+    let s = run_scenario(run_dir)?;
+    if fault_target_index(target, s.follower_count()).is_none() {
+        return Err(RunError::Scenario(common::scenario::ScenarioError::Invalid {
+            field: "TARGET".into(),
+            message: format!(
+                "\"{target}\" is not a process of this fleet (leader, follower-1 … follower-{}, tracker)",
+                s.follower_count()
+            ),
+        }));
+    }
+    let mut name = [0u8; 32];
+    if target.len() > name.len() {
+        return Err(RunError::Other(format!("target name {target} is too long")));
+    }
+    name[..target.len()].copy_from_slice(target.as_bytes());
+    let config = ipc::load_config(run_dir)?;
+    let lim = Limits::new(s.robot_count());
+    let node = ipc::create_node(&config, &format!("ctl-{}", std::process::id()))?;
+    let reply = Inbox::<ControlReply>::open(
+        &node,
+        &lim,
+        names::CONTROL_REPLY,
+        lim.control_reply(),
+        lim.event_one_to_many(),
+    )?;
+    let control = Outbox::<ControlRequest>::open(
+        &node,
+        &lim,
+        names::CONTROL,
+        lim.control(),
+        lim.event_control(),
+    )?;
+    let id = ((std::process::id() as u64) << 32) | (monotonic_ns() & 0xffff_ffff);
+    let action = match action {
+        FaultAction::Kill => control_action::KILL,
+        FaultAction::Stop => control_action::STOP,
+        FaultAction::Continue => control_action::CONTINUE,
+        FaultAction::Restart => control_action::RESTART,
+    };
+    control.send(ControlRequest {
+        id,
+        target: name,
+        action,
+        _pad: 0,
+    })?;
+    let deadline = Instant::now() + Duration::from_secs(40);
+    loop {
+        let mut got = None;
+        reply.drain(|r| {
+            if r.id == id {
+                got = Some(r);
+            }
+        })?;
+        if let Some(r) = got {
+            if r.result != 0 {
+                return Err(RunError::Other(format!(
+                    "the station refused to {action_name} {target}",
+                    action_name = action
+                )));
+            }
+            return Ok(r);
+        }
+        if Instant::now() > deadline {
+            return Err(RunError::PeerLost(format!(
+                "no answer from the station of {} (is the run still on?)",
+                run_dir.display()
+            )));
+        }
+        ipc::ctx(
+            reply
+                .listener
+                .timed_wait(|_| {}, Duration::from_millis(200)),
+            || "waiting for the station".into(),
+        )?;
+    }
+}
+
+/// One line per process: pid, what the kernel says, what iceoryx2 says, and the robot's last
+/// status in `plant/state`.
+pub fn status(run_dir: &Path) -> Result<String, RunError> {
+    let s = run_scenario(run_dir)?;
+    let text = std::fs::read_to_string(run_dir.join("pids.json")).map_err(RunError::io(
+        format!("reading {}/pids.json", run_dir.display()),
+    ))?;
+    let pids: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| RunError::Other(format!("pids.json: {e}")))?;
+    let config = ipc::load_config(run_dir)?;
+
+    let mut nodes: std::collections::HashMap<u32, &'static str> = Default::default();
+    let _ = iceoryx2::prelude::Node::<ipc::Svc>::list(&config, |st| {
+        use iceoryx2::node::NodeView;
+        let pid_of = |d: &Option<iceoryx2::node::NodeDetails>| {
+            d.as_ref().map(|d| d.process_id().value() as u32)
+        };
+        match &st {
+            iceoryx2::prelude::NodeState::Alive(v) => {
+                if let Some(pid) = pid_of(v.details()) {
+                    nodes.insert(pid, "alive");
+                }
+            }
+            iceoryx2::prelude::NodeState::Dead(v) => {
+                if let Some(pid) = pid_of(v.details()) {
+                    nodes.insert(pid, "dead");
+                }
+            }
+            _ => {}
+        }
+        iceoryx2::prelude::CallbackProgression::Continue
+    });
+
+    // The robots' last status, if the plant is still publishing.
+    let mut robot_status: Option<(f64, Vec<u32>)> = None;
+    let lim = Limits::new(s.robot_count());
+    if let Ok(node) = ipc::create_node(&config, &format!("status-{}", std::process::id())) {
+        if let Ok(svc) = ipc::open_plant_state(&node, &lim) {
+            if let Ok(sub) = svc.subscriber_builder().create() {
+                let deadline = Instant::now() + Duration::from_millis(500);
+                while robot_status.is_none() && Instant::now() < deadline {
+                    if let Ok(Some(sample)) = sub.receive() {
+                        robot_status = Some((
+                            sample.user_header().t,
+                            sample.payload().iter().map(|r| r.status).collect(),
+                        ));
+                    } else {
+                        std::thread::sleep(Duration::from_millis(20));
+                    }
+                }
+            }
+        }
+    }
+
+    let station = pids["station"].as_u64().unwrap_or(0) as i32;
+    let mut out = format!(
+        "run {} — station pid {} {}\n",
+        run_dir.display(),
+        station,
+        proc_state(station)
+    );
+    if let Some((t, _)) = &robot_status {
+        out += &format!("simulated time {t:.2} s\n");
+    }
+    out += &format!(
+        "{:<12} {:>8}  {:<10} {:<8} {}\n",
+        "process", "pid", "kernel", "node", "robot"
+    );
+    for p in pids["processes"].as_array().into_iter().flatten() {
+        let name = p["name"].as_str().unwrap_or("?");
+        let pid = p["pid"].as_u64().unwrap_or(0) as u32;
+        let robot = match (name, &robot_status) {
+            ("leader", Some((_, st))) => describe_status(st.first().copied()),
+            (n, Some((_, st))) if n.starts_with("follower-") => {
+                let i: usize = n.trim_start_matches("follower-").parse().unwrap_or(0);
+                describe_status(st.get(i).copied())
+            }
+            _ => String::new(),
+        };
+        out += &format!(
+            "{:<12} {:>8}  {:<10} {:<8} {}\n",
+            name,
+            pid,
+            proc_state(pid as i32),
+            nodes.get(&pid).copied().unwrap_or("-"),
+            robot
+        );
+    }
+    Ok(out)
+}
+
+fn describe_status(st: Option<u32>) -> String {
+    let Some(st) = st else { return String::new() };
+    let mut parts = vec![];
+    if st & status::PROCESS_DOWN != 0 {
+        parts.push("down");
+    }
+    if st & status::BRAKING != 0 {
+        parts.push("braking");
+    }
+    if st & status::WAITING != 0 {
+        parts.push("waiting");
+    }
+    if parts.is_empty() {
+        parts.push("commanded");
+    }
+    parts.join(", ")
+}
+
+/// What /proc says of a pid: running, sleeping, stopped, zombie, or gone.
+fn proc_state(pid: i32) -> &'static str {
+    if pid <= 0 {
+        return "gone";
+    }
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => match stat
+            .rsplit(')')
+            .next()
+            .and_then(|r| r.split_whitespace().next())
+        {
+            Some("R") => "running",
+            Some("S") | Some("D") | Some("I") => "sleeping",
+            Some("T") | Some("t") => "stopped",
+            Some("Z") => "zombie",
+            _ => "other",
+        },
+        Err(_) => "gone",
+    }
+}

@@ -141,6 +141,8 @@ pub fn fault_summaries(
         })
         .collect();
     let end = s.duration;
+    // Times are compared to within half a tick: they come from different processes and files.
+    let eps = 0.5 * s.dt();
     faults
         .iter()
         .enumerate()
@@ -152,7 +154,7 @@ pub fn fault_summaries(
             let braking_at = robot.filter(|_| !revives).and_then(|r| {
                 changes
                     .iter()
-                    .find(|c| c.0 == r && c.1 >= f.injected_at && c.1 <= horizon && c.2)
+                    .find(|c| c.0 == r && c.1 >= f.injected_at - eps && c.1 <= horizon + eps && c.2)
                     .map(|c| c.1)
             });
             // The fault that ends this outage: this one if it revives, else the next on the target.
@@ -165,14 +167,14 @@ pub fn fault_summaries(
                 let commanding = match robot {
                     Some(r) => changes
                         .iter()
-                        .filter(|c| c.0 == r && c.1 >= g.injected_at)
+                        .filter(|c| c.0 == r && c.1 >= g.injected_at - eps)
                         .find(|c| !c.2 && !c.3 && !c.4)
                         .map(|c| c.1)
                         .or_else(|| {
                             // Never braked: the watchdog did not notice the outage at all.
                             let braked = changes
                                 .iter()
-                                .any(|c| c.0 == r && c.1 >= f.injected_at && c.2);
+                                .any(|c| c.0 == r && c.1 >= f.injected_at - eps && c.2);
                             (!braked).then_some(g.injected_at)
                         })?,
                     None => g.injected_at,
@@ -181,7 +183,7 @@ pub fn fault_summaries(
                     Some(r) if r > 0 => traj
                         .steps
                         .iter()
-                        .filter(|st| st[0].t >= commanding)
+                        .filter(|st| st[0].t >= commanding - eps)
                         .find(|st| {
                             let (l, q) = (&st[0], &st[r]);
                             let rho =

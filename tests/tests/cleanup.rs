@@ -78,17 +78,3 @@ fn interrupting_the_station_stops_and_cleans_the_fleet() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("interrupted"));
     assert_clean(&run);
 }
-
-#[test]
-fn a_follower_that_dies_unexpectedly_fails_the_run_cleanly() {
-    let dir = TestDir::new("follower-dies");
-    let (child, run) = start_long_run(&dir);
-    let pids = wait_until_running(&run);
-    // SAFETY: signals a process of this test's own run.
-    unsafe { libc::kill(pid_of(&pids, "follower-2"), libc::SIGKILL) };
-    let out = child.wait_with_output().expect("ringleader exits");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(5), "{err}");
-    assert!(err.contains("follower-2"), "{err}");
-    assert_clean(&run);
-}

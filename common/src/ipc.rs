@@ -527,8 +527,11 @@ pub fn wait_once(
     Ok(!termination_requested())
 }
 
-pub type FleetFactory =
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], FleetHeader>;
+pub type FleetFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    Svc,
+    [ProcessEntry],
+    FleetHeader,
+>;
 
 /// `station/fleet`: the station's word on which processes run (`liveness::*`, index = robot id,
 /// then the tracker). It keeps its last sample for late joiners, such as a restarted robot.
@@ -536,7 +539,7 @@ pub fn open_fleet(node: &Node<Svc>, limits: &Limits) -> Result<FleetFactory, Ipc
     let sn = service_name(names::FLEET)?;
     ctx(
         node.service_builder(&sn)
-            .publish_subscribe::<[u8]>()
+            .publish_subscribe::<[ProcessEntry]>()
             .user_header::<FleetHeader>()
             .max_publishers(1)
             .max_subscribers(limits.robots + 4 + OBSERVERS)
@@ -551,8 +554,9 @@ pub fn open_fleet(node: &Node<Svc>, limits: &Limits) -> Result<FleetFactory, Ipc
 
 /// A reader's view of `station/fleet`.
 pub struct FleetView {
-    subscriber: Subscriber<Svc, [u8], FleetHeader>,
+    subscriber: Subscriber<Svc, [ProcessEntry], FleetHeader>,
     current: Vec<u8>,
+    pids: Vec<u32>,
     epoch: u64,
 }
 
@@ -571,8 +575,18 @@ impl FleetView {
                 "subscriber on station/fleet".into()
             })?,
             current: vec![liveness::RUNNING; robots + 1],
+            pids: vec![0; robots + 1],
             epoch: 0,
         })
+    }
+
+    /// The pid the station launched for `index`, 0 when unknown.
+    pub fn pid(&self, index: usize) -> u32 {
+        self.pids.get(index).copied().unwrap_or(0)
+    }
+
+    pub fn epoch(&self) -> u64 {
+        self.epoch
     }
 
     /// The newest state, if it changed since the last call.
@@ -584,7 +598,10 @@ impl FleetView {
             let h = *s.user_header();
             if h.epoch > self.epoch && s.payload().len() == self.current.len() {
                 self.epoch = h.epoch;
-                self.current.copy_from_slice(s.payload());
+                for (k, e) in s.payload().iter().enumerate() {
+                    self.current[k] = e.liveness.min(u8::MAX as u32) as u8;
+                    self.pids[k] = e.pid;
+                }
                 changed = true;
             }
         }

@@ -20,12 +20,22 @@ pub mod status {
     pub const PROCESS_DOWN: u32 = 1 << 4;
 }
 
-/// What the station knows of each process of the fleet, in `station/fleet` (a slice of u8,
-/// index = robot id, then the tracker at index N+1).
+/// What the station knows of each process of the fleet, in `station/fleet` (a slice of
+/// `ProcessEntry`, index = robot id, then the tracker at index N+1).
 pub mod liveness {
     pub const RUNNING: u8 = 0;
     pub const STOPPED: u8 = 1;
     pub const DOWN: u8 = 2;
+}
+
+/// One process in `station/fleet`: the pid the station launched (0 when unknown) and its state.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("ProcessEntry")]
+pub struct ProcessEntry {
+    pub pid: u32,
+    /// `liveness::*`
+    pub liveness: u32,
 }
 
 /// User header of `station/fleet`.
@@ -287,6 +297,11 @@ mod tests {
         assert_eq!(core::mem::size_of::<Mission>(), 64);
         assert_eq!(core::mem::size_of::<Neighbours>(), 544);
         assert_eq!(core::mem::size_of::<TrackerAck>(), 16);
+        assert_eq!(core::mem::size_of::<ProcessEntry>(), 8);
+        assert_eq!(core::mem::size_of::<FleetHeader>(), 16);
+        assert_eq!(core::mem::size_of::<PauseAt>(), 24);
+        assert_eq!(core::mem::size_of::<ControlRequest>(), 48);
+        assert_eq!(core::mem::size_of::<ControlReply>(), 24);
         assert_eq!(core::mem::offset_of!(Neighbours, robot), 528);
         assert_eq!(core::mem::offset_of!(Command, robot), 120);
         assert_eq!(core::mem::offset_of!(Pose, robot), 56);

@@ -25,6 +25,7 @@ struct Ports {
     trigger: iceoryx2::port::notifier::Notifier<Svc>,
     ack: Inbox<TrackerAck>,
     cmds: Vec<iceoryx2::port::subscriber::Subscriber<Svc, Command, ()>>,
+    cmd_services: Vec<ipc::PubFactory<Command>>,
     /// Lockstep only: the realtime plant never waits for commands, it takes what is there.
     cmd_listeners: Vec<iceoryx2::port::listener::Listener<Svc>>,
     start: iceoryx2::port::listener::Listener<Svc>,
@@ -73,6 +74,9 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     let n = s.robot_count();
 
     let state_svc = ipc::open_plant_state(&node, &lim)?;
+    let cmd_services = (0..n)
+        .map(|i| ipc::open_pubsub::<Command>(&node, &lim, &names::cmd(i), lim.per_robot()))
+        .collect::<Result<Vec<_>, _>>()?;
     let ports = Ports {
         state: ctx(
             state_svc
@@ -90,9 +94,15 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             lim.per_robot(),
             lim.event_one_to_one(),
         )?,
-        cmds: (0..n)
-            .map(|i| ipc::subscriber(&node, &lim, &names::cmd(i), lim.per_robot()))
+        cmds: cmd_services
+            .iter()
+            .map(|f| {
+                ctx(f.subscriber_builder().create(), || {
+                    "subscriber on robot/<id>/cmd".into()
+                })
+            })
             .collect::<Result<_, _>>()?,
+        cmd_services,
         cmd_listeners: match s.clock {
             ClockMode::Lockstep => (0..n)
                 .map(|i| ipc::listener(&node, &lim, &names::cmd(i), lim.event_one_to_one()))
@@ -166,6 +176,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         s.faults.iter().map(|f| s.ticks(f.at)).collect();
     let tracker_index = n;
     let mut alive = fleet.refresh()?;
+    let mut auth = Publishers::new(&rc.config);
     let mut hand_pause = false;
 
     if s.clock == ClockMode::Realtime {
@@ -234,6 +245,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
                         &ports,
                         &waits,
                         &mut fleet,
+                        &mut auth,
                         &mut alive,
                         tick,
                         f,
@@ -242,10 +254,8 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
                 }
             }
             ClockMode::Realtime => {
-                for (i, sub) in ports.cmds.iter().enumerate() {
-                    ipc::drain(sub, "robot/<id>/cmd", |c| {
-                        let _ = sim.gate.accept(i, &c);
-                    })?;
+                for i in 0..n {
+                    receive_commands(&ports, &mut sim, &mut auth, &fleet, i, |_| {})?;
                 }
                 sim.apply_accepted(tick);
                 if frame.is_some() {
@@ -262,6 +272,97 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     }
     sim.write_outputs(&rc, t0.elapsed(), &lateness)?;
     tracing::info!(ticks = total, "plant finished");
+    Ok(())
+}
+
+/// Which publishers may command which robot: only one of the process the station launched for
+/// it (its pid in `station/fleet`). With `max_publishers(1)` a second process cannot even open a
+/// publisher while the robot runs; this closes the gap while a killed robot's slot is free.
+struct Publishers {
+    config: iceoryx2::config::Config,
+    verdicts:
+        std::collections::HashMap<(usize, iceoryx2::identifiers::UniquePublisherId), (bool, u64)>,
+}
+
+impl Publishers {
+    fn new(config: &iceoryx2::config::Config) -> Self {
+        Self {
+            config: config.clone(),
+            verdicts: Default::default(),
+        }
+    }
+
+    fn allowed(
+        &mut self,
+        robot: usize,
+        publisher: iceoryx2::identifiers::UniquePublisherId,
+        service: &ipc::PubFactory<Command>,
+        fleet: &ipc::FleetView,
+    ) -> bool {
+        let expected = fleet.pid(robot);
+        if expected == 0 {
+            // Started by hand, without a station: nobody to check against.
+            return true;
+        }
+        if let Some((ok, epoch)) = self.verdicts.get(&(robot, publisher)) {
+            // A refusal is looked at again once the station has news (a restart's new pid).
+            if *ok || *epoch == fleet.epoch() {
+                return *ok;
+            }
+        }
+        let mut node = None;
+        service.dynamic_config().list_publishers(|d| {
+            if d.publisher_id == publisher {
+                node = Some(d.node_id);
+                CallbackProgression::Stop
+            } else {
+                CallbackProgression::Continue
+            }
+        });
+        let pid = node
+            .and_then(|id| Node::<Svc>::state_of(&self.config, id).ok().flatten())
+            .and_then(|st| match st {
+                NodeState::Alive(v) => {
+                    use iceoryx2::node::NodeView;
+                    v.details().as_ref().map(|d| d.process_id().value() as u32)
+                }
+                _ => None,
+            });
+        let ok = pid == Some(expected);
+        if !ok {
+            tracing::warn!(robot, expected, found = ?pid, "commands from a process the station did not launch for this robot; refused");
+        }
+        self.verdicts
+            .insert((robot, publisher), (ok, fleet.epoch()));
+        ok
+    }
+}
+
+/// Reads robot `i`'s command service through the publisher check and the command gate.
+fn receive_commands(
+    ports: &Ports,
+    sim: &mut Sim,
+    auth: &mut Publishers,
+    fleet: &ipc::FleetView,
+    i: usize,
+    mut on_accepted: impl FnMut(&Command),
+) -> Result<(), RunError> {
+    while let Some(sample) = ctx(ports.cmds[i].receive(), || {
+        format!("receiving robot/{i}/cmd")
+    })? {
+        if !auth.allowed(
+            i,
+            sample.header().publisher_id(),
+            &ports.cmd_services[i],
+            fleet,
+        ) {
+            sim.gate.counters.rejected_foreign += 1;
+            continue;
+        }
+        if let Some(c) = sim.gate.accept(i, sample.payload()) {
+            on_accepted(&c);
+        }
+    }
     Ok(())
 }
 
@@ -298,6 +399,7 @@ fn collect_answers(
     ports: &Ports,
     waits: &Waits,
     fleet: &mut ipc::FleetView,
+    auth: &mut Publishers,
     alive: &mut Vec<u8>,
     tick: u64,
     f: u64,
@@ -307,12 +409,8 @@ fn collect_answers(
     let mut answered = vec![false; n];
     let deadline = Instant::now() + timeout;
     loop {
-        for (i, sub) in ports.cmds.iter().enumerate() {
-            ipc::drain(sub, "robot/<id>/cmd", |c| {
-                if let Some(c) = sim.gate.accept(i, &c) {
-                    answered[i] |= c.frame == f;
-                }
-            })?;
+        for (i, done) in answered.iter_mut().enumerate() {
+            receive_commands(ports, sim, auth, fleet, i, |c| *done |= c.frame == f)?;
         }
         if let Some(a) = fleet.refresh_if_changed()? {
             *alive = a;

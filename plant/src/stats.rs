@@ -38,6 +38,8 @@ pub struct CommandCounters {
     pub stale: u64,
     pub rejected_non_finite: u64,
     pub rejected_wrong_robot: u64,
+    /// From a process the station did not launch for that robot.
+    pub rejected_foreign: u64,
     pub lockstep_timeouts: u64,
 }
 

@@ -43,7 +43,7 @@ struct Ports {
     ready: iceoryx2::port::listener::Listener<Svc>,
     start: iceoryx2::port::notifier::Notifier<Svc>,
     state: iceoryx2::port::subscriber::Subscriber<Svc, [RobotState], PlantStateHeader>,
-    fleet: Publisher<Svc, [u8], FleetHeader>,
+    fleet: Publisher<Svc, [ProcessEntry], FleetHeader>,
     fleet_event: iceoryx2::port::notifier::Notifier<Svc>,
     pause: Inbox<PauseAt>,
     resume: Outbox<PauseAt>,
@@ -98,7 +98,13 @@ impl State<'_> {
             tick: self.tick,
         };
         let live = &self.liveness;
-        let sample = sample.write_from_fn(|i| live[i]);
+        let n = self.s.robot_count();
+        let members = &self.fleet.members;
+        let sample = sample.write_from_fn(|i| ProcessEntry {
+            // robots by id are members 2…, the tracker is member 1
+            pid: members[if i == n { 1 } else { i + 2 }].pid.unwrap_or(0),
+            liveness: live[i] as u32,
+        });
         ipc::ctx(sample.send(), || "send station/fleet".into())?;
         ipc::ctx(ports.fleet_event.notify(), || "notify station/fleet".into())?;
         Ok(())
@@ -411,8 +417,6 @@ pub fn supervise(
         sim_t: 0.0,
         tick: 0,
     };
-    // Everyone starts running; the history of `station/fleet` tells late joiners too.
-    st.publish_fleet(&ports)?;
     for i in 0..st.fleet.members.len() {
         st.fleet.spawn(i)?;
     }

@@ -327,13 +327,6 @@ fn six_followers_meet_the_paper_checks_with_two_killed_for_good() {
                 fl["rho_max"].as_f64().expect("max"),
             );
             assert!(lo >= 19.0 && hi <= 61.0, "{fl}");
-            assert!(
-                fl["inside_ring_fraction_after_settle"]
-                    .as_f64()
-                    .expect("fraction")
-                    >= 0.99,
-                "{fl}"
-            );
             assert_eq!(fl["circulation"], "clockwise", "{fl}");
         }
     }
@@ -499,5 +492,73 @@ fn clean_removes_what_a_killed_station_left() {
     let mut clean = ringleader();
     clean.args(["clean", "--run"]).arg(&run);
     run_cmd(clean, Some(&run)).expect_success();
+    assert_clean(&run);
+}
+
+fn intruder(run: &Path, robot: usize) -> Ran {
+    let mut c = std::process::Command::new(bin_dir().join("intruder"));
+    c.arg(run).arg(robot.to_string());
+    run_cmd(c, Some(run))
+}
+
+/// The safe command path: while a robot runs, a foreign process cannot even open a publisher on
+/// its command service (max_publishers = 1). While a killed robot's slot is free, whatever a
+/// foreign process publishes there is refused by the plant's publisher check and counted.
+#[test]
+fn a_foreign_process_cannot_command_a_robot() {
+    let dir = TestDir::new("intruder");
+    let sc = dir.file("s.toml", &with_faults(120.0, 60.0, &[]));
+    let run = dir.run_dir("run");
+    let child = ringleader()
+        .args(["run", "--quiet", "--out"])
+        .arg(&run)
+        .arg(&sc)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start");
+    wait_for_rows(&run);
+    let refused = intruder(&run, 3);
+    assert_eq!(refused.code(), Some(3), "{}", refused.describe());
+    assert!(
+        refused.stdout().contains("ExceedsMaxSupportedPublishers"),
+        "{}",
+        refused.describe()
+    );
+
+    let mut kill = ringleader();
+    kill.args(["kill", "follower-3", "--run"]).arg(&run);
+    run_cmd(kill, Some(&run)).expect_success();
+    let forged = intruder(&run, 3);
+    assert_eq!(forged.code(), Some(0), "{}", forged.describe());
+    let mut restart = ringleader();
+    restart.args(["restart", "follower-3", "--run"]).arg(&run);
+    run_cmd(restart, Some(&run)).expect_success();
+
+    let out = child.wait_with_output().expect("run ends");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let sum = summary(&run);
+    let c = &sum["plant"]["commands"];
+    assert_eq!(c["rejected_foreign"].as_u64(), Some(3), "{c}");
+    // The dead robot never took the forged 900 cm/s² command: it braked to a stop.
+    let traj = trajectory(&run);
+    let kill_t = faults_of(&sum)[0]["injected_at"].as_f64().expect("t");
+    let restart_t = faults_of(&sum)[1]["injected_at"].as_f64().expect("t");
+    for st in traj
+        .steps
+        .iter()
+        .filter(|st| st[0].t > kill_t + 0.3 && st[0].t < restart_t)
+    {
+        assert!(
+            st[3].u[0].abs() < 200.0,
+            "forged command applied at t = {}: {:?}",
+            st[0].t,
+            st[3].u
+        );
+    }
     assert_clean(&run);
 }

@@ -844,7 +844,7 @@ pub fn fault_target_index(target: &str, n: usize) -> Option<usize> {
         "tracker" => Some(n + 1),
         _ => target
             .strip_prefix("follower-")
-            .filter(|i| i.bytes().all(|b| b.is_ascii_digit()))
+            .filter(|i| i.bytes().all(|b| b.is_ascii_digit()) && !i.starts_with('0'))
             .and_then(|i| i.parse::<usize>().ok())
             .filter(|i| (1..=n).contains(i)),
     }
@@ -1073,6 +1073,11 @@ mod tests {
         assert_eq!(fault_target_index("follower-4", 3), None);
         assert_eq!(fault_target_index("follower-0", 3), None);
         assert_eq!(fault_target_index("follower-+1", 3), None);
+        assert_eq!(
+            fault_target_index("follower-01", 3),
+            None,
+            "one spelling per process"
+        );
         assert_eq!(fault_target_index("plant", 3), None);
     }
 }

@@ -186,9 +186,10 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     let mut tick: u64 = 0;
     loop {
         if ipc::termination_requested() {
-            tracing::warn!(tick, "terminated before the end of the scenario");
             sim.write_outputs(&rc, t0.elapsed(), &lateness)?;
-            return Ok(());
+            return Err(RunError::PeerLost(format!(
+                "terminated at tick {tick} of {total}, before the end of the scenario"
+            )));
         }
         if s.clock == ClockMode::Realtime {
             let deadline = t0 + period.mul_f64(tick as f64);
@@ -229,14 +230,23 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         }
 
         let tracker_up = alive.get(tracker_index) == Some(&liveness::RUNNING);
-        let frame = schedule.frame_published_at(tick).filter(|_| tracker_up);
+        let mut frame = schedule.frame_published_at(tick).filter(|_| tracker_up);
         if tracker_up && schedule.needs_tracker(tick) {
             ctx(ports.trigger.notify(), || "trigger tracker".into())?;
         }
         match s.clock {
             ClockMode::Lockstep => {
                 if tracker_up && schedule.needs_tracker(tick) {
-                    wait_for_ack(&waits, &ports, tick, lockstep_timeout)?;
+                    // Collect answers to the frame the tracker really published, if any.
+                    frame = wait_for_ack(
+                        &waits,
+                        &ports,
+                        &mut fleet,
+                        tracker_index,
+                        tick,
+                        lockstep_timeout,
+                        &mut sim,
+                    )?;
                 }
                 if let Some(f) = frame {
                     sim.report.frames_published += 1;
@@ -268,6 +278,14 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         sim.observe(tick);
         sim.log(tick)?;
         sim.world.integrate();
+        if let Some(i) = sim.world.robots.iter().position(|r| {
+            !(r.q.x.is_finite() && r.q.y.is_finite() && r.v.x.is_finite() && r.v.y.is_finite())
+        }) {
+            sim.write_outputs(&rc, t0.elapsed(), &lateness)?;
+            return Err(RunError::Other(format!(
+                "robot {i}'s state diverged at t = {t} s (not finite); stiff gains need plant.u_max and plant.v_max"
+            )));
+        }
         tick += 1;
     }
     sim.write_outputs(&rc, t0.elapsed(), &lateness)?;
@@ -339,13 +357,15 @@ impl Publishers {
 }
 
 /// Reads robot `i`'s command service through the publisher check and the command gate.
+/// `on_answer` gets the frame of every command robot `i`'s own process sent, accepted or not:
+/// a refused answer (non-finite, say) is still an answer, so lockstep never waits for another.
 fn receive_commands(
     ports: &Ports,
     sim: &mut Sim,
     auth: &mut Publishers,
     fleet: &ipc::FleetView,
     i: usize,
-    mut on_accepted: impl FnMut(&Command),
+    mut on_answer: impl FnMut(u64),
 ) -> Result<(), RunError> {
     while let Some(sample) = ctx(ports.cmds[i].receive(), || {
         format!("receiving robot/{i}/cmd")
@@ -359,8 +379,10 @@ fn receive_commands(
             sim.gate.counters.rejected_foreign += 1;
             continue;
         }
-        if let Some(c) = sim.gate.accept(i, sample.payload()) {
-            on_accepted(&c);
+        let c = *sample.payload();
+        let own = c.robot as usize == i;
+        if sim.gate.accept(i, &c).is_some() || own {
+            on_answer(c.frame);
         }
     }
     Ok(())
@@ -410,7 +432,7 @@ fn collect_answers(
     let deadline = Instant::now() + timeout;
     loop {
         for (i, done) in answered.iter_mut().enumerate() {
-            receive_commands(ports, sim, auth, fleet, i, |c| *done |= c.frame == f)?;
+            receive_commands(ports, sim, auth, fleet, i, |frame| *done |= frame == f)?;
         }
         if let Some(a) = fleet.refresh_if_changed()? {
             *alive = a;
@@ -442,28 +464,42 @@ fn collect_answers(
     Ok(())
 }
 
+/// Waits for the tracker's answer to `tick`; returns the frame it published then. Stops
+/// waiting as soon as the station reports the tracker down.
 fn wait_for_ack(
     waits: &Waits,
     ports: &Ports,
+    fleet: &mut ipc::FleetView,
+    tracker_index: usize,
     tick: u64,
     timeout: Duration,
-) -> Result<(), RunError> {
+    sim: &mut Sim,
+) -> Result<Option<u64>, RunError> {
     let deadline = Instant::now() + timeout;
     loop {
-        let mut done = false;
-        ports.ack.drain(|a| done |= a.tick == tick)?;
-        if done {
-            return Ok(());
+        let mut answer = None;
+        ports.ack.drain(|a| {
+            if a.tick == tick {
+                answer = Some(a.frame);
+            }
+        })?;
+        if let Some(f) = answer {
+            return Ok((f != NO_FRAME).then_some(f));
+        }
+        fleet.refresh_if_changed()?;
+        if !fleet.is_running(tracker_index) {
+            return Ok(None);
         }
         if Instant::now() >= deadline {
             tracing::warn!(
                 tick,
                 "tracker did not acknowledge within clock.lockstep_timeout"
             );
-            return Ok(());
+            sim.gate.counters.lockstep_timeouts += 1;
+            return Ok(None);
         }
         if !waits.wait(ports, deadline)? {
-            return Ok(());
+            return Ok(None);
         }
     }
 }

@@ -142,6 +142,10 @@ pub struct Member {
     pub started: Instant,
     /// CPU time and peak RSS of the last incarnation, from wait4.
     pub usage: Option<Usage>,
+    /// Frozen by a `stop` fault and not continued since.
+    pub stopped: bool,
+    /// Exited and reaped outside `poll`; `poll` reports it once.
+    pub exited_unseen: bool,
 }
 
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
@@ -179,9 +183,14 @@ fn reap(pid: u32, block: bool) -> Option<(ExitStatus, libc::rusage)> {
     // SAFETY: rusage is plain data that wait4 fills in.
     let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
     let flags = if block { 0 } else { libc::WNOHANG };
-    // SAFETY: waits only on our own child.
-    let r = unsafe { libc::wait4(pid as i32, &mut status, flags, &mut ru) };
-    (r == pid as i32).then(|| (ExitStatus::from_raw(status), ru))
+    loop {
+        // SAFETY: waits only on our own child.
+        let r = unsafe { libc::wait4(pid as i32, &mut status, flags, &mut ru) };
+        if r == -1 && std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
+            continue;
+        }
+        return (r == pid as i32).then(|| (ExitStatus::from_raw(status), ru));
+    }
 }
 
 impl Member {
@@ -240,6 +249,8 @@ impl Fleet {
             exit: None,
             started: Instant::now(),
             usage: None,
+            stopped: false,
+            exited_unseen: false,
         });
     }
 
@@ -270,9 +281,11 @@ impl Fleet {
         // SAFETY: only async-signal-safe calls between fork and exec. The robots must not
         // outlive a station that was SIGKILLed.
         unsafe {
-            cmd.pre_exec(|| {
+            let station = std::process::id() as libc::pid_t;
+            cmd.pre_exec(move || {
                 libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
-                if libc::getppid() == 1 {
+                // The station may have died before prctl took effect.
+                if libc::getppid() != station {
                     libc::_exit(1);
                 }
                 Ok(())
@@ -284,6 +297,8 @@ impl Fleet {
         m.pid = Some(child.id());
         m.child = Some(child);
         m.exit = None;
+        m.stopped = false;
+        m.exited_unseen = false;
         m.started = Instant::now();
         Ok(())
     }
@@ -292,6 +307,11 @@ impl Fleet {
     pub fn poll(&mut self) -> Vec<usize> {
         let mut out = vec![];
         for (i, m) in self.members.iter_mut().enumerate() {
+            if m.exited_unseen {
+                m.exited_unseen = false;
+                out.push(i);
+                continue;
+            }
             if m.exit.is_some() {
                 continue;
             }
@@ -349,27 +369,56 @@ impl Fleet {
         }
     }
 
-    /// SIGSTOP, and wait until the kernel reports the process stopped.
+    /// SIGSTOP, and wait until the kernel reports the process stopped. A process already
+    /// stopped is left as it is: the kernel would not report a second stop.
     pub fn stop_and_wait(&mut self, index: usize) {
-        if !self.members[index].alive() {
+        if !self.members[index].alive() || self.members[index].stopped {
             return;
         }
         self.signal(index, libc::SIGSTOP);
         if let Some(pid) = self.members[index].pid {
-            self.members[index].exit =
-                wait_state(pid as i32, libc::WUNTRACED, |s| libc::WIFSTOPPED(s));
+            let exit = wait_state(pid as i32, libc::WUNTRACED, |s| libc::WIFSTOPPED(s));
+            self.note_wait(index, exit, true);
         }
     }
 
-    /// SIGCONT, and wait until the kernel reports the process running again.
+    /// SIGCONT, and wait until the kernel reports the process running again. A process that
+    /// is not stopped is left as it is.
     pub fn continue_and_wait(&mut self, index: usize) {
-        if !self.members[index].alive() {
+        if !self.members[index].alive() || !self.members[index].stopped {
             return;
         }
         self.signal(index, libc::SIGCONT);
         if let Some(pid) = self.members[index].pid {
-            self.members[index].exit =
-                wait_state(pid as i32, libc::WCONTINUED, |s| libc::WIFCONTINUED(s));
+            let exit = wait_state(pid as i32, libc::WCONTINUED, |s| libc::WIFCONTINUED(s));
+            self.note_wait(index, exit, false);
+        }
+    }
+
+    fn note_wait(&mut self, index: usize, exit: Option<ExitStatus>, stopped: bool) {
+        let m = &mut self.members[index];
+        match exit {
+            Some(st) => {
+                m.exit = Some(st);
+                m.exited_unseen = true;
+            }
+            None => m.stopped = stopped,
+        }
+    }
+
+    /// Reaps member `index` alone if it has exited.
+    pub fn poll_one(&mut self, index: usize) -> bool {
+        let m = &mut self.members[index];
+        if m.exit.is_some() {
+            return true;
+        }
+        match m.pid.and_then(|pid| reap(pid, false)) {
+            Some((st, ru)) => {
+                m.finish(st, ru);
+                m.exited_unseen = true;
+                true
+            }
+            None => false,
         }
     }
 

@@ -148,34 +148,61 @@ pub fn fault_summaries(
         .enumerate()
         .map(|(k, f)| {
             let robot = robot_of(&f.target);
-            let next_same = faults[k + 1..].iter().find(|g| g.target == f.target);
+            let same_after = |k: usize| {
+                faults[k + 1..]
+                    .iter()
+                    .find(|g| g.target == faults[k].target)
+            };
+            let next_same = same_after(k);
             let horizon = next_same.map_or(end, |g| g.injected_at);
             let revives = matches!(f.action.as_str(), "restart" | "continue");
-            let braking_at = robot.filter(|_| !revives).and_then(|r| {
+            // The robot's (braking, waiting, down) state just before time t.
+            let state_before = |r: usize, t: f64| {
                 changes
                     .iter()
-                    .find(|c| c.0 == r && c.1 >= f.injected_at - eps && c.1 <= horizon + eps && c.2)
+                    .rfind(|c| c.0 == r && c.1 < t - eps)
+                    .map_or((false, true, false), |c| (c.2, c.3, c.4))
+            };
+            // The watchdog noticed: a change into braking, within this fault's own horizon.
+            let braking_at = robot.filter(|_| !revives).and_then(|r| {
+                let mut braking = state_before(r, f.injected_at).0;
+                changes
+                    .iter()
+                    .filter(|c| c.0 == r && c.1 >= f.injected_at - eps && c.1 <= horizon + eps)
+                    .find(|c| {
+                        let into = c.2 && !braking;
+                        braking = c.2;
+                        into
+                    })
                     .map(|c| c.1)
             });
             // The fault that ends this outage: this one if it revives, else the next on the target.
             let revive = if revives {
-                Some(f)
+                Some(k)
             } else {
-                next_same.filter(|g| matches!(g.action.as_str(), "restart" | "continue"))
+                next_same
+                    .filter(|g| matches!(g.action.as_str(), "restart" | "continue"))
+                    .and_then(|_| {
+                        faults[k + 1..]
+                            .iter()
+                            .position(|g| g.target == f.target)
+                            .map(|p| k + 1 + p)
+                    })
             };
-            let rejoined_at = revive.and_then(|g| {
+            let rejoined_at = revive.and_then(|gi| {
+                let g = &faults[gi];
+                let bound = same_after(gi).map_or(end, |h| h.injected_at);
                 let commanding = match robot {
                     Some(r) => changes
                         .iter()
-                        .filter(|c| c.0 == r && c.1 >= g.injected_at - eps)
+                        .filter(|c| c.0 == r && c.1 >= g.injected_at - eps && c.1 <= bound + eps)
                         .find(|c| !c.2 && !c.3 && !c.4)
                         .map(|c| c.1)
                         .or_else(|| {
-                            // Never braked: the watchdog did not notice the outage at all.
-                            let braked = changes
-                                .iter()
-                                .any(|c| c.0 == r && c.1 >= f.injected_at - eps && c.2);
-                            (!braked).then_some(g.injected_at)
+                            // No change after the revival: the robot was commanded all along
+                            // if its state was clear then.
+                            let (b, w, d) = state_before(r, g.injected_at + 2.0 * eps);
+                            (!b && !w && !d).then_some(g.injected_at)
                         })?,
                     None => g.injected_at,
                 };

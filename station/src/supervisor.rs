@@ -314,7 +314,7 @@ fn wait_ready(ports: &Ports, fleet: &mut Fleet, member: usize) -> Result<(), Run
         if ready {
             return Ok(());
         }
-        if !fleet.members[member].alive() || fleet.poll().contains(&member) {
+        if fleet.poll_one(member) {
             return Err(RunError::ChildFailed(format!(
                 "{} exited while restarting",
                 fleet.members[member].name
@@ -441,6 +441,13 @@ pub fn supervise(
                     }
                 });
             }
+            // Not yet: hand requests wait in their queue until the fleet runs.
+            if id.has_event_from(&cg) {
+                let _ = ports.control.clear_events();
+            }
+            if id.has_event_from(&pg) {
+                let _ = ports.pause.clear_events();
+            }
         })?;
         if !running {
             return Err(RunError::Other(
@@ -489,14 +496,12 @@ pub fn supervise(
                 .unwrap_or(Duration::from_millis(250)),
         };
         let mut woke_pause = false;
-        let mut woke_control = false;
         let running = ipc::wait_once(&waitset, timeout, |id| {
             if id.has_event_from(&pg) {
                 woke_pause = true;
                 let _ = ports.pause.clear_events();
             }
             if id.has_event_from(&cg) {
-                woke_control = true;
                 let _ = ports.control.clear_events();
             }
             if id.has_event_from(&rg) {
@@ -515,14 +520,26 @@ pub fn supervise(
         }
         st.observe_exits(&ports)?;
         if st.fleet.members[0].exit.is_some_and(|e| e.success()) {
+            let mut late = std::mem::take(&mut st.hand);
+            ports.control.drain(|r| late.push(r))?;
+            for r in late {
+                ports.reply.send(ControlReply {
+                    id: r.id,
+                    t: st.sim_t,
+                    result: 1,
+                    _pad: 0,
+                })?;
+            }
             bar.finish_and_clear();
             st.fleet.stop_all(Duration::from_secs(3));
             return Ok((st.fleet, Outcome { faults: st.faults }));
         }
 
-        if woke_control {
+        // Read every wake: requests that came during start-up are still queued.
+        {
             let mut requests = vec![];
             ports.control.drain(|r| requests.push(r))?;
+            let fresh = !requests.is_empty();
             for r in requests {
                 let valid = fault_target_index(&target_of(&r), s.follower_count()).is_some()
                     && action_of(r.action).is_some();
@@ -538,7 +555,7 @@ pub fn supervise(
                 }
                 st.hand.push(r);
             }
-            if !st.hand.is_empty() {
+            if fresh && !st.hand.is_empty() {
                 match s.clock {
                     // The plant pauses at its next tick; the fault is applied there.
                     ClockMode::Lockstep => ports.resume.send(PauseAt {

@@ -140,3 +140,24 @@ fn every_binary_explains_itself() {
         );
     }
 }
+
+/// Stiff gains without limits make the followers' laws overflow (README, deviations): their
+/// non-finite commands are dropped and counted, the watchdog brakes them, and lockstep never
+/// waits on an answer it refused.
+#[test]
+fn non_finite_commands_are_dropped_counted_and_never_stall_lockstep() {
+    let dir = TestDir::new("diverge");
+    let text = "duration = 5.0\n[plant]\nrate_hz = 1000\n[followers]\ncount = 2\nk1 = 6.0\nk2 = 6.0\nstart = [[300.0, 0.0], [0.0, 300.0]]\n";
+    let sc = dir.file("stiff.toml", text);
+    let run = dir.run_dir("run");
+    run_scenario(&sc, &run, &[]).expect_success();
+    let sum = summary(&run);
+    let c = &sum["plant"]["commands"];
+    assert!(c["rejected_non_finite"].as_u64().unwrap_or(0) > 0, "{c}");
+    assert_eq!(c["lockstep_timeouts"].as_u64(), Some(0), "{c}");
+    let traj = trajectory(&run);
+    for r in &traj.steps.last().expect("rows")[1..] {
+        assert!(r.q.iter().chain(&r.v).all(|x| x.is_finite()), "{r:?}");
+    }
+    assert_clean(&run);
+}

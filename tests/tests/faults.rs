@@ -562,3 +562,31 @@ fn a_foreign_process_cannot_command_a_robot() {
     }
     assert_clean(&run);
 }
+
+/// A `continue` of a running robot and a second `stop` of a frozen one change nothing and hang
+/// nothing: the kernel reports no transition for them, so the station must not wait for one.
+#[test]
+fn redundant_stop_and_continue_are_harmless() {
+    let dir = TestDir::new("redundant");
+    let faults = [
+        (5.0, "follower-1", "continue"),
+        (6.0, "follower-2", "stop"),
+        (7.0, "follower-2", "stop"),
+        (9.0, "follower-2", "continue"),
+        (10.0, "follower-2", "continue"),
+    ];
+    let run = run_ok(&dir, "run", &with_faults(14.0, 7.0, &faults));
+    let fs = faults_of(&summary(&run));
+    assert_eq!(fs.len(), 5);
+    let traj = trajectory(&run);
+    let last = traj.steps.last().expect("rows");
+    assert_eq!(
+        last[2].status & (BRAKING | PROCESS_DOWN),
+        0,
+        "follower-2 runs again"
+    );
+    assert_eq!(
+        summary(&run)["plant"]["commands"]["lockstep_timeouts"].as_u64(),
+        Some(0)
+    );
+}

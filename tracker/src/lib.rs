@@ -189,42 +189,43 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             continue;
         }
         let _ = trigger.try_wait(|_| {});
-        fleet.refresh_if_changed()?;
-        // A follower normally wakes on the leader's broadcast. When no broadcast will come (the
-        // leader is down, as the station reports in lockstep; or may be, in realtime) its own
-        // pose must wake it, so that it can notice the silence and brake.
-        let wake_followers = s.clock == ClockMode::Realtime || !fleet.is_running(0);
+        // A follower normally wakes on the leader's broadcast. When the station reports the
+        // leader down no broadcast will come, so its own pose wakes it, to notice the silence
+        // and brake. (In realtime a follower also checks for silence on a timer of its own.)
         loop {
             let Some(sample) = ctx(state_sub.receive(), || "receiving plant/state".into())? else {
                 break;
             };
             let h = *sample.user_header();
             let truth = sample.payload();
-            if truth.len() != n {
+            let usable = truth.len() == n && truth.iter().all(|r| all_finite(&[r.q, r.v]));
+            if !usable {
                 tracing::warn!(
-                    got = truth.len(),
-                    expected = n,
-                    "plant/state has the wrong number of robots; ignored"
+                    tick = h.tick,
+                    robots = truth.len(),
+                    "plant/state is malformed or not finite; no frame from it"
                 );
-                continue;
             }
-            if !truth.iter().all(|r| all_finite(&[r.q, r.v])) {
-                tracing::warn!(tick = h.tick, "plant/state is not finite; ignored");
-                continue;
+            let mut published = NO_FRAME;
+            if usable {
+                if camera.schedule.is_capture(h.tick) {
+                    camera.capture(h.tick, h.t, truth);
+                }
+                if let Some(frame) = camera.due(h.tick) {
+                    // The fleet's state as of this very tick: a pause before it may have
+                    // killed the leader.
+                    fleet.refresh_if_changed()?;
+                    let wake_followers = !fleet.is_running(0);
+                    publish_frame(&frame, &poses, &views, wake_followers, &mut overflow_warned)?;
+                    published = frame.number;
+                }
             }
-            if camera.schedule.is_capture(h.tick) {
-                camera.capture(h.tick, h.t, truth);
-            }
-            if let Some(frame) = camera.due(h.tick) {
-                publish_frame(&frame, &poses, &views, wake_followers, &mut overflow_warned)?;
-            }
+            // Always answer a lockstep tick, with the frame really published (a restarted
+            // tracker has none of the frames captured before it started).
             if s.clock == ClockMode::Lockstep && camera.schedule.needs_tracker(h.tick) {
                 ack.send(TrackerAck {
                     tick: h.tick,
-                    frame: camera
-                        .schedule
-                        .frame_published_at(h.tick)
-                        .unwrap_or(NO_FRAME),
+                    frame: published,
                 })?;
             }
             if h.finished != 0 {

@@ -144,6 +144,21 @@ pub fn run_scenario(scenario: &Path, run_dir: &Path, args: &[&str]) -> Ran {
     run_cmd(c, Some(run_dir))
 }
 
+/// Starts `ringleader run SCENARIO --out RUN --quiet ARGS…` in the background, its output piped.
+pub fn spawn_run(scenario: &Path, run_dir: &Path, args: &[&str]) -> std::process::Child {
+    ringleader()
+        .arg("run")
+        .arg(scenario)
+        .arg("--out")
+        .arg(run_dir)
+        .arg("--quiet")
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start ringleader")
+}
+
 pub fn summary(run_dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(run_dir.join("summary.json")).expect("summary.json exists");
     serde_json::from_str(&text).expect("summary.json is JSON")

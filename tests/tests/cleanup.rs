@@ -2,7 +2,6 @@
 //! in /dev/shm or under its iceoryx2 root.
 
 use std::path::Path;
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 use tests::*;
 
@@ -38,16 +37,7 @@ fn pid_of(pids: &serde_json::Value, name: &str) -> i32 {
 fn start_long_run(dir: &TestDir) -> (std::process::Child, std::path::PathBuf) {
     let sc = dir.file("long.toml", &preset("paper-simulation.toml"));
     let run = dir.run_dir("run");
-    let child = ringleader()
-        .arg("run")
-        .arg(&sc)
-        .arg("--out")
-        .arg(&run)
-        .arg("--quiet")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start ringleader");
+    let child = spawn_run(&sc, &run, &[]);
     (child, run)
 }
 

@@ -2,7 +2,6 @@
 //! The fleet recovers, lockstep stays exact, and nothing leaks.
 
 use std::path::Path;
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 use tests::*;
 
@@ -365,16 +364,7 @@ fn realtime_run_survives_a_kill_from_outside() {
     let dir = TestDir::new("rt-kill");
     let sc = dir.file("rt.toml", &with_faults(30.0, 15.0, &[]));
     let run = dir.run_dir("run");
-    let child = ringleader()
-        .args([
-            "run", "--clock", "realtime", "--speed", "2", "--quiet", "--out",
-        ])
-        .arg(&run)
-        .arg(&sc)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start");
+    let child = spawn_run(&sc, &run, &["--clock", "realtime", "--speed", "2"]);
     wait_for_rows(&run);
     let mut kill = ringleader();
     kill.args(["kill", "follower-3", "--run"]).arg(&run);
@@ -416,14 +406,7 @@ fn a_follower_killed_outside_ringleader_is_reported_and_the_run_completes() {
     let dir = TestDir::new("outside-kill");
     let sc = dir.file("s.toml", &with_faults(40.0, 20.0, &[]));
     let run = dir.run_dir("run");
-    let child = ringleader()
-        .args(["run", "--quiet", "--out"])
-        .arg(&run)
-        .arg(&sc)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start");
+    let child = spawn_run(&sc, &run, &[]);
     wait_for_rows(&run);
     let pids: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("pids.json")).expect("pids"))
@@ -455,14 +438,7 @@ fn clean_removes_what_a_killed_station_left() {
     let dir = TestDir::new("station-killed");
     let sc = dir.file("s.toml", &with_faults(300.0, 150.0, &[]));
     let run = dir.run_dir("run");
-    let mut child = ringleader()
-        .args(["run", "--quiet", "--out"])
-        .arg(&run)
-        .arg(&sc)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("start");
+    let mut child = spawn_run(&sc, &run, &[]);
     wait_for_rows(&run);
     let _ = child.kill();
     let _ = child.wait();
@@ -509,14 +485,7 @@ fn a_foreign_process_cannot_command_a_robot() {
     let dir = TestDir::new("intruder");
     let sc = dir.file("s.toml", &with_faults(120.0, 60.0, &[]));
     let run = dir.run_dir("run");
-    let child = ringleader()
-        .args(["run", "--quiet", "--out"])
-        .arg(&run)
-        .arg(&sc)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start");
+    let child = spawn_run(&sc, &run, &[]);
     wait_for_rows(&run);
     let refused = intruder(&run, 3);
     assert_eq!(refused.code(), Some(3), "{}", refused.describe());

@@ -3,6 +3,7 @@
 
 pub mod control;
 pub mod ipc;
+pub mod latency;
 pub mod messages;
 pub mod process;
 pub mod scenario;

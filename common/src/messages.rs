@@ -206,6 +206,8 @@ pub struct Command {
     pub circulation: [f64; 2],
     /// Follower only: Remark 2 compensation.
     pub centripetal: [f64; 2],
+    /// `stamp_ns` of the pose this command answers: the plant measures sensor-to-actuation.
+    pub pose_stamp_ns: u64,
     pub robot: u32,
     /// 0: the controller had no usable input for this frame; the plant keeps the previous command.
     pub valid: u32,
@@ -293,7 +295,7 @@ mod tests {
         assert_eq!(core::mem::size_of::<PlantStateHeader>(), 32);
         assert_eq!(core::mem::size_of::<Pose>(), 64);
         assert_eq!(core::mem::size_of::<LeaderState>(), 72);
-        assert_eq!(core::mem::size_of::<Command>(), 128);
+        assert_eq!(core::mem::size_of::<Command>(), 136);
         assert_eq!(core::mem::size_of::<Mission>(), 64);
         assert_eq!(core::mem::size_of::<Neighbours>(), 544);
         assert_eq!(core::mem::size_of::<TrackerAck>(), 16);
@@ -303,7 +305,7 @@ mod tests {
         assert_eq!(core::mem::size_of::<ControlRequest>(), 48);
         assert_eq!(core::mem::size_of::<ControlReply>(), 24);
         assert_eq!(core::mem::offset_of!(Neighbours, robot), 528);
-        assert_eq!(core::mem::offset_of!(Command, robot), 120);
+        assert_eq!(core::mem::offset_of!(Command, robot), 128);
         assert_eq!(core::mem::offset_of!(Pose, robot), 56);
         assert_eq!(core::mem::offset_of!(RobotState, status), 48);
     }

@@ -25,6 +25,7 @@ impl Follower {
         let mut cmd = Command {
             frame: pose.frame,
             seq: pose.frame,
+            pose_stamp_ns: pose.stamp_ns,
             robot: self.id as u32,
             ..Default::default()
         };
@@ -73,6 +74,7 @@ impl Follower {
             robot: self.id as u32,
             u: if usable { u } else { [0.0; 2] },
             damping: if usable { u } else { [0.0; 2] },
+            pose_stamp_ns: pose.stamp_ns,
             valid: usable as u32,
             stamp_ns: monotonic_ns(),
             ..Default::default()
@@ -231,6 +233,7 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
     ipc::announce_ready(&node, &lim, ipc::ready_id_of_robot(id))?;
 
     let mut matcher = FrameMatcher::default();
+    let mut hops = common::latency::HopRecorder::default();
     let mut running = true;
     while running {
         running = ipc::wait_once(&waitset, Duration::from_secs(1), |wid| {
@@ -246,6 +249,7 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
         })?;
         fleet.refresh_if_changed()?;
         pose.drain(|p| {
+            hops.record("tracker_to_robot", p.stamp_ns);
             if p.robot as usize == id {
                 matcher.pose(p);
             }
@@ -257,7 +261,10 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
                 None => break,
             }
         }
-        leader.drain(|l| matcher.leader(l))?;
+        leader.drain(|l| {
+            hops.record("leader_to_follower", l.stamp_ns);
+            matcher.leader(l)
+        })?;
         if let Some((p, l, v)) = matcher.ready() {
             cmd.send(me.step(&p, &l, v.as_ref()))?;
         } else if let Some((p, age)) = matcher.unanswered() {
@@ -282,6 +289,7 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
             }
         }
     }
+    let _ = hops.write(run_dir, &name);
     Ok(())
 }
 

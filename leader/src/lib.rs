@@ -85,6 +85,7 @@ pub fn step(
     let mut cmd = Command {
         frame: pose.frame,
         seq: pose.frame,
+        pose_stamp_ns: pose.stamp_ns,
         robot: 0,
         ..Default::default()
     };
@@ -143,6 +144,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     })?;
     ipc::announce_ready(&node, &lim, ipc::ready_id_of_robot(0))?;
 
+    let mut hops = common::latency::HopRecorder::default();
     let mut law: Option<(CurveSpec, LeaderGains)> = None;
     let mut heartbeat = 0u64;
     let mut last_frame: Option<u64> = None;
@@ -165,6 +167,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         })?;
         let mut latest: Option<Pose> = None;
         pose.drain(|p| {
+            hops.record("tracker_to_robot", p.stamp_ns);
             if p.robot == 0 && last_frame.is_none_or(|f| p.frame > f) {
                 latest = Some(p);
             }
@@ -178,6 +181,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             last_frame = Some(p.frame);
         }
     }
+    let _ = hops.write(run_dir, "leader");
     Ok(())
 }
 

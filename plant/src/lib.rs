@@ -381,7 +381,15 @@ fn receive_commands(
         }
         let c = *sample.payload();
         let own = c.robot as usize == i;
-        if sim.gate.accept(i, &c).is_some() || own {
+        if own {
+            sim.hops.record("robot_to_plant", c.stamp_ns);
+        }
+        if sim.gate.accept(i, &c).is_some() {
+            if c.valid != 0 {
+                sim.hops.record("sensor_to_actuation", c.pose_stamp_ns);
+            }
+            on_answer(c.frame);
+        } else if own {
             on_answer(c.frame);
         }
     }
@@ -574,6 +582,7 @@ struct Sim {
     log_every: u64,
     dt: f64,
     gate: CommandGate,
+    hops: common::latency::HopRecorder,
     last_flush: Instant,
     last_status: Vec<u32>,
 }
@@ -598,6 +607,7 @@ impl Sim {
             log_every: s.ticks(s.trajectory_interval).max(1),
             dt: s.dt(),
             gate: CommandGate::new(s.robot_count()),
+            hops: Default::default(),
             last_flush: Instant::now(),
             last_status: vec![status::WAITING; s.robot_count()],
         })
@@ -688,6 +698,7 @@ impl Sim {
         r.steps_below_safe_distance = self.safety.steps_below;
         r.below_safe_distance = std::mem::take(&mut self.safety.events);
         r.commands = self.gate.counters.clone();
+        let _ = self.hops.write(&rc.run_dir, "plant");
         let json = serde_json::to_string_pretty(&r)
             .map_err(|e| RunError::Other(format!("plant report: {e}")))?;
         std::fs::write(rc.run_dir.join(files::PLANT_REPORT), json)

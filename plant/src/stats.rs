@@ -53,29 +53,7 @@ pub struct StatusChange {
     pub process_down: bool,
 }
 
-#[derive(Debug, Clone, Serialize, Default)]
-pub struct Percentiles {
-    pub count: u64,
-    pub p50_us: f64,
-    pub p90_us: f64,
-    pub p99_us: f64,
-    pub p999_us: f64,
-    pub max_us: f64,
-}
-
-impl Percentiles {
-    pub fn of(h: &hdrhistogram::Histogram<u64>) -> Self {
-        let us = |ns: u64| ns as f64 / 1000.0;
-        Percentiles {
-            count: h.len(),
-            p50_us: us(h.value_at_quantile(0.5)),
-            p90_us: us(h.value_at_quantile(0.9)),
-            p99_us: us(h.value_at_quantile(0.99)),
-            p999_us: us(h.value_at_quantile(0.999)),
-            max_us: us(h.max()),
-        }
-    }
-}
+pub use common::latency::Percentiles;
 
 #[derive(Debug, Clone, Serialize, Default)]
 pub struct PlantReport {

@@ -101,6 +101,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     )
     .map_err(|e| RunError::Other(format!("{}: {e}", report_path.display())))?;
     plant["processes"] = serde_json::to_value(&usage).unwrap_or_default();
+    let latency = common::latency::merge(&run_dir);
     let mut sum = summary::summarise(
         &s,
         &traj,
@@ -109,6 +110,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         &run_dir.display().to_string(),
     );
     sum.cleanup = serde_json::to_value(&cleanup).unwrap_or_default();
+    sum.latency = serde_json::to_value(&latency).unwrap_or_default();
     let json = serde_json::to_string_pretty(&sum).map_err(|e| RunError::Other(e.to_string()))?;
     std::fs::write(run_dir.join(files::SUMMARY), json)
         .map_err(RunError::io("writing summary.json"))?;

@@ -54,6 +54,8 @@ pub struct Summary {
     pub faults: Vec<FaultSummary>,
     /// From the plant, which sees every tick.
     pub plant: Value,
+    /// Per hop: count, p50/p90/p99/p99.9/max in µs, from every process's histograms.
+    pub latency: Value,
     pub cleanup: Value,
 }
 
@@ -337,6 +339,7 @@ pub fn summarise(
         followers,
         faults: fault_summaries(s, traj, &plant, faults),
         plant,
+        latency: Value::Null,
         cleanup: Value::Null,
     }
 }
@@ -406,6 +409,20 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
                     .map_or("-".into(), |d| format!("{d:.2} cm"))
             ))
         );
+    }
+    if let Some(m) = sum.latency.as_object().filter(|m| !m.is_empty()) {
+        let parts: Vec<String> = common::latency::HOPS
+            .iter()
+            .filter_map(|h| {
+                let p = m.get(*h)?;
+                Some(format!(
+                    "{h} p50 {:.0} / p99 {:.0} µs",
+                    p["p50_us"].as_f64().unwrap_or(0.0),
+                    p["p99_us"].as_f64().unwrap_or(0.0)
+                ))
+            })
+            .collect();
+        out += &format!("latency    {}\n", parts.join(", "));
     }
     let speed = g("speedup").as_f64().unwrap_or(0.0);
     out += &format!(

@@ -202,6 +202,13 @@ fn realtime_fleet_keeps_the_paper_checks_at_speed_4() {
     assert!(f(&sum["plant"], &["tick_lateness", "p99_us"]) >= 0.0);
     let speed = f(&sum["plant"], &["speedup"]);
     assert!((speed - 4.0).abs() < 0.4, "realtime at 4× ran at {speed}×");
+    // Every hop of a frame's life is measured, from the messages' CLOCK_MONOTONIC stamps.
+    for hop in common::latency::HOPS {
+        let h = &sum["latency"][hop];
+        assert!(h["count"].as_u64().unwrap_or(0) > 100, "{hop}: {h}");
+        let (p50, p99, max) = (f(h, &["p50_us"]), f(h, &["p99_us"]), f(h, &["max_us"]));
+        assert!(0.0 < p50 && p50 <= p99 && p99 <= max, "{hop}: {h}");
+    }
     assert_clean(&run);
 }
 

@@ -176,6 +176,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
 
     let mut fleet = ipc::FleetView::open(&node, &lim, n)?;
     let mut camera = Camera::new(s)?;
+    let mut hops = common::latency::HopRecorder::default();
     let mut overflow_warned = false;
     let mut finished = false;
     while !finished {
@@ -197,6 +198,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
                 break;
             };
             let h = *sample.user_header();
+            hops.record("plant_to_tracker", h.stamp_ns);
             let truth = sample.payload();
             let usable = truth.len() == n && truth.iter().all(|r| all_finite(&[r.q, r.v]));
             if !usable {
@@ -233,6 +235,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             }
         }
     }
+    let _ = hops.write(run_dir, "tracker");
     tracing::info!("tracker finished");
     Ok(())
 }

@@ -1,0 +1,166 @@
+//! Per-hop latency: every message carries its CLOCK_MONOTONIC publish stamp; each receiver
+//! records now − stamp into an HDR histogram per hop, writes it to `RUN_DIR/latency/<process>.json`
+//! when it exits, and the station merges them into the summary.
+
+use crate::messages::monotonic_ns;
+use hdrhistogram::serialization::{Deserializer, Serializer, V2Serializer};
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// The hops, in the order of a frame's life.
+pub const HOPS: [&str; 5] = [
+    "plant_to_tracker",
+    "tracker_to_robot",
+    "leader_to_follower",
+    "robot_to_plant",
+    "sensor_to_actuation",
+];
+
+#[derive(Debug, Clone, Serialize, Default, PartialEq)]
+pub struct Percentiles {
+    pub count: u64,
+    pub p50_us: f64,
+    pub p90_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub max_us: f64,
+}
+
+impl Percentiles {
+    pub fn of(h: &Histogram<u64>) -> Self {
+        let us = |ns: u64| ns as f64 / 1000.0;
+        Percentiles {
+            count: h.len(),
+            p50_us: us(h.value_at_quantile(0.5)),
+            p90_us: us(h.value_at_quantile(0.9)),
+            p99_us: us(h.value_at_quantile(0.99)),
+            p999_us: us(h.value_at_quantile(0.999)),
+            max_us: us(h.max()),
+        }
+    }
+}
+
+fn histogram() -> Option<Histogram<u64>> {
+    // 1 ns … 60 s, 3 significant digits.
+    Histogram::new_with_bounds(1, 60_000_000_000, 3).ok()
+}
+
+#[derive(Default)]
+pub struct HopRecorder {
+    hops: BTreeMap<&'static str, Histogram<u64>>,
+}
+
+impl HopRecorder {
+    /// Records the age of a message stamped `stamp_ns`; a missing or future stamp is ignored.
+    pub fn record(&mut self, hop: &'static str, stamp_ns: u64) {
+        let now = monotonic_ns();
+        if stamp_ns == 0 || stamp_ns > now {
+            return;
+        }
+        if !self.hops.contains_key(hop) {
+            match histogram() {
+                Some(h) => {
+                    self.hops.insert(hop, h);
+                }
+                None => return,
+            }
+        }
+        if let Some(h) = self.hops.get_mut(hop) {
+            h.saturating_record((now - stamp_ns).max(1));
+        }
+    }
+
+    /// Writes `RUN_DIR/latency/<process>.json`: each hop's histogram, V2-serialised, in hex.
+    pub fn write(&self, run_dir: &Path, process: &str) -> std::io::Result<()> {
+        let dir = run_dir.join("latency");
+        std::fs::create_dir_all(&dir)?;
+        let mut out = BTreeMap::new();
+        for (hop, h) in &self.hops {
+            let mut bytes = Vec::new();
+            if V2Serializer::new().serialize(h, &mut bytes).is_ok() {
+                out.insert(
+                    hop.to_string(),
+                    bytes.iter().map(|b| format!("{b:02x}")).collect::<String>(),
+                );
+            }
+        }
+        let json = serde_json::to_string(&out).map_err(std::io::Error::other)?;
+        std::fs::write(dir.join(format!("{process}.json")), json)
+    }
+}
+
+fn unhex(s: &str) -> Option<Vec<u8>> {
+    if !s.len().is_multiple_of(2) {
+        return None;
+    }
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(s.get(i..i + 2)?, 16).ok())
+        .collect()
+}
+
+/// Merges every process's histograms of a run, hop by hop.
+pub fn merge(run_dir: &Path) -> BTreeMap<String, Percentiles> {
+    let mut merged: BTreeMap<String, Histogram<u64>> = BTreeMap::new();
+    let Ok(rd) = std::fs::read_dir(run_dir.join("latency")) else {
+        return BTreeMap::new();
+    };
+    for e in rd.flatten() {
+        let Ok(text) = std::fs::read_to_string(e.path()) else {
+            continue;
+        };
+        let Ok(map) = serde_json::from_str::<BTreeMap<String, String>>(&text) else {
+            continue;
+        };
+        for (hop, hex) in map {
+            let Some(bytes) = unhex(&hex) else { continue };
+            let Ok(h) = Deserializer::new().deserialize::<u64, _>(&mut bytes.as_slice()) else {
+                continue;
+            };
+            match merged.get_mut(&hop) {
+                Some(m) => {
+                    let _ = m.add(&h);
+                }
+                None => {
+                    merged.insert(hop, h);
+                }
+            }
+        }
+    }
+    merged
+        .iter()
+        .map(|(k, h)| (k.clone(), Percentiles::of(h)))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn histograms_round_trip_through_files_and_merge() {
+        let dir = std::env::temp_dir().join(format!("rl-latency-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let now = monotonic_ns();
+        let mut a = HopRecorder::default();
+        a.record("robot_to_plant", now - 10_000);
+        a.record("robot_to_plant", now - 20_000);
+        a.record("robot_to_plant", 0);
+        a.record("robot_to_plant", now + 1_000_000_000);
+        let mut b = HopRecorder::default();
+        b.record("robot_to_plant", now - 30_000);
+        b.record("plant_to_tracker", now - 5_000);
+        a.write(&dir, "a").expect("write a");
+        b.write(&dir, "b").expect("write b");
+        let m = merge(&dir);
+        assert_eq!(
+            m["robot_to_plant"].count, 3,
+            "zero and future stamps are ignored"
+        );
+        assert!(m["robot_to_plant"].max_us >= 30.0);
+        assert_eq!(m["plant_to_tracker"].count, 1);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -88,6 +88,12 @@ impl State<'_> {
         }
     }
 
+    /// `value`, or DOWN when the process exited meanwhile.
+    fn set_liveness_unless_gone(&mut self, member: usize, value: u8) {
+        let alive = self.fleet.members[member].alive();
+        self.set_liveness(member, if alive { value } else { liveness::DOWN });
+    }
+
     fn publish_fleet(&mut self, ports: &Ports) -> Result<(), RunError> {
         self.epoch += 1;
         let mut sample = ipc::ctx(ports.fleet.loan_slice_uninit(self.liveness.len()), || {
@@ -133,27 +139,11 @@ impl State<'_> {
             }
             FaultAction::Stop => {
                 self.fleet.stop_and_wait(member);
-                let alive = self.fleet.members[member].alive();
-                self.set_liveness(
-                    member,
-                    if alive {
-                        liveness::STOPPED
-                    } else {
-                        liveness::DOWN
-                    },
-                );
+                self.set_liveness_unless_gone(member, liveness::STOPPED);
             }
             FaultAction::Continue => {
                 self.fleet.continue_and_wait(member);
-                let alive = self.fleet.members[member].alive();
-                self.set_liveness(
-                    member,
-                    if alive {
-                        liveness::RUNNING
-                    } else {
-                        liveness::DOWN
-                    },
-                );
+                self.set_liveness_unless_gone(member, liveness::RUNNING);
             }
             FaultAction::Restart => {
                 self.fleet.kill_and_reap(member);

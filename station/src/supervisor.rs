@@ -51,6 +51,22 @@ struct Ports {
     reply: Outbox<ControlReply>,
 }
 
+const APPLIED: u32 = 0;
+const REFUSED: u32 = 1;
+
+impl Ports {
+    /// Answers a hand-made fault request.
+    fn answer(&self, r: &ControlRequest, t: f64, result: u32) -> Result<(), RunError> {
+        self.reply.send(ControlReply {
+            id: r.id,
+            t,
+            result,
+            _pad: 0,
+        })?;
+        Ok(())
+    }
+}
+
 struct State<'a> {
     s: &'a Scenario,
     run_dir: &'a Path,
@@ -209,16 +225,11 @@ impl State<'_> {
             let result = match (member, action) {
                 (Some(m), Some(a)) => {
                     self.apply(ports, m, a, "hand", None)?;
-                    0
+                    APPLIED
                 }
-                _ => 1,
+                _ => REFUSED,
             };
-            ports.reply.send(ControlReply {
-                id: r.id,
-                t: self.sim_t,
-                result,
-                _pad: 0,
-            })?;
+            ports.answer(r, self.sim_t, result)?;
         }
         Ok(!requests.is_empty())
     }
@@ -513,12 +524,7 @@ pub fn supervise(
             let mut late = std::mem::take(&mut st.hand);
             ports.control.drain(|r| late.push(r))?;
             for r in late {
-                ports.reply.send(ControlReply {
-                    id: r.id,
-                    t: st.sim_t,
-                    result: 1,
-                    _pad: 0,
-                })?;
+                ports.answer(&r, st.sim_t, REFUSED)?;
             }
             bar.finish_and_clear();
             st.fleet.stop_all(Duration::from_secs(3));
@@ -535,12 +541,7 @@ pub fn supervise(
                     && action_of(r.action).is_some();
                 if !valid {
                     tracing::warn!(target = %target_of(&r), action = r.action, "hand fault refused");
-                    ports.reply.send(ControlReply {
-                        id: r.id,
-                        t: st.sim_t,
-                        result: 1,
-                        _pad: 0,
-                    })?;
+                    ports.answer(&r, st.sim_t, REFUSED)?;
                     continue;
                 }
                 st.hand.push(r);

@@ -505,26 +505,214 @@ pub fn termination_requested() -> bool {
     iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
 }
 
+/// How a process waits for what wakes it (scenario `[ipc] wait`, `ringleader bench --wait`).
+///
+/// The wake-up of a blocked process, not the copy, dominates the latency of small messages on
+/// these machines (tens of µs for a sleep/wake through the kernel against ~1 µs for a poll), so
+/// the strategy is a trade between latency and CPU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WaitStrategy {
+    /// Sleep on the WaitSet (epoll) until an event arrives: no CPU while idle.
+    Event,
+    /// Poll the WaitSet without sleeping for up to `spin_us`, then sleep as `Event` does. It
+    /// catches answers that come soon after the wait starts (request–response) at the price of
+    /// up to `spin_us` of CPU per wait.
+    Hybrid { spin_us: u32 },
+    /// Poll the WaitSet without ever sleeping: the latency floor, and a core per process. For
+    /// measurements with fewer processes than cores only.
+    Poll,
+}
+
+impl WaitStrategy {
+    pub const DEFAULT_SPIN_US: u32 = 50;
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            WaitStrategy::Event => "event",
+            WaitStrategy::Hybrid { .. } => "hybrid",
+            WaitStrategy::Poll => "poll",
+        }
+    }
+
+    fn encode(self) -> u64 {
+        match self {
+            WaitStrategy::Event => 0,
+            WaitStrategy::Hybrid { spin_us } => (1 << 32) | spin_us as u64,
+            WaitStrategy::Poll => 2 << 32,
+        }
+    }
+
+    fn decode(v: u64) -> Self {
+        match v >> 32 {
+            1 => WaitStrategy::Hybrid {
+                spin_us: v as u32,
+            },
+            2 => WaitStrategy::Poll,
+            _ => WaitStrategy::Event,
+        }
+    }
+}
+
+impl std::str::FromStr for WaitStrategy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "event" => Ok(WaitStrategy::Event),
+            "hybrid" => Ok(WaitStrategy::Hybrid {
+                spin_us: WaitStrategy::DEFAULT_SPIN_US,
+            }),
+            "poll" => Ok(WaitStrategy::Poll),
+            other => Err(format!(
+                "unknown wait strategy \"{other}\", expected \"event\", \"hybrid\" or \"poll\""
+            )),
+        }
+    }
+}
+
+static WAIT_STRATEGY: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// Sets how every later `wait_once` of this process waits (once, at start-up).
+pub fn set_wait_strategy(w: WaitStrategy) {
+    WAIT_STRATEGY.store(w.encode(), std::sync::atomic::Ordering::Relaxed);
+}
+
+pub fn wait_strategy() -> WaitStrategy {
+    WaitStrategy::decode(WAIT_STRATEGY.load(std::sync::atomic::Ordering::Relaxed))
+}
+
 /// Sleeps on the WaitSet until something fires or `timeout` passes, calling `on` for each fired
-/// attachment. Returns false once the process has been asked to terminate (SIGTERM, SIGINT).
-/// Any other signal that interrupts the wait (SIGCONT after a SIGSTOP fault, SIGCHLD) is not a
-/// reason to stop, even though the WaitSet reports it as `Interrupt`.
+/// attachment, the way this process's `WaitStrategy` says. Returns false once the process has
+/// been asked to terminate (SIGTERM, SIGINT). Any other signal that interrupts the wait
+/// (SIGCONT after a SIGSTOP fault, SIGCHLD) is not a reason to stop, even though the WaitSet
+/// reports it as `Interrupt`.
 pub fn wait_once(
     waitset: &WaitSet<Svc>,
     timeout: std::time::Duration,
     mut on: impl FnMut(WaitSetAttachmentId<Svc>),
 ) -> Result<bool, IpcError> {
+    let spin = match wait_strategy() {
+        WaitStrategy::Event => std::time::Duration::ZERO,
+        WaitStrategy::Hybrid { spin_us } => {
+            std::time::Duration::from_micros(spin_us as u64).min(timeout)
+        }
+        WaitStrategy::Poll => timeout,
+    };
+    if !spin.is_zero() {
+        let until = std::time::Instant::now() + spin;
+        loop {
+            let mut fired = false;
+            ctx(
+                waitset.wait_and_process_once_with_timeout(
+                    |id| {
+                        fired = true;
+                        on(id);
+                        CallbackProgression::Continue
+                    },
+                    std::time::Duration::ZERO,
+                ),
+                || "polling the WaitSet".to_string(),
+            )?;
+            if fired || termination_requested() {
+                return Ok(!termination_requested());
+            }
+            let now = std::time::Instant::now();
+            if now >= until {
+                break;
+            }
+            std::hint::spin_loop();
+        }
+        if spin >= timeout {
+            return Ok(!termination_requested());
+        }
+    }
     ctx(
         waitset.wait_and_process_once_with_timeout(
             |id| {
                 on(id);
                 CallbackProgression::Continue
             },
-            timeout,
+            timeout - spin,
         ),
         || "waiting on the WaitSet".to_string(),
     )?;
     Ok(!termination_requested())
+}
+
+/// A CLOCK_MONOTONIC timer that a WaitSet can wait on beside its listeners, with nanosecond
+/// deadlines: the WaitSet's own timeouts are whole milliseconds (epoll), too coarse for a
+/// 1 kHz plant.
+#[derive(Debug)]
+pub struct DeadlineTimer {
+    fd: iceoryx2_bb_posix::file_descriptor::FileDescriptor,
+}
+
+impl iceoryx2_bb_posix::file_descriptor::FileDescriptorBased for DeadlineTimer {
+    fn file_descriptor(&self) -> &iceoryx2_bb_posix::file_descriptor::FileDescriptor {
+        &self.fd
+    }
+}
+
+impl iceoryx2_bb_posix::file_descriptor_set::SynchronousMultiplexing for DeadlineTimer {}
+
+impl DeadlineTimer {
+    pub fn new() -> Result<Self, IpcError> {
+        // SAFETY: timerfd_create has no memory effects; the fd is owned (closed on drop) below.
+        let raw = unsafe {
+            libc::timerfd_create(libc::CLOCK_MONOTONIC, libc::TFD_NONBLOCK | libc::TFD_CLOEXEC)
+        };
+        let fd = iceoryx2_bb_posix::file_descriptor::FileDescriptor::new(raw).ok_or_else(|| {
+            IpcError::Setup {
+                what: "creating a timerfd".into(),
+                message: std::io::Error::last_os_error().to_string(),
+            }
+        })?;
+        Ok(Self { fd })
+    }
+
+    fn raw(&self) -> i32 {
+        use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
+        // SAFETY: only used for timerfd syscalls while self (the owner) lives.
+        unsafe { self.file_descriptor().native_handle() }
+    }
+
+    /// Fires once at `deadline_ns` (CLOCK_MONOTONIC), or at once if it has passed.
+    pub fn arm_at(&self, deadline_ns: u64) -> Result<(), IpcError> {
+        let spec = libc::itimerspec {
+            it_interval: libc::timespec {
+                tv_sec: 0,
+                tv_nsec: 0,
+            },
+            it_value: libc::timespec {
+                tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+                // A zero it_value would disarm the timer.
+                tv_nsec: ((deadline_ns % 1_000_000_000).max(1)) as libc::c_long,
+            },
+        };
+        // SAFETY: the itimerspec lives across the call; the old value is not asked for.
+        let rc = unsafe {
+            libc::timerfd_settime(
+                self.raw(),
+                libc::TFD_TIMER_ABSTIME,
+                &spec,
+                std::ptr::null_mut(),
+            )
+        };
+        if rc != 0 {
+            return Err(IpcError::Setup {
+                what: "arming the timerfd".into(),
+                message: std::io::Error::last_os_error().to_string(),
+            });
+        }
+        Ok(())
+    }
+
+    /// True when the deadline has passed; consumes the expiry so the WaitSet stops firing.
+    pub fn expired(&self) -> bool {
+        let mut count: u64 = 0;
+        // SAFETY: reads 8 bytes into a u64 we own; the fd is non-blocking.
+        let n = unsafe { libc::read(self.raw(), (&mut count as *mut u64).cast(), 8) };
+        n == 8 && count > 0
+    }
 }
 
 pub type FleetFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<

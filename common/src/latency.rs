@@ -5,7 +5,7 @@
 use crate::messages::monotonic_ns;
 use hdrhistogram::serialization::{Deserializer, Serializer, V2Serializer};
 use hdrhistogram::Histogram;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -18,7 +18,7 @@ pub const HOPS: [&str; 5] = [
     "sensor_to_actuation",
 ];
 
-#[derive(Debug, Clone, Serialize, Default, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, Default, PartialEq)]
 pub struct Percentiles {
     pub count: u64,
     pub p50_us: f64,
@@ -103,6 +103,26 @@ fn unhex(s: &str) -> Option<Vec<u8>> {
 
 /// Merges every process's histograms of a run, hop by hop.
 pub fn merge(run_dir: &Path) -> BTreeMap<String, Percentiles> {
+    merge_histograms(run_dir)
+        .iter()
+        .map(|(k, h)| (k.clone(), Percentiles::of(h)))
+        .collect()
+}
+
+/// The percentiles of several hops' histograms taken together.
+pub fn combined<'a>(hists: impl IntoIterator<Item = &'a Histogram<u64>>) -> Percentiles {
+    let mut all = match histogram() {
+        Some(h) => h,
+        None => return Percentiles::default(),
+    };
+    for h in hists {
+        let _ = all.add(h);
+    }
+    Percentiles::of(&all)
+}
+
+/// Every process's histograms of `RUN_DIR/latency/`, summed hop by hop.
+pub fn merge_histograms(run_dir: &Path) -> BTreeMap<String, Histogram<u64>> {
     let mut merged: BTreeMap<String, Histogram<u64>> = BTreeMap::new();
     let Ok(rd) = std::fs::read_dir(run_dir.join("latency")) else {
         return BTreeMap::new();
@@ -130,9 +150,6 @@ pub fn merge(run_dir: &Path) -> BTreeMap<String, Percentiles> {
         }
     }
     merged
-        .iter()
-        .map(|(k, h)| (k.clone(), Percentiles::of(h)))
-        .collect()
 }
 
 #[cfg(test)]

@@ -106,6 +106,7 @@ impl RunContext {
         )?;
         let config = ipc::load_config(run_dir)?;
         let limits = Limits::new(scenario.robot_count());
+        ipc::set_wait_strategy(scenario.wait);
         Ok(Self {
             run_dir: run_dir.to_path_buf(),
             scenario,

@@ -2,6 +2,7 @@
 //! unknown keys, then a validated, resolved `Scenario` that every process uses.
 
 use crate::control::{Barrier, CurveSpec, FollowerGains, LeaderGains, Ring};
+pub use crate::ipc::WaitStrategy;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -51,6 +52,7 @@ pub struct RawScenario {
     pub avoidance: Option<RawAvoidance>,
     pub record: Option<RawRecord>,
     pub summary: Option<RawSummary>,
+    pub ipc: Option<RawIpc>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<RawFault>,
 }
@@ -147,6 +149,13 @@ pub struct RawRecord {
 #[serde(deny_unknown_fields)]
 pub struct RawSummary {
     pub settle_after: Option<f64>,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawIpc {
+    pub wait: Option<String>,
+    pub spin_us: Option<f64>,
 }
 
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -256,6 +265,8 @@ pub struct Scenario {
     pub trajectory_interval: f64,
     pub settle_after: f64,
     pub faults: Vec<Fault>,
+    /// How every process of the run waits for its inputs.
+    pub wait: WaitStrategy,
 }
 
 /// Overrides from the command line, applied before validation.
@@ -649,6 +660,36 @@ impl Scenario {
             ));
         }
 
+        let ipc = raw.ipc.clone().unwrap_or_default();
+        let wait: WaitStrategy = ipc
+            .wait
+            .as_deref()
+            .unwrap_or("event")
+            .parse()
+            .map_err(|e: String| invalid("ipc.wait", e))?;
+        let wait = match (wait, ipc.spin_us) {
+            (w, None) => w,
+            (WaitStrategy::Hybrid { .. }, Some(us)) => {
+                positive("ipc.spin_us", us)?;
+                if us.fract() != 0.0 || us > 1_000_000.0 {
+                    return Err(invalid(
+                        "ipc.spin_us",
+                        format!("must be a whole number of µs up to 1e6, got {us}"),
+                    ));
+                }
+                WaitStrategy::Hybrid { spin_us: us as u32 }
+            }
+            (w, Some(_)) => {
+                return Err(invalid(
+                    "ipc.spin_us",
+                    format!(
+                        "is the spin budget of wait = \"hybrid\"; this scenario waits by \"{}\"",
+                        w.as_str()
+                    ),
+                ))
+            }
+        };
+
         let mut faults = Vec::new();
         for (i, fault) in raw.faults.iter().enumerate() {
             let field = format!("faults[{i}]");
@@ -709,6 +750,7 @@ impl Scenario {
             trajectory_interval,
             settle_after,
             faults,
+            wait,
         })
     }
 
@@ -816,6 +858,13 @@ impl Scenario {
             summary: Some(RawSummary {
                 settle_after: Some(self.settle_after),
             }),
+            ipc: Some(RawIpc {
+                wait: Some(self.wait.as_str().to_string()),
+                spin_us: match self.wait {
+                    WaitStrategy::Hybrid { spin_us } => Some(spin_us as f64),
+                    _ => None,
+                },
+            }),
             faults: self
                 .faults
                 .iter()
@@ -905,6 +954,33 @@ mod tests {
         assert_eq!(s.followers.len(), 8);
         assert_eq!(s.clock, ClockMode::Lockstep);
         assert_eq!(s.plant.rate_hz, 1000);
+    }
+
+    #[test]
+    fn wait_strategies_parse_and_round_trip() {
+        assert_eq!(parse("").expect("default").wait, WaitStrategy::Event);
+        let s = parse("[ipc]\nwait = \"hybrid\"\nspin_us = 80\n").expect("hybrid");
+        assert_eq!(s.wait, WaitStrategy::Hybrid { spin_us: 80 });
+        let again = parse(&s.to_resolved_toml()).expect("resolved file parses");
+        assert_eq!(again.wait, s.wait);
+        assert_eq!(
+            parse("[ipc]\nwait = \"hybrid\"\n").expect("hybrid").wait,
+            WaitStrategy::Hybrid {
+                spin_us: WaitStrategy::DEFAULT_SPIN_US
+            }
+        );
+        assert_eq!(
+            parse("[ipc]\nwait = \"poll\"\n").expect("poll").wait,
+            WaitStrategy::Poll
+        );
+        let e = err("[ipc]\nwait = \"spin\"\n");
+        assert!(e.contains("ipc.wait") && e.contains("spin"), "{e}");
+        let e = err("[ipc]\nwait = \"event\"\nspin_us = 10\n");
+        assert!(e.contains("ipc.spin_us"), "{e}");
+        let e = err("[ipc]\nwait = \"hybrid\"\nspin_us = 0.5\n");
+        assert!(e.contains("ipc.spin_us"), "{e}");
+        let e = err("[ipc]\nwait = \"hybrid\"\nspin_us = -3\n");
+        assert!(e.contains("ipc.spin_us"), "{e}");
     }
 
     #[test]

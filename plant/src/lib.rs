@@ -26,8 +26,11 @@ struct Ports {
     ack: Inbox<TrackerAck>,
     cmds: Vec<iceoryx2::port::subscriber::Subscriber<Svc, Command, ()>>,
     cmd_services: Vec<ipc::PubFactory<Command>>,
-    /// Lockstep only: the realtime plant never waits for commands, it takes what is there.
+    /// Wake the plant when a command arrives: lockstep waits for them, realtime takes each one
+    /// as it comes (so that it holds it, and measures it, at once) and applies it at the tick.
     cmd_listeners: Vec<iceoryx2::port::listener::Listener<Svc>>,
+    /// Realtime: the next tick's deadline, beside the command listeners in one WaitSet.
+    tick_timer: ipc::DeadlineTimer,
     start: iceoryx2::port::listener::Listener<Svc>,
     pause: Outbox<PauseAt>,
     resume: Inbox<PauseAt>,
@@ -39,6 +42,7 @@ struct Waits<'w, 'a> {
     waitset: &'w WaitSet<Svc>,
     ack: WaitSetGuard<'w, 'a, Svc>,
     cmds: Vec<WaitSetGuard<'w, 'a, Svc>>,
+    tick: WaitSetGuard<'w, 'a, Svc>,
     resume: WaitSetGuard<'w, 'a, Svc>,
     fleet: WaitSetGuard<'w, 'a, Svc>,
 }
@@ -47,7 +51,20 @@ impl Waits<'_, '_> {
     /// Sleeps until something arrives or `deadline`; consumes the wake-ups. False on SIGTERM.
     fn wait(&self, ports: &Ports, deadline: Instant) -> Result<bool, RunError> {
         let timeout = deadline.saturating_duration_since(Instant::now());
+        self.wait_for(ports, timeout, &mut false)
+    }
+
+    /// As `wait`, and sets `tick_due` when the realtime tick timer has expired.
+    fn wait_for(
+        &self,
+        ports: &Ports,
+        timeout: Duration,
+        tick_due: &mut bool,
+    ) -> Result<bool, RunError> {
         Ok(ipc::wait_once(self.waitset, timeout, |id| {
+            if id.has_event_from(&self.tick) {
+                *tick_due |= ports.tick_timer.expired();
+            }
             for (i, g) in self.cmds.iter().enumerate() {
                 if id.has_event_from(g) {
                     let _ = ports.cmd_listeners[i].try_wait(|_| {});
@@ -103,12 +120,10 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             })
             .collect::<Result<_, _>>()?,
         cmd_services,
-        cmd_listeners: match s.clock {
-            ClockMode::Lockstep => (0..n)
-                .map(|i| ipc::listener(&node, &lim, &names::cmd(i), lim.event_one_to_one()))
-                .collect::<Result<_, _>>()?,
-            ClockMode::Realtime => vec![],
-        },
+        cmd_listeners: (0..n)
+            .map(|i| ipc::listener(&node, &lim, &names::cmd(i), lim.event_one_to_one()))
+            .collect::<Result<_, _>>()?,
+        tick_timer: ipc::DeadlineTimer::new()?,
         start: ipc::listener(&node, &lim, names::START, lim.event_one_to_one())?,
         pause: Outbox::open(
             &node,
@@ -141,6 +156,9 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             .collect::<Result<Vec<_>, _>>()?,
         resume: attach(&ports.resume.listener, "resume")?,
         fleet: attach(&ports.fleet_events, "fleet")?,
+        tick: ctx(waitset.attach_notification(&ports.tick_timer), || {
+            "attaching the tick timer to a WaitSet".to_string()
+        })?,
     };
 
     ipc::announce_ready(&node, &lim, ipc::READY_PLANT)?;
@@ -183,6 +201,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         realtime_priority();
     }
     let t0 = Instant::now();
+    let t0_ns = monotonic_ns();
     let mut tick: u64 = 0;
     loop {
         if ipc::termination_requested() {
@@ -192,11 +211,13 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             )));
         }
         if s.clock == ClockMode::Realtime {
-            let deadline = t0 + period.mul_f64(tick as f64);
-            sleep_until(deadline);
-            let late = Instant::now().saturating_duration_since(deadline);
-            let _ = lateness.record((late.as_nanos() as u64).max(1));
-            if late > period {
+            let deadline_ns = t0_ns + (period.as_nanos() as f64 * tick as f64) as u64;
+            if !await_tick(&ports, &waits, &mut sim, &mut auth, &fleet, deadline_ns)? {
+                continue;
+            }
+            let late = monotonic_ns().saturating_sub(deadline_ns);
+            let _ = lateness.record(late.max(1));
+            if late > period.as_nanos() as u64 {
                 sim.report.deadline_misses += 1;
             }
         }
@@ -536,6 +557,33 @@ fn publish_state(
     Ok(())
 }
 
+/// Realtime: sleeps until the tick's absolute CLOCK_MONOTONIC deadline, taking each command as it
+/// arrives meanwhile. Returns false when woken by SIGTERM before the deadline.
+fn await_tick(
+    ports: &Ports,
+    waits: &Waits,
+    sim: &mut Sim,
+    auth: &mut Publishers,
+    fleet: &ipc::FleetView,
+    deadline_ns: u64,
+) -> Result<bool, RunError> {
+    ports.tick_timer.arm_at(deadline_ns)?;
+    loop {
+        let mut due = false;
+        // The timer ends the wait; the timeout only bounds a lost timer expiry.
+        let running = waits.wait_for(ports, Duration::from_secs(1), &mut due)?;
+        for i in 0..ports.cmds.len() {
+            receive_commands(ports, sim, auth, fleet, i, |_| {})?;
+        }
+        if !running {
+            return Ok(false);
+        }
+        if due || monotonic_ns() >= deadline_ns {
+            return Ok(true);
+        }
+    }
+}
+
 /// Tightens the plant's wake-ups for realtime: no timer slack (50 µs by default), and SCHED_FIFO
 /// when the system allows it, so that followers and the tracker never delay a tick. The plant
 /// sleeps between ticks, so it cannot starve them.
@@ -549,28 +597,6 @@ fn realtime_priority() {
         } else {
             tracing::info!("plant runs SCHED_FIFO priority 10");
         }
-    }
-}
-
-/// Sleeps to an absolute CLOCK_MONOTONIC deadline, so that lateness never accumulates.
-fn sleep_until(deadline: Instant) {
-    let now = Instant::now();
-    if deadline <= now {
-        return;
-    }
-    let target = monotonic_ns() + (deadline - now).as_nanos() as u64;
-    let ts = libc::timespec {
-        tv_sec: (target / 1_000_000_000) as libc::time_t,
-        tv_nsec: (target % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: clock_nanosleep reads the timespec we own; EINTR only ends the sleep early.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        );
     }
 }
 

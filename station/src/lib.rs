@@ -1,6 +1,7 @@
 //! The station: the paper's mission planning station and the user's entry point. It launches a
 //! process per robot, hands the curve to the leader alone, supervises the run, and reports.
 
+pub mod bench;
 pub mod control;
 pub mod fleet;
 pub mod summary;

@@ -1,5 +1,6 @@
 use clap::{Parser, Subcommand};
 use common::process::exit_code;
+use common::ipc::WaitStrategy;
 use common::scenario::{ClockMode, FaultAction, Overrides};
 use std::path::PathBuf;
 
@@ -32,6 +33,47 @@ enum Cmd {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+    },
+    /// Measure a realtime fleet hop by hop, beside bare iceoryx2, Unix sockets and UDP.
+    Bench {
+        /// Followers in the fleet (and the fan-out of the baselines).
+        #[arg(long, default_value_t = 8)]
+        followers: usize,
+        /// Seconds of the realtime fleet run.
+        #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+        duration: f64,
+        /// Seconds of each baseline (3 transports × 2 fan-outs) [default: --duration].
+        #[arg(long, allow_negative_numbers = true)]
+        baseline_duration: Option<f64>,
+        #[arg(long, default_value_t = 1000)]
+        plant_hz: u32,
+        #[arg(long, default_value_t = 50)]
+        camera_hz: u32,
+        /// How every process waits: event (sleep on the WaitSet), hybrid (spin, then sleep),
+        /// poll (spin; a core per process).
+        #[arg(long, default_value = "event", value_parser = parse_wait)]
+        wait: WaitStrategy,
+        /// Spin budget of --wait hybrid, in µs.
+        #[arg(long, default_value_t = WaitStrategy::DEFAULT_SPIN_US)]
+        spin_us: u32,
+        /// Output folder [default: runs/bench-<UTC time>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Run the whole benchmark for each fleet size of --sizes.
+        #[arg(long)]
+        sweep: bool,
+        /// Fleet sizes of --sweep.
+        #[arg(long, value_delimiter = ',', default_value = "1,8,32,100")]
+        sizes: Vec<usize>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// A process of the benchmark's transport baselines (started by `bench`).
+    #[command(hide = true)]
+    BenchPeer {
+        #[arg(long)]
+        spec: String,
     },
     /// SIGKILL a process of a running fleet (leader, follower-<i>, tracker).
     Kill {
@@ -87,6 +129,15 @@ fn parse_clock(s: &str) -> Result<ClockMode, String> {
     s.parse()
 }
 
+fn parse_wait(s: &str) -> Result<WaitStrategy, String> {
+    s.parse()
+}
+
+fn fail(e: &common::process::RunError) -> i32 {
+    common::process::report("ringleader", e);
+    e.exit_code()
+}
+
 fn main() {
     let cli = Cli::parse();
     common::process::init_tracing();
@@ -121,6 +172,57 @@ fn main() {
                 }
             }
         }
+        Cmd::Bench {
+            followers,
+            duration,
+            baseline_duration,
+            plant_hz,
+            camera_hz,
+            wait,
+            spin_us,
+            out,
+            sweep,
+            sizes,
+            quiet,
+        } => {
+            let wait = match wait {
+                WaitStrategy::Hybrid { .. } => WaitStrategy::Hybrid { spin_us },
+                w => w,
+            };
+            let opts = station::bench::BenchOptions {
+                followers,
+                duration,
+                baseline_duration: baseline_duration.unwrap_or(duration),
+                plant_hz,
+                camera_hz,
+                wait,
+                out: out.unwrap_or_else(|| station::default_run_dir("bench")),
+                progress: !quiet,
+            };
+            let result = if sweep {
+                station::bench::sweep::sweep(&opts, &sizes).map(|r| station::bench::sweep::table(&r))
+            } else {
+                station::bench::bench(&opts).map(|r| station::bench::table(&r))
+            };
+            match result {
+                Ok(table) => {
+                    print!("{table}");
+                    println!("outputs in {}", opts.out.display());
+                    exit_code::OK
+                }
+                Err(e) => fail(&e),
+            }
+        }
+        Cmd::BenchPeer { spec } => match serde_json::from_str(&spec) {
+            Ok(spec) => match station::bench::peer::run(&spec) {
+                Ok(()) => exit_code::OK,
+                Err(e) => fail(&e),
+            },
+            Err(e) => {
+                eprintln!("ringleader bench-peer: bad --spec: {e}");
+                exit_code::CONFIG_INVALID
+            }
+        },
         Cmd::Kill { target, run } => hand(&run, &target, FaultAction::Kill),
         Cmd::Stop { target, run } => hand(&run, &target, FaultAction::Stop),
         Cmd::Continue { target, run } => hand(&run, &target, FaultAction::Continue),

@@ -198,7 +198,11 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
                 break;
             };
             let h = *sample.user_header();
-            hops.record("plant_to_tracker", h.stamp_ns);
+            // Only the states the tracker was woken for: the others are the ticks between
+            // two frames, read in a batch at the next trigger by design, not late.
+            if camera.schedule.needs_tracker(h.tick) {
+                hops.record("plant_to_tracker", h.stamp_ns);
+            }
             let truth = sample.payload();
             let usable = truth.len() == n && truth.iter().all(|r| all_finite(&[r.q, r.v]));
             if !usable {

@@ -1,0 +1,550 @@
+//! `ringleader bench`: a realtime fleet with every hop measured, and beside it, in the same
+//! invocation, the bare transports with the fleet's payloads, fan-out and wait strategy, so that
+//! the report can say what the runtime adds and what shared memory buys.
+
+pub mod peer;
+pub mod sweep;
+
+use crate::fleet::{Domain, Fleet};
+use common::ipc::{self, WaitStrategy};
+use common::latency::{self, Percentiles, HOPS};
+use common::messages::monotonic_ns;
+use common::process::RunError;
+use peer::{Pattern, PeerSpec, Role, Transport};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    pub followers: usize,
+    /// Simulated (= wall, at speed 1) seconds of the fleet run.
+    pub duration: f64,
+    /// Seconds of each baseline (transport × fan-out).
+    pub baseline_duration: f64,
+    pub plant_hz: u32,
+    pub camera_hz: u32,
+    pub wait: WaitStrategy,
+    pub out: PathBuf,
+    pub progress: bool,
+}
+
+impl BenchOptions {
+    /// Refuses what the fleet could not run, naming the flag.
+    pub fn check(&self) -> Result<(), RunError> {
+        let bad = |m: String| Err(RunError::Scenario(invalid_flag(m)));
+        if self.followers == 0 || self.followers > 4096 {
+            return bad(format!(
+                "--followers {} must be between 1 and 4096",
+                self.followers
+            ));
+        }
+        if !(self.duration.is_finite() && self.duration > 0.0) {
+            return bad(format!("--duration {} must be positive", self.duration));
+        }
+        if !(self.baseline_duration.is_finite() && self.baseline_duration > 0.0) {
+            return bad(format!(
+                "--baseline-duration {} must be positive",
+                self.baseline_duration
+            ));
+        }
+        if self.plant_hz == 0 || self.camera_hz == 0 {
+            return bad("--plant-hz and --camera-hz must be positive".into());
+        }
+        if self.plant_hz % self.camera_hz != 0 {
+            return bad(format!(
+                "--camera-hz {} must divide --plant-hz {}, so that frames fall on plant ticks",
+                self.camera_hz, self.plant_hz
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn invalid_flag(message: String) -> common::scenario::ScenarioError {
+    common::scenario::ScenarioError::Invalid {
+        field: "bench:".into(),
+        message,
+    }
+}
+
+/// `bench.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    pub config: BenchConfig,
+    /// The fleet's hops, as in every run's summary.
+    pub hops: BTreeMap<String, Percentiles>,
+    /// Per transport: both fan-outs together, then each alone.
+    pub baselines: BTreeMap<String, Baseline>,
+    /// Ratios of p50 and p99, measured side by side in this invocation.
+    pub ratios: BTreeMap<String, f64>,
+    pub processes: Vec<ProcessFigures>,
+    pub deadline_misses: u64,
+    pub ticks: u64,
+    pub tick_lateness: Option<Percentiles>,
+    pub fleet_run_dir: String,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchConfig {
+    pub followers: usize,
+    pub duration_s: f64,
+    pub baseline_duration_s: f64,
+    pub plant_hz: u32,
+    pub camera_hz: u32,
+    pub wait: String,
+    pub spin_us: Option<u32>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Baseline {
+    #[serde(flatten)]
+    pub all: Percentiles,
+    pub one_to_many: Percentiles,
+    pub many_to_one: Percentiles,
+}
+
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct ProcessFigures {
+    pub name: String,
+    pub cpu_percent: f64,
+    pub peak_rss_kib: u64,
+}
+
+/// The scenario of a bench fleet: the paper's simulation, realtime, with the ring widened so that
+/// N followers have room (about 400 cm² each, twice r_d apart) and start boxes to match.
+pub fn scenario_toml(o: &BenchOptions) -> String {
+    let n = o.followers;
+    let r_inner = 20.0_f64;
+    let r_outer = (400.0 * n as f64 / std::f64::consts::PI + r_inner * r_inner)
+        .sqrt()
+        .max(60.0);
+    let half_box = (r_outer * 2.5).max(150.0);
+    let paper_b = [1.75, 2.25, 2.75, 3.25, 3.75, 4.25, 4.75, 1.75];
+    let b: Vec<String> = (0..n)
+        .map(|i| format!("{}", paper_b[i % paper_b.len()]))
+        .collect();
+    // A whole number of ticks near 0.1 s between trajectory rows.
+    let log_ticks = (o.plant_hz as f64 / 10.0).round().max(1.0);
+    let (wait, spin) = match o.wait {
+        WaitStrategy::Hybrid { spin_us } => ("hybrid", format!("spin_us = {spin_us}\n")),
+        w => (w.as_str(), String::new()),
+    };
+    format!(
+        r#"# Written by `ringleader bench`.
+name = "bench-{n}"
+duration = {duration}
+seed = 1
+
+[clock]
+mode = "realtime"
+speed = 1.0
+
+[plant]
+rate_hz = {plant}
+u_max = 1000.0
+v_max = 100.0
+command_timeout = 0.2
+brake = 5.0
+
+[tracker]
+rate_hz = {camera}
+
+[curve]
+kind = "circle"
+center = [0.0, 0.0]
+radius = 200.0
+
+[leader]
+k = 5e-5
+b = 5.0
+omega = 20.0
+start = [5.0, 3.0]
+
+[followers]
+count = {n}
+k1 = 6.0
+k2 = 6.0
+b = [{b}]
+omega = 100.0
+centripetal = 1.0
+start_box = {{ min = [{lo}, {lo}], max = [{hi}, {hi}] }}
+
+[region]
+r_outer = {r_outer}
+r_inner = {r_inner}
+
+[record]
+trajectory_interval = {interval}
+
+[ipc]
+wait = "{wait}"
+{spin}"#,
+        duration = o.duration,
+        plant = o.plant_hz,
+        camera = o.camera_hz,
+        b = b.join(", "),
+        lo = -half_box,
+        hi = half_box,
+        interval = log_ticks / o.plant_hz as f64,
+    )
+}
+
+/// Runs the fleet, then the baselines, and writes `OUT/bench.json`.
+pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
+    o.check()?;
+    prepare_out(&o.out)?;
+    let scenario = o.out.join("bench-scenario.toml");
+    std::fs::write(&scenario, scenario_toml(o))
+        .map_err(RunError::io(format!("writing {}", scenario.display())))?;
+    let fleet_dir = o.out.join("fleet");
+    if o.progress {
+        eprintln!(
+            "bench: fleet of {} followers, {} s realtime at {} Hz plant / {} Hz camera, wait {}",
+            o.followers,
+            o.duration,
+            o.plant_hz,
+            o.camera_hz,
+            o.wait.as_str()
+        );
+    }
+    let outcome = crate::run(&crate::RunOptions {
+        scenario: scenario.clone(),
+        out: Some(fleet_dir),
+        overrides: Default::default(),
+        progress: o.progress,
+    })?;
+    let sum = &outcome.summary;
+    let hops: BTreeMap<String, Percentiles> =
+        serde_json::from_value(sum.latency.clone()).unwrap_or_default();
+    let processes: Vec<ProcessFigures> =
+        serde_json::from_value(sum.plant["processes"].clone()).unwrap_or_default();
+    let deadline_misses = sum.plant["deadline_misses"].as_u64().unwrap_or(0);
+    let ticks = sum.plant["ticks"].as_u64().unwrap_or(0);
+    let tick_lateness = serde_json::from_value(sum.plant["tick_lateness"].clone()).ok();
+
+    let mut baselines = BTreeMap::new();
+    for t in Transport::ALL {
+        if o.progress {
+            eprintln!(
+                "bench: baseline {} (1→{n} and {n}→1, {} s each)",
+                t.as_str(),
+                o.baseline_duration,
+                n = o.followers
+            );
+        }
+        baselines.insert(t.as_str().to_string(), baseline(o, t)?);
+    }
+    let ratios = ratios(&hops, &baselines);
+    let report = BenchReport {
+        config: BenchConfig {
+            followers: o.followers,
+            duration_s: o.duration,
+            baseline_duration_s: o.baseline_duration,
+            plant_hz: o.plant_hz,
+            camera_hz: o.camera_hz,
+            wait: o.wait.as_str().to_string(),
+            spin_us: match o.wait {
+                WaitStrategy::Hybrid { spin_us } => Some(spin_us),
+                _ => None,
+            },
+        },
+        hops,
+        baselines,
+        ratios,
+        processes,
+        deadline_misses,
+        ticks,
+        tick_lateness,
+        fleet_run_dir: outcome.run_dir.display().to_string(),
+    };
+    let json = serde_json::to_string_pretty(&report).map_err(|e| RunError::Other(e.to_string()))?;
+    std::fs::write(o.out.join("bench.json"), json).map_err(RunError::io("writing bench.json"))?;
+    Ok(report)
+}
+
+fn prepare_out(dir: &Path) -> Result<(), RunError> {
+    if dir.exists()
+        && std::fs::read_dir(dir)
+            .map_err(RunError::io(format!("reading {}", dir.display())))?
+            .next()
+            .is_some()
+    {
+        return Err(RunError::Other(format!(
+            "{} already holds files; choose another --out",
+            dir.display()
+        )));
+    }
+    std::fs::create_dir_all(dir).map_err(RunError::io(format!("creating {}", dir.display())))
+}
+
+fn ratio(a: f64, b: f64) -> f64 {
+    if b > 0.0 {
+        a / b
+    } else {
+        f64::NAN
+    }
+}
+
+fn ratios(
+    hops: &BTreeMap<String, Percentiles>,
+    baselines: &BTreeMap<String, Baseline>,
+) -> BTreeMap<String, f64> {
+    let mut r = BTreeMap::new();
+    let Some(ice) = baselines.get("iceoryx2") else {
+        return r;
+    };
+    let pairs = [
+        ("leader_to_follower", &ice.one_to_many, "iceoryx2_one_to_many"),
+        ("robot_to_plant", &ice.many_to_one, "iceoryx2_many_to_one"),
+    ];
+    for (hop, base, name) in pairs {
+        if let Some(h) = hops.get(hop) {
+            r.insert(format!("{hop}_p50_over_{name}_p50"), ratio(h.p50_us, base.p50_us));
+            r.insert(format!("{hop}_p99_over_{name}_p99"), ratio(h.p99_us, base.p99_us));
+        }
+    }
+    for other in ["unix_socket", "udp"] {
+        if let Some(b) = baselines.get(other) {
+            for (pat, x, i) in [
+                ("one_to_many", &b.one_to_many, &ice.one_to_many),
+                ("many_to_one", &b.many_to_one, &ice.many_to_one),
+            ] {
+                r.insert(format!("{other}_over_iceoryx2_{pat}_p50"), ratio(x.p50_us, i.p50_us));
+                r.insert(format!("{other}_over_iceoryx2_{pat}_p99"), ratio(x.p99_us, i.p99_us));
+            }
+        }
+    }
+    r
+}
+
+/// One transport, both fan-outs, each in processes of its own.
+fn baseline(o: &BenchOptions, t: Transport) -> Result<Baseline, RunError> {
+    let dir = o.out.join("baselines").join(t.as_str());
+    let mut per = BTreeMap::new();
+    for p in Pattern::ALL {
+        let pdir = dir.join(p.hop());
+        run_pattern(o, t, p, &pdir)?;
+        per.extend(latency::merge_histograms(&pdir));
+    }
+    let get = |p: Pattern| {
+        per.get(p.hop())
+            .map(Percentiles::of)
+            .unwrap_or_default()
+    };
+    Ok(Baseline {
+        all: latency::combined(per.values()),
+        one_to_many: get(Pattern::OneToMany),
+        many_to_one: get(Pattern::ManyToOne),
+    })
+}
+
+fn run_pattern(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(), RunError> {
+    std::fs::create_dir_all(dir).map_err(RunError::io(format!("creating {}", dir.display())))?;
+    let dir = dir
+        .canonicalize()
+        .map_err(RunError::io(format!("resolving {}", dir.display())))?;
+    let domain = Domain::fresh();
+    ipc::write_config_file(&dir, &domain.prefix, &domain.root)
+        .map_err(RunError::io("writing config/iceoryx2.toml"))?;
+    let config = ipc::load_config(&dir)?;
+    let result = run_peers(o, t, p, &dir);
+    // Every peer is reaped once run_peers returns (its Fleet is dropped).
+    let cleanup = domain.remove_all(&config);
+    if cleanup.shm_files_left > 0 || cleanup.root_left {
+        tracing::warn!(?cleanup, "iceoryx2 files of a baseline are left");
+    }
+    result
+}
+
+fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(), RunError> {
+    let n = o.followers;
+    let count = (o.baseline_duration * o.camera_hz as f64).round().max(1.0) as u64;
+    let (wait, spin_us) = match o.wait {
+        WaitStrategy::Hybrid { spin_us } => ("hybrid", spin_us),
+        w => (w.as_str(), 0),
+    };
+    let spec = |role, index, start_ns, targets: Vec<String>| PeerSpec {
+        transport: t,
+        pattern: p,
+        role,
+        index,
+        peers: n,
+        rate_hz: o.camera_hz,
+        count,
+        start_ns,
+        dir: dir.to_path_buf(),
+        wait: wait.to_string(),
+        spin_us,
+        targets,
+    };
+    let mut fleet = Fleet::new(dir)?;
+    let add = |fleet: &mut Fleet, s: &PeerSpec| -> Result<usize, RunError> {
+        let json = serde_json::to_string(s).map_err(|e| RunError::Other(e.to_string()))?;
+        fleet.add(
+            &s.name(),
+            "ringleader",
+            vec!["bench-peer".into(), "--spec".into(), json],
+        );
+        let i = fleet.members.len() - 1;
+        fleet.spawn(i)?;
+        Ok(i)
+    };
+    let receivers = p.receivers(n);
+    for i in 0..receivers {
+        add(&mut fleet, &spec(Role::Receiver, i, 0, vec![]))?;
+    }
+    // Receivers say where they listen once they can receive.
+    let mut addresses = vec![String::new(); receivers];
+    let setup = Instant::now();
+    for (i, a) in addresses.iter_mut().enumerate() {
+        let path = peer::ready_file(dir, i);
+        loop {
+            if let Ok(text) = std::fs::read_to_string(&path) {
+                *a = text;
+                break;
+            }
+            let dead = fleet.poll();
+            if !dead.is_empty() || setup.elapsed() > Duration::from_secs(60) {
+                return Err(RunError::ChildFailed(format!(
+                    "baseline {} {}: receiver-{i} did not start; see {}",
+                    t.as_str(),
+                    p.hop(),
+                    dir.join("logs").display()
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    // Senders start together, after every one of them had time to open its ports.
+    let senders = p.senders(n);
+    let start_ns = monotonic_ns() + 500_000_000 + 5_000_000 * senders as u64;
+    for i in 0..senders {
+        add(&mut fleet, &spec(Role::Sender, i, start_ns, addresses.clone()))?;
+    }
+    let limit = Duration::from_secs_f64(o.baseline_duration + 60.0 + 0.01 * senders as f64);
+    let begun = Instant::now();
+    while fleet.members.iter().any(|m| m.alive()) {
+        if begun.elapsed() > limit {
+            return Err(RunError::ChildFailed(format!(
+                "baseline {} {} did not finish within {} s; see {}",
+                t.as_str(),
+                p.hop(),
+                limit.as_secs(),
+                dir.join("logs").display()
+            )));
+        }
+        fleet.poll();
+        // The parent only reaps here; the measured peers sleep on their own clocks.
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for m in &fleet.members {
+        if !m.exit.is_some_and(|s| s.success()) {
+            return Err(RunError::ChildFailed(format!(
+                "baseline {} {}: {} ended with {}; see {}",
+                t.as_str(),
+                p.hop(),
+                m.name,
+                crate::describe(m.exit),
+                dir.join("logs").join(format!("{}.log", m.name)).display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+fn row(name: &str, p: &Percentiles) -> String {
+    format!(
+        "{name:<26} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1}\n",
+        p.count, p.p50_us, p.p90_us, p.p99_us, p.p999_us, p.max_us
+    )
+}
+
+/// The table `ringleader bench` prints.
+pub fn table(r: &BenchReport) -> String {
+    let c = &r.config;
+    let n = c.followers;
+    let mut s = format!(
+        "bench  {n} followers, realtime {} s, plant {} Hz, camera {} Hz, wait {}{}\n",
+        c.duration_s,
+        c.plant_hz,
+        c.camera_hz,
+        c.wait,
+        c.spin_us.map(|u| format!(" (spin {u} µs)")).unwrap_or_default()
+    );
+    s += &format!(
+        "{:<26} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}\n",
+        "hop [µs]", "count", "p50", "p90", "p99", "p99.9", "max"
+    );
+    for hop in HOPS {
+        if let Some(p) = r.hops.get(hop) {
+            s += &row(hop, p);
+        }
+    }
+    s += &format!(
+        "baselines, same payloads (72 B broadcast, 136 B command), same wait, {} Hz, {} s each:\n",
+        c.camera_hz, c.baseline_duration_s
+    );
+    for (t, b) in &r.baselines {
+        s += &row(&format!("{t} 1→{n}"), &b.one_to_many);
+        s += &row(&format!("{t} {n}→1"), &b.many_to_one);
+    }
+    let get = |k: &str| r.ratios.get(k).copied().unwrap_or(f64::NAN);
+    s += &format!(
+        "ratios     leader_to_follower / iceoryx2 1→{n}: p50 {:.2}×, p99 {:.2}×; robot_to_plant / iceoryx2 {n}→1: p50 {:.2}×, p99 {:.2}×\n",
+        get("leader_to_follower_p50_over_iceoryx2_one_to_many_p50"),
+        get("leader_to_follower_p99_over_iceoryx2_one_to_many_p99"),
+        get("robot_to_plant_p50_over_iceoryx2_many_to_one_p50"),
+        get("robot_to_plant_p99_over_iceoryx2_many_to_one_p99"),
+    );
+    for other in ["unix_socket", "udp"] {
+        s += &format!(
+            "           {other} / iceoryx2: 1→{n} p50 {:.2}× p99 {:.2}×, {n}→1 p50 {:.2}× p99 {:.2}×\n",
+            get(&format!("{other}_over_iceoryx2_one_to_many_p50")),
+            get(&format!("{other}_over_iceoryx2_one_to_many_p99")),
+            get(&format!("{other}_over_iceoryx2_many_to_one_p50")),
+            get(&format!("{other}_over_iceoryx2_many_to_one_p99")),
+        );
+    }
+    s += &format!(
+        "deadlines  {} of {} plant ticks missed (later than one period){}\n",
+        r.deadline_misses,
+        r.ticks,
+        r.tick_lateness
+            .as_ref()
+            .map(|l| format!(
+                "; tick lateness p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+                l.p50_us, l.p99_us, l.max_us
+            ))
+            .unwrap_or_default()
+    );
+    s += &format!("{:<26} {:>8} {:>12}\n", "process", "CPU %", "peak RSS MiB");
+    let followers: Vec<&ProcessFigures> = r
+        .processes
+        .iter()
+        .filter(|p| p.name.starts_with("follower-"))
+        .collect();
+    for p in r.processes.iter().filter(|p| !p.name.starts_with("follower-")) {
+        s += &format!(
+            "{:<26} {:>8.1} {:>12.1}\n",
+            p.name,
+            p.cpu_percent,
+            p.peak_rss_kib as f64 / 1024.0
+        );
+    }
+    if !followers.is_empty() {
+        let cpu: Vec<f64> = followers.iter().map(|p| p.cpu_percent).collect();
+        let rss: Vec<u64> = followers.iter().map(|p| p.peak_rss_kib).collect();
+        s += &format!(
+            "{:<26} {:>8.1} {:>12.1}   (each: CPU {:.1}–{:.1} %, RSS max {:.1} MiB)\n",
+            format!("{} followers, in all", followers.len()),
+            cpu.iter().sum::<f64>(),
+            rss.iter().sum::<u64>() as f64 / 1024.0,
+            cpu.iter().cloned().fold(f64::INFINITY, f64::min),
+            cpu.iter().cloned().fold(0.0, f64::max),
+            rss.iter().max().copied().unwrap_or(0) as f64 / 1024.0
+        );
+    }
+    s
+}

@@ -1,0 +1,520 @@
+//! The processes of the transport baselines (`ringleader bench-peer`, started by `bench`): a
+//! sender or a receiver of one transport and one fan-out, with the fleet's payloads, the fleet's
+//! wait strategy and the fleet's pacing. Receivers record now − stamp, as the fleet's processes
+//! do, into `DIR/latency/<peer>.json`.
+
+use common::ipc::{self, names, Inbox, Limits, Outbox, WaitStrategy};
+use common::latency::HopRecorder;
+use common::messages::{monotonic_ns, Command, LeaderState};
+use common::process::RunError;
+use serde::{Deserialize, Serialize};
+use std::os::fd::AsRawFd;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Transport {
+    Iceoryx2,
+    UnixSocket,
+    Udp,
+}
+
+impl Transport {
+    pub const ALL: [Transport; 3] = [Transport::Iceoryx2, Transport::UnixSocket, Transport::Udp];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Transport::Iceoryx2 => "iceoryx2",
+            Transport::UnixSocket => "unix_socket",
+            Transport::Udp => "udp",
+        }
+    }
+}
+
+/// The two shapes of the fleet's traffic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Pattern {
+    /// One sender, N receivers: the leader's broadcast (`LeaderState`, 72 B).
+    OneToMany,
+    /// N senders, one receiver: the commands to the plant (`Command`, 136 B).
+    ManyToOne,
+}
+
+impl Pattern {
+    pub const ALL: [Pattern; 2] = [Pattern::OneToMany, Pattern::ManyToOne];
+
+    pub fn hop(self) -> &'static str {
+        match self {
+            Pattern::OneToMany => "one_to_many",
+            Pattern::ManyToOne => "many_to_one",
+        }
+    }
+
+    pub fn payload_bytes(self) -> usize {
+        match self {
+            Pattern::OneToMany => core::mem::size_of::<LeaderState>(),
+            Pattern::ManyToOne => core::mem::size_of::<Command>(),
+        }
+    }
+
+    /// Where the publish stamp sits in the payload, as in the fleet's own message.
+    fn stamp_offset(self) -> usize {
+        match self {
+            Pattern::OneToMany => core::mem::offset_of!(LeaderState, stamp_ns),
+            Pattern::ManyToOne => core::mem::offset_of!(Command, stamp_ns),
+        }
+    }
+
+    pub fn senders(self, n: usize) -> usize {
+        match self {
+            Pattern::OneToMany => 1,
+            Pattern::ManyToOne => n,
+        }
+    }
+
+    pub fn receivers(self, n: usize) -> usize {
+        match self {
+            Pattern::OneToMany => n,
+            Pattern::ManyToOne => 1,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    Sender,
+    Receiver,
+}
+
+/// Everything one peer needs, passed as JSON on its command line.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PeerSpec {
+    pub transport: Transport,
+    pub pattern: Pattern,
+    pub role: Role,
+    pub index: usize,
+    /// N: followers in the fleet this baseline stands beside.
+    pub peers: usize,
+    pub rate_hz: u32,
+    pub count: u64,
+    /// Senders: CLOCK_MONOTONIC time of the first message.
+    pub start_ns: u64,
+    pub dir: PathBuf,
+    pub wait: String,
+    pub spin_us: u32,
+    /// Senders over sockets: the receivers' addresses.
+    pub targets: Vec<String>,
+}
+
+impl PeerSpec {
+    pub fn wait_strategy(&self) -> Result<WaitStrategy, RunError> {
+        let w: WaitStrategy = self.wait.parse().map_err(RunError::Other)?;
+        Ok(match w {
+            WaitStrategy::Hybrid { .. } => WaitStrategy::Hybrid {
+                spin_us: self.spin_us,
+            },
+            w => w,
+        })
+    }
+
+    pub fn name(&self) -> String {
+        let role = match self.role {
+            Role::Sender => "sender",
+            Role::Receiver => "receiver",
+        };
+        format!("{role}-{}", self.index)
+    }
+}
+
+/// The file a receiver writes once it can receive; it holds its address.
+pub fn ready_file(dir: &Path, index: usize) -> PathBuf {
+    dir.join("ready").join(format!("receiver-{index}"))
+}
+
+/// The frame number that tells receivers a sender is done.
+const END: u64 = u64::MAX;
+/// A receiver gives up when nothing arrives for this long.
+const SILENCE: Duration = Duration::from_secs(10);
+
+fn service_one_to_many() -> &'static str {
+    "bench/one_to_many"
+}
+
+fn service_many_to_one(i: usize) -> String {
+    format!("bench/many_to_one/{i}")
+}
+
+pub fn run(spec: &PeerSpec) -> Result<(), RunError> {
+    let wait = spec.wait_strategy()?;
+    ipc::set_wait_strategy(wait);
+    // Installs iceoryx2's SIGTERM/SIGINT handler, which the socket peers use too.
+    let _ = ipc::termination_requested();
+    std::fs::create_dir_all(spec.dir.join("ready"))
+        .map_err(RunError::io("creating the ready folder"))?;
+    match (spec.transport, spec.role) {
+        (Transport::Iceoryx2, Role::Sender) => iceoryx2_sender(spec),
+        (Transport::Iceoryx2, Role::Receiver) => iceoryx2_receiver(spec),
+        (_, Role::Sender) => socket_sender(spec),
+        (_, Role::Receiver) => socket_receiver(spec, wait),
+    }
+}
+
+/// Sleeps to an absolute CLOCK_MONOTONIC time.
+pub fn sleep_until_ns(target: u64) {
+    let ts = libc::timespec {
+        tv_sec: (target / 1_000_000_000) as libc::time_t,
+        tv_nsec: (target % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: clock_nanosleep reads the timespec we own; EINTR only ends the sleep early.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
+    }
+}
+
+/// Calls `send(frame)` at `start + k / rate` for k in 0..count, then `send(END)`.
+fn paced(spec: &PeerSpec, mut send: impl FnMut(u64) -> Result<(), RunError>) -> Result<(), RunError> {
+    let period = 1_000_000_000 / spec.rate_hz.max(1) as u64;
+    for k in 0..spec.count {
+        sleep_until_ns(spec.start_ns + k * period);
+        if ipc::termination_requested() {
+            return Ok(());
+        }
+        send(k)?;
+    }
+    sleep_until_ns(spec.start_ns + spec.count * period);
+    send(END)
+}
+
+fn write_ready(spec: &PeerSpec, address: &str) -> Result<(), RunError> {
+    let path = ready_file(&spec.dir, spec.index);
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, address).map_err(RunError::io("writing the ready file"))?;
+    std::fs::rename(&tmp, &path).map_err(RunError::io("writing the ready file"))
+}
+
+fn finish(spec: &PeerSpec, hops: &HopRecorder) -> Result<(), RunError> {
+    hops.write(&spec.dir, &spec.name())
+        .map_err(RunError::io("writing the latency histogram"))
+}
+
+fn iceoryx2_sender(spec: &PeerSpec) -> Result<(), RunError> {
+    let config = ipc::load_config(&spec.dir)?;
+    let lim = Limits::new(spec.peers + 1);
+    let node = ipc::create_node(&config, &spec.name())?;
+    match spec.pattern {
+        Pattern::OneToMany => {
+            let out = Outbox::<LeaderState>::open(
+                &node,
+                &lim,
+                service_one_to_many(),
+                lim.broadcast(),
+                lim.event_one_to_many(),
+            )?;
+            paced(spec, |frame| {
+                Ok(out.send(LeaderState {
+                    frame,
+                    stamp_ns: monotonic_ns(),
+                    valid: 1,
+                    ..Default::default()
+                })?)
+            })
+        }
+        Pattern::ManyToOne => {
+            let out = Outbox::<Command>::open(
+                &node,
+                &lim,
+                &service_many_to_one(spec.index),
+                lim.per_robot(),
+                lim.event_one_to_one(),
+            )?;
+            paced(spec, |frame| {
+                Ok(out.send(Command {
+                    frame,
+                    seq: frame,
+                    stamp_ns: monotonic_ns(),
+                    robot: spec.index as u32,
+                    valid: 1,
+                    ..Default::default()
+                })?)
+            })
+        }
+    }
+}
+
+fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
+    let config = ipc::load_config(&spec.dir)?;
+    let lim = Limits::new(spec.peers + 1);
+    let node = ipc::create_node(&config, &spec.name())?;
+    let mut hops = HopRecorder::default();
+    let hop = spec.pattern.hop();
+    let waitset = ipc::new_waitset()?;
+    let mut ends = 0;
+    let mut last = Instant::now();
+    match spec.pattern {
+        Pattern::OneToMany => {
+            let inbox = Inbox::<LeaderState>::open(
+                &node,
+                &lim,
+                service_one_to_many(),
+                lim.broadcast(),
+                lim.event_one_to_many(),
+            )?;
+            let _guard = ipc::attach(&waitset, &inbox.listener, "broadcast")?;
+            write_ready(spec, names::LEADER_STATE)?;
+            while ends < 1 {
+                let mut woke = false;
+                if !ipc::wait_once(&waitset, Duration::from_secs(1), |_| woke = true)? {
+                    break;
+                }
+                if woke {
+                    inbox.clear_events()?;
+                }
+                inbox.drain(|m| {
+                    last = Instant::now();
+                    if m.frame == END {
+                        ends += 1;
+                    } else {
+                        hops.record(hop, m.stamp_ns);
+                    }
+                })?;
+                if last.elapsed() > SILENCE {
+                    return Err(RunError::PeerLost("no message for 10 s".into()));
+                }
+            }
+        }
+        Pattern::ManyToOne => {
+            let inboxes = (0..spec.peers)
+                .map(|i| {
+                    Inbox::<Command>::open(
+                        &node,
+                        &lim,
+                        &service_many_to_one(i),
+                        lim.per_robot(),
+                        lim.event_one_to_one(),
+                    )
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let guards = inboxes
+                .iter()
+                .map(|b| ipc::attach(&waitset, &b.listener, "command"))
+                .collect::<Result<Vec<_>, _>>()?;
+            write_ready(spec, "commands")?;
+            let mut fired = vec![false; inboxes.len()];
+            while ends < spec.peers {
+                let running = ipc::wait_once(&waitset, Duration::from_secs(1), |id| {
+                    for (k, g) in guards.iter().enumerate() {
+                        fired[k] |= id.has_event_from(g);
+                    }
+                })?;
+                if !running {
+                    break;
+                }
+                // As the plant does: consume the wake-ups that fired, then read every robot.
+                for (k, b) in inboxes.iter().enumerate() {
+                    if std::mem::take(&mut fired[k]) {
+                        b.clear_events()?;
+                    }
+                    b.drain(|m| {
+                        last = Instant::now();
+                        if m.frame == END {
+                            ends += 1;
+                        } else {
+                            hops.record(hop, m.stamp_ns);
+                        }
+                    })?;
+                }
+                if last.elapsed() > SILENCE {
+                    return Err(RunError::PeerLost("no message for 10 s".into()));
+                }
+            }
+        }
+    }
+    finish(spec, &hops)
+}
+
+enum Socket {
+    Unix(std::os::unix::net::UnixDatagram),
+    Udp(std::net::UdpSocket),
+}
+
+impl Socket {
+    fn raw_fd(&self) -> i32 {
+        match self {
+            Socket::Unix(s) => s.as_raw_fd(),
+            Socket::Udp(s) => s.as_raw_fd(),
+        }
+    }
+}
+
+fn abstract_address(name: &str) -> Result<std::os::unix::net::SocketAddr, RunError> {
+    use std::os::linux::net::SocketAddrExt;
+    std::os::unix::net::SocketAddr::from_abstract_name(name.as_bytes())
+        .map_err(RunError::io(format!("unix socket address {name}")))
+}
+
+fn socket_sender(spec: &PeerSpec) -> Result<(), RunError> {
+    let mut payload = vec![0u8; spec.pattern.payload_bytes()];
+    let at = spec.pattern.stamp_offset();
+    match spec.transport {
+        Transport::UnixSocket => {
+            let sock = std::os::unix::net::UnixDatagram::unbound()
+                .map_err(RunError::io("creating a unix datagram socket"))?;
+            let targets = spec
+                .targets
+                .iter()
+                .map(|t| abstract_address(t))
+                .collect::<Result<Vec<_>, _>>()?;
+            paced(spec, |frame| {
+                payload[0..8].copy_from_slice(&frame.to_ne_bytes());
+                payload[at..at + 8].copy_from_slice(&monotonic_ns().to_ne_bytes());
+                for t in &targets {
+                    sock.send_to_addr(&payload, t)
+                        .map_err(RunError::io("sending on the unix socket"))?;
+                }
+                Ok(())
+            })
+        }
+        _ => {
+            let sock = std::net::UdpSocket::bind("127.0.0.1:0")
+                .map_err(RunError::io("binding a UDP socket"))?;
+            let targets = spec
+                .targets
+                .iter()
+                .map(|t| {
+                    t.parse::<std::net::SocketAddr>()
+                        .map_err(|e| RunError::Other(format!("UDP address {t}: {e}")))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            paced(spec, |frame| {
+                payload[0..8].copy_from_slice(&frame.to_ne_bytes());
+                payload[at..at + 8].copy_from_slice(&monotonic_ns().to_ne_bytes());
+                for t in &targets {
+                    sock.send_to(&payload, t)
+                        .map_err(RunError::io("sending on the UDP socket"))?;
+                }
+                Ok(())
+            })
+        }
+    }
+}
+
+/// One datagram into `buf`, waiting the way `wait` says; None when `timeout` passes first.
+fn receive(
+    sock: &Socket,
+    buf: &mut [u8],
+    wait: WaitStrategy,
+    timeout: Duration,
+) -> Result<Option<usize>, RunError> {
+    let fd = sock.raw_fd();
+    let try_now = |buf: &mut [u8], flags: i32| -> Result<Option<usize>, RunError> {
+        // SAFETY: recv writes at most buf.len() bytes into buf, which we own.
+        let n = unsafe { libc::recv(fd, buf.as_mut_ptr().cast(), buf.len(), flags) };
+        if n >= 0 {
+            return Ok(Some(n as usize));
+        }
+        let e = std::io::Error::last_os_error();
+        match e.kind() {
+            std::io::ErrorKind::WouldBlock
+            | std::io::ErrorKind::TimedOut
+            | std::io::ErrorKind::Interrupted => Ok(None),
+            _ => Err(RunError::Io {
+                what: "receiving on the socket".into(),
+                source: e,
+            }),
+        }
+    };
+    let spin = match wait {
+        WaitStrategy::Event => Duration::ZERO,
+        WaitStrategy::Hybrid { spin_us } => Duration::from_micros(spin_us as u64).min(timeout),
+        WaitStrategy::Poll => timeout,
+    };
+    if !spin.is_zero() {
+        let until = Instant::now() + spin;
+        loop {
+            if let Some(n) = try_now(buf, libc::MSG_DONTWAIT)? {
+                return Ok(Some(n));
+            }
+            if Instant::now() >= until || ipc::termination_requested() {
+                break;
+            }
+            std::hint::spin_loop();
+        }
+        if spin >= timeout {
+            return Ok(None);
+        }
+    }
+    // Blocks up to the socket's SO_RCVTIMEO (1 s).
+    try_now(buf, 0)
+}
+
+fn socket_receiver(spec: &PeerSpec, wait: WaitStrategy) -> Result<(), RunError> {
+    let (sock, address) = match spec.transport {
+        Transport::UnixSocket => {
+            let name = format!(
+                "ringleader-bench-{}-{}-{}",
+                std::process::id(),
+                spec.pattern.hop(),
+                spec.index
+            );
+            let s = std::os::unix::net::UnixDatagram::bind_addr(&abstract_address(&name)?)
+                .map_err(RunError::io(format!("binding unix socket {name}")))?;
+            s.set_read_timeout(Some(Duration::from_secs(1)))
+                .map_err(RunError::io("setting SO_RCVTIMEO"))?;
+            (Socket::Unix(s), name)
+        }
+        _ => {
+            let s = std::net::UdpSocket::bind("127.0.0.1:0")
+                .map_err(RunError::io("binding a UDP socket"))?;
+            s.set_read_timeout(Some(Duration::from_secs(1)))
+                .map_err(RunError::io("setting SO_RCVTIMEO"))?;
+            let a = s
+                .local_addr()
+                .map_err(RunError::io("reading the UDP address"))?;
+            (Socket::Udp(s), a.to_string())
+        }
+    };
+    write_ready(spec, &address)?;
+    let senders = spec.pattern.senders(spec.peers);
+    let at = spec.pattern.stamp_offset();
+    let mut buf = vec![0u8; spec.pattern.payload_bytes() + 64];
+    let mut hops = HopRecorder::default();
+    let mut ends = 0;
+    let mut last = Instant::now();
+    while ends < senders && !ipc::termination_requested() {
+        match receive(&sock, &mut buf, wait, Duration::from_secs(1))? {
+            Some(n) if n == spec.pattern.payload_bytes() => {
+                last = Instant::now();
+                let word = |o: usize| {
+                    let mut b = [0u8; 8];
+                    b.copy_from_slice(&buf[o..o + 8]);
+                    u64::from_ne_bytes(b)
+                };
+                if word(0) == END {
+                    ends += 1;
+                } else {
+                    hops.record(spec.pattern.hop(), word(at));
+                }
+            }
+            Some(n) => {
+                return Err(RunError::Other(format!(
+                    "a datagram of {n} bytes, expected {}",
+                    spec.pattern.payload_bytes()
+                )))
+            }
+            None => {
+                if last.elapsed() > SILENCE {
+                    return Err(RunError::PeerLost("no message for 10 s".into()));
+                }
+            }
+        }
+    }
+    finish(spec, &hops)
+}

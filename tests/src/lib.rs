@@ -38,6 +38,29 @@ pub fn python() -> Command {
     Command::new(py)
 }
 
+/// The iox2 CLI (`scripts/test` installs iceoryx2-cli 0.10.0 into `.tools/` and sets
+/// `RINGLEADER_IOX2_DIR`). `iox2` finds its subcommands (`iox2-node` …) on PATH, so PATH starts
+/// with that folder.
+pub fn iox2() -> Command {
+    let dir = std::env::var("RINGLEADER_IOX2_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| Path::new(env!("CARGO_MANIFEST_DIR")).join("../.tools/bin"));
+    assert!(
+        dir.join("iox2").exists() && dir.join("iox2-node").exists(),
+        "{} has no iox2: run the tests with `scripts/test`, which installs iceoryx2-cli",
+        dir.display()
+    );
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    let mut paths = vec![dir.clone()];
+    paths.extend(std::env::split_paths(&path));
+    let mut c = Command::new(dir.join("iox2"));
+    c.env(
+        "PATH",
+        std::env::join_paths(paths).expect("PATH entries without ':'"),
+    );
+    c
+}
+
 pub fn ringleader() -> Command {
     let mut c = Command::new(bin_dir().join("ringleader"));
     c.env("RUST_LOG", "warn");

@@ -288,25 +288,102 @@ mod tests {
         assert!(!all_finite(&[[f64::INFINITY, 0.0]]));
     }
 
+    /// `(field, offset)` of a wire type, checked against `offset_of!`.
+    macro_rules! layout {
+        ($t:ty, size $size:expr, $($field:ident @ $off:expr),+ $(,)?) => {{
+            assert_eq!(core::mem::size_of::<$t>(), $size, "size of {}", stringify!($t));
+            assert_eq!(core::mem::align_of::<$t>(), 8, "alignment of {}", stringify!($t));
+            $(assert_eq!(
+                core::mem::offset_of!($t, $field),
+                $off,
+                "{}::{}",
+                stringify!($t),
+                stringify!($field)
+            );)+
+        }};
+    }
+
     #[test]
-    fn wire_layouts_are_stable() {
-        // External clients mirror these sizes (README, "Wire types").
-        assert_eq!(core::mem::size_of::<RobotState>(), 56);
-        assert_eq!(core::mem::size_of::<PlantStateHeader>(), 32);
-        assert_eq!(core::mem::size_of::<Pose>(), 64);
-        assert_eq!(core::mem::size_of::<LeaderState>(), 72);
-        assert_eq!(core::mem::size_of::<Command>(), 136);
-        assert_eq!(core::mem::size_of::<Mission>(), 64);
-        assert_eq!(core::mem::size_of::<Neighbours>(), 544);
-        assert_eq!(core::mem::size_of::<TrackerAck>(), 16);
+    fn wire_layouts_match_the_readme() {
+        // External clients mirror these layouts (README, "Wire types": keep both in step, and
+        // examples/python/watch_fleet.py for RobotState and PlantStateHeader).
+        layout!(RobotState, size 56, q @ 0, v @ 16, u @ 32, status @ 48, robot @ 52);
+        layout!(
+            PlantStateHeader, size 32,
+            tick @ 0, t @ 8, stamp_ns @ 16, robots @ 24, finished @ 28,
+        );
+        layout!(
+            Pose, size 64,
+            frame @ 0, t_capture @ 8, stamp_ns @ 16, q @ 24, v @ 40, robot @ 56, valid @ 60,
+        );
+        layout!(
+            Neighbours, size 544,
+            frame @ 0, stamp_ns @ 8, rel @ 16, robot @ 528, count @ 532, overflow @ 536,
+            valid @ 540,
+        );
+        layout!(
+            LeaderState, size 72,
+            frame @ 0, t_capture @ 8, stamp_ns @ 16, heartbeat @ 24, q @ 32, v @ 48, valid @ 64,
+            _pad @ 68,
+        );
+        layout!(
+            Command, size 136,
+            frame @ 0, seq @ 8, stamp_ns @ 16, u @ 24, tracking @ 40, damping @ 56, avoidance @ 72,
+            circulation @ 88, centripetal @ 104, pose_stamp_ns @ 120, robot @ 128, valid @ 132,
+        );
+        layout!(TrackerAck, size 16, tick @ 0, frame @ 8);
+        layout!(FleetHeader, size 16, epoch @ 0, tick @ 8);
+        layout!(PauseAt, size 24, tick @ 0, t @ 8, epoch @ 16);
+        layout!(ControlRequest, size 48, id @ 0, target @ 8, action @ 40, _pad @ 44);
+        layout!(ControlReply, size 24, id @ 0, t @ 8, result @ 16, _pad @ 20);
+        layout!(
+            Mission, size 64,
+            center @ 0, semi_axes @ 16, k @ 32, b @ 40, omega @ 48, kind @ 56, _pad @ 60,
+        );
+        // ProcessEntry holds only u32s.
         assert_eq!(core::mem::size_of::<ProcessEntry>(), 8);
-        assert_eq!(core::mem::size_of::<FleetHeader>(), 16);
-        assert_eq!(core::mem::size_of::<PauseAt>(), 24);
-        assert_eq!(core::mem::size_of::<ControlRequest>(), 48);
-        assert_eq!(core::mem::size_of::<ControlReply>(), 24);
-        assert_eq!(core::mem::offset_of!(Neighbours, robot), 528);
-        assert_eq!(core::mem::offset_of!(Command, robot), 128);
-        assert_eq!(core::mem::offset_of!(Pose, robot), 56);
-        assert_eq!(core::mem::offset_of!(RobotState, status), 48);
+        assert_eq!(core::mem::align_of::<ProcessEntry>(), 4);
+        assert_eq!(core::mem::offset_of!(ProcessEntry, liveness), 4);
+    }
+
+    #[test]
+    fn wire_type_names_are_the_rust_names() {
+        // SAFETY: calling type_name has no precondition; its contract (the same layout everywhere)
+        // is what wire_layouts_match_the_readme checks.
+        let names = unsafe {
+            [
+                RobotState::type_name(),
+                PlantStateHeader::type_name(),
+                Pose::type_name(),
+                Neighbours::type_name(),
+                LeaderState::type_name(),
+                Command::type_name(),
+                TrackerAck::type_name(),
+                ProcessEntry::type_name(),
+                FleetHeader::type_name(),
+                PauseAt::type_name(),
+                ControlRequest::type_name(),
+                ControlReply::type_name(),
+                Mission::type_name(),
+            ]
+        };
+        assert_eq!(
+            names,
+            [
+                "RobotState",
+                "PlantStateHeader",
+                "Pose",
+                "Neighbours",
+                "LeaderState",
+                "Command",
+                "TrackerAck",
+                "ProcessEntry",
+                "FleetHeader",
+                "PauseAt",
+                "ControlRequest",
+                "ControlReply",
+                "Mission",
+            ]
+        );
     }
 }

@@ -64,9 +64,10 @@ def open_with_retry(what, open_fn, deadline):
             return open_fn()
         except (iox2.PublishSubscribeOpenError, iox2.EventOpenError) as e:
             reason = e.args[0] if e.args else repr(e)
+            if reason == "IncompatibleTypes":
+                reason += " (the fleet's wire types differ from this script's: README, Wire types)"
             if reason != "DoesNotExist":
-                raise Failure(f"cannot open {what}: {reason} (IncompatibleTypes: the fleet's "
-                              "wire types differ from this script's, see README 'Wire types')")
+                raise Failure(f"cannot open {what}: {reason}")
             if time.monotonic() > deadline:
                 raise Failure(f"{what} not found: is the fleet of this run going?")
             time.sleep(0.1)

@@ -27,15 +27,38 @@ pub fn bin_dir() -> PathBuf {
 /// The Python with the packages of `tests/requirements.txt` (`scripts/test` makes `.venv` and
 /// sets `RINGLEADER_PYTHON`).
 pub fn python() -> Command {
-    let py = std::env::var("RINGLEADER_PYTHON").map(PathBuf::from).unwrap_or_else(|_| {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python")
-    });
+    let py = std::env::var("RINGLEADER_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python"));
     assert!(
         py.exists(),
         "{} is missing: run the tests with `scripts/test`, which installs tests/requirements.txt",
         py.display()
     );
     Command::new(py)
+}
+
+/// The iox2 CLI (`scripts/test` installs iceoryx2-cli 0.10.0 into `.tools/` and sets
+/// `RINGLEADER_IOX2_DIR`). `iox2` finds its subcommands (`iox2-node` …) on PATH, so PATH starts
+/// with that folder.
+pub fn iox2() -> Command {
+    let dir = std::env::var("RINGLEADER_IOX2_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| Path::new(env!("CARGO_MANIFEST_DIR")).join("../.tools/bin"));
+    assert!(
+        dir.join("iox2").exists() && dir.join("iox2-node").exists(),
+        "{} has no iox2: run the tests with `scripts/test`, which installs iceoryx2-cli",
+        dir.display()
+    );
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    let mut paths = vec![dir.clone()];
+    paths.extend(std::env::split_paths(&path));
+    let mut c = Command::new(dir.join("iox2"));
+    c.env(
+        "PATH",
+        std::env::join_paths(paths).expect("PATH entries without ':'"),
+    );
+    c
 }
 
 pub fn ringleader() -> Command {

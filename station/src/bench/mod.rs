@@ -423,6 +423,7 @@ fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(
     for i in 0..senders {
         add(&mut fleet, &spec(Role::Sender, i, start_ns, addresses.clone()))?;
     }
+    crate::write_pids(dir, &fleet);
     let limit = Duration::from_secs_f64(o.baseline_duration + 60.0 + 0.01 * senders as f64);
     let begun = Instant::now();
     while fleet.members.iter().any(|m| m.alive()) {

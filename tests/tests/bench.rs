@@ -1,0 +1,184 @@
+//! `ringleader bench`: a short realtime fleet and its baselines, checked from `bench.json`.
+//! No timing is asserted (the machines are shared); counts, fields and cleanup are.
+
+use std::path::Path;
+use tests::*;
+
+const HOP_FIELDS: [&str; 6] = ["count", "p50_us", "p90_us", "p99_us", "p999_us", "max_us"];
+
+fn assert_percentiles(v: &serde_json::Value, what: &str) {
+    for f in HOP_FIELDS {
+        let x = v[f]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{what}.{f} missing in {v}"));
+        assert!(x.is_finite() && x >= 0.0, "{what}.{f} = {x}");
+    }
+    let p = |f: &str| v[f].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        p("p50_us") <= p("p90_us")
+            && p("p90_us") <= p("p99_us")
+            && p("p99_us") <= p("p999_us")
+            && p("p999_us") <= p("max_us"),
+        "{what}: percentiles out of order: {v}"
+    );
+}
+
+fn bench_dirs(out: &Path) -> Vec<std::path::PathBuf> {
+    let mut dirs = vec![out.join("fleet")];
+    for t in ["iceoryx2", "unix_socket", "udp"] {
+        for p in ["one_to_many", "many_to_one"] {
+            dirs.push(out.join("baselines").join(t).join(p));
+        }
+    }
+    dirs
+}
+
+#[test]
+fn bench_measures_every_hop_and_every_baseline() {
+    let dir = TestDir::new("bench");
+    let out = dir.run_dir("b");
+    let mut c = ringleader();
+    c.args([
+        "bench",
+        "--followers",
+        "2",
+        "--duration",
+        "1",
+        "--baseline-duration",
+        "0.5",
+        "--camera-hz",
+        "50",
+        "--quiet",
+        "--out",
+    ])
+    .arg(&out);
+    let ran = run_cmd(c, Some(&out.join("fleet"))).expect_success();
+    let table = ran.stdout();
+    for word in [
+        "sensor_to_actuation",
+        "iceoryx2 1→2",
+        "udp 2→1",
+        "unix_socket 1→2",
+        "ratios",
+        "deadlines",
+        "plant",
+    ] {
+        assert!(table.contains(word), "table lacks {word}:\n{table}");
+    }
+
+    let text = std::fs::read_to_string(out.join("bench.json")).expect("bench.json");
+    let b: serde_json::Value = serde_json::from_str(&text).expect("bench.json is JSON");
+    for hop in [
+        "plant_to_tracker",
+        "tracker_to_robot",
+        "leader_to_follower",
+        "robot_to_plant",
+        "sensor_to_actuation",
+    ] {
+        assert_percentiles(&b["hops"][hop], hop);
+        assert!(b["hops"][hop]["count"].as_u64() > Some(0), "{hop} empty");
+    }
+    // 50 frames in 1 s: every follower hears every broadcast of the leader that frame produced.
+    assert!(b["hops"]["leader_to_follower"]["count"].as_u64() <= Some(2 * 50));
+    // 0.5 s at 50 Hz = 25 messages per sender; no message may be lost on any transport.
+    for t in ["iceoryx2", "unix_socket", "udp"] {
+        let base = &b["baselines"][t];
+        assert_percentiles(base, t);
+        assert_percentiles(&base["one_to_many"], &format!("{t}.one_to_many"));
+        assert_percentiles(&base["many_to_one"], &format!("{t}.many_to_one"));
+        assert_eq!(base["one_to_many"]["count"], 50, "{t}: 25 messages × 2 receivers");
+        assert_eq!(base["many_to_one"]["count"], 50, "{t}: 2 senders × 25 messages");
+        assert_eq!(base["count"], 100, "{t}: both fan-outs together");
+    }
+    let names: Vec<&str> = b["processes"]
+        .as_array()
+        .expect("processes")
+        .iter()
+        .map(|p| {
+            assert!(p["cpu_percent"].as_f64().is_some_and(|c| c >= 0.0), "{p}");
+            assert!(p["peak_rss_kib"].as_u64().is_some_and(|r| r > 0), "{p}");
+            p["name"].as_str().expect("name")
+        })
+        .collect();
+    for want in ["plant", "tracker", "leader", "follower-1", "follower-2"] {
+        assert!(names.contains(&want), "{want} missing from {names:?}");
+    }
+    assert!(b["deadline_misses"].as_u64().is_some());
+    assert_eq!(b["ticks"], 1000);
+    assert!(b["ratios"]["leader_to_follower_p99_over_iceoryx2_one_to_many_p99"]
+        .as_f64()
+        .is_some());
+    for d in bench_dirs(&out) {
+        assert_clean(&d);
+    }
+}
+
+#[test]
+fn sweep_runs_each_size_and_plots() {
+    let dir = TestDir::new("bench-sweep");
+    let out = dir.run_dir("s");
+    let mut c = ringleader();
+    c.args([
+        "bench",
+        "--sweep",
+        "--sizes",
+        "1,3",
+        "--duration",
+        "0.5",
+        "--baseline-duration",
+        "0.2",
+        "--wait",
+        "hybrid",
+        "--spin-us",
+        "20",
+        "--quiet",
+        "--out",
+    ])
+    .arg(&out);
+    let ran = run_cmd(c, None).expect_success();
+    assert!(ran.stdout().contains("sweep"), "{}", ran.describe());
+    let text = std::fs::read_to_string(out.join("sweep.json")).expect("sweep.json");
+    let s: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+    assert_eq!(s["sizes"], serde_json::json!([1, 3]));
+    let runs = s["runs"].as_array().expect("runs");
+    assert_eq!(runs.len(), 2);
+    for (run, n) in runs.iter().zip([1, 3]) {
+        assert_eq!(run["config"]["followers"], n);
+        assert_eq!(run["config"]["wait"], "hybrid");
+        assert_eq!(run["config"]["spin_us"], 20);
+        assert_eq!(
+            run["baselines"]["iceoryx2"]["one_to_many"]["count"],
+            10 * n,
+            "0.2 s at 50 Hz to {n} receivers"
+        );
+        assert_eq!(
+            run["processes"].as_array().map(Vec::len),
+            Some(n + 3),
+            "plant, tracker, leader and {n} followers"
+        );
+        for d in bench_dirs(&out.join(format!("n-{n}"))) {
+            assert_clean(&d);
+        }
+    }
+    let png = std::fs::read(out.join("sweep.png")).expect("sweep.png");
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+}
+
+#[test]
+fn bench_refuses_bad_flags_by_name() {
+    for (args, names) in [
+        (vec!["--camera-hz", "70"], "--camera-hz"),
+        (vec!["--followers", "0"], "--followers"),
+        (vec!["--duration", "-1"], "--duration"),
+        (vec!["--wait", "spin"], "spin"),
+        (vec!["--sizes", "1,x"], "--sizes"),
+    ] {
+        let dir = TestDir::new("bench-bad");
+        let mut c = ringleader();
+        c.arg("bench").args(&args).arg("--out").arg(dir.run_dir("b"));
+        let ran = run_cmd(c, None);
+        assert_eq!(ran.code(), Some(2), "{args:?}\n{}", ran.describe());
+        assert!(ran.stderr().contains(names), "{args:?}\n{}", ran.describe());
+        assert!(!ran.stderr().contains("panicked"), "{}", ran.describe());
+    }
+}

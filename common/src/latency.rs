@@ -103,9 +103,18 @@ fn unhex(s: &str) -> Option<Vec<u8>> {
 
 /// Merges every process's histograms of a run, hop by hop.
 pub fn merge(run_dir: &Path) -> BTreeMap<String, Percentiles> {
+    merged_histograms(run_dir)
+        .iter()
+        .map(|(k, h)| (k.clone(), Percentiles::of(h)))
+        .collect()
+}
+
+/// Every process's histograms of a run, merged hop by hop (values in ns); unreadable files are
+/// skipped, as in the summary.
+pub fn merged_histograms(run_dir: &Path) -> BTreeMap<String, Histogram<u64>> {
     let mut merged: BTreeMap<String, Histogram<u64>> = BTreeMap::new();
     let Ok(rd) = std::fs::read_dir(run_dir.join("latency")) else {
-        return BTreeMap::new();
+        return merged;
     };
     for e in rd.flatten() {
         let Ok(text) = std::fs::read_to_string(e.path()) else {
@@ -130,9 +139,6 @@ pub fn merge(run_dir: &Path) -> BTreeMap<String, Percentiles> {
         }
     }
     merged
-        .iter()
-        .map(|(k, h)| (k.clone(), Percentiles::of(h)))
-        .collect()
 }
 
 #[cfg(test)]

@@ -2,6 +2,7 @@
 //! process per robot, hands the curve to the leader alone, supervises the run, and reports.
 
 pub mod control;
+pub mod figures;
 pub mod fleet;
 pub mod summary;
 pub mod supervisor;
@@ -66,6 +67,8 @@ pub struct RunOutcome {
     pub run_dir: PathBuf,
     pub summary: summary::Summary,
     pub table: String,
+    /// The files of `RUN_DIR/figures/`, or why they could not be drawn.
+    pub figures: Result<Vec<PathBuf>, String>,
 }
 
 pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
@@ -115,10 +118,17 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     std::fs::write(run_dir.join(files::SUMMARY), json)
         .map_err(RunError::io("writing summary.json"))?;
     let table = summary::table(&sum, &s) + &usage_table(&usage);
+    // The figures come last and only from the files just written; if they fail the run and its
+    // outputs stand, and the outcome says why.
+    let figures = figures::draw_all(&run_dir).map_err(|e| {
+        tracing::warn!("figures not drawn: {e}");
+        e.to_string()
+    });
     Ok(RunOutcome {
         run_dir,
         summary: sum,
         table,
+        figures,
     })
 }
 

@@ -62,6 +62,11 @@ enum Cmd {
         #[arg(long)]
         run: PathBuf,
     },
+    /// Draw the paper's figures of a finished run again, into RUN_DIR/figures/ (PNG and SVG).
+    Plot {
+        /// A run folder, as `ringleader run` leaves it.
+        run_dir: PathBuf,
+    },
     /// Stop what a run left behind (e.g. after the station was SIGKILLed) and remove its
     /// iceoryx2 files.
     Clean {
@@ -112,6 +117,13 @@ fn main() {
             match station::run(&opts) {
                 Ok(o) => {
                     print!("{}", o.table);
+                    match &o.figures {
+                        Ok(_) => println!(
+                            "figures    {}",
+                            o.run_dir.join(station::figures::FIGURES_DIR).display()
+                        ),
+                        Err(e) => println!("figures    not drawn: {e}"),
+                    }
                     println!("outputs in {}", o.run_dir.display());
                     exit_code::OK
                 }
@@ -128,6 +140,20 @@ fn main() {
         Cmd::Status { run } => match station::control::status(&run) {
             Ok(t) => {
                 print!("{t}");
+                exit_code::OK
+            }
+            Err(e) => {
+                common::process::report("ringleader", &e);
+                e.exit_code()
+            }
+        },
+        Cmd::Plot { run_dir } => match station::figures::draw_all(&run_dir) {
+            Ok(files) => {
+                println!(
+                    "drew {} files in {}",
+                    files.len(),
+                    run_dir.join(station::figures::FIGURES_DIR).display()
+                );
                 exit_code::OK
             }
             Err(e) => {

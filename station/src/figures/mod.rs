@@ -1,0 +1,186 @@
+//! The paper's figures, drawn from a finished run folder alone, as PNG and SVG into
+//! `RUN_DIR/figures/`: at the end of `ringleader run`, and again by `ringleader plot RUN_DIR`.
+//!
+//! | file | shows | paper |
+//! |---|---|---|
+//! | `leader-trajectory` | the leader's path against the curve | Figs. 5, 9 |
+//! | `fleet-snapshots` | the fleet and the ring r₂ ≤ ρ ≤ r₁ around the leader at six times | Figs. 6, 10 |
+//! | `follower-distance` | ρ_i(t) = ‖q_i − q_ℓ‖ with r₁ and r₂ | Figs. 7, 11 |
+//! | `pairwise-distance` | ‖q_i − q_j‖ for every follower pair with r_d | Figs. 8, 12 |
+//! | `latency` | per-hop latency histograms | (ringleader's own) |
+//!
+//! Text is drawn with DejaVu Sans embedded at compile time (the `dejavu` crate), so drawing needs
+//! no system font.
+
+pub mod data;
+mod draw;
+
+use common::process::{exit_code, files};
+use common::scenario::{Overrides, Scenario};
+use common::trajectory::Trajectory;
+use hdrhistogram::Histogram;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The folder of a run that holds the figures.
+pub const FIGURES_DIR: &str = "figures";
+
+/// The figures, by file stem, in the order they are drawn.
+pub const FIGURES: [&str; 5] = [
+    "leader-trajectory",
+    "fleet-snapshots",
+    "follower-distance",
+    "pairwise-distance",
+    "latency",
+];
+
+#[derive(Debug, thiserror::Error)]
+pub enum FigureError {
+    #[error("{path} not found: is this a ringleader run folder?")]
+    Missing { path: String },
+    #[error("cannot read {path}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Bad { path: String, message: String },
+    #[error("{path} has no logged step to draw")]
+    Empty { path: String },
+    #[error("cannot create {path}")]
+    Create {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("drawing {figure}: {message}")]
+    Draw { figure: String, message: String },
+}
+
+impl FigureError {
+    /// A folder that is not a run folder is a wrong argument (exit code 2, as for the scenario);
+    /// anything else is a plain failure.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            FigureError::Missing { .. } | FigureError::Empty { .. } | FigureError::Bad { .. } => {
+                exit_code::CONFIG_INVALID
+            }
+            _ => exit_code::FAILURE,
+        }
+    }
+}
+
+/// Everything the figures read from a run folder.
+pub struct RunData {
+    pub scenario: Scenario,
+    pub trajectory: Trajectory,
+    /// Fault markers for the time axes, from `summary.json` (or the scenario's schedule when the
+    /// run has no summary, e.g. its station was killed).
+    pub faults: Vec<data::FaultEvent>,
+    /// Per hop, every process's histogram merged (values in ns).
+    pub latency: BTreeMap<String, Histogram<u64>>,
+}
+
+fn required(run_dir: &Path, name: &str) -> Result<PathBuf, FigureError> {
+    let p = run_dir.join(name);
+    if p.is_file() {
+        Ok(p)
+    } else {
+        Err(FigureError::Missing {
+            path: p.display().to_string(),
+        })
+    }
+}
+
+impl RunData {
+    pub fn load(run_dir: &Path) -> Result<Self, FigureError> {
+        let traj_path = required(run_dir, files::TRAJECTORY)?;
+        let sc_path = required(run_dir, files::RESOLVED_SCENARIO)?;
+        let scenario = Scenario::load(&sc_path, &Overrides::default()).map_err(|e| {
+            FigureError::Bad {
+                path: sc_path.display().to_string(),
+                message: e.to_string(),
+            }
+        })?;
+        let trajectory = Trajectory::load(&traj_path).map_err(|e| FigureError::Bad {
+            path: traj_path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        if trajectory.steps.is_empty() {
+            return Err(FigureError::Empty {
+                path: traj_path.display().to_string(),
+            });
+        }
+        let summary_path = run_dir.join(files::SUMMARY);
+        let faults = match std::fs::read_to_string(&summary_path) {
+            Ok(text) => {
+                let v: serde_json::Value =
+                    serde_json::from_str(&text).map_err(|e| FigureError::Bad {
+                        path: summary_path.display().to_string(),
+                        message: e.to_string(),
+                    })?;
+                data::faults_of_summary(&v)
+            }
+            Err(_) => {
+                tracing::warn!(
+                    "{} not found: fault markers at the scenario's scheduled times",
+                    summary_path.display()
+                );
+                scenario
+                    .faults
+                    .iter()
+                    .map(|f| data::FaultEvent {
+                        t: f.at,
+                        target: f.target.clone(),
+                        action: format!("{:?}", f.action).to_lowercase(),
+                    })
+                    .collect()
+            }
+        };
+        Ok(RunData {
+            latency: common::latency::merged_histograms(run_dir),
+            scenario,
+            trajectory,
+            faults,
+        })
+    }
+}
+
+/// Registers the embedded font once per process; plotters' ab_glyph text looks fonts up by name.
+fn register_fonts() -> Result<(), FigureError> {
+    static DONE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *DONE.get_or_init(|| {
+        use plotters::style::FontStyle;
+        let regular = dejavu::sans::regular();
+        let bold = dejavu::sans::bold();
+        ["sans-serif", "serif", "monospace"].iter().all(|name| {
+            plotters::style::register_font(name, FontStyle::Normal, regular).is_ok()
+                && plotters::style::register_font(name, FontStyle::Bold, bold).is_ok()
+        })
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err(FigureError::Draw {
+            figure: "fonts".into(),
+            message: "the embedded DejaVu Sans font could not be loaded".into(),
+        })
+    }
+}
+
+/// Draws every figure of `run_dir` into `run_dir/figures/`, PNG and SVG, and returns the files.
+pub fn draw_all(run_dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
+    let data = RunData::load(run_dir)?;
+    register_fonts()?;
+    let out = run_dir.join(FIGURES_DIR);
+    std::fs::create_dir_all(&out).map_err(|source| FigureError::Create {
+        path: out.display().to_string(),
+        source,
+    })?;
+    let mut written = vec![];
+    for name in FIGURES {
+        written.extend(draw::render(&data, name, &out)?);
+    }
+    Ok(written)
+}

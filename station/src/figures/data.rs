@@ -272,7 +272,9 @@ pub fn faults_of_summary(summary: &serde_json::Value) -> Vec<FaultEvent> {
 pub fn fault_markers(events: &[FaultEvent], merge_within: f64) -> Vec<FaultMarker> {
     let mut sorted: Vec<&FaultEvent> = events.iter().collect();
     sorted.sort_by(|a, b| a.t.total_cmp(&b.t));
-    let mut groups: Vec<(f64, Vec<(String, Vec<String>)>)> = vec![];
+    // (time of the group's first fault, [(target, [action, …]), …])
+    type Group = (f64, Vec<(String, Vec<String>)>);
+    let mut groups: Vec<Group> = vec![];
     for e in sorted {
         let group = match groups.last_mut() {
             Some(g) if e.t - g.0 < merge_within => g,
@@ -386,11 +388,7 @@ mod tests {
 
     #[test]
     fn runs_by_status_share_boundary_points() {
-        let s = |t: f64, down| Sample {
-            t,
-            value: t,
-            down,
-        };
+        let s = |t: f64, down| Sample { t, value: t, down };
         let runs = runs_by_status(&[s(0.0, false), s(1.0, false), s(2.0, true), s(3.0, false)]);
         assert_eq!(runs.len(), 3);
         assert_eq!(runs[0], (false, vec![(0.0, 0.0), (1.0, 1.0)]));
@@ -416,7 +414,13 @@ mod tests {
 
     #[test]
     fn clipping_cuts_at_the_band_edges() {
-        let pts = [(0.0, 0.0), (1.0, 10.0), (2.0, 0.0), (3.0, -10.0), (4.0, 0.0)];
+        let pts = [
+            (0.0, 0.0),
+            (1.0, 10.0),
+            (2.0, 0.0),
+            (3.0, -10.0),
+            (4.0, 0.0),
+        ];
         let segs = clip_to_band(&pts, -5.0, 5.0);
         assert_eq!(segs.len(), 3);
         assert_eq!(segs[0], vec![(0.0, 0.0), (0.5, 5.0)]);
@@ -457,6 +461,34 @@ mod tests {
             4,
         );
         assert!((e[1].0).abs() < 1e-9 && (e[1].1 - 120.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn turning_is_the_sign_of_the_angular_momentum() {
+        // On the unit circle with v = (y, −x): clockwise.
+        let step = |t: f64, th: f64, sign: f64| {
+            vec![Row {
+                t,
+                robot: 0,
+                q: [th.cos(), th.sin()],
+                v: [sign * th.sin(), -sign * th.cos()],
+                u: [0.0; 2],
+                status: 0,
+            }]
+        };
+        let cw = Trajectory {
+            steps: (0..10)
+                .map(|k| step(k as f64, k as f64 * 0.3, 1.0))
+                .collect(),
+        };
+        assert_eq!(turning(&cw, [0.0, 0.0], 0.0), Some("clockwise"));
+        let ccw = Trajectory {
+            steps: (0..10)
+                .map(|k| step(k as f64, k as f64 * 0.3, -1.0))
+                .collect(),
+        };
+        assert_eq!(turning(&ccw, [0.0, 0.0], 0.0), Some("counter-clockwise"));
+        assert_eq!(turning(&ccw, [0.0, 0.0], 100.0), None);
     }
 
     #[test]

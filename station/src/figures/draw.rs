@@ -12,6 +12,9 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::{Path, PathBuf};
 
 type DrawResult<T, DB> = Result<T, DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+type Area<DB> = DrawingArea<DB, Shift>;
+/// A legend row: its width so far and its entries as (index, x offset).
+type LegendRow = (i32, Vec<(usize, i32)>);
 type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 const FONT: &str = "sans-serif";
@@ -24,7 +27,7 @@ const LEGEND_PX: u32 = 19;
 const LEADER: RGBColor = RGBColor(214, 39, 40);
 const RING: RGBColor = RGBColor(214, 39, 40);
 const CURVE: RGBColor = RGBColor(0, 0, 0);
-const DOWN: RGBColor = RGBColor(170, 170, 170);
+const DOWN: RGBColor = RGBColor(150, 150, 150);
 const FAULT: RGBColor = RGBColor(70, 70, 70);
 const GRID: RGBColor = RGBColor(232, 232, 232);
 const BAR: RGBColor = RGBColor(31, 119, 180);
@@ -144,8 +147,8 @@ fn legend_rows<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     entries: &[Entry],
     width: i32,
-) -> DrawResult<Vec<(i32, Vec<(usize, i32)>)>, DB> {
-    let mut rows: Vec<(i32, Vec<(usize, i32)>)> = vec![(0, vec![])];
+) -> DrawResult<Vec<LegendRow>, DB> {
+    let mut rows: Vec<LegendRow> = vec![(0, vec![])];
     for (k, e) in entries.iter().enumerate() {
         let (tw, _) = area.estimate_text_size(&e.label, &font(LEGEND_PX))?;
         let w = MARK_W + 8 + tw as i32;
@@ -164,7 +167,7 @@ fn legend_rows<DB: DrawingBackend>(
 fn with_legend<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     entries: &[Entry],
-) -> DrawResult<(DrawingArea<DB, Shift>, DrawingArea<DB, Shift>), DB> {
+) -> DrawResult<(Area<DB>, Area<DB>), DB> {
     let (w, h) = area.dim_in_pixel();
     let rows = legend_rows(area, entries, w as i32 - 40)?;
     let strip = rows.len() as i32 * ROW_H + 10;
@@ -176,7 +179,7 @@ fn with_legend<DB: DrawingBackend>(
 fn draw_legend<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     entries: &[Entry],
-    rows: &[(i32, Vec<(usize, i32)>)],
+    rows: &[LegendRow],
 ) -> DrawResult<(), DB> {
     let (w, _) = area.dim_in_pixel();
     for (r, (row_w, items)) in rows.iter().enumerate() {
@@ -394,20 +397,27 @@ fn fault_markers<DB: DrawingBackend>(
             .plotting_area()
             .estimate_text_size(&m.label, &font(LEGEND_PX - 2))?;
         let px = (m.t - x.0) / (x.1 - x.0) * plot_w;
-        // Right of the line, unless that would run past the plot's right edge.
-        let (dx, h) = if px + 6.0 + tw as f64 > plot_w {
-            (-6, HPos::Right)
+        let (tw, th) = (tw as i32, LEGEND_PX as i32);
+        let top = 6 + (k % 3) as i32 * (th + 6);
+        // Right of the line, unless that would run past the plot's right edge; on a white
+        // patch, so that the lines under it do not hide it.
+        let left = if px + 6.0 + f64::from(tw) > plot_w {
+            -6 - tw
         } else {
-            (6, HPos::Left)
+            6
         };
         chart.draw_series(std::iter::once(
             EmptyElement::at((m.t, y.1))
+                + Rectangle::new(
+                    [(left - 3, top - 2), (left + tw + 3, top + th + 2)],
+                    WHITE.mix(0.85).filled(),
+                )
                 + Text::new(
                     m.label.clone(),
-                    (dx, 6 + (k % 3) as i32 * (LEGEND_PX as i32 + 4)),
+                    (left, top),
                     font(LEGEND_PX - 2)
                         .color(&FAULT)
-                        .pos(Pos::new(h, VPos::Top)),
+                        .pos(Pos::new(HPos::Left, VPos::Top)),
                 ),
         ))?;
     }
@@ -437,18 +447,13 @@ fn x_time(d: &RunData) -> (f64, f64) {
 fn status_lines<DB: DrawingBackend>(
     chart: &mut Chart<'_, DB>,
     samples: &[Sample],
-    color: ShapeStyle,
+    (up, down): (ShapeStyle, ShapeStyle),
     y: (f64, f64),
     buckets: usize,
 ) -> DrawResult<(), DB> {
-    for (down, pts) in data::runs_by_status(samples) {
+    for (is_down, pts) in data::runs_by_status(samples) {
         let pts = data::min_max_decimate(&pts, buckets);
-        let style = if down {
-            DOWN.stroke_width(color.stroke_width.max(2) - 1)
-        } else {
-            color
-        };
-        clipped_line(chart, &pts, y, style)?;
+        clipped_line(chart, &pts, y, if is_down { down } else { up })?;
     }
     Ok(())
 }
@@ -500,7 +505,11 @@ fn leader_trajectory<DB: DrawingBackend>(
 ) -> DrawResult<(), DB> {
     let s = &d.scenario;
     let c = s.curve.center();
-    let turning = data::turning(&d.trajectory, [c.x, c.y], s.settle_after.min(x_time(d).1 / 2.0));
+    let turning = data::turning(
+        &d.trajectory,
+        [c.x, c.y],
+        s.settle_after.min(x_time(d).1 / 2.0),
+    );
     let area = titled(
         root,
         "Leader trajectory and the desired curve (cf. paper Fig. 5 / Fig. 9)",
@@ -519,7 +528,10 @@ fn leader_trajectory<DB: DrawingBackend>(
         entry(Mark::Dashed(CURVE.to_rgba(), 2), "desired curve C"),
         entry(Mark::Line(LEADER.to_rgba(), 2), "leader trajectory"),
         entry(Mark::Star(LEADER.to_rgba()), "start"),
-        entry(Mark::Dot(LEADER.to_rgba()), format!("leader at t = {end_t:.0} s")),
+        entry(
+            Mark::Dot(LEADER.to_rgba()),
+            format!("leader at t = {end_t:.0} s"),
+        ),
     ];
     let (area, _) = with_legend(&area, &entries)?;
     let frame = Frame {
@@ -532,12 +544,7 @@ fn leader_trajectory<DB: DrawingBackend>(
     let (x, y) = data::equal_aspect(x, y, frame.plot_px(&area));
     let mut chart = frame.build(&area, x, y)?;
     mesh(&mut chart, "x [cm]", "y [cm]", TICK_PX, 10)?;
-    chart.draw_series(DashedLineSeries::new(
-        curve,
-        12,
-        8,
-        CURVE.stroke_width(2),
-    ))?;
+    chart.draw_series(DashedLineSeries::new(curve, 12, 8, CURVE.stroke_width(2)))?;
     chart.draw_series(std::iter::once(PathElement::new(
         decimate_xy(&path, 4000),
         LEADER.stroke_width(2),
@@ -568,8 +575,21 @@ fn decimate_xy(pts: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
 // Figs. 6 and 10: snapshots of the fleet with the ring around the leader.
 
 /// Seconds of each follower's recent path drawn behind it in a snapshot, to show which way it
-/// circulates.
-const TRAIL_S: f64 = 4.0;
+/// circulates: about the time the fastest follower takes at its designed speed |ω_fi|/b_fi
+/// (Remark 2) to go once round the ring's middle circle, between 1 s and 30 s.
+fn trail_seconds(s: &common::scenario::Scenario) -> f64 {
+    let speed = s
+        .followers
+        .iter()
+        .map(|f| f.gains.omega.abs() / f.gains.b.max(1e-9))
+        .fold(0.0, f64::max);
+    let lap = std::f64::consts::PI * (s.ring.r_outer + s.ring.r_inner);
+    if speed > 0.0 {
+        (lap / speed).clamp(1.0, 30.0).round()
+    } else {
+        5.0
+    }
+}
 
 fn fleet_snapshots<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
@@ -577,12 +597,13 @@ fn fleet_snapshots<DB: DrawingBackend>(
 ) -> DrawResult<(), DB> {
     let s = &d.scenario;
     let (r_in, r_out) = (s.ring.r_inner, s.ring.r_outer);
+    let trail_s = trail_seconds(s);
     let area = titled(
         root,
         "Snapshots of the fleet with the ring around the leader (cf. paper Fig. 6 / Fig. 10)",
         &format!(
             "{}: {} followers; ring r₂ = {r_in:.0} cm ≤ ρ ≤ r₁ = {r_out:.0} cm around the leader; \
-             tails: last {TRAIL_S:.0} s",
+             tails: last {trail_s:.0} s",
             s.name,
             s.follower_count()
         ),
@@ -599,7 +620,12 @@ fn fleet_snapshots<DB: DrawingBackend>(
         entry(Mark::Dashed(RING.to_rgba(), 2), "ring r₂, r₁"),
         entry(Mark::Dashed(CURVE.to_rgba(), 1), "curve C"),
     ];
-    entries.extend((1..=n).map(|i| entry(Mark::Dot(follower_color(i).to_rgba()), format!("follower {i}"))));
+    entries.extend((1..=n).map(|i| {
+        entry(
+            Mark::Dot(follower_color(i).to_rgba()),
+            format!("follower {i}"),
+        )
+    }));
     if steps.iter().flatten().any(|r| r.status & PROCESS_DOWN != 0) {
         entries.push(entry(Mark::Dot(DOWN.to_rgba()), "process down"));
     }
@@ -642,7 +668,10 @@ fn fleet_snapshots<DB: DrawingBackend>(
             CURVE.mix(0.45).stroke_width(1),
         ))?;
         chart.draw_series(std::iter::once(PathElement::new(
-            decimate_xy(&leader_path[..=k.min(leader_path.len().saturating_sub(1))], 1500),
+            decimate_xy(
+                &leader_path[..=k.min(leader_path.len().saturating_sub(1))],
+                1500,
+            ),
             LEADER.mix(0.8).stroke_width(2),
         )))?;
         let st = &steps[k];
@@ -656,7 +685,7 @@ fn fleet_snapshots<DB: DrawingBackend>(
             ))?;
         }
         // Trails first, so the robots are drawn over every trail.
-        let from = times.partition_point(|&tt| tt < t - TRAIL_S);
+        let from = times.partition_point(|&tt| tt < t - trail_s);
         for i in 1..st.len() {
             let trail: Vec<(f64, f64)> = steps[from..=k]
                 .iter()
@@ -718,13 +747,8 @@ fn follower_distance<DB: DrawingBackend>(
         root,
         "Distance of each follower to the leader (cf. paper Fig. 7 / Fig. 11)",
         &format!(
-            "{}: ρᵢ = ‖qᵢ − q_ℓ‖; ring r₂ = {r_in:.0} cm ≤ ρ ≤ r₁ = {r_out:.0} cm{}{}",
+            "{}: ρᵢ = ‖qᵢ − q_ℓ‖; ring r₂ = {r_in:.0} cm ≤ ρ ≤ r₁ = {r_out:.0} cm{}",
             s.name,
-            if any_down(&rho) {
-                "; grey: process down"
-            } else {
-                ""
-            },
             if clipped {
                 format!("; cut at {:.0} cm", y.1)
             } else {
@@ -733,8 +757,16 @@ fn follower_distance<DB: DrawingBackend>(
         ),
     )?;
     let mut entries: Vec<Entry> = (1..=rho.len())
-        .map(|i| entry(Mark::Line(follower_color(i).to_rgba(), 3), format!("follower {i}")))
+        .map(|i| {
+            entry(
+                Mark::Line(follower_color(i).to_rgba(), 3),
+                format!("follower {i}"),
+            )
+        })
         .collect();
+    if any_down(&rho) {
+        entries.push(entry(Mark::Line(DOWN.to_rgba(), 2), "process down"));
+    }
     entries.push(entry(Mark::Dashed(RING.to_rgba(), 2), "r₁, r₂"));
     entries.extend(fault_entry(d));
     let (area, _) = with_legend(&area, &entries)?;
@@ -746,7 +778,7 @@ fn follower_distance<DB: DrawingBackend>(
         status_lines(
             &mut chart,
             series,
-            follower_color(i + 1).stroke_width(2),
+            (follower_color(i + 1).stroke_width(2), DOWN.stroke_width(2)),
             y,
             buckets,
         )?;
@@ -781,18 +813,13 @@ fn pairwise_distance<DB: DrawingBackend>(
         "Distances between every pair of followers (cf. paper Fig. 8 / Fig. 12)",
         &format!(
             "{}: {} pairs; r_d = {r_d:.0} cm (safe distance), R_d = {big_r_d:.0} cm (sensing \
-             range); closest {}; {below} logged steps below r_d{}{}",
+             range); closest {}; {below} logged steps below r_d{}",
             s.name,
             pairs.len(),
             if closest.is_finite() {
                 format!("{closest:.2} cm")
             } else {
                 "-".into()
-            },
-            if any_down(&series) {
-                "; grey: a process down"
-            } else {
-                ""
             },
             if clipped {
                 format!("; cut at {:.0} cm", y.1)
@@ -820,7 +847,15 @@ fn pairwise_distance<DB: DrawingBackend>(
             "each pair (i, j)",
         )]
     };
-    entries.push(entry(Mark::Line(BLACK.to_rgba(), 2), "minimum over pairs"));
+    entries.push(if few {
+        entry(Mark::Line(BLACK.mix(0.3), 7), "minimum over pairs")
+    } else {
+        entry(Mark::Line(BLACK.to_rgba(), 2), "minimum over pairs")
+    });
+    if any_down(&series) {
+        let w = if few { 2 } else { 1 };
+        entries.push(entry(Mark::Line(DOWN.to_rgba(), w), "a process down"));
+    }
     entries.push(entry(Mark::Dashed(RING.to_rgba(), 3), "r_d"));
     entries.push(entry(Mark::Dashed(FAULT.mix(0.6), 1), "R_d"));
     entries.extend(fault_entry(d));
@@ -829,20 +864,26 @@ fn pairwise_distance<DB: DrawingBackend>(
     let mut chart = Frame::TIME.build(&area, x, y)?;
     mesh(&mut chart, "t [s]", "‖qᵢ − qⱼ‖ [cm]", TICK_PX, 12)?;
     let buckets = Frame::TIME.plot_px(&area).0 as usize;
+    // With few pairs the minimum is one of them: drawn first and wide, it shows which
+    // without hiding that pair's colour.
+    let min_pts = data::min_max_decimate(&min, buckets);
+    if few {
+        clipped_line(&mut chart, &min_pts, y, BLACK.mix(0.3).stroke_width(7))?;
+    }
     for (k, (_, series)) in pairs.iter().enumerate() {
         let style = if few {
-            pair_color(k).stroke_width(2)
+            (pair_color(k).stroke_width(2), DOWN.stroke_width(2))
         } else {
-            pair_color(k).mix(0.45).stroke_width(1)
+            (
+                pair_color(k).mix(0.45).stroke_width(1),
+                DOWN.mix(0.6).stroke_width(1),
+            )
         };
         status_lines(&mut chart, series, style, y, buckets)?;
     }
-    clipped_line(
-        &mut chart,
-        &data::min_max_decimate(&min, buckets),
-        y,
-        BLACK.stroke_width(2),
-    )?;
+    if !few {
+        clipped_line(&mut chart, &min_pts, y, BLACK.stroke_width(2))?;
+    }
     chart.draw_series(DashedLineSeries::new(
         vec![(x.0, big_r_d), (x.1, big_r_d)],
         5,
@@ -994,12 +1035,12 @@ fn latency<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, d: &RunData) -> Dr
     if let Some(panel) = panels.get(HOPS.len()) {
         let panel = panel.titled("percentiles [µs]", font(DESC_PX))?;
         let cols = ["hop", "p50", "p90", "p99", "p99.9", "max"];
-        // The hop names take the first 44 % of the width; the numbers are right-aligned after.
+        // The hop names take the first 40 % of the width; the numbers are right-aligned after.
         let w = panel.dim_in_pixel().0 as i32;
         let first = 14;
-        let step = (w - 20 - w * 44 / 100) / 5;
+        let step = (w - 20 - w * 40 / 100) / 5;
         let xs: Vec<i32> = std::iter::once(first)
-            .chain((1..=5).map(|k| w * 44 / 100 + k * step))
+            .chain((1..=5).map(|k| w * 40 / 100 + k * step))
             .collect();
         let row_h = LEGEND_PX as i32 + 12;
         for (k, (c, x)) in cols.iter().zip(&xs).enumerate() {
@@ -1039,4 +1080,42 @@ fn latency<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, d: &RunData) -> Dr
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tick_labels_are_short() {
+        assert_eq!(tick(&150.0), "150");
+        assert_eq!(tick(&2.5), "2.5");
+        assert_eq!(tick(&-0.0), "0");
+        assert_eq!(tick(&0.30000000000000004), "0.3");
+        assert_eq!(tick_pow10(&1000.0), "1000");
+        assert_eq!(tick_pow10(&100_000.0), "10⁵");
+        assert_eq!(tick_pow10(&20_000.0), "20000");
+    }
+
+    #[test]
+    fn trails_last_about_one_lap_of_the_fastest_follower() {
+        let s = common::scenario::Scenario::parse(
+            "[followers]\ncount = 2\nb = [2.0, 4.0]\nomega = 100.0\n[region]\nr_outer = 60.0\nr_inner = 20.0\n",
+            std::path::Path::new("t.toml"),
+            &common::scenario::Overrides::default(),
+        )
+        .expect("scenario");
+        // 50 cm/s round a circle of radius 40 cm: 5.03 s.
+        assert_eq!(trail_seconds(&s), 5.0);
+    }
+
+    #[test]
+    fn followers_get_distinct_colours() {
+        let c: Vec<RGBColor> = (1..=8).map(follower_color).collect();
+        for (k, a) in c.iter().enumerate() {
+            assert!(c[k + 1..].iter().all(|b| b != a));
+            assert!(*a != LEADER && *a != DOWN);
+        }
+        assert!(follower_color(9) == follower_color(1));
+    }
 }

@@ -46,6 +46,8 @@ pub enum FigureError {
     },
     #[error("{path}: {message}")]
     Bad { path: String, message: String },
+    #[error(transparent)]
+    Trajectory(#[from] common::trajectory::TrajectoryError),
     #[error("{path} has no logged step to draw")]
     Empty { path: String },
     #[error("cannot create {path}")]
@@ -63,9 +65,10 @@ impl FigureError {
     /// anything else is a plain failure.
     pub fn exit_code(&self) -> i32 {
         match self {
-            FigureError::Missing { .. } | FigureError::Empty { .. } | FigureError::Bad { .. } => {
-                exit_code::CONFIG_INVALID
-            }
+            FigureError::Missing { .. }
+            | FigureError::Empty { .. }
+            | FigureError::Bad { .. }
+            | FigureError::Trajectory(_) => exit_code::CONFIG_INVALID,
             _ => exit_code::FAILURE,
         }
     }
@@ -97,16 +100,12 @@ impl RunData {
     pub fn load(run_dir: &Path) -> Result<Self, FigureError> {
         let traj_path = required(run_dir, files::TRAJECTORY)?;
         let sc_path = required(run_dir, files::RESOLVED_SCENARIO)?;
-        let scenario = Scenario::load(&sc_path, &Overrides::default()).map_err(|e| {
-            FigureError::Bad {
+        let scenario =
+            Scenario::load(&sc_path, &Overrides::default()).map_err(|e| FigureError::Bad {
                 path: sc_path.display().to_string(),
                 message: e.to_string(),
-            }
-        })?;
-        let trajectory = Trajectory::load(&traj_path).map_err(|e| FigureError::Bad {
-            path: traj_path.display().to_string(),
-            message: e.to_string(),
-        })?;
+            })?;
+        let trajectory = Trajectory::load(&traj_path)?;
         if trajectory.steps.is_empty() {
             return Err(FigureError::Empty {
                 path: traj_path.display().to_string(),

@@ -843,7 +843,7 @@ fn pairwise_distance<DB: DrawingBackend>(
             .collect()
     } else {
         vec![entry(
-            Mark::Line(FOLLOWERS[0].mix(0.5), 1),
+            Mark::Line(FOLLOWERS[0].mix(0.6), 2),
             "each pair (i, j)",
         )]
     };
@@ -874,8 +874,10 @@ fn pairwise_distance<DB: DrawingBackend>(
         let style = if few {
             (pair_color(k).stroke_width(2), DOWN.stroke_width(2))
         } else {
+            // Dozens of pairs cannot be told apart by colour: one faint colour shows their
+            // envelope, and the minimum over them is drawn bold on top.
             (
-                pair_color(k).mix(0.45).stroke_width(1),
+                FOLLOWERS[0].mix(0.35).stroke_width(1),
                 DOWN.mix(0.6).stroke_width(1),
             )
         };
@@ -1034,49 +1036,66 @@ fn latency<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, d: &RunData) -> Dr
     // The sixth panel: the summary's numbers, as in `summary.json` → `latency`.
     if let Some(panel) = panels.get(HOPS.len()) {
         let panel = panel.titled("percentiles [µs]", font(DESC_PX))?;
-        let cols = ["hop", "p50", "p90", "p99", "p99.9", "max"];
-        // The hop names take the first 40 % of the width; the numbers are right-aligned after.
-        let w = panel.dim_in_pixel().0 as i32;
-        let first = 14;
-        let step = (w - 20 - w * 40 / 100) / 5;
-        let xs: Vec<i32> = std::iter::once(first)
-            .chain((1..=5).map(|k| w * 40 / 100 + k * step))
-            .collect();
-        let row_h = LEGEND_PX as i32 + 12;
-        for (k, (c, x)) in cols.iter().zip(&xs).enumerate() {
-            panel.draw(&Text::new(
-                c.to_string(),
-                (*x, 14),
-                font(LEGEND_PX - 1).pos(Pos::new(
-                    if k == 0 { HPos::Left } else { HPos::Right },
-                    VPos::Top,
-                )),
-            ))?;
-        }
-        for (r, hop) in HOPS.iter().enumerate() {
-            let y = 14 + (r as i32 + 1) * row_h;
-            let cells: Vec<String> = match d.latency.get(*hop).filter(|h| !h.is_empty()) {
-                Some(h) => {
-                    let q = common::latency::Percentiles::of(h);
+        latency_table(&panel, d)?;
+    }
+    Ok(())
+}
+
+/// Hop names left-aligned, numbers right-aligned, each column as wide as its widest cell; the
+/// font shrinks until the table fits the panel (a busy host's tails reach six digits).
+fn latency_table<DB: DrawingBackend>(panel: &Area<DB>, d: &RunData) -> DrawResult<(), DB> {
+    let mut rows: Vec<Vec<String>> = vec![["hop", "p50", "p90", "p99", "p99.9", "max"]
+        .iter()
+        .map(|c| c.to_string())
+        .collect()];
+    for hop in HOPS {
+        let mut row = vec![hop_title(hop)];
+        match d.latency.get(hop).filter(|h| !h.is_empty()) {
+            Some(h) => {
+                let q = common::latency::Percentiles::of(h);
+                row.extend(
                     [q.p50_us, q.p90_us, q.p99_us, q.p999_us, q.max_us]
                         .iter()
-                        .map(|v| format!("{v:.0}"))
-                        .collect()
-                }
-                None => vec!["-".into(); 5],
+                        .map(|v| format!("{v:.0}")),
+                );
+            }
+            None => row.extend(std::iter::repeat_n("-".to_string(), 5)),
+        }
+        rows.push(row);
+    }
+    let (w, _) = panel.dim_in_pixel();
+    let (margin, gap) = (14, 18);
+    let mut px = LEGEND_PX;
+    let widths = loop {
+        let mut widths = [0i32; 6];
+        for row in &rows {
+            for (k, cell) in row.iter().enumerate() {
+                let (cw, _) = panel.estimate_text_size(cell, &font(px))?;
+                widths[k] = widths[k].max(cw as i32);
+            }
+        }
+        let total = widths.iter().sum::<i32>() + 5 * gap + 2 * margin;
+        if total <= w as i32 || px <= 11 {
+            break widths;
+        }
+        px -= 1;
+    };
+    let row_h = px as i32 + 12;
+    for (r, row) in rows.iter().enumerate() {
+        let y = 14 + r as i32 * row_h;
+        let mut x = margin;
+        for (k, cell) in row.iter().enumerate() {
+            let (at, h) = if k == 0 {
+                (x, HPos::Left)
+            } else {
+                (x + widths[k], HPos::Right)
             };
             panel.draw(&Text::new(
-                hop_title(hop),
-                (xs[0], y),
-                font(LEGEND_PX - 1).pos(Pos::new(HPos::Left, VPos::Top)),
+                cell.clone(),
+                (at, y),
+                font(px).pos(Pos::new(h, VPos::Top)),
             ))?;
-            for (cell, x) in cells.iter().zip(&xs[1..]) {
-                panel.draw(&Text::new(
-                    cell.clone(),
-                    (*x, y),
-                    font(LEGEND_PX - 1).pos(Pos::new(HPos::Right, VPos::Top)),
-                ))?;
-            }
+            x += widths[k] + gap;
         }
     }
     Ok(())

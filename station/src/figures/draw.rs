@@ -544,11 +544,13 @@ fn leader_trajectory<DB: DrawingBackend>(
     let (x, y) = data::equal_aspect(x, y, frame.plot_px(&area));
     let mut chart = frame.build(&area, x, y)?;
     mesh(&mut chart, "x [cm]", "y [cm]", TICK_PX, 10)?;
-    chart.draw_series(DashedLineSeries::new(curve, 12, 8, CURVE.stroke_width(2)))?;
+    // The path first, the curve over it: once the leader is on the curve the red shows through
+    // the dashes, instead of the path hiding the curve.
     chart.draw_series(std::iter::once(PathElement::new(
         decimate_xy(&path, 4000),
-        LEADER.stroke_width(2),
+        LEADER.stroke_width(3),
     )))?;
+    chart.draw_series(DashedLineSeries::new(curve, 12, 8, CURVE.stroke_width(2)))?;
     if let (Some(&first), Some(&last)) = (path.first(), path.last()) {
         chart.draw_series(std::iter::once(
             EmptyElement::at(first) + Polygon::new(star((0, 0), 14.0), LEADER.filled()),

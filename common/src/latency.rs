@@ -103,7 +103,7 @@ fn unhex(s: &str) -> Option<Vec<u8>> {
 
 /// Merges every process's histograms of a run, hop by hop.
 pub fn merge(run_dir: &Path) -> BTreeMap<String, Percentiles> {
-    merge_histograms(run_dir)
+    merged_histograms(run_dir)
         .iter()
         .map(|(k, h)| (k.clone(), Percentiles::of(h)))
         .collect()
@@ -121,11 +121,12 @@ pub fn combined<'a>(hists: impl IntoIterator<Item = &'a Histogram<u64>>) -> Perc
     Percentiles::of(&all)
 }
 
-/// Every process's histograms of `RUN_DIR/latency/`, summed hop by hop.
-pub fn merge_histograms(run_dir: &Path) -> BTreeMap<String, Histogram<u64>> {
+/// Every process's histograms of a run, merged hop by hop (values in ns); unreadable files are
+/// skipped, as in the summary.
+pub fn merged_histograms(run_dir: &Path) -> BTreeMap<String, Histogram<u64>> {
     let mut merged: BTreeMap<String, Histogram<u64>> = BTreeMap::new();
     let Ok(rd) = std::fs::read_dir(run_dir.join("latency")) else {
-        return BTreeMap::new();
+        return merged;
     };
     for e in rd.flatten() {
         let Ok(text) = std::fs::read_to_string(e.path()) else {

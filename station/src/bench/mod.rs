@@ -326,7 +326,7 @@ fn baseline(o: &BenchOptions, t: Transport) -> Result<Baseline, RunError> {
     for p in Pattern::ALL {
         let pdir = dir.join(p.hop());
         run_pattern(o, t, p, &pdir)?;
-        per.extend(latency::merge_histograms(&pdir));
+        per.extend(latency::merged_histograms(&pdir));
     }
     let get = |p: Pattern| {
         per.get(p.hop())

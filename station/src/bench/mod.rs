@@ -419,7 +419,7 @@ fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(
     }
     // Senders start together, after every one of them had time to open its ports.
     let senders = p.senders(n);
-    let start_ns = monotonic_ns() + 500_000_000 + 5_000_000 * senders as u64;
+    let start_ns = monotonic_ns() + 1_000_000_000 + 20_000_000 * senders as u64;
     for i in 0..senders {
         add(&mut fleet, &spec(Role::Sender, i, start_ns, addresses.clone()))?;
     }

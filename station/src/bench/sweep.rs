@@ -45,6 +45,7 @@ pub fn sweep(o: &BenchOptions, sizes: &[usize]) -> Result<SweepReport, RunError>
         sizes: sizes.to_vec(),
         runs,
     };
+    plot(&report, &o.out.join("sweep.png"))?;
     Ok(report)
 }
 
@@ -77,4 +78,196 @@ pub fn table(r: &SweepReport) -> String {
     }
     s += "           (µs; l→f leader_to_follower, s→a sensor_to_actuation, r→p robot_to_plant; CPU and RSS summed over the fleet)\n";
     s
+}
+
+/// `sweep.png`: latency, deadline misses, CPU and memory against the number of followers.
+pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
+    use plotters::prelude::*;
+    crate::figures::register_fonts().map_err(|e| RunError::Other(e.to_string()))?;
+    let err = |e: String| RunError::Other(format!("drawing {}: {e}", path.display()));
+    let root = BitMapBackend::new(path, (1500, 1000)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let root = root
+        .titled(
+            &format!(
+                "ringleader bench --sweep: realtime, plant {} Hz, camera {} Hz, wait {}",
+                r.runs.first().map_or(0, |x| x.config.plant_hz),
+                r.runs.first().map_or(0, |x| x.config.camera_hz),
+                r.runs.first().map_or("?", |x| x.config.wait.as_str()),
+            ),
+            ("sans-serif", 28),
+        )
+        .map_err(|e| err(e.to_string()))?;
+    let panels = root.split_evenly((2, 2));
+    let n: Vec<f64> = r.runs.iter().map(|x| x.config.followers as f64).collect();
+    let n_max = n.iter().cloned().fold(1.0, f64::max) * 1.5;
+    let font = |px: u32| ("sans-serif", px);
+    let colours = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+    ];
+
+    // Latency against N, both axes logarithmic.
+    type Getter = Box<dyn Fn(&BenchReport) -> f64>;
+    let hop = |name: &'static str, p99: bool| -> Getter {
+        Box::new(move |x: &BenchReport| {
+            x.hops
+                .get(name)
+                .map_or(f64::NAN, |h| if p99 { h.p99_us } else { h.p50_us })
+        })
+    };
+    let series: Vec<(String, Getter, bool)> = vec![
+        ("leader_to_follower p99".into(), hop("leader_to_follower", true), false),
+        ("sensor_to_actuation p99".into(), hop("sensor_to_actuation", true), false),
+        ("leader_to_follower p50".into(), hop("leader_to_follower", false), false),
+        (
+            "bare iceoryx2 1→N p99".into(),
+            Box::new(|x: &BenchReport| {
+                x.baselines
+                    .get("iceoryx2")
+                    .map_or(f64::NAN, |b| b.one_to_many.p99_us)
+            }),
+            true,
+        ),
+        (
+            "unix socket 1→N p99".into(),
+            Box::new(|x: &BenchReport| {
+                x.baselines
+                    .get("unix_socket")
+                    .map_or(f64::NAN, |b| b.one_to_many.p99_us)
+            }),
+            true,
+        ),
+    ];
+    let all: Vec<f64> = series
+        .iter()
+        .flat_map(|(_, g, _)| r.runs.iter().map(g))
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .collect();
+    let lo = all.iter().cloned().fold(f64::INFINITY, f64::min).max(1.0);
+    let hi = all.iter().cloned().fold(1.0, f64::max);
+    let (lo, hi) = (
+        10f64.powf(lo.log10().floor()),
+        10f64.powf(hi.log10().ceil().max(lo.log10().floor() + 1.0)),
+    );
+    {
+        let mut chart = ChartBuilder::on(&panels[0])
+            .caption("latency against fleet size", font(24))
+            .margin(16)
+            .x_label_area_size(50)
+            .y_label_area_size(80)
+            .build_cartesian_2d((0.8f64..n_max).log_scale(), (lo..hi).log_scale())
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc("followers N")
+            .y_desc("latency [µs]")
+            .label_style(font(18))
+            .axis_desc_style(font(20))
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        for (k, (name, get, dashed)) in series.iter().enumerate() {
+            let c = colours[k % colours.len()];
+            let pts: Vec<(f64, f64)> = r
+                .runs
+                .iter()
+                .map(|x| (x.config.followers as f64, get(x)))
+                .filter(|p| p.1.is_finite() && p.1 > 0.0)
+                .collect();
+            let style = if *dashed {
+                c.stroke_width(2)
+            } else {
+                c.stroke_width(3)
+            };
+            if *dashed {
+                chart
+                    .draw_series(DashedLineSeries::new(pts.clone(), 8, 6, style))
+                    .map_err(|e| err(e.to_string()))?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], c.stroke_width(2)));
+            } else {
+                chart
+                    .draw_series(LineSeries::new(pts.clone(), style))
+                    .map_err(|e| err(e.to_string()))?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], c.stroke_width(3)));
+            }
+            chart
+                .draw_series(pts.iter().map(|p| Circle::new(*p, 4, c.filled())))
+                .map_err(|e| err(e.to_string()))?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .label_font(font(17))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+    }
+
+    // Deadline misses, CPU and memory, linear in value, logarithmic in N.
+    let scalar_panels: [(&str, &str, Box<dyn Fn(&BenchReport) -> f64>); 3] = [
+        (
+            "plant deadline misses",
+            "ticks later than one period",
+            Box::new(|x: &BenchReport| x.deadline_misses as f64),
+        ),
+        (
+            "CPU of the fleet",
+            "CPU [% of one core], summed",
+            Box::new(|x: &BenchReport| x.processes.iter().map(|p| p.cpu_percent).sum()),
+        ),
+        (
+            "memory of the fleet",
+            "peak RSS [MiB], summed",
+            Box::new(|x: &BenchReport| {
+                x.processes.iter().map(|p| p.peak_rss_kib).sum::<u64>() as f64 / 1024.0
+            }),
+        ),
+    ];
+    for (k, (title, ydesc, get)) in scalar_panels.iter().enumerate() {
+        let pts: Vec<(f64, f64)> = r
+            .runs
+            .iter()
+            .map(|x| (x.config.followers as f64, get(x)))
+            .collect();
+        let top = pts.iter().map(|p| p.1).fold(0.0, f64::max).max(1.0) * 1.2;
+        let mut chart = ChartBuilder::on(&panels[k + 1])
+            .caption(*title, font(24))
+            .margin(16)
+            .x_label_area_size(50)
+            .y_label_area_size(80)
+            .build_cartesian_2d((0.8f64..n_max).log_scale(), 0.0..top)
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc("followers N")
+            .y_desc(*ydesc)
+            .label_style(font(18))
+            .axis_desc_style(font(20))
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        let c = colours[0];
+        chart
+            .draw_series(LineSeries::new(pts.clone(), c.stroke_width(3)))
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .draw_series(pts.iter().map(|p| Circle::new(*p, 5, c.filled())))
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .draw_series(pts.iter().map(|p| {
+                Text::new(
+                    format!("{:.0}", p.1),
+                    (p.0, p.1 + top * 0.03),
+                    font(17),
+                )
+            }))
+            .map_err(|e| err(e.to_string()))?;
+    }
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
 }

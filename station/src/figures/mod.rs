@@ -147,7 +147,7 @@ impl RunData {
 }
 
 /// Registers the embedded font once per process; plotters' ab_glyph text looks fonts up by name.
-fn register_fonts() -> Result<(), FigureError> {
+pub(crate) fn register_fonts() -> Result<(), FigureError> {
     static DONE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     let ok = *DONE.get_or_init(|| {
         use plotters::style::FontStyle;

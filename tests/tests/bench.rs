@@ -86,8 +86,14 @@ fn bench_measures_every_hop_and_every_baseline() {
         assert_percentiles(base, t);
         assert_percentiles(&base["one_to_many"], &format!("{t}.one_to_many"));
         assert_percentiles(&base["many_to_one"], &format!("{t}.many_to_one"));
-        assert_eq!(base["one_to_many"]["count"], 50, "{t}: 25 messages × 2 receivers");
-        assert_eq!(base["many_to_one"]["count"], 50, "{t}: 2 senders × 25 messages");
+        assert_eq!(
+            base["one_to_many"]["count"], 50,
+            "{t}: 25 messages × 2 receivers"
+        );
+        assert_eq!(
+            base["many_to_one"]["count"], 50,
+            "{t}: 2 senders × 25 messages"
+        );
         assert_eq!(base["count"], 100, "{t}: both fan-outs together");
     }
     let names: Vec<&str> = b["processes"]
@@ -105,9 +111,11 @@ fn bench_measures_every_hop_and_every_baseline() {
     }
     assert!(b["deadline_misses"].as_u64().is_some());
     assert_eq!(b["ticks"], 1000);
-    assert!(b["ratios"]["leader_to_follower_p99_over_iceoryx2_one_to_many_p99"]
-        .as_f64()
-        .is_some());
+    assert!(
+        b["ratios"]["leader_to_follower_p99_over_iceoryx2_one_to_many_p99"]
+            .as_f64()
+            .is_some()
+    );
     for d in bench_dirs(&out) {
         assert_clean(&d);
     }
@@ -175,7 +183,10 @@ fn bench_refuses_bad_flags_by_name() {
     ] {
         let dir = TestDir::new("bench-bad");
         let mut c = ringleader();
-        c.arg("bench").args(&args).arg("--out").arg(dir.run_dir("b"));
+        c.arg("bench")
+            .args(&args)
+            .arg("--out")
+            .arg(dir.run_dir("b"));
         let ran = run_cmd(c, None);
         assert_eq!(ran.code(), Some(2), "{args:?}\n{}", ran.describe());
         assert!(ran.stderr().contains(names), "{args:?}\n{}", ran.describe());

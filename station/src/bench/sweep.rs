@@ -80,6 +80,8 @@ pub fn table(r: &SweepReport) -> String {
     s
 }
 
+type Getter = Box<dyn Fn(&BenchReport) -> f64>;
+
 /// `sweep.png`: latency, deadline misses, CPU and memory against the number of followers.
 pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
     use plotters::prelude::*;
@@ -99,8 +101,21 @@ pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
         )
         .map_err(|e| err(e.to_string()))?;
     let panels = root.split_evenly((2, 2));
-    let n: Vec<f64> = r.runs.iter().map(|x| x.config.followers as f64).collect();
-    let n_max = n.iter().cloned().fold(1.0, f64::max) * 1.5;
+    // The sizes evenly spaced and labelled by N: 1, 8, 32, 100 read better than a log axis.
+    let sizes: Vec<usize> = r.runs.iter().map(|x| x.config.followers).collect();
+    let x_range = -0.3..(sizes.len() as f64 - 0.7);
+    let x_label = |v: &f64| {
+        let k = v.round();
+        if (v - k).abs() < 1e-6 && k >= 0.0 {
+            sizes
+                .get(k as usize)
+                .map(|n| n.to_string())
+                .unwrap_or_default()
+        } else {
+            String::new()
+        }
+    };
+    let at = |k: usize| k as f64;
     let font = |px: u32| ("sans-serif", px);
     let colours = [
         RGBColor(31, 119, 180),
@@ -111,7 +126,6 @@ pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
     ];
 
     // Latency against N, both axes logarithmic.
-    type Getter = Box<dyn Fn(&BenchReport) -> f64>;
     let hop = |name: &'static str, p99: bool| -> Getter {
         Box::new(move |x: &BenchReport| {
             x.hops
@@ -120,9 +134,21 @@ pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
         })
     };
     let series: Vec<(String, Getter, bool)> = vec![
-        ("leader_to_follower p99".into(), hop("leader_to_follower", true), false),
-        ("sensor_to_actuation p99".into(), hop("sensor_to_actuation", true), false),
-        ("leader_to_follower p50".into(), hop("leader_to_follower", false), false),
+        (
+            "leader_to_follower p99".into(),
+            hop("leader_to_follower", true),
+            false,
+        ),
+        (
+            "sensor_to_actuation p99".into(),
+            hop("sensor_to_actuation", true),
+            false,
+        ),
+        (
+            "leader_to_follower p50".into(),
+            hop("leader_to_follower", false),
+            false,
+        ),
         (
             "bare iceoryx2 1→N p99".into(),
             Box::new(|x: &BenchReport| {
@@ -159,11 +185,13 @@ pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
             .margin(16)
             .x_label_area_size(50)
             .y_label_area_size(80)
-            .build_cartesian_2d((0.8f64..n_max).log_scale(), (lo..hi).log_scale())
+            .build_cartesian_2d(x_range.clone(), (lo..hi).log_scale())
             .map_err(|e| err(e.to_string()))?;
         chart
             .configure_mesh()
             .x_desc("followers N")
+            .x_labels(4 * sizes.len())
+            .x_label_formatter(&x_label)
             .y_desc("latency [µs]")
             .label_style(font(18))
             .axis_desc_style(font(20))
@@ -174,7 +202,8 @@ pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
             let pts: Vec<(f64, f64)> = r
                 .runs
                 .iter()
-                .map(|x| (x.config.followers as f64, get(x)))
+                .enumerate()
+                .map(|(k, x)| (at(k), get(x)))
                 .filter(|p| p.1.is_finite() && p.1 > 0.0)
                 .collect();
             let style = if *dashed {
@@ -187,13 +216,17 @@ pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
                     .draw_series(DashedLineSeries::new(pts.clone(), 8, 6, style))
                     .map_err(|e| err(e.to_string()))?
                     .label(name.as_str())
-                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], c.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new([(x, y), (x + 24, y)], c.stroke_width(2))
+                    });
             } else {
                 chart
                     .draw_series(LineSeries::new(pts.clone(), style))
                     .map_err(|e| err(e.to_string()))?
                     .label(name.as_str())
-                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], c.stroke_width(3)));
+                    .legend(move |(x, y)| {
+                        PathElement::new([(x, y), (x + 24, y)], c.stroke_width(3))
+                    });
             }
             chart
                 .draw_series(pts.iter().map(|p| Circle::new(*p, 4, c.filled())))
@@ -202,7 +235,7 @@ pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperLeft)
-            .label_font(font(17))
+            .label_font(font(19))
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .draw()
@@ -210,7 +243,7 @@ pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
     }
 
     // Deadline misses, CPU and memory, linear in value, logarithmic in N.
-    let scalar_panels: [(&str, &str, Box<dyn Fn(&BenchReport) -> f64>); 3] = [
+    let scalar_panels: [(&str, &str, Getter); 3] = [
         (
             "plant deadline misses",
             "ticks later than one period",
@@ -233,7 +266,8 @@ pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
         let pts: Vec<(f64, f64)> = r
             .runs
             .iter()
-            .map(|x| (x.config.followers as f64, get(x)))
+            .enumerate()
+            .map(|(k, x)| (at(k), get(x)))
             .collect();
         let top = pts.iter().map(|p| p.1).fold(0.0, f64::max).max(1.0) * 1.2;
         let mut chart = ChartBuilder::on(&panels[k + 1])
@@ -241,11 +275,13 @@ pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
             .margin(16)
             .x_label_area_size(50)
             .y_label_area_size(80)
-            .build_cartesian_2d((0.8f64..n_max).log_scale(), 0.0..top)
+            .build_cartesian_2d(x_range.clone(), 0.0..top)
             .map_err(|e| err(e.to_string()))?;
         chart
             .configure_mesh()
             .x_desc("followers N")
+            .x_labels(4 * sizes.len())
+            .x_label_formatter(&x_label)
             .y_desc(*ydesc)
             .label_style(font(18))
             .axis_desc_style(font(20))
@@ -259,15 +295,98 @@ pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
             .draw_series(pts.iter().map(|p| Circle::new(*p, 5, c.filled())))
             .map_err(|e| err(e.to_string()))?;
         chart
-            .draw_series(pts.iter().map(|p| {
-                Text::new(
-                    format!("{:.0}", p.1),
-                    (p.0, p.1 + top * 0.03),
-                    font(17),
-                )
-            }))
+            .draw_series(
+                pts.iter()
+                    .map(|p| Text::new(format!("{:.0}", p.1), (p.0, p.1 + top * 0.03), font(17))),
+            )
             .map_err(|e| err(e.to_string()))?;
     }
     root.present().map_err(|e| err(e.to_string()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::{Baseline, BenchConfig, ProcessFigures};
+    use common::latency::Percentiles;
+
+    fn pct(p50: f64, p99: f64) -> Percentiles {
+        Percentiles {
+            count: 100,
+            p50_us: p50,
+            p90_us: (p50 + p99) / 2.0,
+            p99_us: p99,
+            p999_us: p99 * 1.5,
+            max_us: p99 * 2.0,
+        }
+    }
+
+    fn report(n: usize) -> BenchReport {
+        let f = n as f64;
+        let hops = common::latency::HOPS
+            .iter()
+            .map(|h| (h.to_string(), pct(50.0 * f.sqrt(), 200.0 * f.sqrt())))
+            .collect();
+        let base = |k: f64| Baseline {
+            all: pct(30.0 * k, 100.0 * k),
+            one_to_many: pct(30.0 * k, 100.0 * k),
+            many_to_one: pct(20.0 * k, 80.0 * k),
+        };
+        BenchReport {
+            config: BenchConfig {
+                followers: n,
+                duration_s: 10.0,
+                baseline_duration_s: 10.0,
+                plant_hz: 1000,
+                camera_hz: 50,
+                wait: "event".into(),
+                spin_us: None,
+            },
+            hops,
+            baselines: [
+                ("iceoryx2".to_string(), base(f.sqrt())),
+                ("unix_socket".to_string(), base(0.8 * f.sqrt())),
+                ("udp".to_string(), base(1.2 * f.sqrt())),
+            ]
+            .into_iter()
+            .collect(),
+            ratios: Default::default(),
+            processes: (0..n + 3)
+                .map(|i| ProcessFigures {
+                    name: format!("p{i}"),
+                    cpu_percent: 1.5,
+                    peak_rss_kib: 9000,
+                })
+                .collect(),
+            deadline_misses: n as u64 / 10,
+            ticks: 10_000,
+            tick_lateness: None,
+            fleet_run_dir: String::new(),
+        }
+    }
+
+    #[test]
+    fn the_sweep_plot_is_a_png() {
+        let runs: Vec<BenchReport> = [1, 8, 32, 100].into_iter().map(report).collect();
+        let r = SweepReport {
+            sizes: vec![1, 8, 32, 100],
+            runs,
+        };
+        let path = std::env::temp_dir().join(format!("rl-sweep-{}.png", std::process::id()));
+        plot(&r, &path).expect("plot");
+        let bytes = std::fs::read(&path).expect("written");
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        assert!(
+            bytes.len() > 10_000,
+            "an empty picture: {} bytes",
+            bytes.len()
+        );
+        if std::env::var_os("KEEP_SWEEP_PNG").is_none() {
+            let _ = std::fs::remove_file(&path);
+        }
+        let t = table(&r);
+        assert_eq!(t.lines().count(), 6, "{t}");
+        assert!(t.contains("100"), "{t}");
+    }
 }

@@ -45,6 +45,10 @@ pub mod names {
     pub const CONTROL: &str = "station/control";
     pub const CONTROL_REPLY: &str = "station/control-reply";
     pub const START: &str = "station/start";
+    /// The recorder's progress (pub-sub and event), lockstep runs with a recording only.
+    pub const RECORDER_PROGRESS: &str = "recorder/progress";
+    /// Event: the lockstep plant waits for the recorder's progress.
+    pub const RECORDER_WAIT: &str = "recorder/wait";
 
     pub fn pose(robot: usize) -> String {
         format!("robot/{robot}/pose")
@@ -75,6 +79,11 @@ pub const READY_TRACKER: usize = 1;
 
 /// How many extra observers (station, recorders, external clients) every service admits.
 pub const OBSERVERS: usize = 8;
+
+/// How many ticks a lockstep plant may run ahead of the recorder's progress. Every topic carries
+/// at most one message per tick, so the recorder never has more than this many unread messages
+/// on any subscriber: below the per-robot buffer (16) and the `plant/state` buffer (64).
+pub const RECORDER_MAX_LAG: u64 = 12;
 
 /// Limits derived from the fleet size.
 #[derive(Debug, Clone, Copy)]

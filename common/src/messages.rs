@@ -225,6 +225,17 @@ pub struct TrackerAck {
 
 pub const NO_FRAME: u64 = u64::MAX;
 
+/// The station's recorder to the lockstep plant, on `recorder/progress`: it has read every
+/// `plant/state` up to `tick` and, after that, drained every other topic, so every message of a
+/// tick before `tick` is in the recording. The lockstep plant keeps within
+/// `ipc::RECORDER_MAX_LAG` ticks of it, so no subscriber buffer of the recorder ever overflows.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("RecorderProgress")]
+pub struct RecorderProgress {
+    pub tick: u64,
+}
+
 pub mod curve_kind {
     pub const CIRCLE: u32 = 0;
     pub const ELLIPSE: u32 = 1;
@@ -299,6 +310,7 @@ mod tests {
         assert_eq!(core::mem::size_of::<Mission>(), 64);
         assert_eq!(core::mem::size_of::<Neighbours>(), 544);
         assert_eq!(core::mem::size_of::<TrackerAck>(), 16);
+        assert_eq!(core::mem::size_of::<RecorderProgress>(), 8);
         assert_eq!(core::mem::size_of::<ProcessEntry>(), 8);
         assert_eq!(core::mem::size_of::<FleetHeader>(), 16);
         assert_eq!(core::mem::size_of::<PauseAt>(), 24);

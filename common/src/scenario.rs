@@ -141,6 +141,7 @@ pub struct RawAvoidance {
 #[serde(deny_unknown_fields)]
 pub struct RawRecord {
     pub trajectory_interval: Option<f64>,
+    pub mcap: Option<bool>,
 }
 
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -254,6 +255,8 @@ pub struct Scenario {
     pub ring: Ring,
     pub barrier: Barrier,
     pub trajectory_interval: f64,
+    /// Write `RUN_DIR/recording.mcap` (`[record] mcap = true` or `ringleader run --record`).
+    pub record_mcap: bool,
     pub settle_after: f64,
     pub faults: Vec<Fault>,
 }
@@ -264,6 +267,8 @@ pub struct Overrides {
     pub duration: Option<f64>,
     pub clock: Option<ClockMode>,
     pub speed: Option<f64>,
+    /// `--record`: write the MCAP recording whatever the file says.
+    pub record: bool,
 }
 
 fn finite(field: &str, x: f64) -> Result<f64, ScenarioError> {
@@ -632,6 +637,7 @@ impl Scenario {
             trajectory_interval,
             plant_rate,
         )?;
+        let record_mcap = ov.record || rec.mcap.unwrap_or(false);
 
         let s = raw.summary.clone().unwrap_or_default();
         let mut settle_after = non_negative(
@@ -707,6 +713,7 @@ impl Scenario {
             ring,
             barrier,
             trajectory_interval,
+            record_mcap,
             settle_after,
             faults,
         })
@@ -812,6 +819,7 @@ impl Scenario {
             }),
             record: Some(RawRecord {
                 trajectory_interval: Some(self.trajectory_interval),
+                mcap: Some(self.record_mcap),
             }),
             summary: Some(RawSummary {
                 settle_after: Some(self.settle_after),
@@ -1019,6 +1027,7 @@ mod tests {
                 duration: Some(5.0),
                 clock: Some(ClockMode::Realtime),
                 speed: Some(4.0),
+                record: false,
             },
         )
         .expect("valid");
@@ -1045,6 +1054,26 @@ mod tests {
         .expect("valid");
         let back = parse(&s.to_resolved_toml()).expect("resolved file is valid");
         assert_eq!(s, back);
+    }
+
+    #[test]
+    fn recording_is_off_unless_the_file_or_the_command_line_asks() {
+        assert!(!parse("").expect("valid").record_mcap);
+        let on = parse("[record]\nmcap = true\n").expect("valid");
+        assert!(on.record_mcap);
+        assert!(parse(&on.to_resolved_toml()).expect("valid").record_mcap);
+        let forced = Scenario::parse(
+            "[record]\nmcap = false\n",
+            Path::new("x"),
+            &Overrides {
+                record: true,
+                ..Default::default()
+            },
+        )
+        .expect("valid");
+        assert!(forced.record_mcap);
+        assert!(err("[record]\nmcap = 1\n").contains("mcap"));
+        assert!(err("[record]\nmcapp = true\n").contains("mcapp"));
     }
 
     #[test]

@@ -178,6 +178,10 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     let mut alive = fleet.refresh()?;
     let mut auth = Publishers::new(&rc.config);
     let mut hand_pause = false;
+    let mut recorder = match (s.clock, s.record_mcap) {
+        (ClockMode::Lockstep, true) => Some(RecorderGate::open(&node, &lim, lockstep_timeout)?),
+        _ => None,
+    };
 
     if s.clock == ClockMode::Realtime {
         realtime_priority();
@@ -220,6 +224,9 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         }
         sim.mark_processes(&alive);
 
+        if let Some(gate) = recorder.as_mut() {
+            gate.admit(tick, &mut sim.report)?;
+        }
         let finished = tick == total;
         publish_state(&ports, &sim.world, tick, t, finished)?;
         if finished {
@@ -508,6 +515,96 @@ fn wait_for_ack(
         }
         if !waits.wait(ports, deadline)? {
             return Ok(None);
+        }
+    }
+}
+
+/// Lockstep with a recording: the plant publishes tick k only once the station's recorder has
+/// read up to tick k − `RECORDER_MAX_LAG`, so the recorder's subscribers (safe overflow: the
+/// oldest sample goes when a buffer is full) never drop anything. The recorder publishes its
+/// progress without a wake-up after every pass; the plant asks for one (`recorder/wait`) only
+/// when it must wait.
+struct RecorderGate {
+    progress: iceoryx2::port::subscriber::Subscriber<Svc, RecorderProgress, ()>,
+    progress_event: iceoryx2::port::listener::Listener<Svc>,
+    wait: iceoryx2::port::notifier::Notifier<Svc>,
+    /// Newest progress: every plant/state before this tick is recorded.
+    recorded: Option<u64>,
+    timeout: Duration,
+}
+
+impl RecorderGate {
+    fn open(
+        node: &iceoryx2::node::Node<Svc>,
+        lim: &ipc::Limits,
+        timeout: Duration,
+    ) -> Result<Self, RunError> {
+        Ok(Self {
+            progress: ipc::subscriber(node, lim, names::RECORDER_PROGRESS, lim.per_robot())?,
+            progress_event: ipc::listener(
+                node,
+                lim,
+                names::RECORDER_PROGRESS,
+                lim.event_one_to_one(),
+            )?,
+            wait: ipc::notifier(node, lim, names::RECORDER_WAIT, lim.event_one_to_one())?,
+            recorded: None,
+            timeout,
+        })
+    }
+
+    fn may_publish(&self, tick: u64) -> bool {
+        match self.recorded {
+            None => tick < ipc::RECORDER_MAX_LAG,
+            Some(r) => tick <= r + ipc::RECORDER_MAX_LAG,
+        }
+    }
+
+    fn refresh(&mut self) -> Result<(), RunError> {
+        ipc::drain(&self.progress, names::RECORDER_PROGRESS, |p| {
+            self.recorded = Some(self.recorded.map_or(p.tick, |r| r.max(p.tick)));
+        })?;
+        Ok(())
+    }
+
+    /// Waits until tick `tick` may be published. Gives up after `clock.lockstep_timeout` (the
+    /// recorder then counts what it missed) or on SIGTERM (the main loop stops).
+    fn admit(&mut self, tick: u64, report: &mut PlantReport) -> Result<(), RunError> {
+        if self.may_publish(tick) {
+            return Ok(());
+        }
+        self.refresh()?;
+        if self.may_publish(tick) {
+            return Ok(());
+        }
+        report.recorder_waits += 1;
+        let deadline = Instant::now() + self.timeout;
+        // Wake-ups left from an earlier wait are stale.
+        ctx(self.progress_event.try_wait(|_| {}), || {
+            "draining recorder/progress events".into()
+        })?;
+        loop {
+            // The recorder answers with its progress after its next pass.
+            ctx(self.wait.notify(), || "notifying recorder/wait".into())?;
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                report.recorder_timeouts += 1;
+                tracing::warn!(
+                    tick,
+                    recorded = ?self.recorded,
+                    "the recorder did not keep up within clock.lockstep_timeout; going on"
+                );
+                return Ok(());
+            }
+            ctx(
+                self.progress_event
+                    .timed_wait(|_| {}, left.min(Duration::from_millis(100))),
+                || "waiting for recorder/progress".into(),
+            )?;
+            self.refresh()?;
+            if self.may_publish(tick) || ipc::termination_requested() {
+                return Ok(());
+            }
         }
     }
 }

@@ -73,6 +73,10 @@ pub struct PlantReport {
     pub robots: Vec<RobotCounters>,
     pub commands: CommandCounters,
     pub status_changes: Vec<StatusChange>,
+    /// Lockstep with a recording: ticks at which the plant waited for the recorder, and waits
+    /// that gave up after `clock.lockstep_timeout` (the recording may then miss messages).
+    pub recorder_waits: u64,
+    pub recorder_timeouts: u64,
 }
 
 /// Tracks every follower pair below r_d, tick by tick.

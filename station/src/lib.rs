@@ -3,6 +3,8 @@
 
 pub mod control;
 pub mod fleet;
+pub mod recorder;
+pub mod recording;
 pub mod summary;
 pub mod supervisor;
 
@@ -81,16 +83,35 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     ipc::write_config_file(&run_dir, &domain.prefix, &domain.root)
         .map_err(RunError::io("writing config/iceoryx2.toml"))?;
     let config = ipc::load_config(&run_dir)?;
-
-    let result = supervisor::supervise(&s, &run_dir, &config, opts.progress)
+    // The recorder subscribes before the plant's first tick, so it misses nothing.
+    let mut recorder = None;
+    let mut start_recorder = || -> Result<(), RunError> {
+        if s.record_mcap {
+            recorder = Some(recorder::start(&s, &run_dir)?);
+        }
+        Ok(())
+    };
+    let result = supervisor::supervise(&s, &run_dir, &config, opts.progress, &mut start_recorder)
         .map(|(fleet, outcome)| (collect_usage(&fleet), outcome));
+    // The fleet is gone: the recorder drains what is left and its node goes.
+    let recorded = recorder.map(recorder::Recorder::stop);
     // Every child is gone once `supervise` returns (its Fleet is dropped); only now may the
     // run's shared memory be removed.
     let cleanup = domain.remove_all(&config);
     if cleanup.shm_files_left > 0 || cleanup.root_left {
         tracing::warn!(?cleanup, "iceoryx2 files of the run are left");
     }
-    let (usage, outcome) = result?;
+    let (usage, outcome) = match result {
+        Ok(x) => x,
+        Err(e) => {
+            // Keep what was recorded readable.
+            if let Some(Ok((_, writer))) = recorded {
+                let _ = writer.finish(None, vec![]);
+            }
+            return Err(e);
+        }
+    };
+    let recorded = recorded.transpose()?;
 
     let traj = common::trajectory::Trajectory::load(&run_dir.join(files::TRAJECTORY))
         .map_err(|e| RunError::Other(e.to_string()))?;
@@ -111,15 +132,109 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     );
     sum.cleanup = serde_json::to_value(&cleanup).unwrap_or_default();
     sum.latency = serde_json::to_value(&latency).unwrap_or_default();
+    let writer = match recorded {
+        Some((report, writer)) => {
+            sum.recording = Some(recording_events(&s, &sum, &report, &writer)?);
+            Some(writer)
+        }
+        None => None,
+    };
     let json = serde_json::to_string_pretty(&sum).map_err(|e| RunError::Other(e.to_string()))?;
-    std::fs::write(run_dir.join(files::SUMMARY), json)
+    std::fs::write(run_dir.join(files::SUMMARY), &json)
         .map_err(RunError::io("writing summary.json"))?;
-    let table = summary::table(&sum, &s) + &usage_table(&usage);
+    let mut table = summary::table(&sum, &s) + &usage_table(&usage);
+    if let Some(writer) = writer {
+        table += &finish_recording(&s, &run_dir, &sum, json.into_bytes(), writer)?;
+    }
     Ok(RunOutcome {
         run_dir,
         summary: sum,
         table,
     })
+}
+
+/// Writes the faults and the latency into the recording and returns `summary.json` →
+/// `recording`, whose message count includes the `/summary` message still to come.
+fn recording_events(
+    s: &Scenario,
+    sum: &summary::Summary,
+    report: &recorder::RecorderReport,
+    writer: &recording::Writer,
+) -> Result<serde_json::Value, RunError> {
+    let faults = sum
+        .faults
+        .iter()
+        .map(|f| {
+            (
+                f.record.injected_at,
+                serde_json::to_value(f).unwrap_or_default(),
+            )
+        })
+        .collect();
+    writer.send(recording::Job::Events {
+        topic: recording::Topic::Faults,
+        messages: faults,
+    })?;
+    writer.send(recording::Job::Events {
+        topic: recording::Topic::Latency,
+        messages: vec![(s.duration, sum.latency.clone())],
+    })?;
+    let messages = writer.count()? + 1;
+    Ok(serde_json::json!({
+        "path": writer.path.display().to_string(),
+        "messages": messages,
+        "dropped": {
+            "total": report.dropped.total(),
+            "plant_state": report.dropped.plant_state,
+            "poses": report.dropped.poses,
+        },
+        "received": report.received,
+        "recorder_waits": sum.plant.get("recorder_waits").cloned().unwrap_or_default(),
+        "recorder_timeouts": sum.plant.get("recorder_timeouts").cloned().unwrap_or_default(),
+    }))
+}
+
+/// Writes `/summary` and the attachments, closes the file, and returns its line of the table.
+fn finish_recording(
+    s: &Scenario,
+    run_dir: &Path,
+    sum: &summary::Summary,
+    summary_json: Vec<u8>,
+    writer: recording::Writer,
+) -> Result<String, RunError> {
+    let path = writer.path.clone();
+    let summary_value = serde_json::to_value(sum).unwrap_or_default();
+    let resolved = std::fs::read(run_dir.join(files::RESOLVED_SCENARIO)).unwrap_or_default();
+    let messages = writer.finish(
+        Some((s.duration, summary_value)),
+        vec![
+            (
+                files::SUMMARY.to_string(),
+                "application/json".to_string(),
+                summary_json,
+            ),
+            (
+                files::RESOLVED_SCENARIO.to_string(),
+                "application/toml".to_string(),
+                resolved,
+            ),
+        ],
+    )?;
+    let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    let rec = sum.recording.clone().unwrap_or_default();
+    let dropped = rec["dropped"]["total"].as_u64().unwrap_or(0);
+    let waits = rec["recorder_waits"].as_u64().unwrap_or(0);
+    Ok(format!(
+        "recording  {}: {messages} messages, {:.1} MiB, {dropped} dropped{}\n",
+        path.file_name()
+            .map_or(String::new(), |n| n.to_string_lossy().to_string()),
+        bytes as f64 / (1024.0 * 1024.0),
+        if s.clock == common::scenario::ClockMode::Lockstep {
+            format!("; the plant waited for the recorder at {waits} ticks")
+        } else {
+            String::new()
+        }
+    ))
 }
 
 #[derive(Debug, Clone, serde::Serialize)]

@@ -32,6 +32,9 @@ enum Cmd {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Write RUN_DIR/recording.mcap (every topic, for Foxglove); as `[record] mcap = true`.
+        #[arg(long)]
+        record: bool,
     },
     /// SIGKILL a process of a running fleet (leader, follower-<i>, tracker).
     Kill {
@@ -98,6 +101,7 @@ fn main() {
             speed,
             duration,
             quiet,
+            record,
         } => {
             let opts = station::RunOptions {
                 scenario,
@@ -106,6 +110,7 @@ fn main() {
                     duration,
                     clock,
                     speed,
+                    record,
                 },
                 progress: !quiet,
             };

@@ -57,6 +57,9 @@ pub struct Summary {
     /// Per hop: count, p50/p90/p99/p99.9/max in µs, from every process's histograms.
     pub latency: Value,
     pub cleanup: Value,
+    /// `--record`: `{path, bytes, messages, dropped, received}` of `recording.mcap`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<Value>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -341,6 +344,7 @@ pub fn summarise(
         plant,
         latency: Value::Null,
         cleanup: Value::Null,
+        recording: None,
     }
 }
 

@@ -330,11 +330,15 @@ fn wait_ready(ports: &Ports, fleet: &mut Fleet, member: usize) -> Result<(), Run
     }
 }
 
+/// `before_start` runs once every process is ready and before the plant's first tick: the
+/// recorder starts there, so that the processes forked before it do not inherit its memory (a
+/// child's peak RSS counts the station's pages at fork time).
 pub fn supervise(
     s: &Scenario,
     run_dir: &Path,
     config: &iceoryx2::config::Config,
     progress: bool,
+    before_start: &mut dyn FnMut() -> Result<(), RunError>,
 ) -> Result<(Fleet, Outcome), RunError> {
     let lim = ipc::Limits::new(s.robot_count());
     let node = ipc::create_node(config, "station")?;
@@ -477,6 +481,7 @@ pub fn supervise(
         }
     }
 
+    before_start()?;
     // Assumption 1: the curve goes to the leader alone.
     ports
         .mission

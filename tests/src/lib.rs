@@ -27,9 +27,9 @@ pub fn bin_dir() -> PathBuf {
 /// The Python with the packages of `tests/requirements.txt` (`scripts/test` makes `.venv` and
 /// sets `RINGLEADER_PYTHON`).
 pub fn python() -> Command {
-    let py = std::env::var("RINGLEADER_PYTHON").map(PathBuf::from).unwrap_or_else(|_| {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python")
-    });
+    let py = std::env::var("RINGLEADER_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python"));
     assert!(
         py.exists(),
         "{} is missing: run the tests with `scripts/test`, which installs tests/requirements.txt",

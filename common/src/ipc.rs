@@ -626,3 +626,20 @@ impl FleetView {
         self.current.get(index) == Some(&liveness::RUNNING)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_recorder_lag_fits_every_buffer_it_reads() {
+        // Each topic carries at most one message per tick; the lockstep plant keeps within
+        // RECORDER_MAX_LAG ticks of the recorder, so its subscribers never overflow.
+        for robots in [2, 9, 101] {
+            let lim = Limits::new(robots);
+            for spec in [lim.per_robot(), lim.broadcast(), lim.plant_state()] {
+                assert!(RECORDER_MAX_LAG < spec.buffer as u64, "{spec:?}");
+            }
+        }
+    }
+}

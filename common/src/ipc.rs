@@ -84,6 +84,10 @@ pub const OBSERVERS: usize = 8;
 /// at most one message per tick, so the recorder never has more than this many unread messages
 /// on any subscriber: below the per-robot buffer (16) and the `plant/state` buffer (64).
 pub const RECORDER_MAX_LAG: u64 = 12;
+/// Event ids on `recorder/wait`: "half the lag is used, drain now" and "the plant waits for
+/// your progress".
+pub const RECORDER_NUDGE: usize = 0;
+pub const RECORDER_WAITING: usize = 1;
 
 /// Limits derived from the fleet size.
 #[derive(Debug, Clone, Copy)]

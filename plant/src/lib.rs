@@ -521,15 +521,18 @@ fn wait_for_ack(
 
 /// Lockstep with a recording: the plant publishes tick k only once the station's recorder has
 /// read up to tick k − `RECORDER_MAX_LAG`, so the recorder's subscribers (safe overflow: the
-/// oldest sample goes when a buffer is full) never drop anything. The recorder publishes its
-/// progress without a wake-up after every pass; the plant asks for one (`recorder/wait`) only
-/// when it must wait.
+/// oldest sample goes when a buffer is full) never drop anything. The recorder does not wake on
+/// every state: the plant nudges it (`recorder/wait`, event `RECORDER_NUDGE`) once half the lag
+/// is used up, and waits (event `RECORDER_WAITING`, answered on `recorder/progress`) only when
+/// all of it is. The recorder publishes its progress after every pass without a wake-up.
 struct RecorderGate {
     progress: iceoryx2::port::subscriber::Subscriber<Svc, RecorderProgress, ()>,
     progress_event: iceoryx2::port::listener::Listener<Svc>,
     wait: iceoryx2::port::notifier::Notifier<Svc>,
-    /// Newest progress: every plant/state before this tick is recorded.
+    /// Newest progress: every plant/state up to this tick is recorded.
     recorded: Option<u64>,
+    /// The progress at the last nudge: one nudge per progress.
+    nudged_at: Option<Option<u64>>,
     timeout: Duration,
 }
 
@@ -549,14 +552,16 @@ impl RecorderGate {
             )?,
             wait: ipc::notifier(node, lim, names::RECORDER_WAIT, lim.event_one_to_one())?,
             recorded: None,
+            nudged_at: None,
             timeout,
         })
     }
 
-    fn may_publish(&self, tick: u64) -> bool {
+    /// Ticks state `tick` would be ahead of the recorder's progress.
+    fn lag(&self, tick: u64) -> u64 {
         match self.recorded {
-            None => tick < ipc::RECORDER_MAX_LAG,
-            Some(r) => tick <= r + ipc::RECORDER_MAX_LAG,
+            None => tick + 1,
+            Some(r) => tick.saturating_sub(r),
         }
     }
 
@@ -567,14 +572,26 @@ impl RecorderGate {
         Ok(())
     }
 
+    fn notify(&self, event: usize) -> Result<(), RunError> {
+        ctx(
+            self.wait.notify_with_custom_event_id(EventId::new(event)),
+            || "notifying recorder/wait".into(),
+        )?;
+        Ok(())
+    }
+
     /// Waits until tick `tick` may be published. Gives up after `clock.lockstep_timeout` (the
     /// recorder then counts what it missed) or on SIGTERM (the main loop stops).
     fn admit(&mut self, tick: u64, report: &mut PlantReport) -> Result<(), RunError> {
-        if self.may_publish(tick) {
+        if self.lag(tick) < ipc::RECORDER_MAX_LAG / 2 {
             return Ok(());
         }
         self.refresh()?;
-        if self.may_publish(tick) {
+        if self.lag(tick) >= ipc::RECORDER_MAX_LAG / 2 && self.nudged_at != Some(self.recorded) {
+            self.notify(ipc::RECORDER_NUDGE)?;
+            self.nudged_at = Some(self.recorded);
+        }
+        if self.lag(tick) <= ipc::RECORDER_MAX_LAG {
             return Ok(());
         }
         report.recorder_waits += 1;
@@ -585,7 +602,7 @@ impl RecorderGate {
         })?;
         loop {
             // The recorder answers with its progress after its next pass.
-            ctx(self.wait.notify(), || "notifying recorder/wait".into())?;
+            self.notify(ipc::RECORDER_WAITING)?;
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 report.recorder_timeouts += 1;
@@ -602,7 +619,7 @@ impl RecorderGate {
                 || "waiting for recorder/progress".into(),
             )?;
             self.refresh()?;
-            if self.may_publish(tick) || ipc::termination_requested() {
+            if self.lag(tick) <= ipc::RECORDER_MAX_LAG || ipc::termination_requested() {
                 return Ok(());
             }
         }

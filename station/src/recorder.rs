@@ -1,6 +1,6 @@
 //! The station's recorder: a thread with its own iceoryx2 node that subscribes to every topic of
-//! the run, sleeps on a WaitSet (woken by every `plant/state` and by the lockstep plant's
-//! `recorder/wait`), copies what it drains into batches for the MCAP writer thread
+//! the run, sleeps on a WaitSet (woken in lockstep by the plant's nudges on `recorder/wait`, in
+//! realtime by every `plant/state`, and by `station/fleet`), copies what it drains into batches for the MCAP writer thread
 //! (`recording.rs`), and publishes its progress on `recorder/progress`.
 //!
 //! Completeness: the subscribers have safe overflow (the oldest sample goes when a buffer is
@@ -13,7 +13,7 @@ use crate::recording::{Job, Received, Writer};
 use common::ipc::{self, names, Outbox, Svc};
 use common::messages::*;
 use common::process::RunError;
-use common::scenario::Scenario;
+use common::scenario::{ClockMode, Scenario};
 use iceoryx2::port::subscriber::Subscriber;
 use serde::Serialize;
 use std::path::Path;
@@ -278,7 +278,16 @@ fn record(
         }
     };
     let waitset = ipc::new_waitset()?;
-    let state_guard = ipc::attach(&waitset, &ports.state_event, "recorder: plant/state")?;
+    // Lockstep: the plant nudges the recorder on recorder/wait every few ticks, which costs the
+    // machine far fewer wake-ups than one per plant/state. Realtime: every state wakes it.
+    let state_guard = match s.clock {
+        ClockMode::Realtime => Some(ipc::attach(
+            &waitset,
+            &ports.state_event,
+            "recorder: plant/state",
+        )?),
+        ClockMode::Lockstep => None,
+    };
     let wait_guard = ipc::attach(&waitset, &ports.plant_waits, "recorder: recorder/wait")?;
     let fleet_guard = ipc::attach(&waitset, &ports.fleet_event, "recorder: station/fleet")?;
     let _ = ready.send(Ok(()));
@@ -297,12 +306,13 @@ fn record(
         let mut plant_waits = false;
         // SIGINT/SIGTERM: the station ends the run and stops the recorder; keep draining.
         ipc::wait_once(&waitset, Duration::from_millis(50), |id| {
-            if id.has_event_from(&state_guard) {
+            if state_guard.as_ref().is_some_and(|g| id.has_event_from(g)) {
                 let _ = ports.state_event.try_wait(|_| {});
             }
             if id.has_event_from(&wait_guard) {
-                let _ = ports.plant_waits.try_wait(|_| {});
-                plant_waits = true;
+                let _ = ports.plant_waits.try_wait(|e| {
+                    plant_waits |= e.id.as_value() == ipc::RECORDER_WAITING;
+                });
             }
             if id.has_event_from(&fleet_guard) {
                 let _ = ports.fleet_event.try_wait(|_| {});

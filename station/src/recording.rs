@@ -781,6 +781,7 @@ impl McapOut {
             .profile("")
             .library(format!("ringleader {}", env!("CARGO_PKG_VERSION")))
             .compression(Some(mcap::Compression::Zstd))
+            .compression_level(1)
             .compression_threads(0)
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(mcap_err("starting the file"))?;

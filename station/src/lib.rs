@@ -5,6 +5,7 @@ pub mod control;
 pub mod fleet;
 pub mod recorder;
 pub mod recording;
+pub mod replay;
 pub mod summary;
 pub mod supervisor;
 
@@ -47,7 +48,7 @@ pub fn default_run_dir(name: &str) -> PathBuf {
     ))
 }
 
-fn prepare_run_dir(dir: &Path) -> Result<(), RunError> {
+pub(crate) fn prepare_run_dir(dir: &Path) -> Result<(), RunError> {
     if dir.exists() {
         let busy = std::fs::read_dir(dir)
             .map_err(RunError::io(format!("reading {}", dir.display())))?

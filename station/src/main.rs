@@ -36,6 +36,21 @@ enum Cmd {
         #[arg(long)]
         record: bool,
     },
+    /// Republish a recording's plant/state, poses and leader broadcast on iceoryx2, paced by
+    /// its simulated time, for viewers and clients (it waits for a first plant/state subscriber).
+    Replay {
+        /// RUN_DIR/recording.mcap of a run made with --record.
+        recording: PathBuf,
+        /// Folder for the replay's config/iceoryx2.toml [default: runs/<name>-replay-<UTC time>].
+        #[arg(long)]
+        run: Option<PathBuf>,
+        /// Simulated seconds per wall second.
+        #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+        speed: f64,
+        /// Start at once, without waiting for a subscriber.
+        #[arg(long)]
+        no_wait: bool,
+    },
     /// SIGKILL a process of a running fleet (leader, follower-<i>, tracker).
     Kill {
         target: String,
@@ -119,6 +134,41 @@ fn main() {
                     print!("{}", o.table);
                     println!("outputs in {}", o.run_dir.display());
                     exit_code::OK
+                }
+                Err(e) => {
+                    common::process::report("ringleader", &e);
+                    e.exit_code()
+                }
+            }
+        }
+        Cmd::Replay {
+            recording,
+            run,
+            speed,
+            no_wait,
+        } => {
+            let opts = station::replay::ReplayOptions {
+                recording,
+                run_dir: run,
+                speed,
+                no_wait,
+            };
+            match station::replay::replay(&opts) {
+                Ok(r) => {
+                    println!(
+                        "replayed {} plant states, {} poses, {} leader broadcasts up to t = {:.3} s{} (iceoryx2 config in {})",
+                        r.plant_states,
+                        r.poses,
+                        r.leader_states,
+                        r.simulated_seconds,
+                        if r.interrupted { ", interrupted" } else { "" },
+                        common::ipc::config_file(&r.run_dir).display()
+                    );
+                    if r.interrupted {
+                        exit_code::FAILURE
+                    } else {
+                        exit_code::OK
+                    }
                 }
                 Err(e) => {
                     common::process::report("ringleader", &e);

@@ -231,3 +231,114 @@ fn scenario_key_records_a_realtime_run() {
     assert!(u(&r["topics"]["/robot/1/pose"]["messages"]) > 0);
     assert_eq!(u(&r["topics"]["/summary"]["messages"]), 1);
 }
+
+/// `ringleader replay` republishes a recording's plant/state on iceoryx2, in a domain of its own;
+/// a subscriber here gets every state, equal to the run's.
+#[test]
+fn replay_republishes_the_recorded_states() {
+    use common::ipc;
+    let dir = TestDir::new("replay");
+    let t = preset("paper-simulation.toml");
+    let t = set(&t, "", "duration", "1.0");
+    let t = set(&t, "summary", "settle_after", "0.5");
+    let sc = dir.file("short.toml", &t);
+    let run = dir.run_dir("run");
+    run_scenario(&sc, &run, &["--record"]).expect_success();
+    let s = scenario_of_run(&run);
+    let traj = trajectory(&run);
+
+    let replay_dir = dir.run_dir("replay");
+    let mut child = ringleader()
+        .arg("replay")
+        .arg(run.join("recording.mcap"))
+        .arg("--run")
+        .arg(&replay_dir)
+        .arg("--speed")
+        .arg("0.5")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start ringleader replay");
+    let config_file = replay_dir.join("config/iceoryx2.toml");
+    let waited = std::time::Instant::now();
+    while !config_file.exists() {
+        assert!(
+            waited.elapsed().as_secs() < 30 && child.try_wait().expect("poll").is_none(),
+            "replay wrote no config/iceoryx2.toml"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // The file may be half written the instant it appears.
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    let config = ipc::load_config(&replay_dir).expect("replay's iceoryx2 config");
+    let lim = ipc::Limits::new(s.robot_count());
+    let mut states: Vec<(PlantStateHeaderView, Vec<[f64; 4]>)> = vec![];
+    {
+        let node = ipc::create_node(&config, "replay-test").expect("node");
+        let listener = ipc::listener(&node, &lim, ipc::names::PLANT_STATE, lim.event_one_to_one())
+            .expect("listener");
+        let service = ipc::open_plant_state(&node, &lim).expect("plant/state");
+        // The replay starts once this subscriber exists.
+        let subscriber = service.subscriber_builder().create().expect("subscriber");
+        let started = std::time::Instant::now();
+        'receive: loop {
+            let _ = listener.timed_wait(|_| {}, std::time::Duration::from_millis(200));
+            while let Some(sample) = subscriber.receive().expect("receive") {
+                let h = *sample.user_header();
+                let robots = sample
+                    .payload()
+                    .iter()
+                    .map(|r| [r.q[0], r.q[1], r.v[0], r.v[1]])
+                    .collect();
+                states.push((
+                    PlantStateHeaderView {
+                        tick: h.tick,
+                        t: h.t,
+                        finished: h.finished != 0,
+                    },
+                    robots,
+                ));
+                if h.finished != 0 {
+                    break 'receive;
+                }
+            }
+            assert!(
+                started.elapsed().as_secs() < 60,
+                "no finished state within 60 s; got {} states",
+                states.len()
+            );
+        }
+    }
+    let out = child.wait_with_output().expect("replay ends");
+    assert!(
+        out.status.success(),
+        "replay failed: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_clean(&replay_dir);
+
+    assert_eq!(
+        states.len() as u64,
+        s.total_ticks() + 1,
+        "every state, once"
+    );
+    for (k, (h, _)) in states.iter().enumerate() {
+        assert_eq!(h.tick, k as u64, "in order");
+    }
+    assert!(states.last().is_some_and(|(h, _)| h.finished));
+    let every = s.ticks(s.trajectory_interval) as usize;
+    for (k, step) in traj.steps.iter().enumerate() {
+        let (h, robots) = &states[k * every];
+        assert_eq!(h.t, step[0].t);
+        for (row, r) in step.iter().zip(robots) {
+            assert_eq!(*r, [row.q[0], row.q[1], row.v[0], row.v[1]], "t = {}", h.t);
+        }
+    }
+}
+
+struct PlantStateHeaderView {
+    tick: u64,
+    t: f64,
+    finished: bool,
+}

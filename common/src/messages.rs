@@ -102,7 +102,9 @@ pub struct ControlReply {
 pub struct RobotState {
     pub q: [f64; 2],
     pub v: [f64; 2],
-    /// The input applied over the tick that starts at this state (after limits and fallback).
+    /// The input applied over the tick that ended at this state (after limits and fallback; zero
+    /// at tick 0). `status` is of that tick too. trajectory.csv logs the input of the tick that
+    /// starts at the state instead.
     pub u: [f64; 2],
     pub status: u32,
     pub robot: u32,
@@ -225,6 +227,17 @@ pub struct TrackerAck {
 
 pub const NO_FRAME: u64 = u64::MAX;
 
+/// The station's recorder to the lockstep plant, on `recorder/progress`: it has read every
+/// `plant/state` up to `tick` and, after that, drained every other topic, so every message of a
+/// tick before `tick` is in the recording. The lockstep plant keeps within
+/// `ipc::RECORDER_MAX_LAG` ticks of it, so no subscriber buffer of the recorder ever overflows.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("RecorderProgress")]
+pub struct RecorderProgress {
+    pub tick: u64,
+}
+
 pub mod curve_kind {
     pub const CIRCLE: u32 = 0;
     pub const ELLIPSE: u32 = 1;
@@ -340,6 +353,7 @@ mod tests {
             Mission, size 64,
             center @ 0, semi_axes @ 16, k @ 32, b @ 40, omega @ 48, kind @ 56, _pad @ 60,
         );
+        layout!(RecorderProgress, size 8, tick @ 0);
         // ProcessEntry holds only u32s.
         assert_eq!(core::mem::size_of::<ProcessEntry>(), 8);
         assert_eq!(core::mem::align_of::<ProcessEntry>(), 4);
@@ -365,6 +379,7 @@ mod tests {
                 ControlRequest::type_name(),
                 ControlReply::type_name(),
                 Mission::type_name(),
+                RecorderProgress::type_name(),
             ]
         };
         assert_eq!(
@@ -383,6 +398,7 @@ mod tests {
                 "ControlRequest",
                 "ControlReply",
                 "Mission",
+                "RecorderProgress",
             ]
         );
     }

@@ -196,6 +196,10 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     let mut alive = fleet.refresh()?;
     let mut auth = Publishers::new(&rc.config);
     let mut hand_pause = false;
+    let mut recorder = match (s.clock, s.record_mcap) {
+        (ClockMode::Lockstep, true) => Some(RecorderGate::open(&node, &lim, lockstep_timeout)?),
+        _ => None,
+    };
 
     if s.clock == ClockMode::Realtime {
         realtime_priority();
@@ -241,6 +245,9 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         }
         sim.mark_processes(&alive);
 
+        if let Some(gate) = recorder.as_mut() {
+            gate.admit(tick, &mut sim.report)?;
+        }
         let finished = tick == total;
         publish_state(&ports, &sim.world, tick, t, finished)?;
         if finished {
@@ -529,6 +536,113 @@ fn wait_for_ack(
         }
         if !waits.wait(ports, deadline)? {
             return Ok(None);
+        }
+    }
+}
+
+/// Lockstep with a recording: the plant publishes tick k only once the station's recorder has
+/// read up to tick k − `RECORDER_MAX_LAG`, so the recorder's subscribers (safe overflow: the
+/// oldest sample goes when a buffer is full) never drop anything. The recorder does not wake on
+/// every state: the plant nudges it (`recorder/wait`, event `RECORDER_NUDGE`) once half the lag
+/// is used up, and waits (event `RECORDER_WAITING`, answered on `recorder/progress`) only when
+/// all of it is. The recorder publishes its progress after every pass without a wake-up.
+struct RecorderGate {
+    progress: iceoryx2::port::subscriber::Subscriber<Svc, RecorderProgress, ()>,
+    progress_event: iceoryx2::port::listener::Listener<Svc>,
+    wait: iceoryx2::port::notifier::Notifier<Svc>,
+    /// Newest progress: every plant/state up to this tick is recorded.
+    recorded: Option<u64>,
+    /// The progress at the last nudge: one nudge per progress.
+    nudged_at: Option<Option<u64>>,
+    timeout: Duration,
+}
+
+impl RecorderGate {
+    fn open(
+        node: &iceoryx2::node::Node<Svc>,
+        lim: &ipc::Limits,
+        timeout: Duration,
+    ) -> Result<Self, RunError> {
+        Ok(Self {
+            progress: ipc::subscriber(node, lim, names::RECORDER_PROGRESS, lim.per_robot())?,
+            progress_event: ipc::listener(
+                node,
+                lim,
+                names::RECORDER_PROGRESS,
+                lim.event_one_to_one(),
+            )?,
+            wait: ipc::notifier(node, lim, names::RECORDER_WAIT, lim.event_one_to_one())?,
+            recorded: None,
+            nudged_at: None,
+            timeout,
+        })
+    }
+
+    /// Ticks state `tick` would be ahead of the recorder's progress.
+    fn lag(&self, tick: u64) -> u64 {
+        match self.recorded {
+            None => tick + 1,
+            Some(r) => tick.saturating_sub(r),
+        }
+    }
+
+    fn refresh(&mut self) -> Result<(), RunError> {
+        ipc::drain(&self.progress, names::RECORDER_PROGRESS, |p| {
+            self.recorded = Some(self.recorded.map_or(p.tick, |r| r.max(p.tick)));
+        })?;
+        Ok(())
+    }
+
+    fn notify(&self, event: usize) -> Result<(), RunError> {
+        ctx(
+            self.wait.notify_with_custom_event_id(EventId::new(event)),
+            || "notifying recorder/wait".into(),
+        )?;
+        Ok(())
+    }
+
+    /// Waits until tick `tick` may be published. Gives up after `clock.lockstep_timeout` (the
+    /// recorder then counts what it missed) or on SIGTERM (the main loop stops).
+    fn admit(&mut self, tick: u64, report: &mut PlantReport) -> Result<(), RunError> {
+        if self.lag(tick) < ipc::RECORDER_MAX_LAG / 2 {
+            return Ok(());
+        }
+        self.refresh()?;
+        if self.lag(tick) >= ipc::RECORDER_MAX_LAG / 2 && self.nudged_at != Some(self.recorded) {
+            self.notify(ipc::RECORDER_NUDGE)?;
+            self.nudged_at = Some(self.recorded);
+        }
+        if self.lag(tick) <= ipc::RECORDER_MAX_LAG {
+            return Ok(());
+        }
+        report.recorder_waits += 1;
+        let deadline = Instant::now() + self.timeout;
+        // Wake-ups left from an earlier wait are stale.
+        ctx(self.progress_event.try_wait(|_| {}), || {
+            "draining recorder/progress events".into()
+        })?;
+        loop {
+            // The recorder answers with its progress after its next pass.
+            self.notify(ipc::RECORDER_WAITING)?;
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                report.recorder_timeouts += 1;
+                tracing::warn!(
+                    tick,
+                    recorded = ?self.recorded,
+                    "the recorder did not keep up within clock.lockstep_timeout; going on"
+                );
+                return Ok(());
+            }
+            ctx(
+                self.progress_event
+                    .timed_wait(|_| {}, left.min(Duration::from_millis(100))),
+                || "waiting for recorder/progress".into(),
+            )?;
+            self.refresh()?;
+            if self.lag(tick) <= ipc::RECORDER_MAX_LAG || ipc::termination_requested() {
+                return Ok(());
+            }
         }
     }
 }

@@ -95,6 +95,9 @@ fn bench_measures_every_hop_and_every_baseline() {
             "{t}: 2 senders × 25 messages"
         );
         assert_eq!(base["count"], 100, "{t}: both fan-outs together");
+        assert_percentiles(&base["plant_state"], &format!("{t}.plant_state"));
+        assert_eq!(base["plant_state"]["count"], 500, "{t}: 0.5 s at the plant's 1 kHz");
+        assert_eq!(base["plant_state_bytes"], 32 + 3 * 56, "{t}: header and 3 robots");
     }
     let names: Vec<&str> = b["processes"]
         .as_array()
@@ -159,6 +162,7 @@ fn sweep_runs_each_size_and_plots() {
             10 * n,
             "0.2 s at 50 Hz to {n} receivers"
         );
+        assert_eq!(run["baselines"]["udp"]["plant_state"]["count"], 200);
         assert_eq!(
             run["processes"].as_array().map(Vec::len),
             Some(n + 3),

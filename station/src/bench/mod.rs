@@ -99,10 +99,14 @@ pub struct BenchConfig {
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Baseline {
+    /// The two fan-outs of the fleet's small messages together (1 → N and N → 1).
     #[serde(flatten)]
     pub all: Percentiles,
     pub one_to_many: Percentiles,
     pub many_to_one: Percentiles,
+    /// `plant/state`-sized messages (N + 1 robots), one to one at the plant's rate.
+    pub plant_state: Percentiles,
+    pub plant_state_bytes: usize,
 }
 
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
@@ -226,6 +230,7 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
 
     let mut baselines = BTreeMap::new();
     for t in Transport::ALL {
+        interrupted()?;
         if o.progress {
             eprintln!(
                 "bench: baseline {} (1→{n} and {n}→1, {} s each)",
@@ -320,6 +325,7 @@ fn ratios(
             for (pat, x, i) in [
                 ("one_to_many", &b.one_to_many, &ice.one_to_many),
                 ("many_to_one", &b.many_to_one, &ice.many_to_one),
+                ("plant_state", &b.plant_state, &ice.plant_state),
             ] {
                 r.insert(
                     format!("{other}_over_iceoryx2_{pat}_p50"),
@@ -346,9 +352,15 @@ fn baseline(o: &BenchOptions, t: Transport) -> Result<Baseline, RunError> {
     }
     let get = |p: Pattern| per.get(p.hop()).map(Percentiles::of).unwrap_or_default();
     Ok(Baseline {
-        all: latency::combined(per.values()),
+        all: latency::combined(
+            [Pattern::OneToMany, Pattern::ManyToOne]
+                .iter()
+                .filter_map(|p| per.get(p.hop())),
+        ),
         one_to_many: get(Pattern::OneToMany),
         many_to_one: get(Pattern::ManyToOne),
+        plant_state: get(Pattern::PlantState),
+        plant_state_bytes: Pattern::PlantState.payload_bytes(o.followers),
     })
 }
 
@@ -372,7 +384,11 @@ fn run_pattern(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result
 
 fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(), RunError> {
     let n = o.followers;
-    let count = (o.baseline_duration * o.camera_hz as f64).round().max(1.0) as u64;
+    let rate_hz = match p {
+        Pattern::PlantState => o.plant_hz,
+        _ => o.camera_hz,
+    };
+    let count = (o.baseline_duration * rate_hz as f64).round().max(1.0) as u64;
     let (wait, spin_us) = match o.wait {
         WaitStrategy::Hybrid { spin_us } => ("hybrid", spin_us),
         w => (w.as_str(), 0),
@@ -383,7 +399,7 @@ fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(
         role,
         index,
         peers: n,
-        rate_hz: o.camera_hz,
+        rate_hz,
         count,
         start_ns,
         dir: dir.to_path_buf(),
@@ -417,6 +433,7 @@ fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(
                 *a = text;
                 break;
             }
+            interrupted()?;
             let dead = fleet.poll();
             if !dead.is_empty() || setup.elapsed() > Duration::from_secs(60) {
                 return Err(RunError::ChildFailed(format!(
@@ -451,6 +468,7 @@ fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(
                 dir.join("logs").display()
             )));
         }
+        interrupted()?;
         fleet.poll();
         // The parent only reaps here; the measured peers sleep on their own clocks.
         std::thread::sleep(Duration::from_millis(20));
@@ -466,6 +484,14 @@ fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(
                 dir.join("logs").join(format!("{}.log", m.name)).display()
             )));
         }
+    }
+    Ok(())
+}
+
+/// Ctrl-C or SIGTERM: the peers are stopped when their Fleet is dropped.
+fn interrupted() -> Result<(), RunError> {
+    if ipc::termination_requested() {
+        return Err(RunError::PeerLost("interrupted".into()));
     }
     Ok(())
 }
@@ -501,12 +527,18 @@ pub fn table(r: &BenchReport) -> String {
         }
     }
     s += &format!(
-        "baselines, same payloads (72 B broadcast, 136 B command), same wait, {} Hz, {} s each:\n",
-        c.camera_hz, c.baseline_duration_s
+        "baselines, same payloads (72 B broadcast, 136 B command at {} Hz; plant/state at {} Hz), same wait, {} s each:\n",
+        c.camera_hz, c.plant_hz, c.baseline_duration_s
     );
     for (t, b) in &r.baselines {
         s += &row(&format!("{t} 1→{n}"), &b.one_to_many);
         s += &row(&format!("{t} {n}→1"), &b.many_to_one);
+    }
+    for (t, b) in &r.baselines {
+        s += &row(
+            &format!("{t} state {:.1} KB", b.plant_state_bytes as f64 / 1000.0),
+            &b.plant_state,
+        );
     }
     let get = |k: &str| r.ratios.get(k).copied().unwrap_or(f64::NAN);
     s += &format!(
@@ -518,11 +550,13 @@ pub fn table(r: &BenchReport) -> String {
     );
     for other in ["unix_socket", "udp"] {
         s += &format!(
-            "           {other} / iceoryx2: 1→{n} p50 {:.2}× p99 {:.2}×, {n}→1 p50 {:.2}× p99 {:.2}×\n",
+            "           {other} / iceoryx2: 1→{n} p50 {:.2}× p99 {:.2}×, {n}→1 p50 {:.2}× p99 {:.2}×, state p50 {:.2}× p99 {:.2}×\n",
             get(&format!("{other}_over_iceoryx2_one_to_many_p50")),
             get(&format!("{other}_over_iceoryx2_one_to_many_p99")),
             get(&format!("{other}_over_iceoryx2_many_to_one_p50")),
             get(&format!("{other}_over_iceoryx2_many_to_one_p99")),
+            get(&format!("{other}_over_iceoryx2_plant_state_p50")),
+            get(&format!("{other}_over_iceoryx2_plant_state_p99")),
         );
     }
     s += &format!(

@@ -5,7 +5,7 @@
 
 use common::ipc::{self, names, Inbox, Limits, Outbox, WaitStrategy};
 use common::latency::HopRecorder;
-use common::messages::{monotonic_ns, Command, LeaderState};
+use common::messages::{monotonic_ns, Command, LeaderState, PlantStateHeader, RobotState};
 use common::process::RunError;
 use serde::{Deserialize, Serialize};
 use std::os::fd::AsRawFd;
@@ -40,36 +40,47 @@ pub enum Pattern {
     OneToMany,
     /// N senders, one receiver: the commands to the plant (`Command`, 136 B).
     ManyToOne,
+    /// One sender, one receiver, at the plant's rate: `plant/state`, N + 1 `RobotState`s behind
+    /// a `PlantStateHeader` (5.7 KB at 100 followers), where copying starts to cost.
+    PlantState,
 }
 
 impl Pattern {
-    pub const ALL: [Pattern; 2] = [Pattern::OneToMany, Pattern::ManyToOne];
+    pub const ALL: [Pattern; 3] = [Pattern::OneToMany, Pattern::ManyToOne, Pattern::PlantState];
 
     pub fn hop(self) -> &'static str {
         match self {
             Pattern::OneToMany => "one_to_many",
             Pattern::ManyToOne => "many_to_one",
+            Pattern::PlantState => "plant_state",
         }
     }
 
-    pub fn payload_bytes(self) -> usize {
+    /// Bytes on the wire with N followers.
+    pub fn payload_bytes(self, n: usize) -> usize {
         match self {
             Pattern::OneToMany => core::mem::size_of::<LeaderState>(),
             Pattern::ManyToOne => core::mem::size_of::<Command>(),
+            Pattern::PlantState => {
+                core::mem::size_of::<PlantStateHeader>()
+                    + (n + 1) * core::mem::size_of::<RobotState>()
+            }
         }
     }
 
-    /// Where the publish stamp sits in the payload, as in the fleet's own message.
+    /// Where the publish stamp sits in the payload, as in the fleet's own message. The frame
+    /// (or tick) number is the first word of all three.
     fn stamp_offset(self) -> usize {
         match self {
             Pattern::OneToMany => core::mem::offset_of!(LeaderState, stamp_ns),
             Pattern::ManyToOne => core::mem::offset_of!(Command, stamp_ns),
+            Pattern::PlantState => core::mem::offset_of!(PlantStateHeader, stamp_ns),
         }
     }
 
     pub fn senders(self, n: usize) -> usize {
         match self {
-            Pattern::OneToMany => 1,
+            Pattern::OneToMany | Pattern::PlantState => 1,
             Pattern::ManyToOne => n,
         }
     }
@@ -77,9 +88,14 @@ impl Pattern {
     pub fn receivers(self, n: usize) -> usize {
         match self {
             Pattern::OneToMany => n,
-            Pattern::ManyToOne => 1,
+            Pattern::ManyToOne | Pattern::PlantState => 1,
         }
     }
+}
+
+/// What a reader of `plant/state` does with it at the least: reads every robot's position.
+fn touch(states: &[RobotState]) -> f64 {
+    states.iter().map(|r| r.q[0] + r.q[1]).sum()
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -253,6 +269,39 @@ fn iceoryx2_sender(spec: &PeerSpec) -> Result<(), RunError> {
                 })?)
             })
         }
+        Pattern::PlantState => {
+            let robots = spec.peers + 1;
+            let svc = ipc::open_plant_state(&node, &lim)?;
+            let publisher = ipc::ctx(
+                svc.publisher_builder()
+                    .initial_max_slice_len(robots)
+                    .create(),
+                || "publisher on plant/state".to_string(),
+            )?;
+            let notifier =
+                ipc::notifier(&node, &lim, names::PLANT_STATE, lim.event_one_to_one())?;
+            paced(spec, |tick| {
+                // As the plant does: loan, write in place, stamp, send, notify.
+                let mut sample = ipc::ctx(publisher.loan_slice_uninit(robots), || {
+                    "loan plant/state".to_string()
+                })?;
+                *sample.user_header_mut() = PlantStateHeader {
+                    tick,
+                    t: tick as f64 / spec.rate_hz.max(1) as f64,
+                    stamp_ns: monotonic_ns(),
+                    robots: robots as u32,
+                    finished: 0,
+                };
+                let sample = sample.write_from_fn(|i| RobotState {
+                    q: [i as f64, tick as f64],
+                    robot: i as u32,
+                    ..Default::default()
+                });
+                ipc::ctx(sample.send(), || "send plant/state".to_string())?;
+                ipc::ctx(notifier.notify(), || "notify plant/state".to_string())?;
+                Ok(())
+            })
+        }
     }
 }
 
@@ -343,6 +392,42 @@ fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
                 }
             }
         }
+        Pattern::PlantState => {
+            let svc = ipc::open_plant_state(&node, &lim)?;
+            let subscriber = ipc::ctx(svc.subscriber_builder().create(), || {
+                "subscriber on plant/state".to_string()
+            })?;
+            let listener =
+                ipc::listener(&node, &lim, names::PLANT_STATE, lim.event_one_to_one())?;
+            let _guard = ipc::attach(&waitset, &listener, "plant/state")?;
+            write_ready(spec, names::PLANT_STATE)?;
+            let mut sink = 0.0;
+            while ends < 1 {
+                let mut woke = false;
+                if !ipc::wait_once(&waitset, Duration::from_secs(1), |_| woke = true)? {
+                    break;
+                }
+                if woke {
+                    ipc::ctx(listener.try_wait(|_| {}), || "draining events".to_string())?;
+                }
+                while let Some(s) = ipc::ctx(subscriber.receive(), || {
+                    "receiving plant/state".to_string()
+                })? {
+                    last = Instant::now();
+                    let h = *s.user_header();
+                    if h.tick == END {
+                        ends += 1;
+                    } else {
+                        sink += touch(s.payload());
+                        hops.record(hop, h.stamp_ns);
+                    }
+                }
+                if last.elapsed() > SILENCE {
+                    return Err(RunError::PeerLost("no message for 10 s".into()));
+                }
+            }
+            std::hint::black_box(sink);
+        }
     }
     finish(spec, &hops)
 }
@@ -368,7 +453,7 @@ fn abstract_address(name: &str) -> Result<std::os::unix::net::SocketAddr, RunErr
 }
 
 fn socket_sender(spec: &PeerSpec) -> Result<(), RunError> {
-    let mut payload = vec![0u8; spec.pattern.payload_bytes()];
+    let mut payload = vec![0u8; spec.pattern.payload_bytes(spec.peers)];
     let at = spec.pattern.stamp_offset();
     match spec.transport {
         Transport::UnixSocket => {
@@ -491,13 +576,15 @@ fn socket_receiver(spec: &PeerSpec, wait: WaitStrategy) -> Result<(), RunError> 
     write_ready(spec, &address)?;
     let senders = spec.pattern.senders(spec.peers);
     let at = spec.pattern.stamp_offset();
-    let mut buf = vec![0u8; spec.pattern.payload_bytes() + 64];
+    let size = spec.pattern.payload_bytes(spec.peers);
+    let mut buf = vec![0u8; size + 64];
+    let mut sink = 0.0;
     let mut hops = HopRecorder::default();
     let mut ends = 0;
     let mut last = Instant::now();
     while ends < senders && !ipc::termination_requested() {
         match receive(&sock, &mut buf, wait, Duration::from_secs(1))? {
-            Some(n) if n == spec.pattern.payload_bytes() => {
+            Some(n) if n == size => {
                 last = Instant::now();
                 let word = |o: usize| {
                     let mut b = [0u8; 8];
@@ -507,13 +594,24 @@ fn socket_receiver(spec: &PeerSpec, wait: WaitStrategy) -> Result<(), RunError> 
                 if word(0) == END {
                     ends += 1;
                 } else {
+                    if spec.pattern == Pattern::PlantState {
+                        // Read every robot's position, as the iceoryx2 reader does in place.
+                        let header = core::mem::size_of::<PlantStateHeader>();
+                        for r in buf[header..n].chunks_exact(core::mem::size_of::<RobotState>()) {
+                            let f = |o: usize| {
+                                let mut b = [0u8; 8];
+                                b.copy_from_slice(&r[o..o + 8]);
+                                f64::from_ne_bytes(b)
+                            };
+                            sink += f(0) + f(8);
+                        }
+                    }
                     hops.record(spec.pattern.hop(), word(at));
                 }
             }
             Some(n) => {
                 return Err(RunError::Other(format!(
-                    "a datagram of {n} bytes, expected {}",
-                    spec.pattern.payload_bytes()
+                    "a datagram of {n} bytes, expected {size}"
                 )))
             }
             None => {
@@ -523,5 +621,6 @@ fn socket_receiver(spec: &PeerSpec, wait: WaitStrategy) -> Result<(), RunError> 
             }
         }
     }
+    std::hint::black_box(sink);
     finish(spec, &hops)
 }

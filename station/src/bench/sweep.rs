@@ -52,7 +52,7 @@ pub fn sweep(o: &BenchOptions, sizes: &[usize]) -> Result<SweepReport, RunError>
 /// Latency, deadlines, CPU and memory against N.
 pub fn table(r: &SweepReport) -> String {
     let mut s = String::from(
-        "sweep      followers  l→f p50  l→f p99  ice 1→N p99  s→a p50  s→a p99  r→p p99  ice N→1 p99  missed  CPU %  RSS MiB\n",
+        "sweep      followers  l→f p50  l→f p99  ice 1→N p99  s→a p50  s→a p99  r→p p99  ice N→1 p99  state KB  ice state p50  unix state p50  missed  CPU %  RSS MiB\n",
     );
     for run in &r.runs {
         let h = |k: &str, f: fn(&common::latency::Percentiles) -> f64| {
@@ -62,7 +62,7 @@ pub fn table(r: &SweepReport) -> String {
         let cpu: f64 = run.processes.iter().map(|p| p.cpu_percent).sum();
         let rss: u64 = run.processes.iter().map(|p| p.peak_rss_kib).sum();
         s += &format!(
-            "           {:>9}  {:>7.0}  {:>7.0}  {:>11.0}  {:>7.0}  {:>7.0}  {:>7.0}  {:>11.0}  {:>6}  {:>5.0}  {:>7.1}\n",
+            "           {:>9}  {:>7.0}  {:>7.0}  {:>11.0}  {:>7.0}  {:>7.0}  {:>7.0}  {:>11.0}  {:>8.1}  {:>13.0}  {:>14.0}  {:>6}  {:>5.0}  {:>7.1}\n",
             run.config.followers,
             h("leader_to_follower", |p| p.p50_us),
             h("leader_to_follower", |p| p.p99_us),
@@ -71,12 +71,17 @@ pub fn table(r: &SweepReport) -> String {
             h("sensor_to_actuation", |p| p.p99_us),
             h("robot_to_plant", |p| p.p99_us),
             ice.map_or(f64::NAN, |b| b.many_to_one.p99_us),
+            ice.map_or(f64::NAN, |b| b.plant_state_bytes as f64 / 1000.0),
+            ice.map_or(f64::NAN, |b| b.plant_state.p50_us),
+            run.baselines
+                .get("unix_socket")
+                .map_or(f64::NAN, |b| b.plant_state.p50_us),
             run.deadline_misses,
             cpu,
             rss as f64 / 1024.0
         );
     }
-    s += "           (µs; l→f leader_to_follower, s→a sensor_to_actuation, r→p robot_to_plant; CPU and RSS summed over the fleet)\n";
+    s += "           (µs; l→f leader_to_follower, s→a sensor_to_actuation, r→p robot_to_plant, state: plant/state-sized baseline; CPU and RSS summed over the fleet)\n";
     s
 }
 
@@ -332,6 +337,8 @@ mod tests {
             all: pct(30.0 * k, 100.0 * k),
             one_to_many: pct(30.0 * k, 100.0 * k),
             many_to_one: pct(20.0 * k, 80.0 * k),
+            plant_state: pct(20.0 * k, 80.0 * k),
+            plant_state_bytes: 32 + 56 * (n + 1),
         };
         BenchReport {
             config: BenchConfig {

@@ -544,9 +544,7 @@ impl WaitStrategy {
 
     fn decode(v: u64) -> Self {
         match v >> 32 {
-            1 => WaitStrategy::Hybrid {
-                spin_us: v as u32,
-            },
+            1 => WaitStrategy::Hybrid { spin_us: v as u32 },
             2 => WaitStrategy::Poll,
             _ => WaitStrategy::Event,
         }
@@ -658,7 +656,10 @@ impl DeadlineTimer {
     pub fn new() -> Result<Self, IpcError> {
         // SAFETY: timerfd_create has no memory effects; the fd is owned (closed on drop) below.
         let raw = unsafe {
-            libc::timerfd_create(libc::CLOCK_MONOTONIC, libc::TFD_NONBLOCK | libc::TFD_CLOEXEC)
+            libc::timerfd_create(
+                libc::CLOCK_MONOTONIC,
+                libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
+            )
         };
         let fd = iceoryx2_bb_posix::file_descriptor::FileDescriptor::new(raw).ok_or_else(|| {
             IpcError::Setup {

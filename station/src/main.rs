@@ -1,6 +1,6 @@
 use clap::{Parser, Subcommand};
-use common::process::exit_code;
 use common::ipc::WaitStrategy;
+use common::process::exit_code;
 use common::scenario::{ClockMode, FaultAction, Overrides};
 use std::path::PathBuf;
 
@@ -200,7 +200,8 @@ fn main() {
                 progress: !quiet,
             };
             let result = if sweep {
-                station::bench::sweep::sweep(&opts, &sizes).map(|r| station::bench::sweep::table(&r))
+                station::bench::sweep::sweep(&opts, &sizes)
+                    .map(|r| station::bench::sweep::table(&r))
             } else {
                 station::bench::bench(&opts).map(|r| station::bench::table(&r))
             };

@@ -52,6 +52,8 @@ impl BenchOptions {
         if self.plant_hz == 0 || self.camera_hz == 0 {
             return bad("--plant-hz and --camera-hz must be positive".into());
         }
+        // `u32::is_multiple_of` is Rust 1.87, above the workspace's rust-version 1.85.
+        #[allow(clippy::manual_is_multiple_of)]
         if self.plant_hz % self.camera_hz != 0 {
             return bad(format!(
                 "--camera-hz {} must divide --plant-hz {}, so that frames fall on plant ticks",
@@ -296,13 +298,23 @@ fn ratios(
         return r;
     };
     let pairs = [
-        ("leader_to_follower", &ice.one_to_many, "iceoryx2_one_to_many"),
+        (
+            "leader_to_follower",
+            &ice.one_to_many,
+            "iceoryx2_one_to_many",
+        ),
         ("robot_to_plant", &ice.many_to_one, "iceoryx2_many_to_one"),
     ];
     for (hop, base, name) in pairs {
         if let Some(h) = hops.get(hop) {
-            r.insert(format!("{hop}_p50_over_{name}_p50"), ratio(h.p50_us, base.p50_us));
-            r.insert(format!("{hop}_p99_over_{name}_p99"), ratio(h.p99_us, base.p99_us));
+            r.insert(
+                format!("{hop}_p50_over_{name}_p50"),
+                ratio(h.p50_us, base.p50_us),
+            );
+            r.insert(
+                format!("{hop}_p99_over_{name}_p99"),
+                ratio(h.p99_us, base.p99_us),
+            );
         }
     }
     for other in ["unix_socket", "udp"] {
@@ -311,8 +323,14 @@ fn ratios(
                 ("one_to_many", &b.one_to_many, &ice.one_to_many),
                 ("many_to_one", &b.many_to_one, &ice.many_to_one),
             ] {
-                r.insert(format!("{other}_over_iceoryx2_{pat}_p50"), ratio(x.p50_us, i.p50_us));
-                r.insert(format!("{other}_over_iceoryx2_{pat}_p99"), ratio(x.p99_us, i.p99_us));
+                r.insert(
+                    format!("{other}_over_iceoryx2_{pat}_p50"),
+                    ratio(x.p50_us, i.p50_us),
+                );
+                r.insert(
+                    format!("{other}_over_iceoryx2_{pat}_p99"),
+                    ratio(x.p99_us, i.p99_us),
+                );
             }
         }
     }
@@ -328,11 +346,7 @@ fn baseline(o: &BenchOptions, t: Transport) -> Result<Baseline, RunError> {
         run_pattern(o, t, p, &pdir)?;
         per.extend(latency::merge_histograms(&pdir));
     }
-    let get = |p: Pattern| {
-        per.get(p.hop())
-            .map(Percentiles::of)
-            .unwrap_or_default()
-    };
+    let get = |p: Pattern| per.get(p.hop()).map(Percentiles::of).unwrap_or_default();
     Ok(Baseline {
         all: latency::combined(per.values()),
         one_to_many: get(Pattern::OneToMany),
@@ -421,7 +435,10 @@ fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(
     let senders = p.senders(n);
     let start_ns = monotonic_ns() + 500_000_000 + 5_000_000 * senders as u64;
     for i in 0..senders {
-        add(&mut fleet, &spec(Role::Sender, i, start_ns, addresses.clone()))?;
+        add(
+            &mut fleet,
+            &spec(Role::Sender, i, start_ns, addresses.clone()),
+        )?;
     }
     let limit = Duration::from_secs_f64(o.baseline_duration + 60.0 + 0.01 * senders as f64);
     let begun = Instant::now();
@@ -471,7 +488,9 @@ pub fn table(r: &BenchReport) -> String {
         c.plant_hz,
         c.camera_hz,
         c.wait,
-        c.spin_us.map(|u| format!(" (spin {u} µs)")).unwrap_or_default()
+        c.spin_us
+            .map(|u| format!(" (spin {u} µs)"))
+            .unwrap_or_default()
     );
     s += &format!(
         "{:<26} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}\n",
@@ -525,7 +544,11 @@ pub fn table(r: &BenchReport) -> String {
         .iter()
         .filter(|p| p.name.starts_with("follower-"))
         .collect();
-    for p in r.processes.iter().filter(|p| !p.name.starts_with("follower-")) {
+    for p in r
+        .processes
+        .iter()
+        .filter(|p| !p.name.starts_with("follower-"))
+    {
         s += &format!(
             "{:<26} {:>8.1} {:>12.1}\n",
             p.name,

@@ -180,7 +180,10 @@ pub fn sleep_until_ns(target: u64) {
 }
 
 /// Calls `send(frame)` at `start + k / rate` for k in 0..count, then `send(END)`.
-fn paced(spec: &PeerSpec, mut send: impl FnMut(u64) -> Result<(), RunError>) -> Result<(), RunError> {
+fn paced(
+    spec: &PeerSpec,
+    mut send: impl FnMut(u64) -> Result<(), RunError>,
+) -> Result<(), RunError> {
     let period = 1_000_000_000 / spec.rate_hz.max(1) as u64;
     for k in 0..spec.count {
         sleep_until_ns(spec.start_ns + k * period);

@@ -5,9 +5,9 @@
 //!
 //! The inputs are those of `scenarios/paper-simulation.toml`. Every neighbour lies strictly
 //! between r_d and R_d, so that each one costs a real barrier gradient (eq. 10) rather than the
-//! early exit outside the sensing range; the follower sits outside the ring (ρ = 70 > r₁), so the
-//! region term (eq. 7) is computed too, and ρ > 0, so circulation and the Remark 2 compensation
-//! are as well: the worst case of a follower update for a given neighbour count.
+//! early exit outside the sensing range; the follower sits outside the ring (ρ ≈ 74 cm > r₁),
+//! so the region term (eq. 7) is computed too, and ρ > 0, so circulation and the Remark 2
+//! compensation are as well: the worst case of a follower update for a given neighbour count.
 
 use common::control::{
     avoidance_force, centripetal_compensation, circulation, follower_control, leader_control,

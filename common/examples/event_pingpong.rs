@@ -12,6 +12,9 @@
 //! - `event`, `hybrid`, `poll`: the fleet's path. `common::ipc::Outbox::send` (publish, then
 //!   notify) and `Inbox` on a WaitSet through `ipc::wait_once`, with `WaitStrategy::Event`,
 //!   `Hybrid { spin_us }` or `Poll` set by `ipc::set_wait_strategy`.
+//! - `spin-sub`: a hybrid that spins on `Subscriber::has_samples` (shared memory only, no
+//!   syscall) for `spin_us` before it sleeps on the WaitSet, where `hybrid` spins on the WaitSet
+//!   itself (an `epoll_wait` per turn). A prototype for `common::ipc`.
 //! - `listener`: the same services, but each side blocks in `Listener::timed_wait` on its one
 //!   listener, without a WaitSet (what the WaitSet adds).
 //! - `busy`: publish without notifying; the subscriber is polled in a tight loop (no syscall at
@@ -59,6 +62,9 @@ enum Mode {
     Hybrid,
     /// iceoryx2 publish + notify; WaitSet polled without sleeping, WaitStrategy::Poll
     Poll,
+    /// iceoryx2 publish + notify; spin on Subscriber::has_samples (no syscall) for spin_us,
+    /// then the WaitSet as `event` (a prototype, not in common::ipc)
+    SpinSub,
     /// iceoryx2 publish + notify; Listener::timed_wait, no WaitSet
     Listener,
     /// iceoryx2 publish only; the subscriber busy-polled (no events, no syscalls)
@@ -253,7 +259,19 @@ fn ping(args: &Args) -> Res<()> {
     Ok(())
 }
 
-fn spawn_partner(args: &Args, domain: &Domain, fd: Option<i32>) -> Res<Child> {
+/// The partner process; killed and reaped if ping gives up before `reap`.
+struct Partner(Option<Child>);
+
+impl Drop for Partner {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn spawn_partner(args: &Args, domain: &Domain, fd: Option<i32>) -> Res<Partner> {
     let exe = std::env::current_exe().map_err(|e| format!("finding this program: {e}"))?;
     let mut cmd = match &args.partner_wrap {
         Some(w) => {
@@ -283,6 +301,7 @@ fn spawn_partner(args: &Args, domain: &Domain, fd: Option<i32>) -> Res<Child> {
         cmd.arg("--fd").arg(fd.to_string());
     }
     cmd.spawn()
+        .map(|c| Partner(Some(c)))
         .map_err(|e| format!("starting the partner {}: {e}", exe.display()))
 }
 
@@ -293,7 +312,10 @@ fn mode_name(m: Mode) -> String {
 }
 
 /// Waits for the partner and fails when it did.
-fn reap(mut child: Child) -> Res<()> {
+fn reap(mut partner: Partner) -> Res<()> {
+    let Some(mut child) = partner.0.take() else {
+        return Ok(());
+    };
     let st = child
         .wait()
         .map_err(|e| format!("waiting for the partner: {e}"))?;
@@ -368,7 +390,7 @@ fn ping_in(args: &Args, domain: &Domain) -> Res<Histogram<u64>> {
             let _guard = ipc::attach(&waitset, &inbox.listener, PONG).map_err(|e| e.to_string())?;
             let child = spawn_partner(args, domain, None)?;
             // The partner says hello once its ports exist.
-            let hello = receive(mode, &waitset, &inbox)?;
+            let hello = receive(mode, args.spin_us as u64, &waitset, &inbox)?;
             if hello.seq != END - 1 {
                 return Err(format!("unexpected hello {}", hello.seq));
             }
@@ -381,7 +403,7 @@ fn ping_in(args: &Args, domain: &Domain) -> Res<Histogram<u64>> {
                 m.seq = k;
                 m.stamp_ns = monotonic_ns();
                 send(mode, &out, m)?;
-                let back = receive(mode, &waitset, &inbox)?;
+                let back = receive(mode, args.spin_us as u64, &waitset, &inbox)?;
                 if back.seq != k {
                     return Err(format!("echo {} for {k}", back.seq));
                 }
@@ -393,7 +415,7 @@ fn ping_in(args: &Args, domain: &Domain) -> Res<Histogram<u64>> {
             let mine_after = usage(libc::RUSAGE_SELF);
             m.seq = END;
             send(mode, &out, m)?;
-            theirs = receive(mode, &waitset, &inbox)?.pad;
+            theirs = receive(mode, args.spin_us as u64, &waitset, &inbox)?.pad;
             reap(child)?;
             (wall, before, mine_after)
         }
@@ -404,7 +426,7 @@ fn ping_in(args: &Args, domain: &Domain) -> Res<Histogram<u64>> {
     let pong_cpu = theirs[0] as f64 / 1000.0 / total;
     let wall_per = wall.as_secs_f64() * 1e6 / total;
     let mode = match args.mode {
-        Mode::Hybrid => format!("hybrid{}", args.spin_us),
+        Mode::Hybrid | Mode::SpinSub => format!("{}{}", mode_name(args.mode), args.spin_us),
         m => mode_name(m),
     };
     if args.terse {
@@ -505,7 +527,7 @@ fn pong(args: &Args) -> Res<()> {
             )?;
             let before = usage(libc::RUSAGE_SELF);
             loop {
-                let mut m = receive(mode, &waitset, &inbox)?;
+                let mut m = receive(mode, args.spin_us as u64, &waitset, &inbox)?;
                 if m.seq == END {
                     m.pad = spent_since(&before);
                     send(mode, &out, m)?;
@@ -530,6 +552,7 @@ fn send(mode: Mode, out: &Outbox<Msg>, m: Msg) -> Res<()> {
 /// consume the wake-up, then read the subscriber.
 fn receive(
     mode: Mode,
+    spin_us: u64,
     waitset: &iceoryx2::prelude::WaitSet<ipc::Svc>,
     inbox: &Inbox<Msg>,
 ) -> Res<Msg> {
@@ -537,6 +560,36 @@ fn receive(
     loop {
         match mode {
             Mode::Busy => (),
+            Mode::SpinSub => {
+                let until = Instant::now() + Duration::from_micros(spin_us);
+                let mut ready = false;
+                while Instant::now() < until {
+                    if inbox
+                        .subscriber
+                        .has_samples()
+                        .map_err(|e| format!("{e:?}"))?
+                    {
+                        ready = true;
+                        break;
+                    }
+                    std::hint::spin_loop();
+                }
+                if ready {
+                    // The notification came too (or is on its way): consume it, so that the
+                    // next sleep does not return at once.
+                    inbox.clear_events().map_err(|e| e.to_string())?;
+                } else {
+                    let mut woke = false;
+                    if !ipc::wait_once(waitset, Duration::from_secs(1), |_| woke = true)
+                        .map_err(|e| e.to_string())?
+                    {
+                        return Err("terminated".into());
+                    }
+                    if woke {
+                        inbox.clear_events().map_err(|e| e.to_string())?;
+                    }
+                }
+            }
             Mode::Listener => {
                 inbox
                     .listener

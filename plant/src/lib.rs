@@ -201,7 +201,8 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         _ => None,
     };
 
-    if s.clock == ClockMode::Realtime {
+    // A SCHED_FIFO process that spins (wait = hybrid or poll) would take a core from the fleet.
+    if s.clock == ClockMode::Realtime && s.wait == ipc::WaitStrategy::Event {
         realtime_priority();
     }
     let t0 = Instant::now();

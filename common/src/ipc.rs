@@ -515,7 +515,25 @@ pub fn new_waitset() -> Result<WaitSet<Svc>, IpcError> {
 
 /// True once SIGTERM or SIGINT has reached this process.
 pub fn termination_requested() -> bool {
-    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+    // iceoryx2 consumes the signal when asked (and the WaitSet asks too), so keep it here: once
+    // asked to terminate, a process stays asked.
+    if TERMINATION.load(std::sync::atomic::Ordering::Relaxed) {
+        return true;
+    }
+    let now = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
+    if now {
+        TERMINATION.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+    now
+}
+
+static TERMINATION: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Keeps a termination request the WaitSet consumed and reported.
+fn note_wait_result(r: iceoryx2::waitset::WaitSetRunResult) {
+    if r == iceoryx2::waitset::WaitSetRunResult::TerminationRequest {
+        TERMINATION.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
 }
 
 /// How a process waits for what wakes it (scenario `[ipc] wait`, `ringleader bench --wait`).
@@ -612,7 +630,7 @@ pub fn wait_once(
         let until = std::time::Instant::now() + spin;
         loop {
             let mut fired = false;
-            ctx(
+            note_wait_result(ctx(
                 waitset.wait_and_process_once_with_timeout(
                     |id| {
                         fired = true;
@@ -622,7 +640,7 @@ pub fn wait_once(
                     std::time::Duration::ZERO,
                 ),
                 || "polling the WaitSet".to_string(),
-            )?;
+            )?);
             if fired || termination_requested() {
                 return Ok(!termination_requested());
             }
@@ -636,7 +654,7 @@ pub fn wait_once(
             return Ok(!termination_requested());
         }
     }
-    ctx(
+    note_wait_result(ctx(
         waitset.wait_and_process_once_with_timeout(
             |id| {
                 on(id);
@@ -645,7 +663,7 @@ pub fn wait_once(
             timeout - spin,
         ),
         || "waiting on the WaitSet".to_string(),
-    )?;
+    )?);
     Ok(!termination_requested())
 }
 

@@ -96,8 +96,15 @@ fn bench_measures_every_hop_and_every_baseline() {
         );
         assert_eq!(base["count"], 100, "{t}: both fan-outs together");
         assert_percentiles(&base["plant_state"], &format!("{t}.plant_state"));
-        assert_eq!(base["plant_state"]["count"], 500, "{t}: 0.5 s at the plant's 1 kHz");
-        assert_eq!(base["plant_state_bytes"], 32 + 3 * 56, "{t}: header and 3 robots");
+        assert_eq!(
+            base["plant_state"]["count"], 500,
+            "{t}: 0.5 s at the plant's 1 kHz"
+        );
+        assert_eq!(
+            base["plant_state_bytes"],
+            32 + 3 * 56,
+            "{t}: header and 3 robots"
+        );
     }
     let names: Vec<&str> = b["processes"]
         .as_array()

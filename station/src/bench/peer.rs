@@ -278,8 +278,7 @@ fn iceoryx2_sender(spec: &PeerSpec) -> Result<(), RunError> {
                     .create(),
                 || "publisher on plant/state".to_string(),
             )?;
-            let notifier =
-                ipc::notifier(&node, &lim, names::PLANT_STATE, lim.event_one_to_one())?;
+            let notifier = ipc::notifier(&node, &lim, names::PLANT_STATE, lim.event_one_to_one())?;
             paced(spec, |tick| {
                 // As the plant does: loan, write in place, stamp, send, notify.
                 let mut sample = ipc::ctx(publisher.loan_slice_uninit(robots), || {
@@ -397,8 +396,7 @@ fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
             let subscriber = ipc::ctx(svc.subscriber_builder().create(), || {
                 "subscriber on plant/state".to_string()
             })?;
-            let listener =
-                ipc::listener(&node, &lim, names::PLANT_STATE, lim.event_one_to_one())?;
+            let listener = ipc::listener(&node, &lim, names::PLANT_STATE, lim.event_one_to_one())?;
             let _guard = ipc::attach(&waitset, &listener, "plant/state")?;
             write_ready(spec, names::PLANT_STATE)?;
             let mut sink = 0.0;
@@ -410,9 +408,9 @@ fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
                 if woke {
                     ipc::ctx(listener.try_wait(|_| {}), || "draining events".to_string())?;
                 }
-                while let Some(s) = ipc::ctx(subscriber.receive(), || {
-                    "receiving plant/state".to_string()
-                })? {
+                while let Some(s) =
+                    ipc::ctx(subscriber.receive(), || "receiving plant/state".to_string())?
+                {
                     last = Instant::now();
                     let h = *s.user_header();
                     if h.tick == END {

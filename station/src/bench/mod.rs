@@ -233,7 +233,7 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
         interrupted()?;
         if o.progress {
             eprintln!(
-                "bench: baseline {} (1→{n} and {n}→1, {} s each)",
+                "bench: baseline {} (1→{n}, {n}→1 and plant/state, {} s each)",
                 t.as_str(),
                 o.baseline_duration,
                 n = o.followers

@@ -81,6 +81,38 @@ pub fn init_tracing() {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Warn);
 }
 
+/// Raises this process's soft limit of open files to its hard limit. iceoryx2 holds a file
+/// descriptor per listener, shared-memory segment and connection: at 100 followers the tracker
+/// holds about 1 600 and the plant 1 100, above the usual soft limit of 1 024. Children inherit it.
+pub fn raise_fd_limit() -> u64 {
+    // SAFETY: getrlimit/setrlimit read and write the struct we own.
+    unsafe {
+        let mut l = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut l) != 0 {
+            return u64::MAX;
+        }
+        if l.rlim_cur < l.rlim_max {
+            let want = libc::rlimit {
+                rlim_cur: l.rlim_max,
+                rlim_max: l.rlim_max,
+            };
+            if libc::setrlimit(libc::RLIMIT_NOFILE, &want) == 0 {
+                return want.rlim_cur as u64;
+            }
+        }
+        l.rlim_cur as u64
+    }
+}
+
+/// About how many file descriptors the busiest process of a fleet of `robots` holds (the
+/// tracker: 1 568 measured at 101 robots).
+pub fn fds_needed(robots: usize) -> u64 {
+    16 * robots as u64 + 64
+}
+
 /// File names inside a run folder.
 pub mod files {
     pub const RESOLVED_SCENARIO: &str = "scenario.resolved.toml";
@@ -104,6 +136,7 @@ impl RunContext {
             &run_dir.join(files::RESOLVED_SCENARIO),
             &Overrides::default(),
         )?;
+        let _ = raise_fd_limit();
         let config = ipc::load_config(run_dir)?;
         let limits = Limits::new(scenario.robot_count());
         ipc::set_wait_strategy(scenario.wait);

@@ -76,7 +76,15 @@ pub struct RunOutcome {
 }
 
 pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
+    let fd_limit = common::process::raise_fd_limit();
     let s = Scenario::load(&opts.scenario, &opts.overrides)?;
+    let need = common::process::fds_needed(s.robot_count());
+    if fd_limit < need {
+        tracing::warn!(
+            "the open-files limit is {fd_limit}, and a fleet of {} robots needs about {need} in the tracker; raise it (ulimit -n {need}) if a process fails to open its ports",
+            s.robot_count()
+        );
+    }
     let run_dir = opts.out.clone().unwrap_or_else(|| default_run_dir(&s.name));
     prepare_run_dir(&run_dir)?;
     let run_dir = run_dir

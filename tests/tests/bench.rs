@@ -204,3 +204,57 @@ fn bench_refuses_bad_flags_by_name() {
         assert!(!ran.stderr().contains("panicked"), "{}", ran.describe());
     }
 }
+
+#[test]
+fn an_interrupted_bench_stops_its_peers_and_cleans_up() {
+    let dir = TestDir::new("bench-int");
+    let out = dir.run_dir("b");
+    let mut child = ringleader()
+        .args([
+            "bench",
+            "--followers",
+            "2",
+            "--duration",
+            "1",
+            "--baseline-duration",
+            "30",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start ringleader bench");
+    // The first baseline writes pids.json once all its peers run.
+    let first = out.join("baselines/iceoryx2/one_to_many");
+    let start = std::time::Instant::now();
+    while !first.join("pids.json").exists() {
+        assert!(
+            start.elapsed() < std::time::Duration::from_secs(60),
+            "the first baseline never started"
+        );
+        assert!(
+            child.try_wait().expect("try_wait").is_none(),
+            "bench ended early"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    // SAFETY: kill has no memory effects.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out_ = child.wait_with_output().expect("bench ends");
+    let stderr = String::from_utf8_lossy(&out_.stderr);
+    assert!(!out_.status.success(), "an interrupted bench must fail");
+    assert!(stderr.contains("interrupted"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(
+        start.elapsed() < std::time::Duration::from_secs(30),
+        "it waited for the 30 s baseline instead of stopping"
+    );
+    assert!(
+        !out.join("bench.json").exists(),
+        "no report for a run cut short"
+    );
+    assert_clean(&out.join("fleet"));
+    assert_clean(&first);
+}

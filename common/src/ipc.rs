@@ -529,6 +529,34 @@ pub fn termination_requested() -> bool {
 
 static TERMINATION: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
+extern "C" fn on_termination(_signal: libc::c_int) {
+    TERMINATION.store(true, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Takes SIGTERM and SIGINT over from iceoryx2's signal handler, once, at process start.
+/// iceoryx2 keeps only the last signal it caught, SIGCONT included, so a SIGCONT delivered with a
+/// SIGTERM (the station sends both when it stops the fleet, and pending signals arrive in
+/// numeric order, SIGTERM first) would erase the request, and the process would be SIGKILLed
+/// after the grace period without writing its outputs. This handler only sets a flag; without
+/// SA_RESTART it still interrupts the WaitSet's sleep.
+pub fn install_termination_handler() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // iceoryx2 installs its handlers the first time it is asked; ours must come after.
+        let _ = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
+        // SAFETY: sigaction with a zeroed struct, an empty mask and a handler that only stores
+        // to an atomic, which is async-signal-safe.
+        unsafe {
+            let mut sa: libc::sigaction = std::mem::zeroed();
+            sa.sa_sigaction = on_termination as *const () as libc::sighandler_t;
+            libc::sigemptyset(&mut sa.sa_mask);
+            sa.sa_flags = 0;
+            libc::sigaction(libc::SIGTERM, &sa, std::ptr::null_mut());
+            libc::sigaction(libc::SIGINT, &sa, std::ptr::null_mut());
+        }
+    });
+}
+
 /// Keeps a termination request the WaitSet consumed and reported.
 fn note_wait_result(r: iceoryx2::waitset::WaitSetRunResult) {
     if r == iceoryx2::waitset::WaitSetRunResult::TerminationRequest {

@@ -68,7 +68,7 @@ pub fn report(program: &str, err: &dyn std::error::Error) {
 }
 
 /// Logs to stderr, filtered by RUST_LOG (default `info`). iceoryx2 logs through `tracing` too,
-/// at the level of IOX2_LOG_LEVEL (default warn).
+/// at the level of IOX2_LOG_LEVEL (default warn). Also installs the SIGTERM/SIGINT handler.
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
@@ -79,6 +79,7 @@ pub fn init_tracing() {
         .with_target(false)
         .try_init();
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Warn);
+    ipc::install_termination_handler();
 }
 
 /// Raises this process's soft limit of open files to its hard limit. iceoryx2 holds a file

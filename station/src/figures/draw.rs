@@ -47,6 +47,26 @@ const FOLLOWERS: [RGBColor; 8] = [
     RGBColor(23, 190, 207),
 ];
 
+/// Legend labels of `n` followers: one each up to the number of colours, then one per colour
+/// ("followers 1, 9, 17, …"), so that a fleet of 100 does not fill the figure with its legend.
+fn follower_labels(n: usize) -> Vec<(usize, String)> {
+    let k = FOLLOWERS.len();
+    if n <= k {
+        return (1..=n).map(|i| (i, format!("follower {i}"))).collect();
+    }
+    (1..=k)
+        .map(|i| {
+            let more = if i + 2 * k <= n { ", …" } else { "" };
+            let second = if i + k <= n {
+                format!(", {}", i + k)
+            } else {
+                String::new()
+            };
+            (i, format!("followers {i}{second}{more}"))
+        })
+        .collect()
+}
+
 /// Colour of follower `i` (1-based, as in the paper).
 fn follower_color(i: usize) -> RGBColor {
     FOLLOWERS[(i + FOLLOWERS.len() - 1) % FOLLOWERS.len()]
@@ -622,12 +642,11 @@ fn fleet_snapshots<DB: DrawingBackend>(
         entry(Mark::Dashed(RING.to_rgba(), 2), "ring r₂, r₁"),
         entry(Mark::Dashed(CURVE.to_rgba(), 1), "curve C"),
     ];
-    entries.extend((1..=n).map(|i| {
-        entry(
-            Mark::Dot(follower_color(i).to_rgba()),
-            format!("follower {i}"),
-        )
-    }));
+    entries.extend(
+        follower_labels(n)
+            .into_iter()
+            .map(|(i, label)| entry(Mark::Dot(follower_color(i).to_rgba()), label)),
+    );
     if steps.iter().flatten().any(|r| r.status & PROCESS_DOWN != 0) {
         entries.push(entry(Mark::Dot(DOWN.to_rgba()), "process down"));
     }
@@ -758,13 +777,9 @@ fn follower_distance<DB: DrawingBackend>(
             }
         ),
     )?;
-    let mut entries: Vec<Entry> = (1..=rho.len())
-        .map(|i| {
-            entry(
-                Mark::Line(follower_color(i).to_rgba(), 3),
-                format!("follower {i}"),
-            )
-        })
+    let mut entries: Vec<Entry> = follower_labels(rho.len())
+        .into_iter()
+        .map(|(i, label)| entry(Mark::Line(follower_color(i).to_rgba(), 3), label))
         .collect();
     if any_down(&rho) {
         entries.push(entry(Mark::Line(DOWN.to_rgba(), 2), "process down"));
@@ -1106,6 +1121,20 @@ fn latency_table<DB: DrawingBackend>(panel: &Area<DB>, d: &RunData) -> DrawResul
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn large_fleets_get_one_legend_entry_per_colour() {
+        let few = follower_labels(3);
+        assert_eq!(few.len(), 3);
+        assert_eq!(few[2], (3, "follower 3".to_string()));
+        let ten = follower_labels(10);
+        assert_eq!(ten.len(), FOLLOWERS.len());
+        assert_eq!(ten[0].1, "followers 1, 9");
+        assert_eq!(ten[7].1, "followers 8");
+        let many = follower_labels(100);
+        assert_eq!(many.len(), FOLLOWERS.len());
+        assert_eq!(many[0].1, "followers 1, 9, …");
+    }
 
     #[test]
     fn tick_labels_are_short() {

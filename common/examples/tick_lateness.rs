@@ -3,7 +3,7 @@
 //!
 //! `cargo run --release -p common --example tick_lateness -- [SECONDS] [--fifo]`
 
-use common::messages::monotonic_ns;
+use common::messages::{monotonic_ns, sleep_until_ns};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -31,19 +31,7 @@ fn main() {
     let mut late_1ms = 0;
     for k in 1..=ticks {
         let deadline = t0 + k * 1_000_000;
-        let ts = libc::timespec {
-            tv_sec: (deadline / 1_000_000_000) as libc::time_t,
-            tv_nsec: (deadline % 1_000_000_000) as libc::c_long,
-        };
-        // SAFETY: reads the timespec we own.
-        unsafe {
-            libc::clock_nanosleep(
-                libc::CLOCK_MONOTONIC,
-                libc::TIMER_ABSTIME,
-                &ts,
-                std::ptr::null_mut(),
-            )
-        };
+        sleep_until_ns(deadline);
         let late = monotonic_ns().saturating_sub(deadline);
         if late > 1_000_000 {
             late_1ms += 1;

@@ -585,6 +585,17 @@ pub enum WaitStrategy {
 impl WaitStrategy {
     pub const DEFAULT_SPIN_US: u32 = 50;
 
+    /// How long to poll before sleeping, in a wait of at most `timeout`.
+    pub fn spin_within(self, timeout: std::time::Duration) -> std::time::Duration {
+        match self {
+            WaitStrategy::Event => std::time::Duration::ZERO,
+            WaitStrategy::Hybrid { spin_us } => {
+                std::time::Duration::from_micros(spin_us as u64).min(timeout)
+            }
+            WaitStrategy::Poll => timeout,
+        }
+    }
+
     pub fn as_str(self) -> &'static str {
         match self {
             WaitStrategy::Event => "event",
@@ -647,13 +658,7 @@ pub fn wait_once(
     timeout: std::time::Duration,
     mut on: impl FnMut(WaitSetAttachmentId<Svc>),
 ) -> Result<bool, IpcError> {
-    let spin = match wait_strategy() {
-        WaitStrategy::Event => std::time::Duration::ZERO,
-        WaitStrategy::Hybrid { spin_us } => {
-            std::time::Duration::from_micros(spin_us as u64).min(timeout)
-        }
-        WaitStrategy::Poll => timeout,
-    };
+    let spin = wait_strategy().spin_within(timeout);
     if !spin.is_zero() {
         let until = std::time::Instant::now() + spin;
         loop {

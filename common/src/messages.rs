@@ -277,6 +277,24 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// Sleeps to an absolute CLOCK_MONOTONIC time in nanoseconds, so that lateness never accumulates
+/// over a paced loop; a signal only ends the sleep early.
+pub fn sleep_until_ns(target: u64) {
+    let ts = libc::timespec {
+        tv_sec: (target / 1_000_000_000) as libc::time_t,
+        tv_nsec: (target % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: clock_nanosleep reads the timespec we own.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
+    }
+}
+
 /// True when every component is finite: messages from other processes are checked before use.
 pub fn all_finite(values: &[[f64; 2]]) -> bool {
     values.iter().all(|v| v[0].is_finite() && v[1].is_finite())

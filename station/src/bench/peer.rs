@@ -5,7 +5,9 @@
 
 use common::ipc::{self, names, Inbox, Limits, Outbox, WaitStrategy};
 use common::latency::HopRecorder;
-use common::messages::{monotonic_ns, Command, LeaderState, PlantStateHeader, RobotState};
+use common::messages::{
+    monotonic_ns, sleep_until_ns, Command, LeaderState, PlantStateHeader, RobotState,
+};
 use common::process::RunError;
 use serde::{Deserialize, Serialize};
 use std::os::fd::AsRawFd;
@@ -175,23 +177,6 @@ pub fn run(spec: &PeerSpec) -> Result<(), RunError> {
         (Transport::Iceoryx2, Role::Receiver) => iceoryx2_receiver(spec),
         (_, Role::Sender) => socket_sender(spec),
         (_, Role::Receiver) => socket_receiver(spec, wait),
-    }
-}
-
-/// Sleeps to an absolute CLOCK_MONOTONIC time.
-pub fn sleep_until_ns(target: u64) {
-    let ts = libc::timespec {
-        tv_sec: (target / 1_000_000_000) as libc::time_t,
-        tv_nsec: (target % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: clock_nanosleep reads the timespec we own; EINTR only ends the sleep early.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        );
     }
 }
 
@@ -521,11 +506,7 @@ fn receive(
             }),
         }
     };
-    let spin = match wait {
-        WaitStrategy::Event => Duration::ZERO,
-        WaitStrategy::Hybrid { spin_us } => Duration::from_micros(spin_us as u64).min(timeout),
-        WaitStrategy::Poll => timeout,
-    };
+    let spin = wait.spin_within(timeout);
     if !spin.is_zero() {
         let until = Instant::now() + spin;
         loop {

@@ -308,16 +308,14 @@ fn ratios(
         ),
         ("robot_to_plant", &ice.many_to_one, "iceoryx2_many_to_one"),
     ];
+    // p50 over p50 and p99 over p99, under the key `key` makes of "p50" and "p99".
+    let mut both = |key: &dyn Fn(&str) -> String, a: &Percentiles, b: &Percentiles| {
+        r.insert(key("p50"), ratio(a.p50_us, b.p50_us));
+        r.insert(key("p99"), ratio(a.p99_us, b.p99_us));
+    };
     for (hop, base, name) in pairs {
         if let Some(h) = hops.get(hop) {
-            r.insert(
-                format!("{hop}_p50_over_{name}_p50"),
-                ratio(h.p50_us, base.p50_us),
-            );
-            r.insert(
-                format!("{hop}_p99_over_{name}_p99"),
-                ratio(h.p99_us, base.p99_us),
-            );
+            both(&|q| format!("{hop}_{q}_over_{name}_{q}"), h, base);
         }
     }
     for other in ["unix_socket", "udp"] {
@@ -327,14 +325,7 @@ fn ratios(
                 ("many_to_one", &b.many_to_one, &ice.many_to_one),
                 ("plant_state", &b.plant_state, &ice.plant_state),
             ] {
-                r.insert(
-                    format!("{other}_over_iceoryx2_{pat}_p50"),
-                    ratio(x.p50_us, i.p50_us),
-                );
-                r.insert(
-                    format!("{other}_over_iceoryx2_{pat}_p99"),
-                    ratio(x.p99_us, i.p99_us),
-                );
+                both(&|q| format!("{other}_over_iceoryx2_{pat}_{q}"), x, i);
             }
         }
     }

@@ -157,6 +157,45 @@ const END: u64 = u64::MAX;
 /// A receiver gives up when nothing arrives for this long.
 const SILENCE: Duration = Duration::from_secs(10);
 
+/// What a receiver has seen: each sender's END, the age of every other message, and when the
+/// last one came.
+struct Tally {
+    hop: &'static str,
+    hops: HopRecorder,
+    ends: usize,
+    last: Instant,
+}
+
+impl Tally {
+    fn new(hop: &'static str) -> Self {
+        Self {
+            hop,
+            hops: HopRecorder::default(),
+            ends: 0,
+            last: Instant::now(),
+        }
+    }
+
+    /// Counts one message; true when it carries data (not a sender's END).
+    fn message(&mut self, frame: u64, stamp_ns: u64) -> bool {
+        self.last = Instant::now();
+        if frame == END {
+            self.ends += 1;
+            false
+        } else {
+            self.hops.record(self.hop, stamp_ns);
+            true
+        }
+    }
+
+    fn check_silence(&self) -> Result<(), RunError> {
+        if self.last.elapsed() > SILENCE {
+            return Err(RunError::PeerLost("no message for 10 s".into()));
+        }
+        Ok(())
+    }
+}
+
 fn service_one_to_many() -> &'static str {
     "bench/one_to_many"
 }
@@ -168,8 +207,6 @@ fn service_many_to_one(i: usize) -> String {
 pub fn run(spec: &PeerSpec) -> Result<(), RunError> {
     let wait = spec.wait_strategy()?;
     ipc::set_wait_strategy(wait);
-    // Installs iceoryx2's SIGTERM/SIGINT handler, which the socket peers use too.
-    let _ = ipc::termination_requested();
     std::fs::create_dir_all(spec.dir.join("ready"))
         .map_err(RunError::io("creating the ready folder"))?;
     match (spec.transport, spec.role) {
@@ -293,11 +330,8 @@ fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
     let config = ipc::load_config(&spec.dir)?;
     let lim = Limits::new(spec.peers + 1);
     let node = ipc::create_node(&config, &spec.name())?;
-    let mut hops = HopRecorder::default();
-    let hop = spec.pattern.hop();
+    let mut tally = Tally::new(spec.pattern.hop());
     let waitset = ipc::new_waitset()?;
-    let mut ends = 0;
-    let mut last = Instant::now();
     match spec.pattern {
         Pattern::OneToMany => {
             let inbox = Inbox::<LeaderState>::open(
@@ -309,7 +343,7 @@ fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
             )?;
             let _guard = ipc::attach(&waitset, &inbox.listener, "broadcast")?;
             write_ready(spec, names::LEADER_STATE)?;
-            while ends < 1 {
+            while tally.ends < 1 {
                 let mut woke = false;
                 if !ipc::wait_once(&waitset, Duration::from_secs(1), |_| woke = true)? {
                     break;
@@ -318,16 +352,9 @@ fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
                     inbox.clear_events()?;
                 }
                 inbox.drain(|m| {
-                    last = Instant::now();
-                    if m.frame == END {
-                        ends += 1;
-                    } else {
-                        hops.record(hop, m.stamp_ns);
-                    }
+                    tally.message(m.frame, m.stamp_ns);
                 })?;
-                if last.elapsed() > SILENCE {
-                    return Err(RunError::PeerLost("no message for 10 s".into()));
-                }
+                tally.check_silence()?;
             }
         }
         Pattern::ManyToOne => {
@@ -348,7 +375,7 @@ fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
                 .collect::<Result<Vec<_>, _>>()?;
             write_ready(spec, "commands")?;
             let mut fired = vec![false; inboxes.len()];
-            while ends < spec.peers {
+            while tally.ends < spec.peers {
                 let running = ipc::wait_once(&waitset, Duration::from_secs(1), |id| {
                     for (k, g) in guards.iter().enumerate() {
                         fired[k] |= id.has_event_from(g);
@@ -363,17 +390,10 @@ fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
                         b.clear_events()?;
                     }
                     b.drain(|m| {
-                        last = Instant::now();
-                        if m.frame == END {
-                            ends += 1;
-                        } else {
-                            hops.record(hop, m.stamp_ns);
-                        }
+                        tally.message(m.frame, m.stamp_ns);
                     })?;
                 }
-                if last.elapsed() > SILENCE {
-                    return Err(RunError::PeerLost("no message for 10 s".into()));
-                }
+                tally.check_silence()?;
             }
         }
         Pattern::PlantState => {
@@ -385,7 +405,7 @@ fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
             let _guard = ipc::attach(&waitset, &listener, "plant/state")?;
             write_ready(spec, names::PLANT_STATE)?;
             let mut sink = 0.0;
-            while ends < 1 {
+            while tally.ends < 1 {
                 let mut woke = false;
                 if !ipc::wait_once(&waitset, Duration::from_secs(1), |_| woke = true)? {
                     break;
@@ -396,23 +416,17 @@ fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
                 while let Some(s) =
                     ipc::ctx(subscriber.receive(), || "receiving plant/state".to_string())?
                 {
-                    last = Instant::now();
                     let h = *s.user_header();
-                    if h.tick == END {
-                        ends += 1;
-                    } else {
+                    if tally.message(h.tick, h.stamp_ns) {
                         sink += touch(s.payload());
-                        hops.record(hop, h.stamp_ns);
                     }
                 }
-                if last.elapsed() > SILENCE {
-                    return Err(RunError::PeerLost("no message for 10 s".into()));
-                }
+                tally.check_silence()?;
             }
             std::hint::black_box(sink);
         }
     }
-    finish(spec, &hops)
+    finish(spec, &tally.hops)
 }
 
 enum Socket {
@@ -558,34 +572,27 @@ fn socket_receiver(spec: &PeerSpec, wait: WaitStrategy) -> Result<(), RunError> 
     let size = spec.pattern.payload_bytes(spec.peers);
     let mut buf = vec![0u8; size + 64];
     let mut sink = 0.0;
-    let mut hops = HopRecorder::default();
-    let mut ends = 0;
-    let mut last = Instant::now();
-    while ends < senders && !ipc::termination_requested() {
+    let mut tally = Tally::new(spec.pattern.hop());
+    while tally.ends < senders && !ipc::termination_requested() {
         match receive(&sock, &mut buf, wait, Duration::from_secs(1))? {
             Some(n) if n == size => {
-                last = Instant::now();
                 let word = |o: usize| {
                     let mut b = [0u8; 8];
                     b.copy_from_slice(&buf[o..o + 8]);
                     u64::from_ne_bytes(b)
                 };
-                if word(0) == END {
-                    ends += 1;
-                } else {
-                    if spec.pattern == Pattern::PlantState {
-                        // Read every robot's position, as the iceoryx2 reader does in place.
-                        let header = core::mem::size_of::<PlantStateHeader>();
-                        for r in buf[header..n].chunks_exact(core::mem::size_of::<RobotState>()) {
-                            let f = |o: usize| {
-                                let mut b = [0u8; 8];
-                                b.copy_from_slice(&r[o..o + 8]);
-                                f64::from_ne_bytes(b)
-                            };
-                            sink += f(0) + f(8);
-                        }
+                // Every message counts; plant/state-sized ones are also read, robot by robot.
+                if tally.message(word(0), word(at)) && spec.pattern == Pattern::PlantState {
+                    // Read every robot's position, as the iceoryx2 reader does in place.
+                    let header = core::mem::size_of::<PlantStateHeader>();
+                    for r in buf[header..n].chunks_exact(core::mem::size_of::<RobotState>()) {
+                        let f = |o: usize| {
+                            let mut b = [0u8; 8];
+                            b.copy_from_slice(&r[o..o + 8]);
+                            f64::from_ne_bytes(b)
+                        };
+                        sink += f(0) + f(8);
                     }
-                    hops.record(spec.pattern.hop(), word(at));
                 }
             }
             Some(n) => {
@@ -593,13 +600,9 @@ fn socket_receiver(spec: &PeerSpec, wait: WaitStrategy) -> Result<(), RunError> 
                     "a datagram of {n} bytes, expected {size}"
                 )))
             }
-            None => {
-                if last.elapsed() > SILENCE {
-                    return Err(RunError::PeerLost("no message for 10 s".into()));
-                }
-            }
+            None => tally.check_silence()?,
         }
     }
     std::hint::black_box(sink);
-    finish(spec, &hops)
+    finish(spec, &tally.hops)
 }

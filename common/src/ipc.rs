@@ -487,16 +487,6 @@ pub fn listener(
     })
 }
 
-/// Tells the station that this process has opened all its ports.
-pub fn announce_ready(node: &Node<Svc>, limits: &Limits, ready_id: usize) -> Result<(), IpcError> {
-    let n = notifier(node, limits, names::READY, limits.event_ready())?;
-    ctx(
-        n.notify_with_custom_event_id(EventId::new(ready_id)),
-        || "announcing readiness".to_string(),
-    )?;
-    Ok(())
-}
-
 pub fn attach<'w, 'a>(
     waitset: &'w WaitSet<Svc>,
     listener: &'a Listener<Svc>,
@@ -531,6 +521,27 @@ static TERMINATION: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBoo
 
 extern "C" fn on_termination(_signal: libc::c_int) {
     TERMINATION.store(true, std::sync::atomic::Ordering::Relaxed);
+    // A process asleep on its doorbell wakes for it (a futex wait is restarted after a signal,
+    // and the signal may come just before the wait starts).
+    crate::doorbell::ring_own_bell(crate::wake::source::SIGNAL);
+}
+
+extern "C" fn on_child(_signal: libc::c_int) {
+    crate::doorbell::ring_own_bell(crate::wake::source::CHILD);
+}
+
+/// Rings the process's own doorbell when a child changes state (the station reaps at once).
+pub fn install_child_handler() {
+    // SAFETY: sigaction with a zeroed struct, an empty mask and a handler that only rings the
+    // doorbell (atomics and a futex syscall, async-signal-safe). SA_NOCLDSTOP: stops and
+    // continues are the station's own doing.
+    unsafe {
+        let mut sa: libc::sigaction = std::mem::zeroed();
+        sa.sa_sigaction = on_child as *const () as libc::sighandler_t;
+        libc::sigemptyset(&mut sa.sa_mask);
+        sa.sa_flags = libc::SA_NOCLDSTOP | libc::SA_RESTART;
+        libc::sigaction(libc::SIGCHLD, &sa, std::ptr::null_mut());
+    }
 }
 
 /// Takes SIGTERM and SIGINT over from iceoryx2's signal handler, once, at process start.
@@ -567,10 +578,14 @@ fn note_wait_result(r: iceoryx2::waitset::WaitSetRunResult) {
 /// How a process waits for what wakes it (scenario `[ipc] wait`, `ringleader bench --wait`).
 ///
 /// The wake-up of a blocked process, not the copy, dominates the latency of small messages on
-/// these machines (tens of µs for a sleep/wake through the kernel against ~1 µs for a poll), so
-/// the strategy is a trade between latency and CPU.
+/// these machines, so the strategy is a trade between latency and CPU. `Doorbell` is the
+/// default; the other three are the WaitSet path (an iceoryx2 event service per process, whose
+/// listener is a Unix datagram socket on an epoll WaitSet), kept to compare against.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum WaitStrategy {
+    /// Sleep on the process's doorbell, a futex in shared memory (`crate::doorbell`), after at
+    /// most `spin_us` of polling it.
+    Doorbell { spin_us: u32 },
     /// Sleep on the WaitSet (epoll) until an event arrives: no CPU while idle.
     Event,
     /// Poll the WaitSet without sleeping for up to `spin_us`, then sleep as `Event` does. It
@@ -582,6 +597,12 @@ pub enum WaitStrategy {
     Poll,
 }
 
+impl Default for WaitStrategy {
+    fn default() -> Self {
+        WaitStrategy::Doorbell { spin_us: 0 }
+    }
+}
+
 impl WaitStrategy {
     pub const DEFAULT_SPIN_US: u32 = 50;
 
@@ -589,7 +610,7 @@ impl WaitStrategy {
     pub fn spin_within(self, timeout: std::time::Duration) -> std::time::Duration {
         match self {
             WaitStrategy::Event => std::time::Duration::ZERO,
-            WaitStrategy::Hybrid { spin_us } => {
+            WaitStrategy::Hybrid { spin_us } | WaitStrategy::Doorbell { spin_us } => {
                 std::time::Duration::from_micros(spin_us as u64).min(timeout)
             }
             WaitStrategy::Poll => timeout,
@@ -598,10 +619,33 @@ impl WaitStrategy {
 
     pub fn as_str(self) -> &'static str {
         match self {
+            WaitStrategy::Doorbell { .. } => "doorbell",
             WaitStrategy::Event => "event",
             WaitStrategy::Hybrid { .. } => "hybrid",
             WaitStrategy::Poll => "poll",
         }
+    }
+
+    /// The spin budget this strategy was given, for those that have one.
+    pub fn spin_us(self) -> Option<u32> {
+        match self {
+            WaitStrategy::Doorbell { spin_us } | WaitStrategy::Hybrid { spin_us } => Some(spin_us),
+            _ => None,
+        }
+    }
+
+    /// The strategy `name` with a spin budget (for those that take one).
+    pub fn with_spin(self, spin_us: u32) -> Option<Self> {
+        match self {
+            WaitStrategy::Doorbell { .. } => Some(WaitStrategy::Doorbell { spin_us }),
+            WaitStrategy::Hybrid { .. } => Some(WaitStrategy::Hybrid { spin_us }),
+            _ => None,
+        }
+    }
+
+    /// True for the futex doorbell, false for the WaitSet path.
+    pub fn uses_doorbell(self) -> bool {
+        matches!(self, WaitStrategy::Doorbell { .. })
     }
 
     fn encode(self) -> u64 {
@@ -609,6 +653,7 @@ impl WaitStrategy {
             WaitStrategy::Event => 0,
             WaitStrategy::Hybrid { spin_us } => (1 << 32) | spin_us as u64,
             WaitStrategy::Poll => 2 << 32,
+            WaitStrategy::Doorbell { spin_us } => (3 << 32) | spin_us as u64,
         }
     }
 
@@ -616,6 +661,7 @@ impl WaitStrategy {
         match v >> 32 {
             1 => WaitStrategy::Hybrid { spin_us: v as u32 },
             2 => WaitStrategy::Poll,
+            3 => WaitStrategy::Doorbell { spin_us: v as u32 },
             _ => WaitStrategy::Event,
         }
     }
@@ -625,13 +671,14 @@ impl std::str::FromStr for WaitStrategy {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
+            "doorbell" => Ok(WaitStrategy::default()),
             "event" => Ok(WaitStrategy::Event),
             "hybrid" => Ok(WaitStrategy::Hybrid {
                 spin_us: WaitStrategy::DEFAULT_SPIN_US,
             }),
             "poll" => Ok(WaitStrategy::Poll),
             other => Err(format!(
-                "unknown wait strategy \"{other}\", expected \"event\", \"hybrid\" or \"poll\""
+                "unknown wait strategy \"{other}\", expected \"doorbell\", \"event\", \"hybrid\" or \"poll\""
             )),
         }
     }

@@ -2,9 +2,11 @@
 //! laws as pure functions, service naming and the iceoryx2 set-up.
 
 pub mod control;
+pub mod doorbell;
 pub mod ipc;
 pub mod latency;
 pub mod messages;
 pub mod process;
 pub mod scenario;
 pub mod trajectory;
+pub mod wake;

@@ -129,6 +129,8 @@ pub struct RunContext {
     pub scenario: Scenario,
     pub config: iceoryx2::config::Config,
     pub limits: Limits,
+    /// How this run's processes wake each other.
+    pub wake: crate::wake::WakeCtx,
 }
 
 impl RunContext {
@@ -141,11 +143,13 @@ impl RunContext {
         let config = ipc::load_config(run_dir)?;
         let limits = Limits::new(scenario.robot_count());
         ipc::set_wait_strategy(scenario.wait);
+        let wake = crate::wake::WakeCtx::new(&config, limits, scenario.wait);
         Ok(Self {
             run_dir: run_dir.to_path_buf(),
             scenario,
             config,
             limits,
+            wake,
         })
     }
 }

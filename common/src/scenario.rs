@@ -670,29 +670,29 @@ impl Scenario {
         let wait: WaitStrategy = ipc
             .wait
             .as_deref()
-            .unwrap_or("event")
+            .unwrap_or("doorbell")
             .parse()
             .map_err(|e: String| invalid("ipc.wait", e))?;
         let wait = match (wait, ipc.spin_us) {
             (w, None) => w,
-            (WaitStrategy::Hybrid { .. }, Some(us)) => {
-                positive("ipc.spin_us", us)?;
+            (w, Some(us)) => {
+                let Some(w) = w.with_spin(0) else {
+                    return Err(invalid(
+                        "ipc.spin_us",
+                        format!(
+                            "is the spin budget of wait = \"doorbell\" or \"hybrid\"; this scenario waits by \"{}\"",
+                            w.as_str()
+                        ),
+                    ));
+                };
+                non_negative("ipc.spin_us", us)?;
                 if us.fract() != 0.0 || us > 1_000_000.0 {
                     return Err(invalid(
                         "ipc.spin_us",
                         format!("must be a whole number of µs up to 1e6, got {us}"),
                     ));
                 }
-                WaitStrategy::Hybrid { spin_us: us as u32 }
-            }
-            (w, Some(_)) => {
-                return Err(invalid(
-                    "ipc.spin_us",
-                    format!(
-                        "is the spin budget of wait = \"hybrid\"; this scenario waits by \"{}\"",
-                        w.as_str()
-                    ),
-                ))
+                w.with_spin(us as u32).unwrap_or(w)
             }
         };
 
@@ -868,10 +868,7 @@ impl Scenario {
             }),
             ipc: Some(RawIpc {
                 wait: Some(self.wait.as_str().to_string()),
-                spin_us: match self.wait {
-                    WaitStrategy::Hybrid { spin_us } => Some(spin_us as f64),
-                    _ => None,
-                },
+                spin_us: self.wait.spin_us().map(f64::from),
             }),
             faults: self
                 .faults

@@ -3,12 +3,17 @@
 //! It answers frame f once it holds its pose, its view and the leader's broadcast of frame f.
 
 use common::control::{follower_control, Barrier, FollowerGains, Ring, V2};
-use common::ipc::{self, names, Inbox, Outbox};
+use common::doorbell::Rang;
+use common::ipc::{self, names, Svc};
 use common::messages::*;
 use common::process::{RunContext, RunError};
+use common::scenario::ClockMode;
+use common::wake::{self, source, Ringer};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
 use std::collections::VecDeque;
 use std::path::Path;
-use std::time::Duration;
 
 /// The follower's law with its gains, as a plain struct (no I/O).
 #[derive(Debug, Clone, Copy)]
@@ -173,6 +178,34 @@ impl FrameMatcher {
     }
 }
 
+/// A follower's ports.
+struct Ports {
+    pose: Subscriber<Svc, Pose, ()>,
+    view: Subscriber<Svc, Neighbours, ()>,
+    leader: Subscriber<Svc, LeaderState, ()>,
+    cmd: Publisher<Svc, Command, ()>,
+    plant: Ringer,
+}
+
+impl Ports {
+    fn open(rc: &RunContext, node: &Node<Svc>, id: usize) -> Result<Self, RunError> {
+        let lim = rc.limits;
+        Ok(Ports {
+            pose: ipc::subscriber(node, &lim, &names::pose(id), lim.per_robot())?,
+            view: ipc::subscriber(node, &lim, &names::neighbours(id), lim.per_robot())?,
+            leader: ipc::subscriber(node, &lim, names::LEADER_STATE, lim.broadcast())?,
+            cmd: ipc::publisher(node, &lim, &names::cmd(id), lim.per_robot())?,
+            plant: Ringer::open(&rc.wake, node, "plant")?,
+        })
+    }
+
+    fn send(&self, c: Command) -> Result<(), RunError> {
+        ipc::ctx(self.cmd.send_copy(c), || "sending the command".into())?;
+        self.plant.ring(source::robot(c.robot as usize))?;
+        Ok(())
+    }
+}
+
 pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
     let rc = RunContext::open(run_dir)?;
     let s = &rc.scenario;
@@ -188,109 +221,92 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
         ring: s.ring,
         barrier: s.barrier,
     };
-    let lim = rc.limits;
     let name = ipc::robot_name(id);
     let node = ipc::create_node(&rc.config, &name)?;
-    // Normally the leader's broadcast wakes us: the tracker publishes our pose before the
-    // leader's, quietly. It wakes us on our pose only when the leader may be silent.
-    let pose = Inbox::<Pose>::open(
-        &node,
-        &lim,
-        &names::pose(id),
-        lim.per_robot(),
-        lim.event_one_to_one(),
-    )?;
-    let mut fleet = ipc::FleetView::open(&node, &lim, s.robot_count())?;
-    let fleet_events = ipc::fleet_listener(&node, &lim)?;
-    let lockstep = s.clock == common::scenario::ClockMode::Lockstep;
-    let leader_timeout = s.leader_timeout;
-    let view = ipc::subscriber::<Neighbours>(&node, &lim, &names::neighbours(id), lim.per_robot())?;
-    let leader = Inbox::<LeaderState>::open(
-        &node,
-        &lim,
-        names::LEADER_STATE,
-        lim.broadcast(),
-        lim.event_one_to_many(),
-    )?;
-    let cmd = Outbox::<Command>::open(
-        &node,
-        &lim,
-        &names::cmd(id),
-        lim.per_robot(),
-        lim.event_one_to_one(),
-    )?;
-
-    let waitset = ipc::new_waitset()?;
-    let lg = ipc::ctx(waitset.attach_notification(&leader.listener), || {
-        "attach leader".into()
-    })?;
-    let pg = ipc::ctx(waitset.attach_notification(&pose.listener), || {
-        "attach pose".into()
-    })?;
-    let fg = ipc::ctx(waitset.attach_notification(&fleet_events), || {
-        "attach fleet".into()
-    })?;
-    ipc::announce_ready(&node, &lim, ipc::ready_id_of_robot(id))?;
-
-    let mut matcher = FrameMatcher::default();
+    let ports = Ports::open(&rc, &node, id)?;
+    let mut fleet = ipc::FleetView::open(&node, &rc.limits, s.robot_count())?;
     let mut hops = common::latency::HopRecorder::default();
-    let mut running = true;
-    while running {
-        running = ipc::wait_once(&waitset, Duration::from_secs(1), |wid| {
-            if wid.has_event_from(&lg) {
-                let _ = leader.clear_events();
-            }
-            if wid.has_event_from(&pg) {
-                let _ = pose.clear_events();
-            }
-            if wid.has_event_from(&fg) {
-                let _ = fleet_events.try_wait(|_| {});
-            }
-        })?;
-        fleet.refresh_if_changed()?;
-        pose.drain(|p| {
-            hops.record("tracker_to_robot", p.stamp_ns);
-            if p.robot as usize == id {
-                matcher.pose(p);
-            }
-        })?;
-        loop {
-            match ipc::ctx(view.receive(), || "receiving neighbours".into())? {
-                Some(v) if v.robot as usize == id => matcher.view(*v),
-                Some(_) => {}
-                None => break,
-            }
+    wake::with_waker(&rc.wake, &node, &name, |waker| {
+        wake::announce_ready(&rc.wake, &node, ipc::ready_id_of_robot(id))?;
+        let mut matcher = FrameMatcher::default();
+        let mut rang = Rang::default();
+        // Realtime: a leader may fall silent without anyone ringing; look again after
+        // leader_timeout (wall seconds at the run's speed).
+        let recheck_ns = (1e9 * s.leader_timeout / s.speed) as u64;
+        let lockstep = s.clock == ClockMode::Lockstep;
+        while !ipc::termination_requested() {
+            let deadline = (!lockstep).then(|| monotonic_ns() + recheck_ns);
+            waker.wait(1, deadline, &mut rang)?;
+            rang.clear_all();
+            fleet.refresh_if_changed()?;
+            read_inputs(&ports, &mut matcher, &mut hops, id)?;
+            answer(&me, &ports, &mut matcher, fleet.is_running(0), s)?;
         }
-        leader.drain(|l| {
-            hops.record("leader_to_follower", l.stamp_ns);
-            matcher.leader(l)
-        })?;
-        if let Some((p, l, v)) = matcher.ready() {
-            cmd.send(me.step(&p, &l, v.as_ref()))?;
-        } else if let Some((p, age)) = matcher.unanswered() {
-            let leader_may_come = lockstep && fleet.is_running(0);
-            match on_silence(leader_may_come, lockstep, age, leader_timeout) {
-                Silence::Wait => {}
-                Silence::Hold => {
-                    matcher.answered(p.frame);
-                    cmd.send(Command {
-                        frame: p.frame,
-                        seq: p.frame,
-                        robot: id as u32,
-                        valid: 0,
-                        stamp_ns: monotonic_ns(),
-                        ..Default::default()
-                    })?;
-                }
-                Silence::Brake => {
-                    matcher.answered(p.frame);
-                    cmd.send(me.brake(&p))?;
-                }
-            }
-        }
-    }
+        Ok::<_, RunError>(())
+    })??;
     let _ = hops.write(run_dir, &name);
     Ok(())
+}
+
+/// Drains the follower's pose, range view and the leader's broadcast into the matcher.
+fn read_inputs(
+    ports: &Ports,
+    matcher: &mut FrameMatcher,
+    hops: &mut common::latency::HopRecorder,
+    id: usize,
+) -> Result<(), RunError> {
+    ipc::drain(&ports.pose, "pose", |p| {
+        hops.record("tracker_to_robot", p.stamp_ns);
+        if p.robot as usize == id {
+            matcher.pose(p);
+        }
+    })?;
+    ipc::drain(&ports.view, "neighbours", |v| {
+        if v.robot as usize == id {
+            matcher.view(v);
+        }
+    })?;
+    ipc::drain(&ports.leader, names::LEADER_STATE, |l| {
+        hops.record("leader_to_follower", l.stamp_ns);
+        matcher.leader(l)
+    })?;
+    Ok(())
+}
+
+/// Answers the newest frame it can: with the law when pose and broadcast match, else as the
+/// leader's silence says.
+fn answer(
+    me: &Follower,
+    ports: &Ports,
+    matcher: &mut FrameMatcher,
+    leader_running: bool,
+    s: &common::scenario::Scenario,
+) -> Result<(), RunError> {
+    if let Some((p, l, v)) = matcher.ready() {
+        return ports.send(me.step(&p, &l, v.as_ref()));
+    }
+    let Some((p, age)) = matcher.unanswered() else {
+        return Ok(());
+    };
+    let lockstep = s.clock == ClockMode::Lockstep;
+    match on_silence(lockstep && leader_running, lockstep, age, s.leader_timeout) {
+        Silence::Wait => Ok(()),
+        Silence::Hold => {
+            matcher.answered(p.frame);
+            ports.send(Command {
+                frame: p.frame,
+                seq: p.frame,
+                robot: me.id as u32,
+                valid: 0,
+                stamp_ns: monotonic_ns(),
+                ..Default::default()
+            })
+        }
+        Silence::Brake => {
+            matcher.answered(p.frame);
+            ports.send(me.brake(&p))
+        }
+    }
 }
 
 #[cfg(test)]

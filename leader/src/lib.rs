@@ -3,11 +3,12 @@
 //! followers.
 
 use common::control::{leader_control, CurveSpec, LeaderGains};
-use common::ipc::{self, names, Inbox, Outbox};
+use common::doorbell::Rang;
+use common::ipc::{self, names, Outbox};
 use common::messages::*;
 use common::process::{RunContext, RunError};
+use common::wake::{self, source, Ringer};
 use std::path::Path;
-use std::time::Duration;
 
 /// The mission as the leader's control law needs it, checked: a mission from another process is
 /// untrusted input.
@@ -104,22 +105,11 @@ pub fn step(
 pub fn run(run_dir: &Path) -> Result<(), RunError> {
     let rc = RunContext::open(run_dir)?;
     let lim = rc.limits;
+    let n = rc.scenario.robot_count();
     let node = ipc::create_node(&rc.config, "leader")?;
-
-    let mission = Inbox::<Mission>::open(
-        &node,
-        &lim,
-        names::MISSION,
-        lim.mission(),
-        lim.event_one_to_one(),
-    )?;
-    let pose = Inbox::<Pose>::open(
-        &node,
-        &lim,
-        &names::pose(0),
-        lim.per_robot(),
-        lim.event_one_to_one(),
-    )?;
+    let mission = ipc::subscriber::<Mission>(&node, &lim, names::MISSION, lim.mission())?;
+    let pose = ipc::subscriber::<Pose>(&node, &lim, &names::pose(0), lim.per_robot())?;
+    // The broadcast's event wakes observers (external clients); followers are rung.
     let broadcast = Outbox::<LeaderState>::open(
         &node,
         &lim,
@@ -127,60 +117,51 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         lim.broadcast(),
         lim.event_one_to_many(),
     )?;
-    let cmd = Outbox::<Command>::open(
-        &node,
-        &lim,
-        &names::cmd(0),
-        lim.per_robot(),
-        lim.event_one_to_one(),
-    )?;
-
-    let waitset = ipc::new_waitset()?;
-    let mg = ipc::ctx(waitset.attach_notification(&mission.listener), || {
-        "attach mission".into()
-    })?;
-    let pg = ipc::ctx(waitset.attach_notification(&pose.listener), || {
-        "attach pose".into()
-    })?;
-    ipc::announce_ready(&node, &lim, ipc::ready_id_of_robot(0))?;
+    let cmd = ipc::publisher::<Command>(&node, &lim, &names::cmd(0), lim.per_robot())?;
+    let plant = Ringer::open(&rc.wake, &node, "plant")?;
+    let followers = (1..n)
+        .map(|i| Ringer::open(&rc.wake, &node, &ipc::robot_name(i)))
+        .collect::<Result<Vec<_>, _>>()?;
 
     let mut hops = common::latency::HopRecorder::default();
-    let mut law: Option<(CurveSpec, LeaderGains)> = None;
-    let mut heartbeat = 0u64;
-    let mut last_frame: Option<u64> = None;
-    let mut running = true;
-    while running {
-        running = ipc::wait_once(&waitset, Duration::from_secs(1), |id| {
-            if id.has_event_from(&mg) {
-                let _ = mission.clear_events();
+    wake::with_waker(&rc.wake, &node, "leader", |waker| {
+        wake::announce_ready(&rc.wake, &node, ipc::ready_id_of_robot(0))?;
+        let mut rang = Rang::default();
+        let mut law: Option<(CurveSpec, LeaderGains)> = None;
+        let mut heartbeat = 0u64;
+        let mut last_frame: Option<u64> = None;
+        while !ipc::termination_requested() {
+            waker.wait(1, None, &mut rang)?;
+            rang.clear_all();
+            ipc::drain(&mission, names::MISSION, |m| match mission_to_law(&m) {
+                Ok(l) => {
+                    tracing::info!(curve = ?l.0, "mission received");
+                    law = Some(l);
+                }
+                Err(e) => tracing::warn!("mission refused: {e}"),
+            })?;
+            let mut latest: Option<Pose> = None;
+            ipc::drain(&pose, "robot/0/pose", |p| {
+                hops.record("tracker_to_robot", p.stamp_ns);
+                if p.robot == 0 && last_frame.is_none_or(|f| p.frame > f) {
+                    latest = Some(p);
+                }
+            })?;
+            if let Some(p) = latest {
+                heartbeat += 1;
+                let (b, c) = step(law.as_ref(), &p, heartbeat);
+                // Followers first: they are the ones waiting on this frame.
+                broadcast.send(b)?;
+                for f in &followers {
+                    f.ring(source::LEADER)?;
+                }
+                ipc::ctx(cmd.send_copy(c), || "sending robot/0/cmd".into())?;
+                plant.ring(source::robot(0))?;
+                last_frame = Some(p.frame);
             }
-            if id.has_event_from(&pg) {
-                let _ = pose.clear_events();
-            }
-        })?;
-        mission.drain(|m| match mission_to_law(&m) {
-            Ok(l) => {
-                tracing::info!(curve = ?l.0, "mission received");
-                law = Some(l);
-            }
-            Err(e) => tracing::warn!("mission refused: {e}"),
-        })?;
-        let mut latest: Option<Pose> = None;
-        pose.drain(|p| {
-            hops.record("tracker_to_robot", p.stamp_ns);
-            if p.robot == 0 && last_frame.is_none_or(|f| p.frame > f) {
-                latest = Some(p);
-            }
-        })?;
-        if let Some(p) = latest {
-            heartbeat += 1;
-            let (b, c) = step(law.as_ref(), &p, heartbeat);
-            // Followers first: they are the ones waiting on this frame.
-            broadcast.send(b)?;
-            cmd.send(c)?;
-            last_frame = Some(p.frame);
         }
-    }
+        Ok::<_, RunError>(())
+    })??;
     let _ = hops.write(run_dir, "leader");
     Ok(())
 }

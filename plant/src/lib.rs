@@ -1,16 +1,23 @@
 //! The plant process: the world. It owns the true state, applies the robots' commands under the
 //! watchdog and limits, and paces the fleet: by absolute wall-clock deadlines in realtime, by
-//! waiting for the tracker and every live controller in lockstep (DESIGN.md, "Clocks").
+//! waiting for the tracker and every live controller in lockstep (docs/design.md, "Clocks").
+//!
+//! It sleeps on its doorbell (`common::wake`): in lockstep it asks to be woken by the last
+//! answer of a frame, not by each one; the tracker's acknowledgement is implied by the answers,
+//! and the tracker rings only when it could not publish the frame.
 
 pub mod stats;
 pub mod world;
 
 use common::control::V2;
-use common::ipc::{self, ctx, names, Inbox, Outbox, Svc};
+use common::doorbell::{Rang, Woke};
+use common::ipc::{self, ctx, names, Svc};
 use common::messages::*;
 use common::process::{files, RunContext, RunError};
-use common::scenario::ClockMode;
+use common::scenario::{CameraSchedule, ClockMode};
+use common::wake::{self, source, Ringer, Waker};
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use stats::*;
 use std::io::Write;
@@ -21,305 +28,404 @@ use world::World;
 
 struct Ports {
     state: Publisher<Svc, [RobotState], PlantStateHeader>,
+    /// Wakes observers of `plant/state` (external clients, the recorder); the fleet does not
+    /// listen to it.
     state_event: iceoryx2::port::notifier::Notifier<Svc>,
-    trigger: iceoryx2::port::notifier::Notifier<Svc>,
-    ack: Inbox<TrackerAck>,
-    cmds: Vec<iceoryx2::port::subscriber::Subscriber<Svc, Command, ()>>,
+    ack: Subscriber<Svc, TrackerAck, ()>,
+    cmds: Vec<Subscriber<Svc, Command, ()>>,
     cmd_services: Vec<ipc::PubFactory<Command>>,
-    /// Wake the plant when a command arrives: lockstep waits for them, realtime takes each one
-    /// as it comes (so that it holds it, and measures it, at once) and applies it at the tick.
-    cmd_listeners: Vec<iceoryx2::port::listener::Listener<Svc>>,
-    /// Realtime: the next tick's deadline, beside the command listeners in one WaitSet.
-    tick_timer: ipc::DeadlineTimer,
-    start: iceoryx2::port::listener::Listener<Svc>,
-    pause: Outbox<PauseAt>,
-    resume: Inbox<PauseAt>,
-    fleet_events: iceoryx2::port::listener::Listener<Svc>,
+    pause: Publisher<Svc, PauseAt, ()>,
+    resume: Subscriber<Svc, PauseAt, ()>,
+    tracker: Ringer,
+    station: Ringer,
 }
 
-/// What the lockstep plant waits on, with the guards that tell which one fired.
-struct Waits<'w, 'a> {
-    waitset: &'w WaitSet<Svc>,
-    ack: WaitSetGuard<'w, 'a, Svc>,
-    cmds: Vec<WaitSetGuard<'w, 'a, Svc>>,
-    tick: WaitSetGuard<'w, 'a, Svc>,
-    resume: WaitSetGuard<'w, 'a, Svc>,
-    fleet: WaitSetGuard<'w, 'a, Svc>,
-}
-
-impl Waits<'_, '_> {
-    /// Sleeps until something arrives or `deadline`; consumes the wake-ups. False on SIGTERM.
-    fn wait(&self, ports: &Ports, deadline: Instant) -> Result<bool, RunError> {
-        let timeout = deadline.saturating_duration_since(Instant::now());
-        self.wait_for(ports, timeout, &mut false)
-    }
-
-    /// As `wait`, and sets `tick_due` when the realtime tick timer has expired.
-    fn wait_for(
-        &self,
-        ports: &Ports,
-        timeout: Duration,
-        tick_due: &mut bool,
-    ) -> Result<bool, RunError> {
-        Ok(ipc::wait_once(self.waitset, timeout, |id| {
-            if id.has_event_from(&self.tick) {
-                *tick_due |= ports.tick_timer.expired();
-            }
-            for (i, g) in self.cmds.iter().enumerate() {
-                if id.has_event_from(g) {
-                    let _ = ports.cmd_listeners[i].try_wait(|_| {});
-                }
-            }
-            if id.has_event_from(&self.ack) {
-                let _ = ports.ack.clear_events();
-            }
-            if id.has_event_from(&self.resume) {
-                let _ = ports.resume.clear_events();
-            }
-            if id.has_event_from(&self.fleet) {
-                let _ = ports.fleet_events.try_wait(|_| {});
-            }
-        })?)
+impl Ports {
+    fn open(rc: &RunContext, node: &Node<Svc>) -> Result<Self, RunError> {
+        let lim = rc.limits;
+        let n = rc.scenario.robot_count();
+        let state_svc = ipc::open_plant_state(node, &lim)?;
+        let cmd_services = (0..n)
+            .map(|i| ipc::open_pubsub::<Command>(node, &lim, &names::cmd(i), lim.per_robot()))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Ports {
+            state: ctx(
+                state_svc
+                    .publisher_builder()
+                    .initial_max_slice_len(n)
+                    .create(),
+                || "publisher on plant/state".to_string(),
+            )?,
+            state_event: ipc::notifier(node, &lim, names::PLANT_STATE, lim.event_one_to_one())?,
+            ack: ipc::subscriber(node, &lim, names::TRACKER_ACK, lim.per_robot())?,
+            cmds: cmd_services
+                .iter()
+                .map(|f| {
+                    ctx(f.subscriber_builder().create(), || {
+                        "subscriber on robot/<id>/cmd".into()
+                    })
+                })
+                .collect::<Result<_, _>>()?,
+            cmd_services,
+            pause: ipc::publisher(node, &lim, names::PAUSE, lim.per_robot())?,
+            resume: ipc::subscriber(node, &lim, names::RESUME, lim.per_robot())?,
+            tracker: Ringer::open(&rc.wake, node, "tracker")?,
+            station: Ringer::open(&rc.wake, node, wake::STATION)?,
+        })
     }
 }
 
 pub fn run(run_dir: &Path) -> Result<(), RunError> {
     let rc = RunContext::open(run_dir)?;
-    let s = &rc.scenario;
-    let lim = rc.limits;
     let node = ipc::create_node(&rc.config, "plant")?;
-    let n = s.robot_count();
-
-    let state_svc = ipc::open_plant_state(&node, &lim)?;
-    let cmd_services = (0..n)
-        .map(|i| ipc::open_pubsub::<Command>(&node, &lim, &names::cmd(i), lim.per_robot()))
-        .collect::<Result<Vec<_>, _>>()?;
-    let ports = Ports {
-        state: ctx(
-            state_svc
-                .publisher_builder()
-                .initial_max_slice_len(n)
-                .create(),
-            || "publisher on plant/state".to_string(),
-        )?,
-        state_event: ipc::notifier(&node, &lim, names::PLANT_STATE, lim.event_one_to_one())?,
-        trigger: ipc::notifier(&node, &lim, names::TRACKER_TRIGGER, lim.event_one_to_one())?,
-        ack: Inbox::open(
+    let ports = Ports::open(&rc, &node)?;
+    let fleet = ipc::FleetView::open(&node, &rc.limits, rc.scenario.robot_count())?;
+    let recorder = match (rc.scenario.clock, rc.scenario.record_mcap) {
+        (ClockMode::Lockstep, true) => Some(RecorderGate::open(
             &node,
-            &lim,
-            names::TRACKER_ACK,
-            lim.per_robot(),
-            lim.event_one_to_one(),
-        )?,
-        cmds: cmd_services
-            .iter()
-            .map(|f| {
-                ctx(f.subscriber_builder().create(), || {
-                    "subscriber on robot/<id>/cmd".into()
-                })
-            })
-            .collect::<Result<_, _>>()?,
-        cmd_services,
-        cmd_listeners: (0..n)
-            .map(|i| ipc::listener(&node, &lim, &names::cmd(i), lim.event_one_to_one()))
-            .collect::<Result<_, _>>()?,
-        tick_timer: ipc::DeadlineTimer::new()?,
-        start: ipc::listener(&node, &lim, names::START, lim.event_one_to_one())?,
-        pause: Outbox::open(
-            &node,
-            &lim,
-            names::PAUSE,
-            lim.per_robot(),
-            lim.event_one_to_one(),
-        )?,
-        resume: Inbox::open(
-            &node,
-            &lim,
-            names::RESUME,
-            lim.per_robot(),
-            lim.event_one_to_one(),
-        )?,
-        fleet_events: ipc::fleet_listener(&node, &lim)?,
-    };
-    let mut fleet = ipc::FleetView::open(&node, &lim, n)?;
-
-    let waitset = ipc::new_waitset()?;
-    let attach = |l, what| ipc::attach(&waitset, l, what);
-    let start_guard = attach(&ports.start, "start")?;
-    let waits = Waits {
-        waitset: &waitset,
-        ack: attach(&ports.ack.listener, "ack")?,
-        cmds: ports
-            .cmd_listeners
-            .iter()
-            .map(|l| attach(l, "cmd"))
-            .collect::<Result<Vec<_>, _>>()?,
-        resume: attach(&ports.resume.listener, "resume")?,
-        fleet: attach(&ports.fleet_events, "fleet")?,
-        tick: ctx(waitset.attach_notification(&ports.tick_timer), || {
-            "attaching the tick timer to a WaitSet".to_string()
-        })?,
-    };
-
-    ipc::announce_ready(&node, &lim, ipc::READY_PLANT)?;
-    tracing::info!(
-        robots = n,
-        clock = s.clock.as_str(),
-        "plant ready, waiting for the station"
-    );
-
-    // Wait for the station's go: every process has opened its ports by then.
-    let mut started = false;
-    while !started {
-        let running = ipc::wait_once(&waitset, Duration::from_secs(1), |id| {
-            if id.has_event_from(&start_guard) {
-                started = true;
-            }
-        })?;
-        if !running {
-            return Ok(());
-        }
-    }
-    let _ = ports.start.try_wait(|_| {});
-
-    let mut sim = Sim::new(&rc)?;
-    let schedule = s.camera();
-    let total = s.total_ticks();
-    let period = Duration::from_secs_f64(s.dt() / s.speed);
-    let lockstep_timeout = Duration::from_secs_f64(s.lockstep_timeout);
-    let mut lateness = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
-        .map_err(|e| RunError::Other(format!("histogram: {e}")))?;
-    // Scheduled faults happen at exact ticks: the plant pauses there for the station.
-    let fault_ticks: std::collections::BTreeSet<u64> =
-        s.faults.iter().map(|f| s.ticks(f.at)).collect();
-    let tracker_index = n;
-    let mut alive = fleet.refresh()?;
-    let mut auth = Publishers::new(&rc.config);
-    let mut hand_pause = false;
-    let mut recorder = match (s.clock, s.record_mcap) {
-        (ClockMode::Lockstep, true) => Some(RecorderGate::open(&node, &lim, lockstep_timeout)?),
+            &rc.limits,
+            Duration::from_secs_f64(rc.scenario.lockstep_timeout),
+        )?),
         _ => None,
     };
+    wake::with_waker(&rc.wake, &node, "plant", |waker| {
+        wake::announce_ready(&rc.wake, &node, ipc::READY_PLANT)?;
+        tracing::info!(
+            robots = rc.scenario.robot_count(),
+            clock = rc.scenario.clock.as_str(),
+            "plant ready, waiting for the station"
+        );
+        let mut plant = Plant {
+            rc: &rc,
+            ports: &ports,
+            waker,
+            rang: Rang::default(),
+            auth: Publishers::new(&rc.config),
+            fleet,
+            alive: vec![],
+            recorder,
+        };
+        if !plant.await_start()? {
+            return Ok(());
+        }
+        plant.tick_loop()
+    })?
+}
 
-    // A SCHED_FIFO process that spins (wait = hybrid or poll) would take a core from the fleet.
-    if s.clock == ClockMode::Realtime && s.wait == ipc::WaitStrategy::Event {
-        realtime_priority();
+/// The plant while it runs: its ports, its doorbell and what it knows of the fleet.
+struct Plant<'r, 'w, 'a> {
+    rc: &'r RunContext,
+    ports: &'r Ports,
+    waker: &'w mut Waker<'a>,
+    /// What has rung and is not handled yet.
+    rang: Rang,
+    auth: Publishers,
+    fleet: ipc::FleetView,
+    alive: Vec<u8>,
+    recorder: Option<RecorderGate>,
+}
+
+impl Plant<'_, '_, '_> {
+    /// Sleeps on the doorbell; false once the process has been asked to terminate.
+    fn sleep(&mut self, wake_at: u32, deadline: Option<u64>) -> Result<(bool, Woke), RunError> {
+        let woke = self.waker.wait(wake_at, deadline, &mut self.rang)?;
+        Ok((!ipc::termination_requested(), woke))
     }
-    let t0 = Instant::now();
-    let t0_ns = monotonic_ns();
-    let mut tick: u64 = 0;
-    loop {
-        if ipc::termination_requested() {
-            sim.write_outputs(&rc, t0.elapsed(), &lateness)?;
-            return Err(RunError::PeerLost(format!(
-                "terminated at tick {tick} of {total}, before the end of the scenario"
-            )));
-        }
-        if s.clock == ClockMode::Realtime {
-            let deadline_ns = t0_ns + (period.as_nanos() as f64 * tick as f64) as u64;
-            if !await_tick(&ports, &waits, &mut sim, &mut auth, &fleet, deadline_ns)? {
-                continue;
-            }
-            let late = monotonic_ns().saturating_sub(deadline_ns);
-            let _ = lateness.record(late.max(1));
-            if late > period.as_nanos() as u64 {
-                sim.report.deadline_misses += 1;
-            }
-        }
-        let t = tick as f64 * s.dt();
-        if s.clock == ClockMode::Lockstep {
-            // A hand-made fault asks the plant to pause at the next tick.
-            ports.resume.drain(|m| {
-                if m.tick == HAND_PAUSE {
-                    hand_pause = true;
-                }
-            })?;
-            if fault_ticks.contains(&tick) || hand_pause {
-                match pause_for_station(&ports, &waits, tick, t)? {
-                    Some(again) => hand_pause = again,
-                    None => continue,
-                }
-            }
-        }
-        if let Some(a) = fleet.refresh_if_changed()? {
-            alive = a;
-        }
-        sim.mark_processes(&alive);
 
-        if let Some(gate) = recorder.as_mut() {
-            gate.admit(tick, &mut sim.report)?;
+    /// Waits for the station's go: every process has opened its ports by then.
+    fn await_start(&mut self) -> Result<bool, RunError> {
+        while !self.rang.has(source::START) {
+            if !self.sleep(1, None)?.0 {
+                return Ok(false);
+            }
         }
-        let finished = tick == total;
-        publish_state(&ports, &sim.world, tick, t, finished)?;
-        if finished {
-            // The final state is logged with the input that would be held over the next tick.
+        self.rang.clear(source::START);
+        Ok(true)
+    }
+
+    fn tick_loop(&mut self) -> Result<(), RunError> {
+        let s = &self.rc.scenario;
+        let mut sim = Sim::new(self.rc)?;
+        let total = s.total_ticks();
+        let period_ns = 1e9 * s.dt() / s.speed;
+        let mut lateness = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
+            .map_err(|e| RunError::Other(format!("histogram: {e}")))?;
+        // Scheduled faults happen at exact ticks: the plant pauses there for the station.
+        let fault_ticks: std::collections::BTreeSet<u64> =
+            s.faults.iter().map(|f| s.ticks(f.at)).collect();
+        self.alive = self.fleet.refresh()?;
+        let mut hand_pause = false;
+        // A SCHED_FIFO process that spins would take a core from the fleet.
+        if s.clock == ClockMode::Realtime && s.wait.spin_within(Duration::MAX).is_zero() {
+            realtime_priority();
+        }
+        let t0 = Instant::now();
+        let t0_ns = monotonic_ns();
+        let mut tick: u64 = 0;
+        loop {
+            if ipc::termination_requested() {
+                sim.write_outputs(self.rc, t0.elapsed(), &lateness)?;
+                return Err(RunError::PeerLost(format!(
+                    "terminated at tick {tick} of {total}, before the end of the scenario"
+                )));
+            }
+            if s.clock == ClockMode::Realtime {
+                let deadline_ns = t0_ns + (period_ns * tick as f64) as u64;
+                if !self.await_tick(&mut sim, deadline_ns)? {
+                    continue;
+                }
+                let late = monotonic_ns().saturating_sub(deadline_ns);
+                let _ = lateness.record(late.max(1));
+                if late as f64 > period_ns {
+                    sim.report.deadline_misses += 1;
+                }
+            }
+            let t = tick as f64 * s.dt();
+            if s.clock == ClockMode::Lockstep {
+                // A hand-made fault asks the plant to pause at the next tick.
+                ipc::drain(&self.ports.resume, names::RESUME, |m| {
+                    hand_pause |= m.tick == HAND_PAUSE;
+                })?;
+                if fault_ticks.contains(&tick) || hand_pause {
+                    match self.pause_for_station(tick, t)? {
+                        Some(again) => hand_pause = again,
+                        None => continue,
+                    }
+                }
+            }
+            if let Some(a) = self.fleet.refresh_if_changed()? {
+                self.alive = a;
+            }
+            sim.mark_processes(&self.alive);
+            if let Some(gate) = self.recorder.as_mut() {
+                gate.admit(tick, &mut sim.report)?;
+            }
+            let finished = tick == total;
+            publish_state(self.ports, &sim.world, tick, t, finished)?;
+            if finished {
+                // The final state is logged with the input that would be held over the next tick.
+                sim.world.inputs(tick);
+                sim.log(tick)?;
+                break;
+            }
+            self.exchange(&mut sim, tick)?;
             sim.world.inputs(tick);
+            sim.observe(tick);
             sim.log(tick)?;
-            break;
+            sim.world.integrate();
+            if let Some(i) = sim.world.robots.iter().position(|r| {
+                !(r.q.x.is_finite() && r.q.y.is_finite() && r.v.x.is_finite() && r.v.y.is_finite())
+            }) {
+                sim.write_outputs(self.rc, t0.elapsed(), &lateness)?;
+                return Err(RunError::Other(format!(
+                    "robot {i}'s state diverged at t = {t} s (not finite); stiff gains need plant.u_max and plant.v_max"
+                )));
+            }
+            tick += 1;
         }
+        sim.write_outputs(self.rc, t0.elapsed(), &lateness)?;
+        tracing::info!(ticks = total, "plant finished");
+        Ok(())
+    }
 
-        let tracker_up = alive.get(tracker_index) == Some(&liveness::RUNNING);
-        let mut frame = schedule.frame_published_at(tick).filter(|_| tracker_up);
+    fn tracker_up(&self) -> bool {
+        self.alive.get(self.rc.scenario.robot_count()) == Some(&liveness::RUNNING)
+    }
+
+    /// The camera's part of tick `tick`: the tracker captures and publishes, and in lockstep the
+    /// plant waits for the answers to the frame published now.
+    fn exchange(&mut self, sim: &mut Sim, tick: u64) -> Result<(), RunError> {
+        let schedule: CameraSchedule = self.rc.scenario.camera();
+        let tracker_up = self.tracker_up();
         if tracker_up && schedule.needs_tracker(tick) {
-            ctx(ports.trigger.notify(), || "trigger tracker".into())?;
+            self.ports.tracker.ring(source::PLANT)?;
         }
-        match s.clock {
+        let frame = schedule.frame_published_at(tick).filter(|_| tracker_up);
+        match self.rc.scenario.clock {
             ClockMode::Lockstep => {
-                if tracker_up && schedule.needs_tracker(tick) {
-                    // Collect answers to the frame the tracker really published, if any.
-                    frame = wait_for_ack(
-                        &waits,
-                        &ports,
-                        &mut fleet,
-                        tracker_index,
-                        tick,
-                        lockstep_timeout,
-                        &mut sim,
-                    )?;
+                if !tracker_up || !schedule.needs_tracker(tick) {
+                    sim.apply_accepted(tick);
+                    return Ok(());
                 }
-                if let Some(f) = frame {
-                    sim.report.frames_published += 1;
-                    collect_answers(
-                        &mut sim,
-                        &ports,
-                        &waits,
-                        &mut fleet,
-                        &mut auth,
-                        &mut alive,
-                        tick,
-                        f,
-                        lockstep_timeout,
-                    )?;
+                match frame {
+                    // Only a capture: the tracker must have read this state before the plant
+                    // runs further ahead than plant/state's buffer.
+                    None => {
+                        self.wait_for_ack(sim, tick)?;
+                        sim.apply_accepted(tick);
+                    }
+                    Some(f) => self.collect_answers(sim, tick, f)?,
                 }
             }
             ClockMode::Realtime => {
-                for i in 0..n {
-                    receive_commands(&ports, &mut sim, &mut auth, &fleet, i, |_| {})?;
-                }
+                self.receive_all(sim)?;
                 sim.apply_accepted(tick);
                 if frame.is_some() {
                     sim.report.frames_published += 1;
                 }
             }
         }
-
-        sim.world.inputs(tick);
-        sim.observe(tick);
-        sim.log(tick)?;
-        sim.world.integrate();
-        if let Some(i) = sim.world.robots.iter().position(|r| {
-            !(r.q.x.is_finite() && r.q.y.is_finite() && r.v.x.is_finite() && r.v.y.is_finite())
-        }) {
-            sim.write_outputs(&rc, t0.elapsed(), &lateness)?;
-            return Err(RunError::Other(format!(
-                "robot {i}'s state diverged at t = {t} s (not finite); stiff gains need plant.u_max and plant.v_max"
-            )));
-        }
-        tick += 1;
+        Ok(())
     }
-    sim.write_outputs(&rc, t0.elapsed(), &lateness)?;
-    tracing::info!(ticks = total, "plant finished");
-    Ok(())
+
+    /// Reads every robot's command service.
+    fn receive_all(&mut self, sim: &mut Sim) -> Result<(), RunError> {
+        for i in 0..self.ports.cmds.len() {
+            receive_commands(self.ports, sim, &mut self.auth, &self.fleet, i, |_| {})?;
+        }
+        Ok(())
+    }
+
+    /// Realtime: sleeps until the tick's absolute CLOCK_MONOTONIC deadline, taking each command
+    /// as it arrives meanwhile. Returns false when woken by SIGTERM before the deadline.
+    fn await_tick(&mut self, sim: &mut Sim, deadline_ns: u64) -> Result<bool, RunError> {
+        loop {
+            let (running, woke) = self.sleep(1, Some(deadline_ns))?;
+            self.rang.clear_all();
+            self.receive_all(sim)?;
+            if !running {
+                return Ok(false);
+            }
+            if woke == Woke::TimedOut || monotonic_ns() >= deadline_ns {
+                return Ok(true);
+            }
+        }
+    }
+
+    /// Lockstep: hands tick `tick` to the station and sleeps until it has applied every fault due
+    /// there. No wall-clock timeout decides anything here; only the station's answer does.
+    /// Returns None on SIGTERM, else whether another pause was asked for meanwhile.
+    fn pause_for_station(&mut self, tick: u64, t: f64) -> Result<Option<bool>, RunError> {
+        ctx(
+            self.ports.pause.send_copy(PauseAt { tick, t, epoch: 0 }),
+            || "sending plant/pause".to_string(),
+        )?;
+        self.ports.station.ring_urgent(source::PAUSE)?;
+        let mut again = false;
+        loop {
+            let mut resumed = false;
+            ipc::drain(&self.ports.resume, names::RESUME, |m| {
+                resumed |= m.tick == tick;
+                again |= m.tick == HAND_PAUSE;
+            })?;
+            if resumed {
+                return Ok(Some(again));
+            }
+            if !self.sleep(1, None)?.0 {
+                return Ok(None);
+            }
+            self.rang.clear_all();
+        }
+    }
+
+    /// Lockstep: waits until every robot the station reports running has answered frame `f`,
+    /// or the tracker says it published another frame (a restarted tracker has none of the
+    /// frames captured before it started).
+    fn collect_answers(&mut self, sim: &mut Sim, tick: u64, f: u64) -> Result<(), RunError> {
+        let n = self.ports.cmds.len();
+        let mut answered = vec![false; n];
+        let timeout = Duration::from_secs_f64(self.rc.scenario.lockstep_timeout);
+        let deadline = monotonic_ns() + timeout.as_nanos() as u64;
+        // Answers may already be here: look at every robot once, then at those that rang.
+        let mut look_at_all = true;
+        // The frame was published: an answer to it came, or the tracker said so.
+        let mut published = false;
+        loop {
+            for (i, done) in answered.iter_mut().enumerate() {
+                if look_at_all || self.rang.has(source::robot(i)) {
+                    self.rang.clear(source::robot(i));
+                    receive_commands(self.ports, sim, &mut self.auth, &self.fleet, i, |frame| {
+                        *done |= frame == f
+                    })?;
+                    published |= *done;
+                }
+            }
+            look_at_all = self.rang.urgent || self.rang.has(common::doorbell::OVERFLOW);
+            if let Some(a) = self.fleet.refresh_if_changed()? {
+                self.alive = a;
+            }
+            if let Some(other) = self.ack_for(tick)? {
+                if other != f {
+                    break;
+                }
+                published = true;
+            }
+            let pending = (0..n)
+                .filter(|&i| !answered[i] && self.alive.get(i) == Some(&liveness::RUNNING))
+                .count();
+            if pending == 0 {
+                break;
+            }
+            if monotonic_ns() >= deadline {
+                self.timed_out(sim, &answered, f);
+                break;
+            }
+            self.rang.urgent = false;
+            if !self.sleep(pending as u32, Some(deadline))?.0 {
+                break;
+            }
+        }
+        if published {
+            sim.report.frames_published += 1;
+        }
+        sim.apply_accepted(tick);
+        Ok(())
+    }
+
+    /// Last resort for a robot that died behind the station's back and was not yet reported:
+    /// its command is held, then the watchdog brakes it.
+    fn timed_out(&self, sim: &mut Sim, answered: &[bool], f: u64) {
+        for (i, done) in answered.iter().enumerate() {
+            if !done && self.alive.get(i) == Some(&liveness::RUNNING) {
+                tracing::warn!(
+                    robot = i,
+                    frame = f,
+                    "no answer within clock.lockstep_timeout"
+                );
+                sim.gate.counters.lockstep_timeouts += 1;
+            }
+        }
+    }
+
+    /// The frame the tracker reports for `tick`, if its acknowledgement is here.
+    fn ack_for(&mut self, tick: u64) -> Result<Option<u64>, RunError> {
+        let mut answer = None;
+        ipc::drain(&self.ports.ack, names::TRACKER_ACK, |a| {
+            if a.tick == tick {
+                answer = Some(a.frame);
+            }
+        })?;
+        Ok(answer)
+    }
+
+    /// Waits for the tracker's acknowledgement of `tick`. Stops waiting as soon as the station
+    /// reports the tracker down.
+    fn wait_for_ack(&mut self, sim: &mut Sim, tick: u64) -> Result<(), RunError> {
+        let timeout = Duration::from_secs_f64(self.rc.scenario.lockstep_timeout);
+        let deadline = monotonic_ns() + timeout.as_nanos() as u64;
+        loop {
+            if self.ack_for(tick)?.is_some() {
+                return Ok(());
+            }
+            self.fleet.refresh_if_changed()?;
+            if !self.fleet.is_running(self.rc.scenario.robot_count()) {
+                return Ok(());
+            }
+            if monotonic_ns() >= deadline {
+                tracing::warn!(
+                    tick,
+                    "tracker did not acknowledge within clock.lockstep_timeout"
+                );
+                sim.gate.counters.lockstep_timeouts += 1;
+                return Ok(());
+            }
+            if !self.sleep(1, Some(deadline))?.0 {
+                return Ok(());
+            }
+            // Commands that rang meanwhile are read at the next frame.
+            self.rang.urgent = false;
+        }
+    }
 }
 
 /// Which publishers may command which robot: only one of the process the station launched for
@@ -425,121 +531,6 @@ fn receive_commands(
     Ok(())
 }
 
-/// Lockstep: hands tick `tick` to the station and sleeps until it has applied every fault due
-/// there. No wall-clock timeout decides anything here; only the station's answer does.
-/// Returns None on SIGTERM, else whether another pause was asked for meanwhile.
-fn pause_for_station(
-    ports: &Ports,
-    waits: &Waits,
-    tick: u64,
-    t: f64,
-) -> Result<Option<bool>, RunError> {
-    ports.pause.send(PauseAt { tick, t, epoch: 0 })?;
-    let mut again = false;
-    loop {
-        let mut resumed = false;
-        ports.resume.drain(|m| {
-            resumed |= m.tick == tick;
-            again |= m.tick == HAND_PAUSE;
-        })?;
-        if resumed {
-            return Ok(Some(again));
-        }
-        if !waits.wait(ports, Instant::now() + Duration::from_secs(1))? {
-            return Ok(None);
-        }
-    }
-}
-
-/// Lockstep: waits until every robot the station reports running has answered frame `f`.
-#[allow(clippy::too_many_arguments)]
-fn collect_answers(
-    sim: &mut Sim,
-    ports: &Ports,
-    waits: &Waits,
-    fleet: &mut ipc::FleetView,
-    auth: &mut Publishers,
-    alive: &mut Vec<u8>,
-    tick: u64,
-    f: u64,
-    timeout: Duration,
-) -> Result<(), RunError> {
-    let n = ports.cmds.len();
-    let mut answered = vec![false; n];
-    let deadline = Instant::now() + timeout;
-    loop {
-        for (i, done) in answered.iter_mut().enumerate() {
-            receive_commands(ports, sim, auth, fleet, i, |frame| *done |= frame == f)?;
-        }
-        if let Some(a) = fleet.refresh_if_changed()? {
-            *alive = a;
-        }
-        let pending: Vec<usize> = (0..n)
-            .filter(|&i| !answered[i] && alive.get(i) == Some(&liveness::RUNNING))
-            .collect();
-        if pending.is_empty() {
-            break;
-        }
-        if Instant::now() >= deadline {
-            // Last resort for a robot that died behind the station's back and was not yet
-            // reported: its command is held, then the watchdog brakes it.
-            for i in pending {
-                tracing::warn!(
-                    robot = i,
-                    frame = f,
-                    "no answer within clock.lockstep_timeout"
-                );
-                sim.gate.counters.lockstep_timeouts += 1;
-            }
-            break;
-        }
-        if !waits.wait(ports, deadline)? {
-            break;
-        }
-    }
-    sim.apply_accepted(tick);
-    Ok(())
-}
-
-/// Waits for the tracker's answer to `tick`; returns the frame it published then. Stops
-/// waiting as soon as the station reports the tracker down.
-fn wait_for_ack(
-    waits: &Waits,
-    ports: &Ports,
-    fleet: &mut ipc::FleetView,
-    tracker_index: usize,
-    tick: u64,
-    timeout: Duration,
-    sim: &mut Sim,
-) -> Result<Option<u64>, RunError> {
-    let deadline = Instant::now() + timeout;
-    loop {
-        let mut answer = None;
-        ports.ack.drain(|a| {
-            if a.tick == tick {
-                answer = Some(a.frame);
-            }
-        })?;
-        if let Some(f) = answer {
-            return Ok((f != NO_FRAME).then_some(f));
-        }
-        fleet.refresh_if_changed()?;
-        if !fleet.is_running(tracker_index) {
-            return Ok(None);
-        }
-        if Instant::now() >= deadline {
-            tracing::warn!(
-                tick,
-                "tracker did not acknowledge within clock.lockstep_timeout"
-            );
-            sim.gate.counters.lockstep_timeouts += 1;
-            return Ok(None);
-        }
-        if !waits.wait(ports, deadline)? {
-            return Ok(None);
-        }
-    }
-}
 
 /// Lockstep with a recording: the plant publishes tick k only once the station's recorder has
 /// read up to tick k − `RECORDER_MAX_LAG`, so the recorder's subscribers (safe overflow: the
@@ -670,33 +661,6 @@ fn publish_state(
     ctx(sample.send(), || "send plant/state".into())?;
     ctx(ports.state_event.notify(), || "notify plant/state".into())?;
     Ok(())
-}
-
-/// Realtime: sleeps until the tick's absolute CLOCK_MONOTONIC deadline, taking each command as it
-/// arrives meanwhile. Returns false when woken by SIGTERM before the deadline.
-fn await_tick(
-    ports: &Ports,
-    waits: &Waits,
-    sim: &mut Sim,
-    auth: &mut Publishers,
-    fleet: &ipc::FleetView,
-    deadline_ns: u64,
-) -> Result<bool, RunError> {
-    ports.tick_timer.arm_at(deadline_ns)?;
-    loop {
-        let mut due = false;
-        // The timer ends the wait; the timeout only bounds a lost timer expiry.
-        let running = waits.wait_for(ports, Duration::from_secs(1), &mut due)?;
-        for i in 0..ports.cmds.len() {
-            receive_commands(ports, sim, auth, fleet, i, |_| {})?;
-        }
-        if !running {
-            return Ok(false);
-        }
-        if due || monotonic_ns() >= deadline_ns {
-            return Ok(true);
-        }
-    }
 }
 
 /// Tightens the plant's wake-ups for realtime: no timer slack (50 µs by default), and SCHED_FIFO

@@ -3,7 +3,7 @@
 //! run's station over iceoryx2, which applies it as it applies scheduled faults (in lockstep at
 //! the plant's next tick) and answers when it has taken effect.
 
-use common::ipc::{self, names, Inbox, Limits, Outbox};
+use common::ipc::{self, names, Inbox, Limits};
 use common::messages::*;
 use common::process::{files, RunError};
 use common::scenario::{fault_target_index, FaultAction, Overrides, Scenario};
@@ -47,13 +47,9 @@ pub fn request(
         lim.control_reply(),
         lim.event_one_to_many(),
     )?;
-    let control = Outbox::<ControlRequest>::open(
-        &node,
-        &lim,
-        names::CONTROL,
-        lim.control(),
-        lim.event_control(),
-    )?;
+    let control = ipc::publisher::<ControlRequest>(&node, &lim, names::CONTROL, lim.control())?;
+    let wake = common::wake::WakeCtx::new(&config, lim, s.wait);
+    let station = common::wake::Ringer::open(&wake, &node, common::wake::STATION)?;
     let id = ((std::process::id() as u64) << 32) | (monotonic_ns() & 0xffff_ffff);
     let action = match action {
         FaultAction::Kill => control_action::KILL,
@@ -61,12 +57,16 @@ pub fn request(
         FaultAction::Continue => control_action::CONTINUE,
         FaultAction::Restart => control_action::RESTART,
     };
-    control.send(ControlRequest {
-        id,
-        target: name,
-        action,
-        _pad: 0,
-    })?;
+    ipc::ctx(
+        control.send_copy(ControlRequest {
+            id,
+            target: name,
+            action,
+            _pad: 0,
+        }),
+        || "sending station/control".into(),
+    )?;
+    station.ring_urgent(common::wake::source::CONTROL)?;
     let deadline = Instant::now() + Duration::from_secs(40);
     loop {
         let mut got = None;

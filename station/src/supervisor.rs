@@ -7,11 +7,15 @@
 //! on. Nothing in what the robots do depends on a wall-clock timeout.
 
 use crate::fleet::{cleanup_dead_nodes, Fleet};
-use common::ipc::{self, names, Inbox, Outbox, Svc};
+use common::doorbell::Rang;
+use common::ipc::{self, names, Outbox, Svc};
 use common::messages::*;
 use common::process::RunError;
 use common::scenario::{fault_target_index, ClockMode, FaultAction, Scenario};
+use common::wake::{self, source, Ringer, WakeCtx, Waker};
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
 use serde::Serialize;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -39,22 +43,84 @@ pub struct Outcome {
 }
 
 struct Ports {
-    mission: Outbox<Mission>,
-    ready: iceoryx2::port::listener::Listener<Svc>,
-    start: iceoryx2::port::notifier::Notifier<Svc>,
+    mission: Publisher<Svc, Mission, ()>,
     state: iceoryx2::port::subscriber::Subscriber<Svc, [RobotState], PlantStateHeader>,
     fleet: Publisher<Svc, [ProcessEntry], FleetHeader>,
+    /// Wakes observers of `station/fleet` (the recorder, clients); the fleet's processes are
+    /// rung instead.
     fleet_event: iceoryx2::port::notifier::Notifier<Svc>,
-    pause: Inbox<PauseAt>,
-    resume: Outbox<PauseAt>,
-    control: Inbox<ControlRequest>,
+    pause: Subscriber<Svc, PauseAt, ()>,
+    resume: Publisher<Svc, PauseAt, ()>,
+    control: Subscriber<Svc, ControlRequest, ()>,
     reply: Outbox<ControlReply>,
+    /// Every process's doorbell, in member order (plant, tracker, leader, follower-1 …).
+    bells: Vec<Ringer>,
 }
 
 const APPLIED: u32 = 0;
 const REFUSED: u32 = 1;
 
 impl Ports {
+    fn open(
+        s: &Scenario,
+        node: &Node<Svc>,
+        wake: &WakeCtx,
+    ) -> Result<Self, RunError> {
+        let lim = wake.limits;
+        let state_svc = ipc::open_plant_state(node, &lim)?;
+        let fleet_svc = ipc::open_fleet(node, &lim)?;
+        Ok(Ports {
+            mission: ipc::publisher(node, &lim, names::MISSION, lim.mission())?,
+            state: ipc::ctx(state_svc.subscriber_builder().create(), || {
+                "subscriber on plant/state".into()
+            })?,
+            fleet: ipc::ctx(
+                fleet_svc
+                    .publisher_builder()
+                    .initial_max_slice_len(s.robot_count() + 1)
+                    .create(),
+                || "publisher on station/fleet".into(),
+            )?,
+            fleet_event: ipc::notifier(node, &lim, names::FLEET, lim.event_one_to_many())?,
+            pause: ipc::subscriber(node, &lim, names::PAUSE, lim.per_robot())?,
+            resume: ipc::publisher(node, &lim, names::RESUME, lim.per_robot())?,
+            control: ipc::subscriber(node, &lim, names::CONTROL, lim.control())?,
+            reply: Outbox::open(
+                node,
+                &lim,
+                names::CONTROL_REPLY,
+                lim.control_reply(),
+                lim.event_one_to_many(),
+            )?,
+            bells: member_names(s.follower_count())
+                .iter()
+                .map(|m| Ringer::open(wake, node, m))
+                .collect::<Result<_, _>>()?,
+        })
+    }
+
+    fn plant(&self) -> &Ringer {
+        &self.bells[0]
+    }
+
+    /// Hands the leader its curve (Assumption 1: to the leader alone).
+    fn send_mission(&self, s: &Scenario) -> Result<(), RunError> {
+        ipc::ctx(
+            self.mission
+                .send_copy(leader::mission_of(&s.curve, &s.leader)),
+            || "sending the mission".into(),
+        )?;
+        self.bells[2].ring_urgent(source::STATION)?;
+        Ok(())
+    }
+
+    /// Lets the lockstep plant go on after `p` (or asks it to pause: `HAND_PAUSE`).
+    fn resume(&self, p: PauseAt) -> Result<(), RunError> {
+        ipc::ctx(self.resume.send_copy(p), || "sending station/resume".into())?;
+        self.plant().ring_urgent(source::STATION)?;
+        Ok(())
+    }
+
     /// Answers a hand-made fault request.
     fn answer(&self, r: &ControlRequest, t: f64, result: u32) -> Result<(), RunError> {
         self.reply.send(ControlReply {
@@ -67,8 +133,11 @@ impl Ports {
     }
 }
 
-struct State<'a> {
+struct State<'a, 'w, 'x> {
     s: &'a Scenario,
+    waker: &'w mut Waker<'x>,
+    /// What has rung and is not handled yet.
+    rang: Rang,
     run_dir: &'a Path,
     config: &'a iceoryx2::config::Config,
     fleet: Fleet,
@@ -88,7 +157,7 @@ pub fn member_names(followers: usize) -> Vec<String> {
     v
 }
 
-impl State<'_> {
+impl State<'_, '_, '_> {
     /// The `station/fleet` index of a member: robots by id, the tracker last; None for the plant.
     fn liveness_index(&self, member: usize) -> Option<usize> {
         match member {
@@ -129,6 +198,11 @@ impl State<'_> {
         });
         ipc::ctx(sample.send(), || "send station/fleet".into())?;
         ipc::ctx(ports.fleet_event.notify(), || "notify station/fleet".into())?;
+        for (m, bell) in ports.bells.iter().enumerate() {
+            if self.fleet.members[m].alive() {
+                bell.ring_urgent(source::STATION)?;
+            }
+        }
         Ok(())
     }
 
@@ -168,12 +242,10 @@ impl State<'_> {
                 cleanup_dead_nodes(self.config);
                 self.fleet.spawn(member)?;
                 self.write_pids();
-                wait_ready(ports, &mut self.fleet, member)?;
+                wait_ready(self.waker, &mut self.rang, &mut self.fleet, member)?;
                 if member == 2 {
                     // A restarted leader needs its mission again (Assumption 1).
-                    ports
-                        .mission
-                        .send(leader::mission_of(&self.s.curve, &self.s.leader))?;
+                    ports.send_mission(self.s)?;
                 }
                 self.set_liveness(member, liveness::RUNNING);
             }
@@ -301,18 +373,16 @@ pub fn target_of(r: &ControlRequest) -> String {
 }
 
 /// Waits for one member's ready announcement (its ready id is its member index).
-fn wait_ready(ports: &Ports, fleet: &mut Fleet, member: usize) -> Result<(), RunError> {
+fn wait_ready(
+    waker: &mut Waker,
+    rang: &mut Rang,
+    fleet: &mut Fleet,
+    member: usize,
+) -> Result<(), RunError> {
     let deadline = Instant::now() + Duration::from_secs(30);
     loop {
-        let mut ready = false;
-        ipc::ctx(
-            ports.ready.timed_wait(
-                |a| ready |= a.id.as_value() == member,
-                Duration::from_millis(100),
-            ),
-            || "waiting for a restarted process".into(),
-        )?;
-        if ready {
+        if rang.has(source::ready(member)) {
+            rang.clear(source::ready(member));
             return Ok(());
         }
         if fleet.poll_one(member) {
@@ -327,6 +397,7 @@ fn wait_ready(ports: &Ports, fleet: &mut Fleet, member: usize) -> Result<(), Run
                 fleet.members[member].name
             )));
         }
+        waker.wait(1, Some(monotonic_ns() + 100_000_000), rang)?;
     }
 }
 
@@ -340,266 +411,219 @@ pub fn supervise(
     progress: bool,
     before_start: &mut dyn FnMut() -> Result<(), RunError>,
 ) -> Result<(Fleet, Outcome), RunError> {
-    let lim = ipc::Limits::new(s.robot_count());
+    let wake = WakeCtx::new(config, ipc::Limits::new(s.robot_count()), s.wait);
     let node = ipc::create_node(config, "station")?;
-    let state_svc = ipc::open_plant_state(&node, &lim)?;
-    let fleet_svc = ipc::open_fleet(&node, &lim)?;
-    let ports = Ports {
-        mission: Outbox::open(
-            &node,
-            &lim,
-            names::MISSION,
-            lim.mission(),
-            lim.event_one_to_one(),
-        )?,
-        ready: ipc::listener(&node, &lim, names::READY, lim.event_ready())?,
-        start: ipc::notifier(&node, &lim, names::START, lim.event_one_to_one())?,
-        state: ipc::ctx(state_svc.subscriber_builder().create(), || {
-            "subscriber on plant/state".into()
-        })?,
-        fleet: ipc::ctx(
-            fleet_svc
-                .publisher_builder()
-                .initial_max_slice_len(s.robot_count() + 1)
-                .create(),
-            || "publisher on station/fleet".into(),
-        )?,
-        fleet_event: ipc::notifier(&node, &lim, names::FLEET, lim.event_one_to_many())?,
-        pause: Inbox::open(
-            &node,
-            &lim,
-            names::PAUSE,
-            lim.per_robot(),
-            lim.event_one_to_one(),
-        )?,
-        resume: Outbox::open(
-            &node,
-            &lim,
-            names::RESUME,
-            lim.per_robot(),
-            lim.event_one_to_one(),
-        )?,
-        control: Inbox::open(
-            &node,
-            &lim,
-            names::CONTROL,
-            lim.control(),
-            lim.event_control(),
-        )?,
-        reply: Outbox::open(
-            &node,
-            &lim,
-            names::CONTROL_REPLY,
-            lim.control_reply(),
-            lim.event_one_to_many(),
-        )?,
-    };
-
+    let ports = Ports::open(s, &node, &wake)?;
     let mut fleet = Fleet::new(run_dir)?;
-    let run_arg = run_dir.display().to_string();
-    for name in member_names(s.follower_count()) {
-        let mut args = vec!["--run".to_string(), run_arg.clone()];
-        let binary = match name.as_str() {
-            "plant" | "tracker" | "leader" => name.clone(),
-            f => {
-                args.push("--id".into());
-                args.push(f.trim_start_matches("follower-").to_string());
-                "follower".to_string()
-            }
-        };
+    for (name, binary, args) in member_commands(s, run_dir) {
         fleet.add(&name, &binary, args);
     }
-    let mut st = State {
-        s,
-        run_dir,
-        config,
-        fleet,
-        liveness: vec![liveness::RUNNING; s.robot_count() + 1],
-        epoch: 0,
-        faults: vec![],
-        next_scheduled: 0,
-        hand: vec![],
-        sim_t: 0.0,
-        tick: 0,
-    };
-    for i in 0..st.fleet.members.len() {
-        st.fleet.spawn(i)?;
-    }
-    st.write_pids();
+    ipc::install_child_handler();
+    wake::with_waker(&wake, &node, wake::STATION, |waker| {
+        let mut st = State {
+            s,
+            waker,
+            rang: Rang::default(),
+            run_dir,
+            config,
+            fleet,
+            liveness: vec![liveness::RUNNING; s.robot_count() + 1],
+            epoch: 0,
+            faults: vec![],
+            next_scheduled: 0,
+            hand: vec![],
+            sim_t: 0.0,
+            tick: 0,
+        };
+        st.start_fleet()?;
+        before_start()?;
+        ports.send_mission(s)?;
+        ports.plant().ring_urgent(source::START)?;
+        tracing::info!(processes = st.fleet.members.len(), "fleet started");
+        st.supervise_loop(&ports, progress)?;
+        Ok((st.fleet, Outcome { faults: st.faults }))
+    })?
+}
 
-    let waitset = ipc::new_waitset()?;
-    let rg = ipc::attach(&waitset, &ports.ready, "ready")?;
-    let pg = ipc::attach(&waitset, &ports.pause.listener, "pause")?;
-    let cg = ipc::attach(&waitset, &ports.control.listener, "control")?;
+/// Binary and arguments of every member, in member order.
+fn member_commands(s: &Scenario, run_dir: &Path) -> Vec<(String, String, Vec<String>)> {
+    let run_arg = run_dir.display().to_string();
+    member_names(s.follower_count())
+        .into_iter()
+        .map(|name| {
+            let mut args = vec!["--run".to_string(), run_arg.clone()];
+            let binary = match name.as_str() {
+                "plant" | "tracker" | "leader" => name.clone(),
+                f => {
+                    args.push("--id".into());
+                    args.push(f.trim_start_matches("follower-").to_string());
+                    "follower".to_string()
+                }
+            };
+            (name, binary, args)
+        })
+        .collect()
+}
 
-    // Ready: every process has opened its ports, so nothing it publishes from now on is lost.
-    let expected = st.fleet.members.len();
-    let mut seen = vec![false; expected];
-    let ready_deadline =
-        Instant::now() + Duration::from_secs(30) + Duration::from_millis(200 * expected as u64);
-    while seen.iter().any(|x| !x) {
-        let running = ipc::wait_once(&waitset, Duration::from_millis(200), |id| {
-            if id.has_event_from(&rg) {
-                let _ = ports.ready.try_wait(|a| {
-                    if let Some(x) = seen.get_mut(a.id.as_value()) {
-                        *x = true;
-                    }
-                });
-            }
-            // Not yet: hand requests wait in their queue until the fleet runs.
-            if id.has_event_from(&cg) {
-                let _ = ports.control.clear_events();
-            }
-            if id.has_event_from(&pg) {
-                let _ = ports.pause.clear_events();
-            }
-        })?;
-        if !running {
-            return Err(RunError::Other(
-                "interrupted while the fleet was starting".into(),
-            ));
+impl State<'_, '_, '_> {
+    /// Starts every process and waits until each has opened its ports, so that nothing it
+    /// publishes from then on is lost.
+    fn start_fleet(&mut self) -> Result<(), RunError> {
+        for i in 0..self.fleet.members.len() {
+            self.fleet.spawn(i)?;
         }
-        if let Some(i) = st.fleet.poll().into_iter().next() {
-            let m = &st.fleet.members[i];
-            return Err(RunError::ChildFailed(format!(
-                "{} exited while starting ({}); see {}/logs/{}.log",
-                m.name,
-                crate::describe(m.exit),
-                run_dir.display(),
-                m.name
-            )));
-        }
-        if Instant::now() > ready_deadline {
-            let missing: Vec<&str> = (0..expected)
-                .filter(|i| !seen[*i])
-                .map(|i| st.fleet.members[i].name.as_str())
+        self.write_pids();
+        let expected = self.fleet.members.len();
+        let deadline =
+            Instant::now() + Duration::from_secs(30) + Duration::from_millis(200 * expected as u64);
+        loop {
+            let missing: Vec<usize> = (0..expected)
+                .filter(|i| !self.rang.has(source::ready(*i)))
                 .collect();
-            return Err(RunError::ChildFailed(format!(
-                "not ready in time: {}",
-                missing.join(", ")
-            )));
+            if missing.is_empty() {
+                return Ok(());
+            }
+            if let Some(i) = self.fleet.poll().into_iter().next() {
+                let m = &self.fleet.members[i];
+                return Err(RunError::ChildFailed(format!(
+                    "{} exited while starting ({}); see {}/logs/{}.log",
+                    m.name,
+                    crate::describe(m.exit),
+                    self.run_dir.display(),
+                    m.name
+                )));
+            }
+            if Instant::now() > deadline {
+                let names: Vec<&str> = missing
+                    .iter()
+                    .map(|i| self.fleet.members[*i].name.as_str())
+                    .collect();
+                return Err(RunError::ChildFailed(format!(
+                    "not ready in time: {}",
+                    names.join(", ")
+                )));
+            }
+            self.waker
+                .wait(1, Some(monotonic_ns() + 200_000_000), &mut self.rang)?;
+            if ipc::termination_requested() {
+                return Err(RunError::Other(
+                    "interrupted while the fleet was starting".into(),
+                ));
+            }
         }
     }
 
-    before_start()?;
-    // Assumption 1: the curve goes to the leader alone.
-    ports
-        .mission
-        .send(leader::mission_of(&s.curve, &s.leader))?;
-    ipc::ctx(ports.start.notify(), || "starting the plant".into())?;
-    tracing::info!(processes = expected, "fleet started");
-
-    let bar = crate::progress_bar(s, progress);
-    let started = Instant::now();
-    loop {
-        let timeout = match s.clock {
+    /// How long the loop may sleep: in realtime, no later than the next scheduled fault.
+    fn sleep_for(&self) -> Duration {
+        let s = self.s;
+        match s.clock {
             ClockMode::Lockstep => Duration::from_millis(250),
-            // Wake in time for the next scheduled fault.
             ClockMode::Realtime => s
                 .faults
-                .get(st.next_scheduled)
-                .map(|f| Duration::from_secs_f64(((f.at - st.sim_t) / s.speed).clamp(0.0, 0.25)))
+                .get(self.next_scheduled)
+                .map(|f| Duration::from_secs_f64(((f.at - self.sim_t) / s.speed).clamp(0.0, 0.25)))
                 .unwrap_or(Duration::from_millis(250)),
-        };
-        let mut woke_pause = false;
-        let running = ipc::wait_once(&waitset, timeout, |id| {
-            if id.has_event_from(&pg) {
-                woke_pause = true;
-                let _ = ports.pause.clear_events();
-            }
-            if id.has_event_from(&cg) {
-                let _ = ports.control.clear_events();
-            }
-            if id.has_event_from(&rg) {
-                let _ = ports.ready.try_wait(|_| {});
-            }
-        })?;
-        if !running {
-            bar.abandon_with_message("interrupted");
-            return Err(RunError::Other("interrupted".into()));
         }
-        while let Some(sample) = ipc::ctx(ports.state.receive(), || "receiving plant/state".into())?
-        {
-            let h = sample.user_header();
-            st.sim_t = h.t;
-            st.tick = h.tick;
-        }
-        st.observe_exits(&ports)?;
-        if st.fleet.members[0].exit.is_some_and(|e| e.success()) {
-            let mut late = std::mem::take(&mut st.hand);
-            ports.control.drain(|r| late.push(r))?;
-            for r in late {
-                ports.answer(&r, st.sim_t, REFUSED)?;
-            }
-            bar.finish_and_clear();
-            st.fleet.stop_all(Duration::from_secs(3));
-            return Ok((st.fleet, Outcome { faults: st.faults }));
-        }
+    }
 
-        // Read every wake: requests that came during start-up are still queued.
-        {
-            let mut requests = vec![];
-            ports.control.drain(|r| requests.push(r))?;
-            let fresh = !requests.is_empty();
-            for r in requests {
-                let valid = fault_target_index(&target_of(&r), s.follower_count()).is_some()
-                    && action_of(r.action).is_some();
-                if !valid {
-                    tracing::warn!(target = %target_of(&r), action = r.action, "hand fault refused");
-                    ports.answer(&r, st.sim_t, REFUSED)?;
-                    continue;
-                }
-                st.hand.push(r);
+    fn supervise_loop(&mut self, ports: &Ports, progress: bool) -> Result<(), RunError> {
+        let s = self.s;
+        let bar = crate::progress_bar(s, progress);
+        let started = Instant::now();
+        loop {
+            let deadline = monotonic_ns() + self.sleep_for().as_nanos() as u64;
+            self.waker.wait(1, Some(deadline), &mut self.rang)?;
+            self.rang.clear_all();
+            if ipc::termination_requested() {
+                bar.abandon_with_message("interrupted");
+                return Err(RunError::Other("interrupted".into()));
             }
-            if fresh && !st.hand.is_empty() {
-                match s.clock {
-                    // The plant pauses at its next tick; the fault is applied there.
-                    ClockMode::Lockstep => ports.resume.send(PauseAt {
-                        tick: HAND_PAUSE,
-                        t: st.sim_t,
-                        epoch: 0,
-                    })?,
-                    ClockMode::Realtime => {
-                        if st.apply_hand(&ports)? {
-                            st.publish_fleet(&ports)?;
-                        }
+            while let Some(sample) =
+                ipc::ctx(ports.state.receive(), || "receiving plant/state".into())?
+            {
+                let h = sample.user_header();
+                self.sim_t = h.t;
+                self.tick = h.tick;
+            }
+            self.observe_exits(ports)?;
+            if self.fleet.members[0].exit.is_some_and(|e| e.success()) {
+                let mut late = std::mem::take(&mut self.hand);
+                ipc::drain(&ports.control, names::CONTROL, |r| late.push(r))?;
+                for r in late {
+                    ports.answer(&r, self.sim_t, REFUSED)?;
+                }
+                bar.finish_and_clear();
+                self.fleet.stop_all(Duration::from_secs(3));
+                return Ok(());
+            }
+            self.take_hand_requests(ports)?;
+            match s.clock {
+                ClockMode::Lockstep => self.handle_pauses(ports)?,
+                ClockMode::Realtime => {
+                    if self.apply_scheduled(ports, None)? {
+                        self.publish_fleet(ports)?;
+                    }
+                }
+            }
+            bar.set_position((self.sim_t * 10.0) as u64);
+            if s.clock == ClockMode::Lockstep {
+                let el = started.elapsed().as_secs_f64();
+                bar.set_message(format!("{:.1}× real time", self.sim_t / el.max(1e-9)));
+            }
+        }
+    }
+
+    /// Reads hand-made fault requests (also those that came during start-up) and applies
+    /// them: at once in realtime, at the plant's next tick in lockstep.
+    fn take_hand_requests(&mut self, ports: &Ports) -> Result<(), RunError> {
+        let mut requests = vec![];
+        ipc::drain(&ports.control, names::CONTROL, |r| requests.push(r))?;
+        let fresh = !requests.is_empty();
+        for r in requests {
+            let valid = fault_target_index(&target_of(&r), self.s.follower_count()).is_some()
+                && action_of(r.action).is_some();
+            if !valid {
+                tracing::warn!(target = %target_of(&r), action = r.action, "hand fault refused");
+                ports.answer(&r, self.sim_t, REFUSED)?;
+                continue;
+            }
+            self.hand.push(r);
+        }
+        if fresh && !self.hand.is_empty() {
+            match self.s.clock {
+                ClockMode::Lockstep => ports.resume(PauseAt {
+                    tick: HAND_PAUSE,
+                    t: self.sim_t,
+                    epoch: 0,
+                })?,
+                ClockMode::Realtime => {
+                    if self.apply_hand(ports)? {
+                        self.publish_fleet(ports)?;
                     }
                 }
             }
         }
+        Ok(())
+    }
 
-        match s.clock {
-            ClockMode::Lockstep => {
-                if woke_pause {
-                    let mut pauses = vec![];
-                    ports.pause.drain(|p| pauses.push(p))?;
-                    for p in pauses {
-                        st.sim_t = p.t;
-                        st.tick = p.tick;
-                        let a = st.apply_scheduled(&ports, Some(p.tick))?;
-                        let b = st.apply_hand(&ports)?;
-                        if a || b {
-                            st.publish_fleet(&ports)?;
-                        }
-                        ports.resume.send(PauseAt {
-                            tick: p.tick,
-                            t: p.t,
-                            epoch: st.epoch,
-                        })?;
-                    }
-                }
+    /// Lockstep: applies every fault of the tick the plant paused at, then resumes it.
+    fn handle_pauses(&mut self, ports: &Ports) -> Result<(), RunError> {
+        let mut pauses = vec![];
+        ipc::drain(&ports.pause, names::PAUSE, |p| pauses.push(p))?;
+        for p in pauses {
+            self.sim_t = p.t;
+            self.tick = p.tick;
+            let a = self.apply_scheduled(ports, Some(p.tick))?;
+            let b = self.apply_hand(ports)?;
+            if a || b {
+                self.publish_fleet(ports)?;
             }
-            ClockMode::Realtime => {
-                if st.apply_scheduled(&ports, None)? {
-                    st.publish_fleet(&ports)?;
-                }
-            }
+            ports.resume(PauseAt {
+                tick: p.tick,
+                t: p.t,
+                epoch: self.epoch,
+            })?;
         }
-
-        bar.set_position((st.sim_t * 10.0) as u64);
-        if s.clock == ClockMode::Lockstep {
-            let el = started.elapsed().as_secs_f64();
-            bar.set_message(format!("{:.1}× real time", st.sim_t / el.max(1e-9)));
-        }
+        Ok(())
     }
 }

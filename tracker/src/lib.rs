@@ -3,15 +3,18 @@
 //! velocity, holds each frame in a delay line for the latency (in simulated time), then hands
 //! every robot its pose and every follower its view of the followers within R_d.
 
-use common::ipc::{self, ctx, names, Outbox, Svc};
+use common::doorbell::Rang;
+use common::ipc::{self, ctx, names, Svc};
 use common::messages::*;
 use common::process::{RunContext, RunError};
 use common::scenario::{CameraSchedule, ClockMode, Scenario, VelocityMode};
+use common::wake::{self, source, Ringer};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use std::collections::VecDeque;
 use std::path::Path;
-use std::time::Duration;
 
 /// One robot as the camera measured it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -134,126 +137,165 @@ impl Camera {
     }
 }
 
+/// The tracker's ports: what it reads, what it publishes, whom it rings.
+struct Ports {
+    state: iceoryx2::port::subscriber::Subscriber<Svc, [RobotState], PlantStateHeader>,
+    poses: Vec<Publisher<Svc, Pose, ()>>,
+    views: Vec<Publisher<Svc, Neighbours, ()>>,
+    ack: Publisher<Svc, TrackerAck, ()>,
+    plant: Ringer,
+    leader: Ringer,
+    /// Index = robot id; 0 is the leader's.
+    followers: Vec<Ringer>,
+}
+
+impl Ports {
+    fn open(rc: &RunContext, node: &Node<Svc>) -> Result<Self, RunError> {
+        let lim = rc.limits;
+        let n = rc.scenario.robot_count();
+        let state_svc = ipc::open_plant_state(node, &lim)?;
+        let ring = |p: &str| Ringer::open(&rc.wake, node, p);
+        Ok(Ports {
+            state: ctx(state_svc.subscriber_builder().create(), || {
+                "subscriber on plant/state".into()
+            })?,
+            poses: (0..n)
+                .map(|i| ipc::publisher::<Pose>(node, &lim, &names::pose(i), lim.per_robot()))
+                .collect::<Result<_, _>>()?,
+            views: (1..n)
+                .map(|i| {
+                    ipc::publisher::<Neighbours>(node, &lim, &names::neighbours(i), lim.per_robot())
+                })
+                .collect::<Result<_, _>>()?,
+            ack: ipc::publisher(node, &lim, names::TRACKER_ACK, lim.per_robot())?,
+            plant: ring("plant")?,
+            leader: ring("leader")?,
+            followers: (0..n)
+                .map(|i| ring(&ipc::robot_name(i)))
+                .collect::<Result<_, _>>()?,
+        })
+    }
+}
+
 pub fn run(run_dir: &Path) -> Result<(), RunError> {
     let rc = RunContext::open(run_dir)?;
-    let s = &rc.scenario;
-    let lim = rc.limits;
-    let n = s.robot_count();
     let node = ipc::create_node(&rc.config, "tracker")?;
-
-    let state_svc = ipc::open_plant_state(&node, &lim)?;
-    let state_sub = ctx(state_svc.subscriber_builder().create(), || {
-        "subscriber on plant/state".into()
-    })?;
-    let trigger = ipc::listener(&node, &lim, names::TRACKER_TRIGGER, lim.event_one_to_one())?;
-    let poses = (0..n)
-        .map(|i| {
-            Outbox::<Pose>::open(
-                &node,
-                &lim,
-                &names::pose(i),
-                lim.per_robot(),
-                lim.event_one_to_one(),
-            )
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let views = (1..n)
-        .map(|i| ipc::publisher::<Neighbours>(&node, &lim, &names::neighbours(i), lim.per_robot()))
-        .collect::<Result<Vec<_>, _>>()?;
-    let ack = Outbox::<TrackerAck>::open(
-        &node,
-        &lim,
-        names::TRACKER_ACK,
-        lim.per_robot(),
-        lim.event_one_to_one(),
-    )?;
-
-    let waitset = ipc::new_waitset()?;
-    let guard = ctx(waitset.attach_notification(&trigger), || {
-        "attach trigger".into()
-    })?;
-    ipc::announce_ready(&node, &lim, ipc::READY_TRACKER)?;
-
-    let mut fleet = ipc::FleetView::open(&node, &lim, n)?;
-    let mut camera = Camera::new(s)?;
+    let ports = Ports::open(&rc, &node)?;
+    let mut fleet = ipc::FleetView::open(&node, &rc.limits, rc.scenario.robot_count())?;
+    let mut camera = Camera::new(&rc.scenario)?;
     let mut hops = common::latency::HopRecorder::default();
-    let mut overflow_warned = false;
-    let mut finished = false;
-    while !finished {
-        let mut woke = false;
-        if !ipc::wait_once(&waitset, Duration::from_secs(1), |id| {
-            woke |= id.has_event_from(&guard)
-        })? {
-            break;
-        }
-        if !woke {
-            continue;
-        }
-        let _ = trigger.try_wait(|_| {});
-        // A follower normally wakes on the leader's broadcast. When the station reports the
-        // leader down no broadcast will come, so its own pose wakes it, to notice the silence
-        // and brake. (In realtime a follower also checks for silence on a timer of its own.)
+    wake::with_waker(&rc.wake, &node, "tracker", |waker| {
+        wake::announce_ready(&rc.wake, &node, ipc::READY_TRACKER)?;
+        let mut rang = Rang::default();
+        let mut overflow_warned = false;
         loop {
-            let Some(sample) = ctx(state_sub.receive(), || "receiving plant/state".into())? else {
+            waker.wait(1, None, &mut rang)?;
+            rang.clear_all();
+            if ipc::termination_requested() {
                 break;
-            };
-            let h = *sample.user_header();
-            // Only the states the tracker was woken for: the others are the ticks between
-            // two frames, read in a batch at the next trigger by design, not late.
-            if camera.schedule.needs_tracker(h.tick) {
-                hops.record("plant_to_tracker", h.stamp_ns);
             }
-            let truth = sample.payload();
-            let usable = truth.len() == n && truth.iter().all(|r| all_finite(&[r.q, r.v]));
-            if !usable {
-                tracing::warn!(
-                    tick = h.tick,
-                    robots = truth.len(),
-                    "plant/state is malformed or not finite; no frame from it"
-                );
-            }
-            let mut published = NO_FRAME;
-            if usable {
-                if camera.schedule.is_capture(h.tick) {
-                    camera.capture(h.tick, h.t, truth);
-                }
-                if let Some(frame) = camera.due(h.tick) {
-                    // The fleet's state as of this very tick: a pause before it may have
-                    // killed the leader.
-                    fleet.refresh_if_changed()?;
-                    let wake_followers = !fleet.is_running(0);
-                    publish_frame(&frame, &poses, &views, wake_followers, &mut overflow_warned)?;
-                    published = frame.number;
-                }
-            }
-            // Always answer a lockstep tick, with the frame really published (a restarted
-            // tracker has none of the frames captured before it started).
-            if s.clock == ClockMode::Lockstep && camera.schedule.needs_tracker(h.tick) {
-                ack.send(TrackerAck {
-                    tick: h.tick,
-                    frame: published,
-                })?;
-            }
-            if h.finished != 0 {
-                finished = true;
+            let finished = handle_states(
+                &rc,
+                &ports,
+                &mut fleet,
+                &mut camera,
+                &mut hops,
+                &mut overflow_warned,
+            )?;
+            if finished {
+                break;
             }
         }
-    }
+        Ok::<_, RunError>(())
+    })??;
     let _ = hops.write(run_dir, "tracker");
     tracing::info!("tracker finished");
     Ok(())
 }
 
+/// Reads every state the plant published since the last ring, captures, and publishes the
+/// frames due. True once the plant's final state has been read.
+fn handle_states(
+    rc: &RunContext,
+    ports: &Ports,
+    fleet: &mut ipc::FleetView,
+    camera: &mut Camera,
+    hops: &mut common::latency::HopRecorder,
+    overflow_warned: &mut bool,
+) -> Result<bool, RunError> {
+    let n = rc.scenario.robot_count();
+    let mut finished = false;
+    while let Some(sample) = ctx(ports.state.receive(), || "receiving plant/state".into())? {
+        let h = *sample.user_header();
+        // Only the states the tracker was woken for: the others are the ticks between two
+        // frames, read in a batch at the next ring by design, not late.
+        if camera.schedule.needs_tracker(h.tick) {
+            hops.record("plant_to_tracker", h.stamp_ns);
+        }
+        let truth = sample.payload();
+        let usable = truth.len() == n && truth.iter().all(|r| all_finite(&[r.q, r.v]));
+        if !usable {
+            tracing::warn!(
+                tick = h.tick,
+                robots = truth.len(),
+                "plant/state is malformed or not finite; no frame from it"
+            );
+        }
+        let mut published = NO_FRAME;
+        if usable {
+            if camera.schedule.is_capture(h.tick) {
+                camera.capture(h.tick, h.t, truth);
+            }
+            if let Some(frame) = camera.due(h.tick) {
+                // The fleet's state as of this very tick: a pause before it may have killed
+                // the leader.
+                fleet.refresh_if_changed()?;
+                let leader_down = !fleet.is_running(0);
+                publish_frame(&frame, ports, leader_down, overflow_warned)?;
+                published = frame.number;
+            }
+        }
+        if rc.scenario.clock == ClockMode::Lockstep && camera.schedule.needs_tracker(h.tick) {
+            acknowledge(ports, &camera.schedule, h.tick, published)?;
+        }
+        finished |= h.finished != 0;
+    }
+    Ok(finished)
+}
+
+/// Answers a lockstep tick with the frame really published then. The plant counts on the
+/// robots' answers for a frame published as scheduled; it is rung only when it must read this:
+/// a capture alone, or a frame that could not be published (a restarted tracker has none of
+/// the frames captured before it started).
+fn acknowledge(
+    ports: &Ports,
+    schedule: &CameraSchedule,
+    tick: u64,
+    published: u64,
+) -> Result<(), RunError> {
+    ctx(
+        ports.ack.send_copy(TrackerAck {
+            tick,
+            frame: published,
+        }),
+        || "sending tracker/ack".into(),
+    )?;
+    let expected = schedule.frame_published_at(tick);
+    if expected != Some(published) {
+        ports.plant.ring_urgent(source::TRACKER)?;
+    }
+    Ok(())
+}
+
 fn publish_frame(
     frame: &Frame,
-    poses: &[Outbox<Pose>],
-    views: &[iceoryx2::port::publisher::Publisher<Svc, Neighbours, ()>],
-    wake_followers: bool,
+    ports: &Ports,
+    leader_down: bool,
     overflow_warned: &mut bool,
 ) -> Result<(), RunError> {
     let stamp = monotonic_ns();
-    // The view first: a follower woken by its pose finds the view of the same frame waiting.
-    for (k, view) in views.iter().enumerate() {
+    // The view first: a follower woken for its frame finds the view of the same frame waiting.
+    for (k, view) in ports.views.iter().enumerate() {
         let i = k + 1;
         let rel = &frame.neighbours[i];
         let mut msg = Neighbours {
@@ -280,14 +322,16 @@ fn publish_frame(
             format!("sending robot/{i}/neighbours")
         })?;
     }
-    // Followers' poses go out quietly and before the leader's: a follower wakes on the leader's
-    // broadcast of this frame, which can only come after its own pose is in its queue. One
-    // wake-up per follower and frame instead of two.
-    for (i, outbox) in poses
+    // Followers' poses go out before the leader's, without a ring: a follower is woken by the
+    // leader's broadcast of this frame, which can only come after its own pose is in its queue.
+    // One wake-up per follower and frame instead of two. When the leader is down no broadcast
+    // will come, so the tracker rings the followers itself, for them to notice the silence.
+    for (i, publisher) in ports
+        .poses
         .iter()
         .enumerate()
         .skip(1)
-        .chain(poses.iter().enumerate().take(1))
+        .chain(ports.poses.iter().enumerate().take(1))
     {
         let m = frame.robots[i];
         let pose = Pose {
@@ -299,10 +343,13 @@ fn publish_frame(
             robot: i as u32,
             valid: m.seen as u32,
         };
-        if i == 0 || wake_followers {
-            outbox.send(pose)?;
-        } else {
-            outbox.publish_quiet(pose)?;
+        ctx(publisher.send_copy(pose), || {
+            format!("sending robot/{i}/pose")
+        })?;
+        if i == 0 {
+            ports.leader.ring(source::TRACKER)?;
+        } else if leader_down {
+            ports.followers[i].ring(source::TRACKER)?;
         }
     }
     Ok(())

@@ -152,6 +152,13 @@ impl Rang {
         *self = Rang::default();
     }
 
+    /// True when `source` rang; forgets it.
+    pub fn take(&mut self, source: usize) -> bool {
+        let had = self.has(source);
+        self.clear(source);
+        had
+    }
+
     pub fn is_empty(&self) -> bool {
         !self.urgent && self.words.iter().all(|w| *w == 0)
     }
@@ -240,7 +247,10 @@ fn builder<'b>(
 /// The owner's side: the one process that sleeps on this bell.
 #[derive(Debug)]
 pub struct Doorbell {
-    storage: Storage<BellState>,
+    /// Keeps the mapping (and, as owner, removes the bell when dropped).
+    _storage: Storage<BellState>,
+    /// `storage.get()`, looked up once: it lives as long as `storage`.
+    state: *const BellState,
     name: String,
 }
 
@@ -260,19 +270,22 @@ impl Doorbell {
     /// Creates the bell `name`, or adopts the one a predecessor of this process left (a ringer
     /// may also have created it first). Rings sent before this call are kept.
     pub fn create(cfg: &BellConfig, name: &str) -> Result<Self, DoorbellError> {
-        let storage = builder(cfg, name)?
-            .open_or_create()
-            .map_err(|source| DoorbellError::Create {
-                name: name.into(),
-                source,
-            })?;
+        let storage =
+            builder(cfg, name)?
+                .open_or_create()
+                .map_err(|source| DoorbellError::Create {
+                    name: name.into(),
+                    source,
+                })?;
         storage.acquire_ownership();
         let s = storage.get();
         s.wake_at.store(NOT_WAITING, SeqCst);
         s.closed.store(0, SeqCst);
         s.owner.store(std::process::id(), SeqCst);
+        let state = s as *const BellState;
         Ok(Self {
-            storage,
+            _storage: storage,
+            state,
             name: name.into(),
         })
     }
@@ -282,7 +295,8 @@ impl Doorbell {
     }
 
     fn state(&self) -> &BellState {
-        self.storage.get()
+        // SAFETY: `state` points into `storage`'s mapping, which lives as long as self.
+        unsafe { &*self.state }
     }
 
     /// Makes this the bell that `ring_own_bell` (the signal handlers) rings.
@@ -349,7 +363,10 @@ impl Doorbell {
 
     /// Rings and futex wakes since the bell was created (all owners).
     pub fn counters(&self) -> (u64, u64) {
-        (self.state().rings.load(SeqCst), self.state().wakes.load(SeqCst))
+        (
+            self.state().rings.load(SeqCst),
+            self.state().wakes.load(SeqCst),
+        )
     }
 }
 
@@ -380,6 +397,8 @@ pub struct Bell {
     cfg: BellConfig,
     name: String,
     storage: RefCell<Storage<BellState>>,
+    /// `storage.get()`, looked up again whenever `storage` is replaced.
+    state: std::cell::Cell<*const BellState>,
     /// A closed bell is opened again at most this often.
     retry_at: std::cell::Cell<Option<Instant>>,
 }
@@ -389,16 +408,19 @@ const REOPEN_EVERY: Duration = Duration::from_millis(20);
 impl Bell {
     /// Opens the bell `name`, creating it (without owning it) when its owner has not yet.
     pub fn open(cfg: &BellConfig, name: &str) -> Result<Self, DoorbellError> {
-        let storage = builder(cfg, name)?
-            .open_or_create()
-            .map_err(|source| DoorbellError::Create {
-                name: name.into(),
-                source,
-            })?;
+        let storage =
+            builder(cfg, name)?
+                .open_or_create()
+                .map_err(|source| DoorbellError::Create {
+                    name: name.into(),
+                    source,
+                })?;
+        let state = std::cell::Cell::new(storage.get() as *const BellState);
         Ok(Self {
             cfg: cfg.clone(),
             name: name.into(),
             storage: RefCell::new(storage),
+            state,
             retry_at: Default::default(),
         })
     }
@@ -417,11 +439,16 @@ impl Bell {
         self.ring_as(source, true);
     }
 
+    fn state(&self) -> &BellState {
+        // SAFETY: `state` points into the mapping `storage` holds; both change together.
+        unsafe { &*self.state.get() }
+    }
+
     fn ring_as(&self, source: usize, urgent: bool) {
-        if self.storage.borrow().get().closed.load(SeqCst) != 0 {
+        if self.state().closed.load(SeqCst) != 0 {
             self.reopen();
         }
-        self.storage.borrow().get().ring(source, urgent);
+        self.state().ring(source, urgent);
     }
 
     /// The owner left cleanly and removed the bell: use its successor's, if there is one yet.
@@ -440,6 +467,7 @@ impl Bell {
         });
         if let Ok(s) = opened {
             if s.get().closed.load(SeqCst) == 0 {
+                self.state.set(s.get() as *const BellState);
                 *self.storage.borrow_mut() = s;
             }
         }
@@ -447,7 +475,7 @@ impl Bell {
 
     /// The pid of the bell's owner, 0 before it has one.
     pub fn owner(&self) -> u32 {
-        self.storage.borrow().get().owner.load(SeqCst)
+        self.state().owner.load(SeqCst)
     }
 }
 
@@ -518,7 +546,12 @@ mod tests {
         });
         let mut rang = Rang::default();
         let woke = owner
-            .wait(3, Some(monotonic_ns() + 5_000_000_000), Duration::ZERO, &mut rang)
+            .wait(
+                3,
+                Some(monotonic_ns() + 5_000_000_000),
+                Duration::ZERO,
+                &mut rang,
+            )
             .expect("wait");
         t.join().expect("ringer");
         assert_eq!(woke, Woke::Rung);
@@ -540,7 +573,12 @@ mod tests {
         });
         let mut rang = Rang::default();
         let woke = owner
-            .wait(100, Some(monotonic_ns() + 5_000_000_000), Duration::ZERO, &mut rang)
+            .wait(
+                100,
+                Some(monotonic_ns() + 5_000_000_000),
+                Duration::ZERO,
+                &mut rang,
+            )
             .expect("wait");
         t.join().expect("ringer");
         assert_eq!(woke, Woke::Rung);

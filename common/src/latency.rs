@@ -49,27 +49,36 @@ fn histogram() -> Option<Histogram<u64>> {
 
 #[derive(Default)]
 pub struct HopRecorder {
-    hops: BTreeMap<&'static str, Histogram<u64>>,
+    /// A process records one to three hops: a short list beats a map on the hot path.
+    hops: Vec<(&'static str, Histogram<u64>)>,
 }
 
 impl HopRecorder {
     /// Records the age of a message stamped `stamp_ns`; a missing or future stamp is ignored.
     pub fn record(&mut self, hop: &'static str, stamp_ns: u64) {
-        let now = monotonic_ns();
+        self.record_at(hop, stamp_ns, monotonic_ns());
+    }
+
+    /// As `record`, with the reading time given (one clock read for a batch of messages).
+    pub fn record_at(&mut self, hop: &'static str, stamp_ns: u64, now: u64) {
         if stamp_ns == 0 || stamp_ns > now {
             return;
         }
-        if !self.hops.contains_key(hop) {
-            match histogram() {
+        let at = match self
+            .hops
+            .iter()
+            .position(|(name, _)| std::ptr::eq(*name, hop) || *name == hop)
+        {
+            Some(at) => at,
+            None => match histogram() {
                 Some(h) => {
-                    self.hops.insert(hop, h);
+                    self.hops.push((hop, h));
+                    self.hops.len() - 1
                 }
                 None => return,
-            }
-        }
-        if let Some(h) = self.hops.get_mut(hop) {
-            h.saturating_record((now - stamp_ns).max(1));
-        }
+            },
+        };
+        self.hops[at].1.saturating_record((now - stamp_ns).max(1));
     }
 
     /// Writes `RUN_DIR/latency/<process>.json`: each hop's histogram, V2-serialised, in hex.

@@ -104,7 +104,10 @@ impl WakeCtx {
 /// Something another process rings.
 pub enum Ringer {
     Bell(doorbell::Bell),
-    Event { notifier: Notifier<Svc>, name: String },
+    Event {
+        notifier: Notifier<Svc>,
+        name: String,
+    },
 }
 
 impl Ringer {

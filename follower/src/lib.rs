@@ -34,13 +34,18 @@ impl Follower {
             robot: self.id as u32,
             ..Default::default()
         };
-        let mut rel: Vec<V2> = Vec::new();
+        let mut rel = [V2::zeros(); MAX_NEIGHBOURS];
+        let mut count = 0;
         if let Some(v) = view.filter(|v| v.valid != 0) {
-            let count = (v.count as usize).min(MAX_NEIGHBOURS);
-            if all_finite(&v.rel[..count]) {
-                rel.extend(v.rel[..count].iter().map(|r| vec2(*r)));
+            let n = (v.count as usize).min(MAX_NEIGHBOURS);
+            if all_finite(&v.rel[..n]) {
+                for (slot, r) in rel.iter_mut().zip(&v.rel[..n]) {
+                    *slot = vec2(*r);
+                }
+                count = n;
             }
         }
+        let rel = &rel[..count];
         let usable = pose.valid != 0
             && leader.valid != 0
             && leader.frame == pose.frame
@@ -54,7 +59,7 @@ impl Follower {
                 vec2(pose.v),
                 vec2(leader.q),
                 vec2(leader.v),
-                &rel,
+                rel,
             );
             cmd.u = arr2(t.u);
             cmd.tracking = arr2(t.tracking);
@@ -234,11 +239,15 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
         // leader_timeout (wall seconds at the run's speed).
         let recheck_ns = (1e9 * s.leader_timeout / s.speed) as u64;
         let lockstep = s.clock == ClockMode::Lockstep;
+        fleet.refresh()?;
         while !ipc::termination_requested() {
             let deadline = (!lockstep).then(|| monotonic_ns() + recheck_ns);
             waker.wait(1, deadline, &mut rang)?;
+            // The station rings when station/fleet changes.
+            if rang.has(source::STATION) {
+                fleet.refresh_if_changed()?;
+            }
             rang.clear_all();
-            fleet.refresh_if_changed()?;
             read_inputs(&ports, &mut matcher, &mut hops, id)?;
             answer(&me, &ports, &mut matcher, fleet.is_running(0), s)?;
         }
@@ -255,8 +264,9 @@ fn read_inputs(
     hops: &mut common::latency::HopRecorder,
     id: usize,
 ) -> Result<(), RunError> {
+    let now = monotonic_ns();
     ipc::drain(&ports.pose, "pose", |p| {
-        hops.record("tracker_to_robot", p.stamp_ns);
+        hops.record_at("tracker_to_robot", p.stamp_ns, now);
         if p.robot as usize == id {
             matcher.pose(p);
         }
@@ -267,7 +277,7 @@ fn read_inputs(
         }
     })?;
     ipc::drain(&ports.leader, names::LEADER_STATE, |l| {
-        hops.record("leader_to_follower", l.stamp_ns);
+        hops.record_at("leader_to_follower", l.stamp_ns, now);
         matcher.leader(l)
     })?;
     Ok(())

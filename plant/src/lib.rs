@@ -103,6 +103,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             auth: Publishers::new(&rc.config),
             fleet,
             alive: vec![],
+            hand_pause: false,
             recorder,
         };
         if !plant.await_start()? {
@@ -122,6 +123,8 @@ struct Plant<'r, 'w, 'a> {
     auth: Publishers,
     fleet: ipc::FleetView,
     alive: Vec<u8>,
+    /// The station asked for a pause at the next tick (a hand-made fault, lockstep).
+    hand_pause: bool,
     recorder: Option<RecorderGate>,
 }
 
@@ -130,6 +133,32 @@ impl Plant<'_, '_, '_> {
     fn sleep(&mut self, wake_at: u32, deadline: Option<u64>) -> Result<(bool, Woke), RunError> {
         let woke = self.waker.wait(wake_at, deadline, &mut self.rang)?;
         Ok((!ipc::termination_requested(), woke))
+    }
+
+    /// What the station said since it last rang: `station/fleet` and, in lockstep, a request to
+    /// pause at the next tick. Read only when it rang (its ring is how it says anything).
+    fn station_news(&mut self) -> Result<(), RunError> {
+        if !self.rang.take(source::STATION) {
+            return Ok(());
+        }
+        if let Some(a) = self.fleet.refresh_if_changed()? {
+            self.alive = a;
+        }
+        let mut hand = false;
+        ipc::drain(&self.ports.resume, names::RESUME, |m| {
+            hand |= m.tick == HAND_PAUSE;
+        })?;
+        self.hand_pause |= hand;
+        Ok(())
+    }
+
+    /// Forgets what rang, except the station's news, which `station_news` reads.
+    fn forget_rings(&mut self) {
+        let station = self.rang.has(source::STATION);
+        self.rang.clear_all();
+        if station {
+            self.rang.set(source::STATION);
+        }
     }
 
     /// Waits for the station's go: every process has opened its ports by then.
@@ -154,7 +183,6 @@ impl Plant<'_, '_, '_> {
         let fault_ticks: std::collections::BTreeSet<u64> =
             s.faults.iter().map(|f| s.ticks(f.at)).collect();
         self.alive = self.fleet.refresh()?;
-        let mut hand_pause = false;
         // A SCHED_FIFO process that spins would take a core from the fleet.
         if s.clock == ClockMode::Realtime && s.wait.spin_within(Duration::MAX).is_zero() {
             realtime_priority();
@@ -181,20 +209,15 @@ impl Plant<'_, '_, '_> {
                 }
             }
             let t = tick as f64 * s.dt();
-            if s.clock == ClockMode::Lockstep {
-                // A hand-made fault asks the plant to pause at the next tick.
-                ipc::drain(&self.ports.resume, names::RESUME, |m| {
-                    hand_pause |= m.tick == HAND_PAUSE;
-                })?;
-                if fault_ticks.contains(&tick) || hand_pause {
-                    match self.pause_for_station(tick, t)? {
-                        Some(again) => hand_pause = again,
-                        None => continue,
-                    }
+            self.station_news()?;
+            if s.clock == ClockMode::Lockstep && (fault_ticks.contains(&tick) || self.hand_pause) {
+                self.hand_pause = false;
+                match self.pause_for_station(tick, t)? {
+                    Some(again) => self.hand_pause |= again,
+                    None => continue,
                 }
-            }
-            if let Some(a) = self.fleet.refresh_if_changed()? {
-                self.alive = a;
+                // The station published the fleet's new state before it resumed the plant.
+                self.station_news()?;
             }
             sim.mark_processes(&self.alive);
             if let Some(gate) = self.recorder.as_mut() {
@@ -271,7 +294,14 @@ impl Plant<'_, '_, '_> {
     /// Reads every robot's command service.
     fn receive_all(&mut self, sim: &mut Sim) -> Result<(), RunError> {
         for i in 0..self.ports.cmds.len() {
-            receive_commands(self.ports, sim, &mut self.auth, &self.fleet, i, |_| {})?;
+            receive_commands(
+                self.ports,
+                sim,
+                &mut self.auth,
+                &self.fleet,
+                (i, None),
+                |_| {},
+            )?;
         }
         Ok(())
     }
@@ -281,7 +311,7 @@ impl Plant<'_, '_, '_> {
     fn await_tick(&mut self, sim: &mut Sim, deadline_ns: u64) -> Result<bool, RunError> {
         loop {
             let (running, woke) = self.sleep(1, Some(deadline_ns))?;
-            self.rang.clear_all();
+            self.forget_rings();
             self.receive_all(sim)?;
             if !running {
                 return Ok(false);
@@ -314,7 +344,9 @@ impl Plant<'_, '_, '_> {
             if !self.sleep(1, None)?.0 {
                 return Ok(None);
             }
-            self.rang.clear_all();
+            // The station rings when it resumes; the fleet's news is read after the pause.
+            self.forget_rings();
+            self.rang.set(source::STATION);
         }
     }
 
@@ -326,24 +358,28 @@ impl Plant<'_, '_, '_> {
         let mut answered = vec![false; n];
         let timeout = Duration::from_secs_f64(self.rc.scenario.lockstep_timeout);
         let deadline = monotonic_ns() + timeout.as_nanos() as u64;
-        // Answers may already be here: look at every robot once, then at those that rang.
-        let mut look_at_all = true;
+        // Every answer rings: look at the robots that rang (all of them after an urgent ring or
+        // an overflowed source id).
+        let mut look_at_all = false;
         // The frame was published: an answer to it came, or the tracker said so.
         let mut published = false;
         loop {
             for (i, done) in answered.iter_mut().enumerate() {
                 if look_at_all || self.rang.has(source::robot(i)) {
                     self.rang.clear(source::robot(i));
-                    receive_commands(self.ports, sim, &mut self.auth, &self.fleet, i, |frame| {
-                        *done |= frame == f
-                    })?;
+                    receive_commands(
+                        self.ports,
+                        sim,
+                        &mut self.auth,
+                        &self.fleet,
+                        (i, Some(f)),
+                        |frame| *done |= frame == f,
+                    )?;
                     published |= *done;
                 }
             }
             look_at_all = self.rang.urgent || self.rang.has(common::doorbell::OVERFLOW);
-            if let Some(a) = self.fleet.refresh_if_changed()? {
-                self.alive = a;
-            }
+            self.station_news()?;
             if let Some(other) = self.ack_for(tick)? {
                 if other != f {
                     break;
@@ -407,8 +443,8 @@ impl Plant<'_, '_, '_> {
             if self.ack_for(tick)?.is_some() {
                 return Ok(());
             }
-            self.fleet.refresh_if_changed()?;
-            if !self.fleet.is_running(self.rc.scenario.robot_count()) {
+            self.station_news()?;
+            if !self.tracker_up() {
                 return Ok(());
             }
             if monotonic_ns() >= deadline {
@@ -433,8 +469,8 @@ impl Plant<'_, '_, '_> {
 /// publisher while the robot runs; this closes the gap while a killed robot's slot is free.
 struct Publishers {
     config: iceoryx2::config::Config,
-    verdicts:
-        std::collections::HashMap<(usize, iceoryx2::identifiers::UniquePublisherId), (bool, u64)>,
+    /// Per robot: the last publisher looked at, the verdict, and the fleet epoch it was made in.
+    verdicts: Vec<Option<(iceoryx2::identifiers::UniquePublisherId, bool, u64)>>,
 }
 
 impl Publishers {
@@ -457,10 +493,13 @@ impl Publishers {
             // Started by hand, without a station: nobody to check against.
             return true;
         }
-        if let Some((ok, epoch)) = self.verdicts.get(&(robot, publisher)) {
+        if self.verdicts.len() <= robot {
+            self.verdicts.resize(robot + 1, None);
+        }
+        if let Some((id, ok, epoch)) = self.verdicts[robot] {
             // A refusal is looked at again once the station has news (a restart's new pid).
-            if *ok || *epoch == fleet.epoch() {
-                return *ok;
+            if id == publisher && (ok || epoch == fleet.epoch()) {
+                return ok;
             }
         }
         let mut node = None;
@@ -485,23 +524,25 @@ impl Publishers {
         if !ok {
             tracing::warn!(robot, expected, found = ?pid, "commands from a process the station did not launch for this robot; refused");
         }
-        self.verdicts
-            .insert((robot, publisher), (ok, fleet.epoch()));
+        self.verdicts[robot] = Some((publisher, ok, fleet.epoch()));
         ok
     }
 }
 
-/// Reads robot `i`'s command service through the publisher check and the command gate.
-/// `on_answer` gets the frame of every command robot `i`'s own process sent, accepted or not:
-/// a refused answer (non-finite, say) is still an answer, so lockstep never waits for another.
+/// Reads robot `i`'s command service through the publisher check and the command gate, up to
+/// and including an answer to frame `until` (lockstep: nothing newer can be there) or to the
+/// end of the queue. `on_answer` gets the frame of every command robot `i`'s own process sent,
+/// accepted or not: a refused answer (non-finite, say) is still an answer, so lockstep never
+/// waits for another.
 fn receive_commands(
     ports: &Ports,
     sim: &mut Sim,
     auth: &mut Publishers,
     fleet: &ipc::FleetView,
-    i: usize,
+    (i, until): (usize, Option<u64>),
     mut on_answer: impl FnMut(u64),
 ) -> Result<(), RunError> {
+    let now = monotonic_ns();
     while let Some(sample) = ctx(ports.cmds[i].receive(), || {
         format!("receiving robot/{i}/cmd")
     })? {
@@ -517,20 +558,22 @@ fn receive_commands(
         let c = *sample.payload();
         let own = c.robot as usize == i;
         if own {
-            sim.hops.record("robot_to_plant", c.stamp_ns);
+            sim.hops.record_at("robot_to_plant", c.stamp_ns, now);
         }
-        if sim.gate.accept(i, &c).is_some() {
-            if c.valid != 0 {
-                sim.hops.record("sensor_to_actuation", c.pose_stamp_ns);
+        let accepted = sim.gate.accept(i, &c).is_some();
+        if accepted && c.valid != 0 {
+            sim.hops
+                .record_at("sensor_to_actuation", c.pose_stamp_ns, now);
+        }
+        if accepted || own {
+            on_answer(c.frame);
+            if own && until.is_some_and(|f| c.frame >= f) {
+                break;
             }
-            on_answer(c.frame);
-        } else if own {
-            on_answer(c.frame);
         }
     }
     Ok(())
 }
-
 
 /// Lockstep with a recording: the plant publishes tick k only once the station's recorder has
 /// read up to tick k − `RECORDER_MAX_LAG`, so the recorder's subscribers (safe overflow: the

@@ -61,11 +61,7 @@ const APPLIED: u32 = 0;
 const REFUSED: u32 = 1;
 
 impl Ports {
-    fn open(
-        s: &Scenario,
-        node: &Node<Svc>,
-        wake: &WakeCtx,
-    ) -> Result<Self, RunError> {
+    fn open(s: &Scenario, node: &Node<Svc>, wake: &WakeCtx) -> Result<Self, RunError> {
         let lim = wake.limits;
         let state_svc = ipc::open_plant_state(node, &lim)?;
         let fleet_svc = ipc::open_fleet(node, &lim)?;

@@ -188,8 +188,13 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         wake::announce_ready(&rc.wake, &node, ipc::READY_TRACKER)?;
         let mut rang = Rang::default();
         let mut overflow_warned = false;
+        fleet.refresh()?;
+        let mut fleet_news = false;
         loop {
             waker.wait(1, None, &mut rang)?;
+            // The station rings when station/fleet changes; read it at the next frame, which
+            // is when it matters.
+            fleet_news |= rang.has(source::STATION);
             rang.clear_all();
             if ipc::termination_requested() {
                 break;
@@ -197,7 +202,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             let finished = handle_states(
                 &rc,
                 &ports,
-                &mut fleet,
+                (&mut fleet, &mut fleet_news),
                 &mut camera,
                 &mut hops,
                 &mut overflow_warned,
@@ -218,7 +223,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
 fn handle_states(
     rc: &RunContext,
     ports: &Ports,
-    fleet: &mut ipc::FleetView,
+    (fleet, fleet_news): (&mut ipc::FleetView, &mut bool),
     camera: &mut Camera,
     hops: &mut common::latency::HopRecorder,
     overflow_warned: &mut bool,
@@ -249,7 +254,9 @@ fn handle_states(
             if let Some(frame) = camera.due(h.tick) {
                 // The fleet's state as of this very tick: a pause before it may have killed
                 // the leader.
-                fleet.refresh_if_changed()?;
+                if std::mem::take(fleet_news) {
+                    fleet.refresh_if_changed()?;
+                }
                 let leader_down = !fleet.is_running(0);
                 publish_frame(&frame, ports, leader_down, overflow_warned)?;
                 published = frame.number;

@@ -537,8 +537,9 @@ mod tests {
     fn a_counted_wait_wakes_on_the_last_ring_and_names_every_source() {
         let c = cfg("a");
         let owner = Doorbell::create(&c, "plant").expect("create");
-        let ringer = Bell::open(&c, "plant").expect("open");
+        let c2 = c.clone();
         let t = std::thread::spawn(move || {
+            let ringer = Bell::open(&c2, "plant").expect("open");
             for s in [20, 21, 22] {
                 std::thread::sleep(Duration::from_millis(5));
                 ringer.ring(s);
@@ -565,8 +566,9 @@ mod tests {
     fn an_urgent_ring_wakes_whatever_the_count() {
         let c = cfg("b");
         let owner = Doorbell::create(&c, "plant").expect("create");
-        let ringer = Bell::open(&c, "plant").expect("open");
+        let c2 = c.clone();
         let t = std::thread::spawn(move || {
+            let ringer = Bell::open(&c2, "plant").expect("open");
             std::thread::sleep(Duration::from_millis(5));
             ringer.ring(7);
             ringer.ring_urgent(1);

@@ -438,6 +438,25 @@ pub fn drain<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
     Ok(())
 }
 
+/// As `drain`, but stops after the first sample for which `last` is true: in lockstep nothing
+/// newer than the frame waited for can be queued, so the receive that would find the queue
+/// empty is saved.
+pub fn drain_until<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    subscriber: &Subscriber<Svc, T, ()>,
+    name: &str,
+    mut f: impl FnMut(T),
+    mut last: impl FnMut(&T) -> bool,
+) -> Result<(), IpcError> {
+    while let Some(s) = ctx(subscriber.receive(), || format!("receiving on {name}"))? {
+        let v = *s.payload();
+        f(v);
+        if last(&v) {
+            break;
+        }
+    }
+    Ok(())
+}
+
 /// Subscriber-only access (no wake-ups), e.g. the neighbours beside a pose.
 pub fn subscriber<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
     node: &Node<Svc>,
@@ -503,18 +522,11 @@ pub fn new_waitset() -> Result<WaitSet<Svc>, IpcError> {
     })
 }
 
-/// True once SIGTERM or SIGINT has reached this process.
+/// True once SIGTERM or SIGINT has reached this process (or a WaitSet reported it).
 pub fn termination_requested() -> bool {
-    // iceoryx2 consumes the signal when asked (and the WaitSet asks too), so keep it here: once
-    // asked to terminate, a process stays asked.
-    if TERMINATION.load(std::sync::atomic::Ordering::Relaxed) {
-        return true;
-    }
-    let now = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
-    if now {
-        TERMINATION.store(true, std::sync::atomic::Ordering::Relaxed);
-    }
-    now
+    // `install_termination_handler` replaced iceoryx2's handler for both signals, so this flag
+    // is the whole answer: a load, where asking iceoryx2 would take a lock on every call.
+    TERMINATION.load(std::sync::atomic::Ordering::Relaxed)
 }
 
 static TERMINATION: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);

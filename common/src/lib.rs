@@ -6,6 +6,7 @@ pub mod doorbell;
 pub mod ipc;
 pub mod latency;
 pub mod messages;
+pub mod placement;
 pub mod process;
 pub mod scenario;
 pub mod trajectory;

@@ -3,6 +3,7 @@
 
 use crate::control::{Barrier, CurveSpec, FollowerGains, LeaderGains, Ring};
 pub use crate::ipc::WaitStrategy;
+use crate::placement::{Cpus, Layout, Placement};
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -53,6 +54,7 @@ pub struct RawScenario {
     pub record: Option<RawRecord>,
     pub summary: Option<RawSummary>,
     pub ipc: Option<RawIpc>,
+    pub placement: Option<RawPlacement>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<RawFault>,
 }
@@ -157,6 +159,21 @@ pub struct RawSummary {
 pub struct RawIpc {
     pub wait: Option<String>,
     pub spin_us: Option<f64>,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPlacement {
+    pub cpus: Option<RawCpus>,
+    pub layout: Option<String>,
+}
+
+/// `"auto"` or a list of CPU numbers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum RawCpus {
+    Word(String),
+    List(Vec<i64>),
 }
 
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -270,6 +287,8 @@ pub struct Scenario {
     pub faults: Vec<Fault>,
     /// How every process of the run waits for its inputs.
     pub wait: WaitStrategy,
+    /// Where the processes run.
+    pub placement: Placement,
 }
 
 /// Overrides from the command line, applied before validation.
@@ -280,6 +299,10 @@ pub struct Overrides {
     pub speed: Option<f64>,
     /// `--record`: write the MCAP recording whatever the file says.
     pub record: bool,
+    /// `--cpus`.
+    pub cpus: Option<Vec<usize>>,
+    /// `--placement`.
+    pub layout: Option<Layout>,
 }
 
 fn finite(field: &str, x: f64) -> Result<f64, ScenarioError> {
@@ -685,6 +708,9 @@ impl Scenario {
                         ),
                     ));
                 };
+                if matches!(w, WaitStrategy::Hybrid { .. }) {
+                    positive("ipc.spin_us", us)?;
+                }
                 non_negative("ipc.spin_us", us)?;
                 if us.fract() != 0.0 || us > 1_000_000.0 {
                     return Err(invalid(
@@ -758,6 +784,7 @@ impl Scenario {
             settle_after,
             faults,
             wait,
+            placement: placement(&raw, ov)?,
         })
     }
 
@@ -870,6 +897,13 @@ impl Scenario {
                 wait: Some(self.wait.as_str().to_string()),
                 spin_us: self.wait.spin_us().map(f64::from),
             }),
+            placement: Some(RawPlacement {
+                cpus: Some(match &self.placement.cpus {
+                    Cpus::Auto => RawCpus::Word("auto".into()),
+                    Cpus::List(l) => RawCpus::List(l.iter().map(|c| *c as i64).collect()),
+                }),
+                layout: Some(self.placement.layout.as_str().to_string()),
+            }),
             faults: self
                 .faults
                 .iter()
@@ -892,6 +926,58 @@ impl Scenario {
 
 /// The liveness index of a fault target: the robot id for `leader` (0) and `follower-<i>`
 /// (1 ≤ i ≤ n), n + 1 for `tracker`.
+/// `[placement]` and its overrides (`--cpus`, `--placement`). Whether the machine has the CPUs
+/// is for the station to check, on the machine that runs the fleet.
+fn placement(raw: &RawScenario, ov: &Overrides) -> Result<Placement, ScenarioError> {
+    let p = raw.placement.clone().unwrap_or_default();
+    let default = Placement::default_for_all();
+    let layout = match (ov.layout, p.layout.as_deref()) {
+        (Some(l), _) => l,
+        (None, Some(l)) => l
+            .parse()
+            .map_err(|e: String| invalid("placement.layout", e))?,
+        (None, None) => default.layout,
+    };
+    let (field, cpus) = match (&ov.cpus, &p.cpus) {
+        (Some(l), _) => ("--cpus", Cpus::List(l.clone())),
+        (None, None) => ("placement.cpus", default.cpus),
+        (None, Some(RawCpus::Word(w))) if w == "auto" => ("placement.cpus", Cpus::Auto),
+        (None, Some(RawCpus::Word(w))) => {
+            return Err(invalid(
+                "placement.cpus",
+                format!("\"{w}\" is neither \"auto\" nor a list of CPU numbers"),
+            ))
+        }
+        (None, Some(RawCpus::List(l))) => {
+            let cpus = l
+                .iter()
+                .map(|&c| usize::try_from(c))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|_| invalid("placement.cpus", format!("{l:?} has a negative CPU")))?;
+            ("placement.cpus", Cpus::List(cpus))
+        }
+    };
+    if let Cpus::List(l) = &cpus {
+        crate::placement::check_cpus(l).map_err(|e| invalid(field, e))?;
+        if l.len() < layout.min_cpus() {
+            return Err(invalid(
+                field,
+                format!(
+                    "names {} CPU(s); layout \"{}\" needs at least {}",
+                    l.len(),
+                    layout.as_str(),
+                    layout.min_cpus()
+                ),
+            ));
+        }
+    }
+    Ok(Placement {
+        cpus,
+        layout,
+        cpus_field: field,
+    })
+}
+
 pub fn fault_target_index(target: &str, n: usize) -> Option<usize> {
     match target {
         "leader" => Some(0),
@@ -963,7 +1049,13 @@ mod tests {
 
     #[test]
     fn wait_strategies_parse_and_round_trip() {
-        assert_eq!(parse("").expect("default").wait, WaitStrategy::Event);
+        assert_eq!(
+            parse("").expect("default").wait,
+            WaitStrategy::Doorbell { spin_us: 0 }
+        );
+        let s = parse("[ipc]\nwait = \"doorbell\"\nspin_us = 20\n").expect("doorbell");
+        assert_eq!(s.wait, WaitStrategy::Doorbell { spin_us: 20 });
+        assert_eq!(parse(&s.to_resolved_toml()).expect("resolved").wait, s.wait);
         let s = parse("[ipc]\nwait = \"hybrid\"\nspin_us = 80\n").expect("hybrid");
         assert_eq!(s.wait, WaitStrategy::Hybrid { spin_us: 80 });
         let again = parse(&s.to_resolved_toml()).expect("resolved file parses");
@@ -986,6 +1078,39 @@ mod tests {
         assert!(e.contains("ipc.spin_us"), "{e}");
         let e = err("[ipc]\nwait = \"hybrid\"\nspin_us = -3\n");
         assert!(e.contains("ipc.spin_us"), "{e}");
+        let e = err("[ipc]\nwait = \"hybrid\"\nspin_us = 0\n");
+        assert!(e.contains("ipc.spin_us"), "{e}");
+    }
+
+    #[test]
+    fn placements_parse_and_bad_cpu_lists_are_named() {
+        let s = parse("").expect("default");
+        assert_eq!(s.placement, crate::placement::Placement::default_for_all());
+        let s = parse("[placement]\ncpus = [1, 0]\nlayout = \"split\"\n").expect("split");
+        assert_eq!(s.placement.cpus, Cpus::List(vec![1, 0]));
+        assert_eq!(s.placement.layout, Layout::Split);
+        assert_eq!(parse(&s.to_resolved_toml()).expect("resolved").placement, s.placement);
+        for (text, says) in [
+            ("[placement]\ncpus = []\n", "empty"),
+            ("[placement]\ncpus = [0, 0]\n", "twice"),
+            ("[placement]\ncpus = [-1]\n", "negative"),
+            ("[placement]\ncpus = \"some\"\n", "auto"),
+            ("[placement]\ncpus = [0]\nlayout = \"plant-apart\"\n", "at least 2"),
+            ("[placement]\nlayout = \"spread\"\n", "unknown layout"),
+        ] {
+            let e = err(text);
+            assert!(e.contains("placement.") && e.contains(says), "{text}: {e}");
+        }
+        let e = Scenario::parse(
+            "",
+            Path::new("x"),
+            &Overrides {
+                cpus: Some(vec![]),
+                ..Default::default()
+            },
+        )
+        .expect_err("an empty --cpus");
+        assert!(e.to_string().contains("--cpus"), "{e}");
     }
 
     #[test]
@@ -1101,6 +1226,7 @@ mod tests {
                 clock: Some(ClockMode::Realtime),
                 speed: Some(4.0),
                 record: false,
+                ..Default::default()
             },
         )
         .expect("valid");

@@ -103,9 +103,9 @@ impl WakeCtx {
 
 /// Something another process rings.
 pub enum Ringer {
-    Bell(doorbell::Bell),
+    Bell(Box<doorbell::Bell>),
     Event {
-        notifier: Notifier<Svc>,
+        notifier: Box<Notifier<Svc>>,
         name: String,
     },
 }
@@ -118,13 +118,13 @@ impl Ringer {
             return ctx(doorbell::Bell::open(&wake.bells, &name), || {
                 format!("opening {name}")
             })
-            .map(Ringer::Bell);
+            .map(|b| Ringer::Bell(Box::new(b)));
         }
         let svc = wake.event_service(node, process)?;
         Ok(Ringer::Event {
-            notifier: ctx(svc.notifier_builder().create(), || {
+            notifier: Box::new(ctx(svc.notifier_builder().create(), || {
                 format!("notifier on {}", event_service_name(process))
-            })?,
+            })?),
             name: event_service_name(process),
         })
     }
@@ -165,7 +165,7 @@ impl Ringer {
 /// The owner's side of a process's doorbell.
 pub enum Waker<'a> {
     Bell {
-        bell: Doorbell,
+        bell: Box<Doorbell>,
         spin: Duration,
     },
     Events {
@@ -196,7 +196,7 @@ pub fn with_waker<R>(
         })?;
         bell.answer_signals();
         let mut w = Waker::Bell {
-            bell,
+            bell: Box::new(bell),
             spin: Duration::from_micros(spin_us as u64),
         };
         return Ok(f(&mut w));

@@ -152,6 +152,14 @@ impl FrameMatcher {
         }
     }
 
+    /// The frame of the newest broadcast not answered yet.
+    pub fn leader_frame(&self) -> Option<u64> {
+        let l = self.leader?;
+        self.last_answered
+            .is_none_or(|f| l.frame > f)
+            .then_some(l.frame)
+    }
+
     /// The newest pose not answered yet, and how long the leader has been silent at it.
     pub fn unanswered(&self) -> Option<(Pose, f64)> {
         let p = *self.poses.back()?;
@@ -248,7 +256,7 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
                 fleet.refresh_if_changed()?;
             }
             rang.clear_all();
-            read_inputs(&ports, &mut matcher, &mut hops, id)?;
+            read_inputs(&ports, &mut matcher, &mut hops, (id, lockstep))?;
             answer(&me, &ports, &mut matcher, fleet.is_running(0), s)?;
         }
         Ok::<_, RunError>(())
@@ -257,29 +265,42 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
     Ok(())
 }
 
-/// Drains the follower's pose, range view and the leader's broadcast into the matcher.
+/// Drains the leader's broadcast, then the follower's pose and range view into the matcher. In
+/// lockstep the queues hold nothing newer than the broadcast's frame, so each stops there.
 fn read_inputs(
     ports: &Ports,
     matcher: &mut FrameMatcher,
     hops: &mut common::latency::HopRecorder,
-    id: usize,
+    (id, lockstep): (usize, bool),
 ) -> Result<(), RunError> {
     let now = monotonic_ns();
-    ipc::drain(&ports.pose, "pose", |p| {
-        hops.record_at("tracker_to_robot", p.stamp_ns, now);
-        if p.robot as usize == id {
-            matcher.pose(p);
-        }
-    })?;
-    ipc::drain(&ports.view, "neighbours", |v| {
-        if v.robot as usize == id {
-            matcher.view(v);
-        }
-    })?;
     ipc::drain(&ports.leader, names::LEADER_STATE, |l| {
         hops.record_at("leader_to_follower", l.stamp_ns, now);
         matcher.leader(l)
     })?;
+    let target = matcher.leader_frame().filter(|_| lockstep);
+    let reached = |frame: u64| target.is_some_and(|f| frame >= f);
+    ipc::drain_until(
+        &ports.pose,
+        "pose",
+        |p| {
+            hops.record_at("tracker_to_robot", p.stamp_ns, now);
+            if p.robot as usize == id {
+                matcher.pose(p);
+            }
+        },
+        |p| reached(p.frame),
+    )?;
+    ipc::drain_until(
+        &ports.view,
+        "neighbours",
+        |v| {
+            if v.robot as usize == id {
+                matcher.view(v);
+            }
+        },
+        |v| reached(v.frame),
+    )?;
     Ok(())
 }
 

@@ -130,23 +130,34 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         let mut law: Option<(CurveSpec, LeaderGains)> = None;
         let mut heartbeat = 0u64;
         let mut last_frame: Option<u64> = None;
+        let lockstep = rc.scenario.clock == common::scenario::ClockMode::Lockstep;
+        // The mission is in the history when the leader starts late; later ones ring.
+        rang.set(source::STATION);
         while !ipc::termination_requested() {
-            waker.wait(1, None, &mut rang)?;
+            if rang.has(source::STATION) {
+                ipc::drain(&mission, names::MISSION, |m| match mission_to_law(&m) {
+                    Ok(l) => {
+                        tracing::info!(curve = ?l.0, "mission received");
+                        law = Some(l);
+                    }
+                    Err(e) => tracing::warn!("mission refused: {e}"),
+                })?;
+            }
             rang.clear_all();
-            ipc::drain(&mission, names::MISSION, |m| match mission_to_law(&m) {
-                Ok(l) => {
-                    tracing::info!(curve = ?l.0, "mission received");
-                    law = Some(l);
-                }
-                Err(e) => tracing::warn!("mission refused: {e}"),
-            })?;
             let mut latest: Option<Pose> = None;
-            ipc::drain(&pose, "robot/0/pose", |p| {
-                hops.record("tracker_to_robot", p.stamp_ns);
-                if p.robot == 0 && last_frame.is_none_or(|f| p.frame > f) {
-                    latest = Some(p);
-                }
-            })?;
+            let now = monotonic_ns();
+            // In lockstep one pose comes per ring.
+            ipc::drain_until(
+                &pose,
+                "robot/0/pose",
+                |p| {
+                    hops.record_at("tracker_to_robot", p.stamp_ns, now);
+                    if p.robot == 0 && last_frame.is_none_or(|f| p.frame > f) {
+                        latest = Some(p);
+                    }
+                },
+                |_| lockstep,
+            )?;
             if let Some(p) = latest {
                 heartbeat += 1;
                 let (b, c) = step(law.as_ref(), &p, heartbeat);
@@ -159,6 +170,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
                 plant.ring(source::robot(0))?;
                 last_frame = Some(p.frame);
             }
+            waker.wait(1, None, &mut rang)?;
         }
         Ok::<_, RunError>(())
     })??;

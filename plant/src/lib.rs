@@ -380,11 +380,9 @@ impl Plant<'_, '_, '_> {
             }
             look_at_all = self.rang.urgent || self.rang.has(common::doorbell::OVERFLOW);
             self.station_news()?;
-            if let Some(other) = self.ack_for(tick)? {
-                if other != f {
-                    break;
-                }
-                published = true;
+            // The tracker acknowledges a frame only when it could not publish it.
+            if self.rang.take(source::TRACKER) && self.ack_for(tick)?.is_some_and(|o| o != f) {
+                break;
             }
             let pending = (0..n)
                 .filter(|&i| !answered[i] && self.alive.get(i) == Some(&liveness::RUNNING))

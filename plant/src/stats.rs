@@ -129,6 +129,8 @@ impl Safety {
                     e.t_end = t;
                     e.steps += 1;
                     e.min_distance = e.min_distance.min(d);
+                } else if self.open.is_empty() {
+                    // The common case: no pair is below r_d, and no map lookup is needed.
                 } else if let Some(e) = self.open.remove(&(a, b)) {
                     self.events.push(e);
                 }

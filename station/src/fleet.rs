@@ -35,6 +35,13 @@ impl Domain {
         }
     }
 
+    /// The run's id: the last component of its root.
+    pub fn id(&self) -> String {
+        self.root
+            .file_name()
+            .map_or_else(|| self.prefix.clone(), |n| n.to_string_lossy().to_string())
+    }
+
     /// Reads the domain back from a run folder's iceoryx2 config.
     pub fn of_run(run_dir: &Path) -> Result<Self, RunError> {
         let c = ipc::load_config(run_dir)?;
@@ -146,6 +153,10 @@ pub struct Member {
     pub stopped: bool,
     /// Exited and reaped outside `poll`; `poll` reports it once.
     pub exited_unseen: bool,
+    /// The CPUs it may run on, read back after it started.
+    pub cpus: Vec<usize>,
+    /// The CPU it last ran on, read when the run ended.
+    pub last_cpu: Option<usize>,
 }
 
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
@@ -154,6 +165,18 @@ pub struct Usage {
     pub wall_seconds: f64,
     pub cpu_percent: f64,
     pub peak_rss_kib: u64,
+    /// Times it slept and was woken (each voluntary switch ends in a wake-up).
+    pub voluntary_switches: u64,
+    /// Times the scheduler took the CPU from it.
+    pub involuntary_switches: u64,
+}
+
+/// The CPU `pid` last ran on (`/proc/<pid>/stat`, field 39).
+pub fn last_cpu(pid: u32) -> Option<usize> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command name (field 2) may hold spaces; the fields after it are plain.
+    let after = stat.rsplit_once(')')?.1;
+    after.split_whitespace().nth(36)?.parse().ok()
 }
 
 /// Blocks until `pid` reports the state `flag` asks for. Returns the exit status when the
@@ -208,6 +231,8 @@ impl Member {
             wall_seconds: wall,
             cpu_percent: 100.0 * cpu / wall.max(1e-9),
             peak_rss_kib: ru.ru_maxrss.max(0) as u64,
+            voluntary_switches: ru.ru_nvcsw.max(0) as u64,
+            involuntary_switches: ru.ru_nivcsw.max(0) as u64,
         });
     }
 }
@@ -217,6 +242,13 @@ pub struct Fleet {
     pub members: Vec<Member>,
     bin_dir: PathBuf,
     log_dir: PathBuf,
+    /// Where each member runs (`[placement]`); None: wherever the kernel puts it.
+    plan: Option<common::placement::Plan>,
+    /// Start members under SCHED_BATCH: a woken process does not preempt the one that woke it
+    /// (lockstep: the chain is sequential, so preempting only adds context switches).
+    batch: bool,
+    /// Affinity was asked for and did not take (a restricted cgroup): warned once.
+    affinity_warned: bool,
 }
 
 /// Where the sibling binaries live: next to `ringleader` itself.
@@ -236,7 +268,16 @@ impl Fleet {
             members: vec![],
             bin_dir: bin_dir()?,
             log_dir,
+            plan: None,
+            batch: false,
+            affinity_warned: false,
         })
+    }
+
+    /// Places every member started from now on as `plan` says, under SCHED_BATCH if `batch`.
+    pub fn place(&mut self, plan: common::placement::Plan, batch: bool) {
+        self.plan = Some(plan);
+        self.batch = batch;
     }
 
     pub fn add(&mut self, name: &str, binary: &str, args: Vec<String>) {
@@ -251,6 +292,8 @@ impl Fleet {
             usage: None,
             stopped: false,
             exited_unseen: false,
+            cpus: vec![],
+            last_cpu: None,
         });
     }
 
@@ -272,6 +315,9 @@ impl Fleet {
         let log2 = log
             .try_clone()
             .map_err(RunError::io("duplicating a log file"))?;
+        let cpus = self.plan.as_ref().and_then(|p| p.cpus_of(&m.name));
+        let set = cpus.as_deref().map(common::placement::cpu_set);
+        let batch = self.batch;
         let mut cmd = Command::new(&exe);
         cmd.args(&m.args)
             .stdin(Stdio::null())
@@ -288,6 +334,14 @@ impl Fleet {
                 if libc::getppid() != station {
                     libc::_exit(1);
                 }
+                // Failures are seen by the station afterwards (affinity_of), which warns.
+                if let Some(set) = &set {
+                    libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set);
+                }
+                if batch {
+                    let param = libc::sched_param { sched_priority: 0 };
+                    libc::sched_setscheduler(0, libc::SCHED_BATCH, &param);
+                }
                 Ok(())
             });
         }
@@ -295,6 +349,18 @@ impl Fleet {
             .spawn()
             .map_err(RunError::io(format!("starting {}", exe.display())))?;
         m.pid = Some(child.id());
+        m.cpus = common::placement::affinity_of(child.id() as i32).unwrap_or_default();
+        if let (Some(want), false) = (&cpus, self.affinity_warned) {
+            if *want != m.cpus {
+                tracing::warn!(
+                    process = %m.name,
+                    asked = %common::placement::format_cpu_list(want),
+                    got = %common::placement::format_cpu_list(&m.cpus),
+                    "the CPU affinity could not be set (a restricted cgroup?); the run goes on where the kernel puts its processes"
+                );
+                self.affinity_warned = true;
+            }
+        }
         m.child = Some(child);
         m.exit = None;
         m.stopped = false;
@@ -335,6 +401,11 @@ impl Fleet {
 
     /// SIGTERM to everyone still alive, `grace` to exit, then SIGKILL; every child is reaped.
     pub fn stop_all(&mut self, grace: Duration) {
+        for m in &mut self.members {
+            if m.alive() {
+                m.last_cpu = m.pid.and_then(last_cpu);
+            }
+        }
         for i in 0..self.members.len() {
             self.signal(i, libc::SIGCONT);
             self.signal(i, libc::SIGTERM);

@@ -5,6 +5,7 @@ pub mod bench;
 pub mod control;
 pub mod figures;
 pub mod fleet;
+pub mod placement;
 pub mod recorder;
 pub mod recording;
 pub mod replay;
@@ -104,8 +105,14 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         }
         Ok(())
     };
-    let result = supervisor::supervise(&s, &run_dir, &config, opts.progress, &mut start_recorder)
-        .map(|(fleet, outcome)| (collect_usage(&fleet), outcome));
+    let claim = placement::plan(&s.placement, &domain.id())?;
+    let result = supervisor::supervise(
+        &s,
+        &run_dir,
+        &config,
+        (opts.progress, &claim.plan),
+        &mut start_recorder,
+    );
     // The fleet is gone: the recorder drains what is left and its node goes.
     let recorded = recorder.map(recorder::Recorder::stop);
     // Every child is gone once `supervise` returns (its Fleet is dropped); only now may the
@@ -114,7 +121,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     if cleanup.shm_files_left > 0 || cleanup.root_left {
         tracing::warn!(?cleanup, "iceoryx2 files of the run are left");
     }
-    let (usage, outcome) = match result {
+    let (fleet, outcome) = match result {
         Ok(x) => x,
         Err(e) => {
             // Keep what was recorded readable.
@@ -134,6 +141,9 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
             .map_err(RunError::io(format!("reading {}", report_path.display())))?,
     )
     .map_err(|e| RunError::Other(format!("{}: {e}", report_path.display())))?;
+    let frames = plant["frames_published"].as_u64().unwrap_or(0);
+    let usage = collect_usage(&fleet, frames);
+    drop(fleet);
     plant["processes"] = serde_json::to_value(&usage).unwrap_or_default();
     let latency = common::latency::merge(&run_dir);
     let mut sum = summary::summarise(
@@ -155,7 +165,8 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     let json = serde_json::to_string_pretty(&sum).map_err(|e| RunError::Other(e.to_string()))?;
     std::fs::write(run_dir.join(files::SUMMARY), &json)
         .map_err(RunError::io("writing summary.json"))?;
-    let mut table = summary::table(&sum, &s) + &usage_table(&usage);
+    let mut table =
+        summary::table(&sum, &s) + &usage_table(&usage) + &hand_off_table(&usage, &s, &claim.plan);
     if let Some(writer) = writer {
         table += &finish_recording(&s, &run_dir, &sum, json.into_bytes(), writer)?;
     }
@@ -264,6 +275,15 @@ pub struct ProcessUsage {
     pub cpu_percent: f64,
     pub cpu_seconds: f64,
     pub peak_rss_kib: u64,
+    /// The CPUs it was allowed to run on (its affinity, read back after it started).
+    pub cpus: String,
+    /// The CPU it last ran on, read when the run ended.
+    pub last_cpu: Option<usize>,
+    /// Times it slept and was woken, and times the scheduler took the CPU from it (getrusage).
+    pub voluntary_switches: u64,
+    pub involuntary_switches: u64,
+    /// Wake-ups (voluntary switches) per camera frame published.
+    pub wakeups_per_frame: f64,
 }
 
 fn usage_table(u: &[ProcessUsage]) -> String {
@@ -297,16 +317,58 @@ fn usage_table(u: &[ProcessUsage]) -> String {
     )
 }
 
-fn collect_usage(fleet: &Fleet) -> Vec<ProcessUsage> {
+/// Where the processes ran, how often each was woken per frame, and the CPU the fleet spent
+/// per simulated second.
+fn hand_off_table(u: &[ProcessUsage], s: &Scenario, plan: &common::placement::Plan) -> String {
+    let mut by_kind: Vec<(&str, f64)> = vec![];
+    for p in u {
+        let kind = if p.name.starts_with("follower-") {
+            "followers (each, max)"
+        } else {
+            p.name.as_str()
+        };
+        match by_kind.iter_mut().find(|k| k.0 == kind) {
+            Some(k) => k.1 = k.1.max(p.wakeups_per_frame),
+            None => by_kind.push((kind, p.wakeups_per_frame)),
+        }
+    }
+    let all: f64 = u.iter().map(|p| p.wakeups_per_frame).sum();
+    let cpu: f64 = u.iter().map(|p| p.cpu_seconds).sum();
+    let parts: Vec<String> = by_kind.iter().map(|(k, w)| format!("{k} {w:.2}")).collect();
+    let placed = if plan.cpus.is_empty() {
+        "no affinity (layout free)".to_string()
+    } else {
+        format!(
+            "layout {} on CPU {}",
+            plan.layout.as_str(),
+            common::placement::format_cpu_list(&plan.cpus)
+        )
+    };
+    format!(
+        "wake-ups   per frame: {}; {all:.1} in all; CPU {:.3} s per simulated second\nplacement  {placed}\n",
+        parts.join(", "),
+        cpu / s.duration
+    )
+}
+
+fn collect_usage(fleet: &Fleet, frames: u64) -> Vec<ProcessUsage> {
     fleet
         .members
         .iter()
-        .map(|m| ProcessUsage {
-            name: m.name.clone(),
-            pid: m.pid,
-            cpu_percent: m.usage.map_or(0.0, |u| u.cpu_percent),
-            cpu_seconds: m.usage.map_or(0.0, |u| u.cpu_seconds),
-            peak_rss_kib: m.usage.map_or(0, |u| u.peak_rss_kib),
+        .map(|m| {
+            let voluntary = m.usage.map_or(0, |u| u.voluntary_switches);
+            ProcessUsage {
+                name: m.name.clone(),
+                pid: m.pid,
+                cpu_percent: m.usage.map_or(0.0, |u| u.cpu_percent),
+                cpu_seconds: m.usage.map_or(0.0, |u| u.cpu_seconds),
+                peak_rss_kib: m.usage.map_or(0, |u| u.peak_rss_kib),
+                cpus: common::placement::format_cpu_list(&m.cpus),
+                last_cpu: m.last_cpu,
+                voluntary_switches: voluntary,
+                involuntary_switches: m.usage.map_or(0, |u| u.involuntary_switches),
+                wakeups_per_frame: voluntary as f64 / frames.max(1) as f64,
+            }
         })
         .collect()
 }

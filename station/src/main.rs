@@ -36,6 +36,13 @@ enum Cmd {
         /// Write RUN_DIR/recording.mcap (every topic, for Foxglove); as `[record] mcap = true`.
         #[arg(long)]
         record: bool,
+        /// Override placement.cpus: the CPUs the fleet runs on, as taskset writes them (0,1 or
+        /// 0-3).
+        #[arg(long, value_parser = parse_cpus)]
+        cpus: Option<Vec<usize>>,
+        /// Override placement.layout: together, plant-apart, split or free.
+        #[arg(long, value_parser = parse_layout)]
+        placement: Option<common::placement::Layout>,
     },
     /// Republish a recording's plant/state, poses and leader broadcast on iceoryx2, paced by
     /// its simulated time, for viewers and clients (it waits for a first plant/state subscriber).
@@ -161,6 +168,14 @@ fn fail(e: &common::process::RunError) -> i32 {
     e.exit_code()
 }
 
+fn parse_cpus(s: &str) -> Result<Vec<usize>, String> {
+    common::placement::parse_cpu_list(s)
+}
+
+fn parse_layout(s: &str) -> Result<common::placement::Layout, String> {
+    s.parse()
+}
+
 fn main() {
     let cli = Cli::parse();
     common::process::init_tracing();
@@ -173,6 +188,8 @@ fn main() {
             duration,
             quiet,
             record,
+            cpus,
+            placement,
         } => {
             let opts = station::RunOptions {
                 scenario,
@@ -182,6 +199,8 @@ fn main() {
                     clock,
                     speed,
                     record,
+                    cpus,
+                    layout: placement,
                 },
                 progress: !quiet,
             };

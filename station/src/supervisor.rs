@@ -404,13 +404,14 @@ pub fn supervise(
     s: &Scenario,
     run_dir: &Path,
     config: &iceoryx2::config::Config,
-    progress: bool,
+    (progress, plan): (bool, &common::placement::Plan),
     before_start: &mut dyn FnMut() -> Result<(), RunError>,
 ) -> Result<(Fleet, Outcome), RunError> {
     let wake = WakeCtx::new(config, ipc::Limits::new(s.robot_count()), s.wait);
     let node = ipc::create_node(config, "station")?;
     let ports = Ports::open(s, &node, &wake)?;
     let mut fleet = Fleet::new(run_dir)?;
+    fleet.place(plan.clone(), s.clock == ClockMode::Lockstep);
     for (name, binary, args) in member_commands(s, run_dir) {
         fleet.add(&name, &binary, args);
     }

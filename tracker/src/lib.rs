@@ -270,16 +270,19 @@ fn handle_states(
     Ok(finished)
 }
 
-/// Answers a lockstep tick with the frame really published then. The plant counts on the
-/// robots' answers for a frame published as scheduled; it is rung only when it must read this:
+/// Answers a lockstep tick with the frame really published then, when the plant must read it:
 /// a capture alone, or a frame that could not be published (a restarted tracker has none of
-/// the frames captured before it started).
+/// the frames captured before it started). A frame published as scheduled is acknowledged by
+/// the robots' answers to it.
 fn acknowledge(
     ports: &Ports,
     schedule: &CameraSchedule,
     tick: u64,
     published: u64,
 ) -> Result<(), RunError> {
+    if schedule.frame_published_at(tick) == Some(published) {
+        return Ok(());
+    }
     ctx(
         ports.ack.send_copy(TrackerAck {
             tick,
@@ -287,10 +290,7 @@ fn acknowledge(
         }),
         || "sending tracker/ack".into(),
     )?;
-    let expected = schedule.frame_published_at(tick);
-    if expected != Some(published) {
-        ports.plant.ring_urgent(source::TRACKER)?;
-    }
+    ports.plant.ring_urgent(source::TRACKER)?;
     Ok(())
 }
 

@@ -1,0 +1,114 @@
+//! The station's side of `[placement]`: it checks the CPUs against the machine, chooses them
+//! for `auto` so that runs at the same time each get their own, and keeps a claim on them while
+//! the run lasts (`/tmp/ringleader/claims/<run id>`).
+
+use common::placement::{self, Cpus, Placement, Plan};
+use common::process::RunError;
+use common::scenario::ScenarioError;
+use std::path::PathBuf;
+
+const CLAIMS: &str = "/tmp/ringleader/claims";
+
+/// A run's hold on its CPUs; removed when dropped.
+#[derive(Debug)]
+pub struct Claim {
+    path: PathBuf,
+    pub plan: Plan,
+}
+
+impl Drop for Claim {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+        // Leave the folders when other runs use them.
+        let _ = std::fs::remove_dir(CLAIMS);
+        let _ = std::fs::remove_dir("/tmp/ringleader");
+    }
+}
+
+/// CPUs the runs alive now have claimed, one entry per run and CPU.
+fn claimed() -> Vec<usize> {
+    let mut out = vec![];
+    let Ok(rd) = std::fs::read_dir(CLAIMS) else {
+        return out;
+    };
+    for e in rd.flatten() {
+        let Ok(text) = std::fs::read_to_string(e.path()) else {
+            continue;
+        };
+        let mut words = text.split_whitespace();
+        let pid: i32 = words.next().and_then(|w| w.parse().ok()).unwrap_or(0);
+        // SAFETY: signal 0 only asks whether the process exists.
+        let alive = pid > 0 && unsafe { libc::kill(pid, 0) } == 0;
+        if !alive {
+            // A station that was SIGKILLed left it.
+            let _ = std::fs::remove_file(e.path());
+            continue;
+        }
+        if let Some(list) = words.next().and_then(|w| placement::parse_cpu_list(w).ok()) {
+            out.extend(list);
+        }
+    }
+    out
+}
+
+/// Checks the placement against this machine and chooses the run's CPUs.
+pub fn plan(p: &Placement, run_id: &str) -> Result<Claim, RunError> {
+    let online = placement::online_cpus();
+    let allowed = placement::affinity_of(0).unwrap_or_else(|| online.clone());
+    if let Cpus::List(list) = &p.cpus {
+        if let Some(c) = list.iter().find(|c| !online.contains(c)) {
+            return Err(RunError::Scenario(ScenarioError::Invalid {
+                field: p.cpus_field.into(),
+                message: format!(
+                    "names CPU {c}, which this machine does not have (online: {})",
+                    placement::format_cpu_list(&online)
+                ),
+            }));
+        }
+        if let Some(c) = list.iter().find(|c| !allowed.contains(c)) {
+            tracing::warn!(
+                "{} names CPU {c}, which this process may not use (allowed: {}); the run goes on where the kernel lets it",
+                p.cpus_field,
+                placement::format_cpu_list(&allowed)
+            );
+        }
+    }
+    let usable: Vec<usize> = allowed
+        .iter()
+        .copied()
+        .filter(|c| online.contains(c))
+        .collect();
+    let _ = std::fs::create_dir_all(CLAIMS);
+    // Two stations starting at once must not both take the free CPU.
+    let _lock = ClaimsLock::take();
+    let plan = placement::choose(p, &usable, &claimed());
+    let path = PathBuf::from(CLAIMS).join(run_id);
+    if !plan.cpus.is_empty() {
+        let _ = std::fs::write(
+            &path,
+            format!(
+                "{} {}\n",
+                std::process::id(),
+                placement::format_cpu_list(&plan.cpus)
+            ),
+        );
+    }
+    Ok(Claim { path, plan })
+}
+
+/// An exclusive `flock` on the claims folder while a station reads and writes its claim.
+struct ClaimsLock {
+    _file: Option<std::fs::File>,
+}
+
+impl ClaimsLock {
+    fn take() -> Self {
+        let file = std::fs::File::open(CLAIMS).ok();
+        if let Some(f) = &file {
+            use std::os::fd::AsRawFd;
+            // SAFETY: flock on a descriptor we own; released when the file is closed.
+            unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX) };
+        }
+        ClaimsLock { _file: file }
+    }
+}

@@ -226,6 +226,8 @@ fn builder<'b>(
         <Storage<BellState> as DynamicStorage<BellState>>::Builder::new(&file_name(name)?)
             .config(&cfg.storage)
             .has_ownership(false)
+            // Another process may be between creating and initialising it.
+            .timeout(OPEN_TIMEOUT)
             .initializer(|state, _| {
                 state.write(BellState {
                     seq: AtomicU32::new(0),
@@ -404,6 +406,9 @@ pub struct Bell {
 }
 
 const REOPEN_EVERY: Duration = Duration::from_millis(20);
+
+/// How long opening a bell waits for the process creating it to finish.
+const OPEN_TIMEOUT: Duration = Duration::from_secs(5);
 
 impl Bell {
     /// Opens the bell `name`, creating it (without owning it) when its owner has not yet.

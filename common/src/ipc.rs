@@ -335,6 +335,130 @@ pub fn open_event(
     )
 }
 
+/// Every service of a run, created with the run's settings before any process starts. The
+/// station holds them for the whole run: the processes then only open services, and never race
+/// each other to create one (an opener gives up with `HangsInCreation` when a creator on a
+/// busy CPU takes longer than iceoryx2's creation timeout).
+pub struct RunServices {
+    _held: Vec<Box<dyn std::any::Any>>,
+}
+
+impl RunServices {
+    /// `recorder`: also the lockstep recorder's services.
+    pub fn create(node: &Node<Svc>, lim: &Limits, recorder: bool) -> Result<Self, IpcError> {
+        let n = lim.robots;
+        let mut held: Vec<Box<dyn std::any::Any>> = vec![
+            Box::new(open_plant_state(node, lim)?),
+            Box::new(open_event(
+                node,
+                lim,
+                names::PLANT_STATE,
+                lim.event_one_to_one(),
+            )?),
+            Box::new(open_fleet(node, lim)?),
+            Box::new(open_event(
+                node,
+                lim,
+                names::FLEET,
+                lim.event_one_to_many(),
+            )?),
+            Box::new(open_pubsub::<LeaderState>(
+                node,
+                lim,
+                names::LEADER_STATE,
+                lim.broadcast(),
+            )?),
+            Box::new(open_event(
+                node,
+                lim,
+                names::LEADER_STATE,
+                lim.event_one_to_many(),
+            )?),
+            Box::new(open_pubsub::<Mission>(
+                node,
+                lim,
+                names::MISSION,
+                lim.mission(),
+            )?),
+            Box::new(open_pubsub::<TrackerAck>(
+                node,
+                lim,
+                names::TRACKER_ACK,
+                lim.per_robot(),
+            )?),
+            Box::new(open_pubsub::<PauseAt>(
+                node,
+                lim,
+                names::PAUSE,
+                lim.per_robot(),
+            )?),
+            Box::new(open_pubsub::<PauseAt>(
+                node,
+                lim,
+                names::RESUME,
+                lim.per_robot(),
+            )?),
+            Box::new(open_pubsub::<ControlRequest>(
+                node,
+                lim,
+                names::CONTROL,
+                lim.control(),
+            )?),
+            Box::new(open_pubsub::<ControlReply>(
+                node,
+                lim,
+                names::CONTROL_REPLY,
+                lim.control_reply(),
+            )?),
+            Box::new(open_event(
+                node,
+                lim,
+                names::CONTROL_REPLY,
+                lim.event_one_to_many(),
+            )?),
+        ];
+        for i in 0..n {
+            held.push(Box::new(open_pubsub::<Pose>(
+                node,
+                lim,
+                &names::pose(i),
+                lim.per_robot(),
+            )?));
+            held.push(Box::new(open_pubsub::<Command>(
+                node,
+                lim,
+                &names::cmd(i),
+                lim.per_robot(),
+            )?));
+            if i > 0 {
+                held.push(Box::new(open_pubsub::<Neighbours>(
+                    node,
+                    lim,
+                    &names::neighbours(i),
+                    lim.per_robot(),
+                )?));
+            }
+        }
+        if recorder {
+            held.push(Box::new(open_pubsub::<RecorderProgress>(
+                node,
+                lim,
+                names::RECORDER_PROGRESS,
+                lim.per_robot(),
+            )?));
+            for name in [names::RECORDER_PROGRESS, names::RECORDER_WAIT] {
+                held.push(Box::new(open_event(
+                    node,
+                    lim,
+                    name,
+                    lim.event_one_to_one(),
+                )?));
+            }
+        }
+        Ok(Self { _held: held })
+    }
+}
+
 /// A publisher and the notifier that wakes its readers.
 pub struct Outbox<T: core::fmt::Debug + ZeroCopySend + 'static> {
     pub name: String,

@@ -1089,13 +1089,19 @@ mod tests {
         let s = parse("[placement]\ncpus = [1, 0]\nlayout = \"split\"\n").expect("split");
         assert_eq!(s.placement.cpus, Cpus::List(vec![1, 0]));
         assert_eq!(s.placement.layout, Layout::Split);
-        assert_eq!(parse(&s.to_resolved_toml()).expect("resolved").placement, s.placement);
+        assert_eq!(
+            parse(&s.to_resolved_toml()).expect("resolved").placement,
+            s.placement
+        );
         for (text, says) in [
             ("[placement]\ncpus = []\n", "empty"),
             ("[placement]\ncpus = [0, 0]\n", "twice"),
             ("[placement]\ncpus = [-1]\n", "negative"),
             ("[placement]\ncpus = \"some\"\n", "auto"),
-            ("[placement]\ncpus = [0]\nlayout = \"plant-apart\"\n", "at least 2"),
+            (
+                "[placement]\ncpus = [0]\nlayout = \"plant-apart\"\n",
+                "at least 2",
+            ),
             ("[placement]\nlayout = \"spread\"\n", "unknown layout"),
         ] {
             let e = err(text);

@@ -306,6 +306,19 @@ impl Waker<'_> {
     }
 }
 
+/// Creates the doorbells of `processes` before any of them starts (their owners adopt them), so
+/// that no two processes race to create one.
+pub fn create_bells(
+    wake: &WakeCtx,
+    node: &Node<Svc>,
+    processes: &[String],
+) -> Result<Vec<Ringer>, IpcError> {
+    processes
+        .iter()
+        .map(|p| Ringer::open(wake, node, p))
+        .collect()
+}
+
 /// Tells the station that this process has opened all its ports (ready ids: `ipc::READY_*`,
 /// `ipc::ready_id_of_robot`).
 pub fn announce_ready(wake: &WakeCtx, node: &Node<Svc>, ready_id: usize) -> Result<(), IpcError> {

@@ -138,6 +138,8 @@ impl Plant<'_, '_, '_> {
     /// What the station said since it last rang: `station/fleet` and, in lockstep, a request to
     /// pause at the next tick. Read only when it rang (its ring is how it says anything).
     fn station_news(&mut self) -> Result<(), RunError> {
+        // A ring that came while the plant was busy is in the bell, not yet in `rang`.
+        self.waker.take(&mut self.rang)?;
         if !self.rang.take(source::STATION) {
             return Ok(());
         }
@@ -216,7 +218,6 @@ impl Plant<'_, '_, '_> {
                     Some(again) => self.hand_pause |= again,
                     None => continue,
                 }
-                // The station published the fleet's new state before it resumed the plant.
                 self.station_news()?;
             }
             sim.mark_processes(&self.alive);
@@ -339,14 +340,16 @@ impl Plant<'_, '_, '_> {
                 again |= m.tick == HAND_PAUSE;
             })?;
             if resumed {
+                // The station published the fleet's new state before it resumed: read it
+                // whether or not its ring came while the plant slept (on another CPU the
+                // station may answer before the plant has looked even once).
+                self.rang.set(source::STATION);
                 return Ok(Some(again));
             }
             if !self.sleep(1, None)?.0 {
                 return Ok(None);
             }
-            // The station rings when it resumes; the fleet's news is read after the pause.
             self.forget_rings();
-            self.rang.set(source::STATION);
         }
     }
 
@@ -358,15 +361,18 @@ impl Plant<'_, '_, '_> {
         let mut answered = vec![false; n];
         let timeout = Duration::from_secs_f64(self.rc.scenario.lockstep_timeout);
         let deadline = monotonic_ns() + timeout.as_nanos() as u64;
-        // Every answer rings: look at the robots that rang (all of them after an urgent ring or
-        // an overflowed source id).
-        let mut look_at_all = false;
-        // The frame was published: an answer to it came, or the tracker said so.
+        // The frame was published: an answer to it came (else the tracker rings).
         let mut published = false;
         loop {
+            // Take what rang, then read it: a ring taken is read before the next sleep, and
+            // every ring after the take counts towards that sleep's threshold.
+            self.station_news()?;
+            // Every answer rings, so only the robots that rang need a look; all of them after
+            // an urgent ring (the station's news may change who runs) or an overflowed id.
+            let look_at_all = self.rang.urgent || self.rang.has(common::doorbell::OVERFLOW);
+            self.rang.urgent = false;
             for (i, done) in answered.iter_mut().enumerate() {
-                if look_at_all || self.rang.has(source::robot(i)) {
-                    self.rang.clear(source::robot(i));
+                if self.rang.take(source::robot(i)) || look_at_all {
                     receive_commands(
                         self.ports,
                         sim,
@@ -378,8 +384,6 @@ impl Plant<'_, '_, '_> {
                     published |= *done;
                 }
             }
-            look_at_all = self.rang.urgent || self.rang.has(common::doorbell::OVERFLOW);
-            self.station_news()?;
             // The tracker acknowledges a frame only when it could not publish it.
             if self.rang.take(source::TRACKER) && self.ack_for(tick)?.is_some_and(|o| o != f) {
                 break;
@@ -394,7 +398,6 @@ impl Plant<'_, '_, '_> {
                 self.timed_out(sim, &answered, f);
                 break;
             }
-            self.rang.urgent = false;
             if !self.sleep(pending as u32, Some(deadline))?.0 {
                 break;
             }
@@ -438,10 +441,10 @@ impl Plant<'_, '_, '_> {
         let timeout = Duration::from_secs_f64(self.rc.scenario.lockstep_timeout);
         let deadline = monotonic_ns() + timeout.as_nanos() as u64;
         loop {
+            self.station_news()?;
             if self.ack_for(tick)?.is_some() {
                 return Ok(());
             }
-            self.station_news()?;
             if !self.tracker_up() {
                 return Ok(());
             }

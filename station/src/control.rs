@@ -164,8 +164,8 @@ pub fn status(run_dir: &Path) -> Result<String, RunError> {
         out += &format!("simulated time {t:.2} s\n");
     }
     out += &format!(
-        "{:<12} {:>8}  {:<10} {:<8} {}\n",
-        "process", "pid", "kernel", "node", "robot"
+        "{:<12} {:>8}  {:<10} {:<8} {:<6} {:<4} {}\n",
+        "process", "pid", "kernel", "node", "cpus", "on", "robot"
     );
     for p in pids["processes"].as_array().into_iter().flatten() {
         let name = p["name"].as_str().unwrap_or("?");
@@ -178,16 +178,30 @@ pub fn status(run_dir: &Path) -> Result<String, RunError> {
             }
             _ => String::new(),
         };
+        let (cpus, on) = where_it_runs(pid);
         out += &format!(
-            "{:<12} {:>8}  {:<10} {:<8} {}\n",
+            "{:<12} {:>8}  {:<10} {:<8} {:<6} {:<4} {}\n",
             name,
             pid,
             proc_state(pid as i32),
             nodes.get(&pid).copied().unwrap_or("-"),
+            cpus,
+            on,
             robot
         );
     }
     Ok(out)
+}
+
+/// The CPUs `pid` may run on and the one it last ran on, or dashes when it is gone.
+fn where_it_runs(pid: u32) -> (String, String) {
+    if pid == 0 || proc_state(pid as i32) == "gone" {
+        return ("-".into(), "-".into());
+    }
+    let cpus = common::placement::affinity_of(pid as i32)
+        .map_or("-".into(), |c| common::placement::format_cpu_list(&c));
+    let on = crate::fleet::last_cpu(pid).map_or("-".into(), |c| c.to_string());
+    (cpus, on)
 }
 
 fn describe_status(st: Option<u32>) -> String {

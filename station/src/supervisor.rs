@@ -409,6 +409,11 @@ pub fn supervise(
 ) -> Result<(Fleet, Outcome), RunError> {
     let wake = WakeCtx::new(config, ipc::Limits::new(s.robot_count()), s.wait);
     let node = ipc::create_node(config, "station")?;
+    let _services = ipc::RunServices::create(
+        &node,
+        &wake.limits,
+        s.record_mcap && s.clock == ClockMode::Lockstep,
+    )?;
     let ports = Ports::open(s, &node, &wake)?;
     let mut fleet = Fleet::new(run_dir)?;
     fleet.place(plan.clone(), s.clock == ClockMode::Lockstep);

@@ -211,7 +211,9 @@ fn iox2_cli_lists_the_fleet_from_the_run_folder() {
         "PublishSubscribe(\"leader/state\")".into(),
         "PublishSubscribe(\"mission\")".into(),
         "PublishSubscribe(\"station/fleet\")".into(),
-        "Event(\"tracker/trigger\")".into(),
+        // The fleet wakes through doorbells; observers keep an event on the broadcasts.
+        "Event(\"leader/state\")".into(),
+        "Event(\"station/fleet\")".into(),
     ];
     for i in 0..=8 {
         expected.push(format!("PublishSubscribe(\"robot/{i}/pose\")"));

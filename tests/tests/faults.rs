@@ -404,9 +404,10 @@ fn realtime_run_survives_a_kill_from_outside() {
 #[test]
 fn a_follower_killed_outside_ringleader_is_reported_and_the_run_completes() {
     let dir = TestDir::new("outside-kill");
-    let sc = dir.file("s.toml", &with_faults(40.0, 20.0, &[]));
+    let sc = dir.file("s.toml", &with_faults(20.0, 10.0, &[]));
     let run = dir.run_dir("run");
-    let child = spawn_run(&sc, &run, &[]);
+    // Realtime, so that the run is still on when the test kills (lockstep may be over first).
+    let child = spawn_run(&sc, &run, &["--clock", "realtime", "--speed", "4"]);
     wait_for_rows(&run);
     let pids: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("pids.json")).expect("pids"))
@@ -436,9 +437,10 @@ fn a_follower_killed_outside_ringleader_is_reported_and_the_run_completes() {
 #[test]
 fn clean_removes_what_a_killed_station_left() {
     let dir = TestDir::new("station-killed");
-    let sc = dir.file("s.toml", &with_faults(300.0, 150.0, &[]));
+    let sc = dir.file("s.toml", &with_faults(60.0, 30.0, &[]));
     let run = dir.run_dir("run");
-    let mut child = spawn_run(&sc, &run, &[]);
+    // Realtime, so that the run is still on when the test kills its station.
+    let mut child = spawn_run(&sc, &run, &["--clock", "realtime", "--speed", "4"]);
     wait_for_rows(&run);
     let _ = child.kill();
     let _ = child.wait();
@@ -483,9 +485,10 @@ fn intruder(run: &Path, robot: usize) -> Ran {
 #[test]
 fn a_foreign_process_cannot_command_a_robot() {
     let dir = TestDir::new("intruder");
-    let sc = dir.file("s.toml", &with_faults(120.0, 60.0, &[]));
+    let sc = dir.file("s.toml", &with_faults(40.0, 20.0, &[]));
     let run = dir.run_dir("run");
-    let child = spawn_run(&sc, &run, &[]);
+    // Realtime, so that the run is still on for the intruder's three tries.
+    let child = spawn_run(&sc, &run, &["--clock", "realtime", "--speed", "4"]);
     wait_for_rows(&run);
     let refused = intruder(&run, 3);
     assert_eq!(refused.code(), Some(3), "{}", refused.describe());

@@ -8,7 +8,7 @@ use common::ipc::{self, ctx, names, Svc};
 use common::messages::*;
 use common::process::{RunContext, RunError};
 use common::scenario::{CameraSchedule, ClockMode, Scenario, VelocityMode};
-use common::wake::{self, source, Ringer};
+use common::wake::{self, source, Ringer, Waker};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -181,93 +181,103 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     let rc = RunContext::open(run_dir)?;
     let node = ipc::create_node(&rc.config, "tracker")?;
     let ports = Ports::open(&rc, &node)?;
-    let mut fleet = ipc::FleetView::open(&node, &rc.limits, rc.scenario.robot_count())?;
-    let mut camera = Camera::new(&rc.scenario)?;
-    let mut hops = common::latency::HopRecorder::default();
+    let mut tracker = Tracker {
+        rc: &rc,
+        ports: &ports,
+        fleet: ipc::FleetView::open(&node, &rc.limits, rc.scenario.robot_count())?,
+        camera: Camera::new(&rc.scenario)?,
+        hops: Default::default(),
+        overflow_warned: false,
+        rang: Rang::default(),
+    };
     wake::with_waker(&rc.wake, &node, "tracker", |waker| {
         wake::announce_ready(&rc.wake, &node, ipc::READY_TRACKER)?;
-        let mut rang = Rang::default();
-        let mut overflow_warned = false;
-        fleet.refresh()?;
-        let mut fleet_news = false;
-        loop {
-            waker.wait(1, None, &mut rang)?;
-            // The station rings when station/fleet changes; read it at the next frame, which
-            // is when it matters.
-            fleet_news |= rang.has(source::STATION);
-            rang.clear_all();
-            if ipc::termination_requested() {
-                break;
-            }
-            let finished = handle_states(
-                &rc,
-                &ports,
-                (&mut fleet, &mut fleet_news),
-                &mut camera,
-                &mut hops,
-                &mut overflow_warned,
-            )?;
-            if finished {
-                break;
-            }
-        }
-        Ok::<_, RunError>(())
+        tracker.fleet.refresh()?;
+        tracker.serve(waker)
     })??;
-    let _ = hops.write(run_dir, "tracker");
+    let _ = tracker.hops.write(run_dir, "tracker");
     tracing::info!("tracker finished");
     Ok(())
 }
 
-/// Reads every state the plant published since the last ring, captures, and publishes the
-/// frames due. True once the plant's final state has been read.
-fn handle_states(
-    rc: &RunContext,
-    ports: &Ports,
-    (fleet, fleet_news): (&mut ipc::FleetView, &mut bool),
-    camera: &mut Camera,
-    hops: &mut common::latency::HopRecorder,
-    overflow_warned: &mut bool,
-) -> Result<bool, RunError> {
-    let n = rc.scenario.robot_count();
-    let mut finished = false;
-    while let Some(sample) = ctx(ports.state.receive(), || "receiving plant/state".into())? {
-        let h = *sample.user_header();
-        // Only the states the tracker was woken for: the others are the ticks between two
-        // frames, read in a batch at the next ring by design, not late.
-        if camera.schedule.needs_tracker(h.tick) {
-            hops.record("plant_to_tracker", h.stamp_ns);
-        }
-        let truth = sample.payload();
-        let usable = truth.len() == n && truth.iter().all(|r| all_finite(&[r.q, r.v]));
-        if !usable {
-            tracing::warn!(
-                tick = h.tick,
-                robots = truth.len(),
-                "plant/state is malformed or not finite; no frame from it"
-            );
-        }
-        let mut published = NO_FRAME;
-        if usable {
-            if camera.schedule.is_capture(h.tick) {
-                camera.capture(h.tick, h.t, truth);
-            }
-            if let Some(frame) = camera.due(h.tick) {
-                // The fleet's state as of this very tick: a pause before it may have killed
-                // the leader.
-                if std::mem::take(fleet_news) {
-                    fleet.refresh_if_changed()?;
-                }
-                let leader_down = !fleet.is_running(0);
-                publish_frame(&frame, ports, leader_down, overflow_warned)?;
-                published = frame.number;
+/// The tracker while it runs.
+struct Tracker<'r> {
+    rc: &'r RunContext,
+    ports: &'r Ports,
+    fleet: ipc::FleetView,
+    camera: Camera,
+    hops: common::latency::HopRecorder,
+    overflow_warned: bool,
+    /// What has rung and is not handled yet (the station's news waits for the next frame).
+    rang: Rang,
+}
+
+impl Tracker<'_> {
+    fn serve(&mut self, waker: &mut Waker) -> Result<(), RunError> {
+        loop {
+            waker.wait(1, None, &mut self.rang)?;
+            self.rang.clear(source::PLANT);
+            if ipc::termination_requested() || self.handle_states(waker)? {
+                return Ok(());
             }
         }
-        if rc.scenario.clock == ClockMode::Lockstep && camera.schedule.needs_tracker(h.tick) {
-            acknowledge(ports, &camera.schedule, h.tick, published)?;
-        }
-        finished |= h.finished != 0;
     }
-    Ok(finished)
+
+    /// Whether the leader runs, as of now: the station rings after every change of
+    /// `station/fleet`, possibly while this process was busy, so look at the bell first.
+    fn leader_running(&mut self, waker: &mut Waker) -> Result<bool, RunError> {
+        waker.take(&mut self.rang)?;
+        if self.rang.take(source::STATION) {
+            self.fleet.refresh_if_changed()?;
+        }
+        Ok(self.fleet.is_running(0))
+    }
+
+    /// Reads every state the plant published since the last ring, captures, and publishes the
+    /// frames due. True once the plant's final state has been read.
+    fn handle_states(&mut self, waker: &mut Waker) -> Result<bool, RunError> {
+        let n = self.rc.scenario.robot_count();
+        let mut finished = false;
+        while let Some(sample) = ctx(self.ports.state.receive(), || {
+            "receiving plant/state".into()
+        })? {
+            let h = *sample.user_header();
+            // Only the states the tracker was woken for: the others are the ticks between two
+            // frames, read in a batch at the next ring by design, not late.
+            if self.camera.schedule.needs_tracker(h.tick) {
+                self.hops.record("plant_to_tracker", h.stamp_ns);
+            }
+            let truth = sample.payload();
+            let usable = truth.len() == n && truth.iter().all(|r| all_finite(&[r.q, r.v]));
+            if !usable {
+                tracing::warn!(
+                    tick = h.tick,
+                    robots = truth.len(),
+                    "plant/state is malformed or not finite; no frame from it"
+                );
+            }
+            let mut published = NO_FRAME;
+            if usable {
+                if self.camera.schedule.is_capture(h.tick) {
+                    self.camera.capture(h.tick, h.t, truth);
+                }
+                if let Some(frame) = self.camera.due(h.tick) {
+                    // The fleet as of this very tick: a pause before it may have killed the
+                    // leader.
+                    let leader_down = !self.leader_running(waker)?;
+                    publish_frame(&frame, self.ports, leader_down, &mut self.overflow_warned)?;
+                    published = frame.number;
+                }
+            }
+            if self.rc.scenario.clock == ClockMode::Lockstep
+                && self.camera.schedule.needs_tracker(h.tick)
+            {
+                acknowledge(self.ports, &self.camera.schedule, h.tick, published)?;
+            }
+            finished |= h.finished != 0;
+        }
+        Ok(finished)
+    }
 }
 
 /// Answers a lockstep tick with the frame really published then, when the plant must read it:

@@ -104,6 +104,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
             fleet,
             alive: vec![],
             hand_pause: false,
+            unresponsive: vec![false; rc.scenario.robot_count()],
             recorder,
         };
         if !plant.await_start()? {
@@ -125,6 +126,10 @@ struct Plant<'r, 'w, 'a> {
     alive: Vec<u8>,
     /// The station asked for a pause at the next tick (a hand-made fault, lockstep).
     hand_pause: bool,
+    /// Robots that let a lockstep frame time out although the station reports them running
+    /// (frozen or deaf behind its back): the plant stops waiting for them until they answer
+    /// again, so that one of them costs one `clock.lockstep_timeout`, not one per frame.
+    unresponsive: Vec<bool>,
     recorder: Option<RecorderGate>,
 }
 
@@ -312,6 +317,8 @@ impl Plant<'_, '_, '_> {
     fn await_tick(&mut self, sim: &mut Sim, deadline_ns: u64) -> Result<bool, RunError> {
         loop {
             let (running, woke) = self.sleep(1, Some(deadline_ns))?;
+            // A restarted robot's new pid comes in the station's news, before its commands.
+            self.station_news()?;
             self.forget_rings();
             self.receive_all(sim)?;
             if !running {
@@ -373,14 +380,21 @@ impl Plant<'_, '_, '_> {
             self.rang.urgent = false;
             for (i, done) in answered.iter_mut().enumerate() {
                 if self.rang.take(source::robot(i)) || look_at_all {
+                    let mut heard = false;
                     receive_commands(
                         self.ports,
                         sim,
                         &mut self.auth,
                         &self.fleet,
                         (i, Some(f)),
-                        |frame| *done |= frame == f,
+                        |frame| {
+                            heard = true;
+                            *done |= frame == f;
+                        },
                     )?;
+                    if heard && std::mem::take(&mut self.unresponsive[i]) {
+                        tracing::info!(robot = i, "answers again; the plant waits for it again");
+                    }
                     published |= *done;
                 }
             }
@@ -388,9 +402,7 @@ impl Plant<'_, '_, '_> {
             if self.rang.take(source::TRACKER) && self.ack_for(tick)?.is_some_and(|o| o != f) {
                 break;
             }
-            let pending = (0..n)
-                .filter(|&i| !answered[i] && self.alive.get(i) == Some(&liveness::RUNNING))
-                .count();
+            let pending = (0..n).filter(|&i| self.awaited(i, &answered)).count();
             if pending == 0 {
                 break;
             }
@@ -409,17 +421,24 @@ impl Plant<'_, '_, '_> {
         Ok(())
     }
 
-    /// Last resort for a robot that died behind the station's back and was not yet reported:
-    /// its command is held, then the watchdog brakes it.
-    fn timed_out(&self, sim: &mut Sim, answered: &[bool], f: u64) {
-        for (i, done) in answered.iter().enumerate() {
-            if !done && self.alive.get(i) == Some(&liveness::RUNNING) {
+    /// Whether the plant still waits for robot `i`'s answer.
+    fn awaited(&self, i: usize, answered: &[bool]) -> bool {
+        !answered[i] && !self.unresponsive[i] && self.alive.get(i) == Some(&liveness::RUNNING)
+    }
+
+    /// Last resort for a robot that died, froze or went deaf behind the station's back: its
+    /// command is held, then the watchdog brakes it, and the plant waits for it no more until
+    /// it answers again.
+    fn timed_out(&mut self, sim: &mut Sim, answered: &[bool], f: u64) {
+        for i in 0..answered.len() {
+            if self.awaited(i, answered) {
                 tracing::warn!(
                     robot = i,
                     frame = f,
-                    "no answer within clock.lockstep_timeout"
+                    "no answer within clock.lockstep_timeout; not waited for until it answers again"
                 );
                 sim.gate.counters.lockstep_timeouts += 1;
+                self.unresponsive[i] = true;
             }
         }
     }

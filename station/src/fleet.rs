@@ -199,6 +199,21 @@ fn wait_state(pid: i32, flag: i32, is: fn(i32) -> bool) -> Option<ExitStatus> {
     }
 }
 
+/// True when `pid` has exited and waits to be reaped.
+fn exited(pid: u32) -> bool {
+    // SAFETY: siginfo_t is plain data that waitid fills in; WNOWAIT leaves the child unreaped.
+    unsafe {
+        let mut info: libc::siginfo_t = std::mem::zeroed();
+        libc::waitid(
+            libc::P_PID,
+            pid,
+            &mut info,
+            libc::WEXITED | libc::WNOHANG | libc::WNOWAIT,
+        ) == 0
+            && info.si_pid() == pid as i32
+    }
+}
+
 /// Reaps `pid` if it has exited, with its resource usage.
 fn reap(pid: u32, block: bool) -> Option<(ExitStatus, libc::rusage)> {
     use std::os::unix::process::ExitStatusExt;
@@ -382,6 +397,10 @@ impl Fleet {
                 continue;
             }
             if let Some(pid) = m.pid {
+                if exited(pid) {
+                    // Its /proc entry goes when it is reaped.
+                    m.last_cpu = last_cpu(pid);
+                }
                 if let Some((st, ru)) = reap(pid, false) {
                     m.finish(st, ru);
                     out.push(i);

@@ -39,7 +39,7 @@ enum Cmd {
         /// Override placement.cpus: the CPUs the fleet runs on, as taskset writes them (0,1 or
         /// 0-3).
         #[arg(long, value_parser = parse_cpus)]
-        cpus: Option<Vec<usize>>,
+        cpus: Option<CpuList>,
         /// Override placement.layout: together, plant-apart, split or free.
         #[arg(long, value_parser = parse_layout)]
         placement: Option<common::placement::Layout>,
@@ -168,8 +168,12 @@ fn fail(e: &common::process::RunError) -> i32 {
     e.exit_code()
 }
 
-fn parse_cpus(s: &str) -> Result<Vec<usize>, String> {
-    common::placement::parse_cpu_list(s)
+/// A `--cpus` list (one clap value, not many).
+#[derive(Debug, Clone)]
+struct CpuList(Vec<usize>);
+
+fn parse_cpus(s: &str) -> Result<CpuList, String> {
+    common::placement::parse_cpu_list(s).map(CpuList)
 }
 
 fn parse_layout(s: &str) -> Result<common::placement::Layout, String> {
@@ -199,7 +203,7 @@ fn main() {
                     clock,
                     speed,
                     record,
-                    cpus,
+                    cpus: cpus.map(|c| c.0),
                     layout: placement,
                 },
                 progress: !quiet,

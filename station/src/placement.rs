@@ -1,13 +1,19 @@
 //! The station's side of `[placement]`: it checks the CPUs against the machine, chooses them
 //! for `auto` so that runs at the same time each get their own, and keeps a claim on them while
-//! the run lasts (`/tmp/ringleader/claims/<run id>`).
+//! the run lasts (`/tmp/ringleader/claims/<run id>`: the station's pid and the CPUs).
 
 use common::placement::{self, Cpus, Placement, Plan};
 use common::process::RunError;
 use common::scenario::ScenarioError;
 use std::path::PathBuf;
 
-const CLAIMS: &str = "/tmp/ringleader/claims";
+/// Where runs record the CPUs they hold; `RINGLEADER_CLAIMS` names another folder (runs that
+/// should share a pool of CPUs, or tests that must not see other runs).
+fn claims_dir() -> PathBuf {
+    std::env::var_os("RINGLEADER_CLAIMS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("/tmp/ringleader/claims"))
+}
 
 /// A run's hold on its CPUs; removed when dropped.
 #[derive(Debug)]
@@ -20,15 +26,21 @@ impl Drop for Claim {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.path);
         // Leave the folders when other runs use them.
-        let _ = std::fs::remove_dir(CLAIMS);
-        let _ = std::fs::remove_dir("/tmp/ringleader");
+        if let Some(dir) = self.path.parent() {
+            let _ = std::fs::remove_dir(dir);
+            if let Some(up) = dir.parent() {
+                if up == std::path::Path::new("/tmp/ringleader") {
+                    let _ = std::fs::remove_dir(up);
+                }
+            }
+        }
     }
 }
 
 /// CPUs the runs alive now have claimed, one entry per run and CPU.
-fn claimed() -> Vec<usize> {
+fn claimed(dir: &std::path::Path) -> Vec<usize> {
     let mut out = vec![];
-    let Ok(rd) = std::fs::read_dir(CLAIMS) else {
+    let Ok(rd) = std::fs::read_dir(dir) else {
         return out;
     };
     for e in rd.flatten() {
@@ -78,11 +90,12 @@ pub fn plan(p: &Placement, run_id: &str) -> Result<Claim, RunError> {
         .copied()
         .filter(|c| online.contains(c))
         .collect();
-    let _ = std::fs::create_dir_all(CLAIMS);
+    let dir = claims_dir();
+    let _ = std::fs::create_dir_all(&dir);
     // Two stations starting at once must not both take the free CPU.
-    let _lock = ClaimsLock::take();
-    let plan = placement::choose(p, &usable, &claimed());
-    let path = PathBuf::from(CLAIMS).join(run_id);
+    let _lock = ClaimsLock::take(&dir);
+    let plan = placement::choose(p, &usable, &claimed(&dir));
+    let path = dir.join(run_id);
     if !plan.cpus.is_empty() {
         let _ = std::fs::write(
             &path,
@@ -102,8 +115,8 @@ struct ClaimsLock {
 }
 
 impl ClaimsLock {
-    fn take() -> Self {
-        let file = std::fs::File::open(CLAIMS).ok();
+    fn take(dir: &std::path::Path) -> Self {
+        let file = std::fs::File::open(dir).ok();
         if let Some(f) = &file {
             use std::os::fd::AsRawFd;
             // SAFETY: flock on a descriptor we own; released when the file is closed.

@@ -238,6 +238,10 @@ impl State<'_, '_, '_> {
                 cleanup_dead_nodes(self.config);
                 self.fleet.spawn(member)?;
                 self.write_pids();
+                // The new pid before the new process's first command: the plant admits
+                // commands only from the pid the station launched for a robot.
+                self.set_liveness(member, liveness::DOWN);
+                self.publish_fleet(ports)?;
                 wait_ready(self.waker, &mut self.rang, &mut self.fleet, member)?;
                 if member == 2 {
                     // A restarted leader needs its mission again (Assumption 1).

@@ -192,7 +192,7 @@ impl Plant<'_, '_, '_> {
         self.alive = self.fleet.refresh()?;
         // A SCHED_FIFO process that spins would take a core from the fleet.
         if s.clock == ClockMode::Realtime && s.wait.spin_within(Duration::MAX).is_zero() {
-            realtime_priority();
+            common::process::realtime_priority();
         }
         let t0 = Instant::now();
         let t0_ns = monotonic_ns();
@@ -724,22 +724,6 @@ fn publish_state(
     ctx(sample.send(), || "send plant/state".into())?;
     ctx(ports.state_event.notify(), || "notify plant/state".into())?;
     Ok(())
-}
-
-/// Tightens the plant's wake-ups for realtime: no timer slack (50 µs by default), and SCHED_FIFO
-/// when the system allows it, so that followers and the tracker never delay a tick. The plant
-/// sleeps between ticks, so it cannot starve them.
-fn realtime_priority() {
-    // SAFETY: plain syscalls on this process with valid arguments.
-    unsafe {
-        libc::prctl(libc::PR_SET_TIMERSLACK, 1, 0, 0, 0);
-        let param = libc::sched_param { sched_priority: 10 };
-        if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) != 0 {
-            tracing::info!("SCHED_FIFO not permitted; the plant runs at normal priority");
-        } else {
-            tracing::info!("plant runs SCHED_FIFO priority 10");
-        }
-    }
 }
 
 struct Sim {

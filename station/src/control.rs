@@ -17,12 +17,27 @@ fn run_scenario(run_dir: &Path) -> Result<Scenario, RunError> {
     )?)
 }
 
+/// The pid of the run's station when it is still running. Clients open no iceoryx2 node of a
+/// finished run: the node would create the domain's files again after the run removed them.
+fn live_station(run_dir: &Path) -> Option<i32> {
+    let text = std::fs::read_to_string(run_dir.join("pids.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let pid = i32::try_from(v["station"].as_u64()?).ok()?;
+    (proc_state(pid) != "gone" && proc_state(pid) != "zombie").then_some(pid)
+}
+
 pub fn request(
     run_dir: &Path,
     target: &str,
     action: FaultAction,
 ) -> Result<ControlReply, RunError> {
     let s = run_scenario(run_dir)?;
+    if live_station(run_dir).is_none() {
+        return Err(RunError::PeerLost(format!(
+            "the run in {} is not on (its station is gone)",
+            run_dir.display()
+        )));
+    }
     if fault_target_index(target, s.follower_count()).is_none() {
         return Err(RunError::Scenario(common::scenario::ScenarioError::Invalid {
             field: "TARGET".into(),
@@ -111,31 +126,37 @@ pub fn status(run_dir: &Path) -> Result<String, RunError> {
     let config = ipc::load_config(run_dir)?;
 
     let mut nodes: std::collections::HashMap<u32, &'static str> = Default::default();
-    let _ = iceoryx2::prelude::Node::<ipc::Svc>::list(&config, |st| {
-        use iceoryx2::node::NodeView;
-        let pid_of = |d: &Option<iceoryx2::node::NodeDetails>| {
-            d.as_ref().map(|d| d.process_id().value() as u32)
-        };
-        match &st {
-            iceoryx2::prelude::NodeState::Alive(v) => {
-                if let Some(pid) = pid_of(v.details()) {
-                    nodes.insert(pid, "alive");
+    let live = live_station(run_dir).is_some();
+    let _ = live.then(|| {
+        iceoryx2::prelude::Node::<ipc::Svc>::list(&config, |st| {
+            use iceoryx2::node::NodeView;
+            let pid_of = |d: &Option<iceoryx2::node::NodeDetails>| {
+                d.as_ref().map(|d| d.process_id().value() as u32)
+            };
+            match &st {
+                iceoryx2::prelude::NodeState::Alive(v) => {
+                    if let Some(pid) = pid_of(v.details()) {
+                        nodes.insert(pid, "alive");
+                    }
                 }
-            }
-            iceoryx2::prelude::NodeState::Dead(v) => {
-                if let Some(pid) = pid_of(v.details()) {
-                    nodes.insert(pid, "dead");
+                iceoryx2::prelude::NodeState::Dead(v) => {
+                    if let Some(pid) = pid_of(v.details()) {
+                        nodes.insert(pid, "dead");
+                    }
                 }
+                _ => {}
             }
-            _ => {}
-        }
-        iceoryx2::prelude::CallbackProgression::Continue
+            iceoryx2::prelude::CallbackProgression::Continue
+        })
     });
 
     // The robots' last status, if the plant is still publishing.
     let mut robot_status: Option<(f64, Vec<u32>)> = None;
     let lim = Limits::new(s.robot_count());
-    if let Ok(node) = ipc::create_node(&config, &format!("status-{}", std::process::id())) {
+    let node = live
+        .then(|| ipc::create_node(&config, &format!("status-{}", std::process::id())).ok())
+        .flatten();
+    if let Some(node) = node {
         if let Ok(svc) = ipc::open_plant_state(&node, &lim) {
             if let Ok(sub) = svc.subscriber_builder().create() {
                 let deadline = Instant::now() + Duration::from_millis(500);

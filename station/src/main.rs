@@ -74,13 +74,20 @@ enum Cmd {
         plant_hz: u32,
         #[arg(long, default_value_t = 50)]
         camera_hz: u32,
-        /// How every process waits: event (sleep on the WaitSet), hybrid (spin, then sleep),
-        /// poll (spin; a core per process).
-        #[arg(long, default_value = "event", value_parser = parse_wait)]
+        /// How every process waits: doorbell (a futex per process), or the WaitSet path:
+        /// event (sleep on the WaitSet), hybrid (spin, then sleep), poll (spin; a core per
+        /// process).
+        #[arg(long, default_value = "doorbell", value_parser = parse_wait)]
         wait: WaitStrategy,
-        /// Spin budget of --wait hybrid, in µs.
-        #[arg(long, default_value_t = WaitStrategy::DEFAULT_SPIN_US)]
-        spin_us: u32,
+        /// Spin budget before sleeping, in µs [default: 50 for hybrid, 0 for doorbell].
+        #[arg(long)]
+        spin_us: Option<u32>,
+        /// Where the fleet and every baseline run: together, plant-apart, split or free.
+        #[arg(long, default_value = "together", value_parser = parse_layout)]
+        placement: common::placement::Layout,
+        /// The CPUs they run on [default: chosen as for `run`].
+        #[arg(long, value_parser = parse_cpus)]
+        cpus: Option<CpuList>,
         /// Output folder [default: runs/bench-<UTC time>].
         #[arg(long)]
         out: Option<PathBuf>,
@@ -235,14 +242,19 @@ fn main() {
             camera_hz,
             wait,
             spin_us,
+            placement,
+            cpus,
             out,
             sweep,
             sizes,
             quiet,
         } => {
-            let wait = match wait {
-                WaitStrategy::Hybrid { .. } => WaitStrategy::Hybrid { spin_us },
-                w => w,
+            let wait = match (wait, spin_us) {
+                (WaitStrategy::Hybrid { .. }, None) => WaitStrategy::Hybrid {
+                    spin_us: WaitStrategy::DEFAULT_SPIN_US,
+                },
+                (w, Some(us)) => w.with_spin(us).unwrap_or(w),
+                (w, None) => w,
             };
             let opts = station::bench::BenchOptions {
                 followers,
@@ -251,6 +263,8 @@ fn main() {
                 plant_hz,
                 camera_hz,
                 wait,
+                layout: placement,
+                cpus: cpus.map(|c| c.0),
                 out: out.unwrap_or_else(|| station::default_run_dir("bench")),
                 progress: !quiet,
             };

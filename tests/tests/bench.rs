@@ -258,3 +258,80 @@ fn an_interrupted_bench_stops_its_peers_and_cleans_up() {
     assert_clean(&out.join("fleet"));
     assert_clean(&first);
 }
+
+/// The bench's floor (a hand-off 1 → 1 with the fleet's mechanism and placement) and bare timer
+/// loop run in the same invocation; every hop is reported over the floor, and the placement and
+/// the wake mechanism are the bench's own dimensions (here the WaitSet path, no affinity).
+#[test]
+fn bench_measures_the_floor_and_the_timer_loop_beside_the_fleet() {
+    let dir = TestDir::new("bench-floor");
+    let out = dir.run_dir("b");
+    let mut c = ringleader();
+    c.args([
+        "bench",
+        "--followers",
+        "2",
+        "--duration",
+        "1",
+        "--baseline-duration",
+        "0.5",
+        "--wait",
+        "event",
+        "--placement",
+        "free",
+        "--quiet",
+        "--out",
+    ])
+    .arg(&out);
+    let ran = run_cmd(c, Some(&out.join("fleet"))).expect_success();
+    let table = ran.stdout();
+    for word in [
+        "over the floor",
+        "floor: a hand-off 1→1",
+        "bare timer loop",
+        "dora-rs",
+    ] {
+        assert!(table.contains(word), "table lacks {word}:\n{table}");
+    }
+    let text = std::fs::read_to_string(out.join("bench.json")).expect("bench.json");
+    let b: serde_json::Value = serde_json::from_str(&text).expect("bench.json is JSON");
+    assert_eq!(b["config"]["wait"], "event");
+    assert_eq!(b["config"]["layout"], "free");
+    assert_eq!(b["config"]["cpus"], "");
+    assert_percentiles(&b["floor"], "floor");
+    assert_eq!(b["floor"]["count"], 25, "0.5 s at 50 Hz, one receiver");
+    assert_eq!(b["timer"]["ticks"], 1000, "1 s at the plant's 1 kHz");
+    let num = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    for hop in ["leader_to_follower", "sensor_to_actuation"] {
+        for q in ["p50", "p99"] {
+            let want =
+                num(&b["hops"][hop][format!("{q}_us")]) / num(&b["floor"][format!("{q}_us")]);
+            let got = num(&b["over_floor"][format!("{hop}_{q}")]);
+            assert!(
+                (got - want).abs() <= 1e-9 * want.abs(),
+                "{hop} {q}: {got} vs {want}"
+            );
+        }
+    }
+    let l2f = num(&b["hops"]["leader_to_follower"]["p50_us"]);
+    assert_eq!(num(&b["dora"]["leader_to_follower_p50_us"]), l2f);
+    let below = num(&b["dora"]["times_below_free"]);
+    assert!((below - 119.0 / l2f).abs() <= 1e-9 * below, "{below}");
+    let (fleet, timer) = (
+        num(&b["deadline_misses"]),
+        num(&b["timer"]["deadline_misses"]),
+    );
+    let over = num(&b["deadline_misses_over_timer"]);
+    assert!(
+        (timer == 0.0 && over.is_nan()) || (over - fleet / timer).abs() <= 1e-9 * over,
+        "{over} vs {fleet} / {timer}"
+    );
+    for p in b["processes"].as_array().expect("processes") {
+        assert!(
+            p["wakeups_per_frame"].as_f64().is_some_and(|w| w > 0.0),
+            "{p}"
+        );
+    }
+    assert_clean(&out.join("fleet"));
+    assert_clean(&out.join("baselines").join("floor"));
+}

@@ -9,6 +9,7 @@ use crate::fleet::{Domain, Fleet};
 use common::ipc::{self, WaitStrategy};
 use common::latency::{self, Percentiles, HOPS};
 use common::messages::monotonic_ns;
+use common::placement::Layout;
 use common::process::RunError;
 use peer::{Pattern, PeerSpec, Role, Transport};
 use serde::Serialize;
@@ -26,6 +27,9 @@ pub struct BenchOptions {
     pub plant_hz: u32,
     pub camera_hz: u32,
     pub wait: WaitStrategy,
+    /// Where the fleet and every baseline run (`--placement`, `--cpus`).
+    pub layout: Layout,
+    pub cpus: Option<Vec<usize>>,
     pub out: PathBuf,
     pub progress: bool,
 }
@@ -75,6 +79,16 @@ pub struct BenchReport {
     pub config: BenchConfig,
     /// The fleet's hops, as in every run's summary.
     pub hops: BTreeMap<String, Percentiles>,
+    /// A two-process hand-off with the fleet's wake mechanism and placement, in this run.
+    pub floor: Percentiles,
+    /// Every hop over the floor: `<hop>_p50` and `<hop>_p99`.
+    pub over_floor: BTreeMap<String, f64>,
+    /// The bare timer loop at the plant's rate, on the plant's CPU, for as long as the fleet.
+    pub timer: peer::TimerReport,
+    /// The fleet's deadline misses over the timer loop's (NaN when the loop missed none).
+    pub deadline_misses_over_timer: f64,
+    /// leader_to_follower p50 against dora-rs's (a reference figure, see `DORA_*`).
+    pub dora: DoraComparison,
     /// Per transport: both fan-outs together, then each alone.
     pub baselines: BTreeMap<String, Baseline>,
     /// Ratios of p50 and p99, measured side by side in this invocation.
@@ -95,6 +109,25 @@ pub struct BenchConfig {
     pub camera_hz: u32,
     pub wait: String,
     pub spin_us: Option<u32>,
+    /// The placement every process of the bench ran with.
+    pub layout: String,
+    pub cpus: String,
+}
+
+/// dora-rs 1.0.0-rc.4, a 40 B message one way between two nodes, measured on this project's
+/// machine type (2 vCPUs) by the hot-path issue: p50 left free on both vCPUs, and with both
+/// nodes on one vCPU. A reference, not measured by this benchmark.
+pub const DORA_P50_FREE_US: f64 = 119.0;
+pub const DORA_P50_ONE_VCPU_US: f64 = 32.6;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct DoraComparison {
+    pub leader_to_follower_p50_us: f64,
+    pub dora_p50_free_us: f64,
+    pub dora_p50_one_vcpu_us: f64,
+    /// How many times below dora's figures the fleet's hop is.
+    pub times_below_free: f64,
+    pub times_below_one_vcpu: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -114,6 +147,10 @@ pub struct ProcessFigures {
     pub name: String,
     pub cpu_percent: f64,
     pub peak_rss_kib: u64,
+    #[serde(default)]
+    pub cpus: String,
+    #[serde(default)]
+    pub wakeups_per_frame: f64,
 }
 
 /// The scenario of a bench fleet: the paper's simulation, realtime, with the ring widened so that
@@ -131,10 +168,12 @@ pub fn scenario_toml(o: &BenchOptions) -> String {
         .collect();
     // A whole number of ticks near 0.1 s between trajectory rows.
     let log_ticks = (o.plant_hz as f64 / 10.0).round().max(1.0);
-    let (wait, spin) = match o.wait {
-        WaitStrategy::Hybrid { spin_us } => ("hybrid", format!("spin_us = {spin_us}\n")),
-        w => (w.as_str(), String::new()),
-    };
+    let wait = o.wait.as_str();
+    let spin = o
+        .wait
+        .spin_us()
+        .map(|u| format!("spin_us = {u}\n"))
+        .unwrap_or_default();
     format!(
         r#"# Written by `ringleader bench`.
 name = "bench-{n}"
@@ -195,28 +234,43 @@ wait = "{wait}"
     )
 }
 
-/// Runs the fleet, then the baselines, and writes `OUT/bench.json`.
+/// Runs the fleet, then the baselines, the floor and the timer loop, and writes
+/// `OUT/bench.json`. Every process of all of them runs on the CPUs of one placement.
 pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
     o.check()?;
     prepare_out(&o.out)?;
+    let placement = common::placement::Placement {
+        cpus: o
+            .cpus
+            .clone()
+            .map_or(common::placement::Cpus::Auto, common::placement::Cpus::List),
+        layout: o.layout,
+        cpus_field: "--cpus",
+    };
+    let claim = crate::placement::plan(&placement, &format!("bench-{}", std::process::id()))?;
+    let plan = claim.plan.clone();
     let scenario = o.out.join("bench-scenario.toml");
     std::fs::write(&scenario, scenario_toml(o))
         .map_err(RunError::io(format!("writing {}", scenario.display())))?;
-    let fleet_dir = o.out.join("fleet");
     if o.progress {
         eprintln!(
-            "bench: fleet of {} followers, {} s realtime at {} Hz plant / {} Hz camera, wait {}",
+            "bench: fleet of {} followers, {} s realtime at {} Hz plant / {} Hz camera, wait {}, {}",
             o.followers,
             o.duration,
             o.plant_hz,
             o.camera_hz,
-            o.wait.as_str()
+            o.wait.as_str(),
+            describe_plan(&plan)
         );
     }
     let outcome = crate::run(&crate::RunOptions {
         scenario: scenario.clone(),
-        out: Some(fleet_dir),
-        overrides: Default::default(),
+        out: Some(o.out.join("fleet")),
+        overrides: common::scenario::Overrides {
+            cpus: (!plan.cpus.is_empty()).then(|| plan.cpus.clone()),
+            layout: Some(plan.layout),
+            ..Default::default()
+        },
         progress: o.progress,
     })?;
     let sum = &outcome.summary;
@@ -239,9 +293,19 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
                 n = o.followers
             );
         }
-        baselines.insert(t.as_str().to_string(), baseline(o, t)?);
+        baselines.insert(t.as_str().to_string(), baseline(o, &plan, t)?);
     }
+    interrupted()?;
+    if o.progress {
+        eprintln!("bench: the floor (a hand-off 1→1) and the bare timer loop");
+    }
+    let floor = run_floor(o, &plan)?;
+    let timer = run_timer(o, &plan)?;
     let ratios = ratios(&hops, &baselines);
+    let over_floor = over_floor(&hops, &floor);
+    let l2f = hops
+        .get("leader_to_follower")
+        .map_or(f64::NAN, |h| h.p50_us);
     let report = BenchReport {
         config: BenchConfig {
             followers: o.followers,
@@ -250,12 +314,22 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
             plant_hz: o.plant_hz,
             camera_hz: o.camera_hz,
             wait: o.wait.as_str().to_string(),
-            spin_us: match o.wait {
-                WaitStrategy::Hybrid { spin_us } => Some(spin_us),
-                _ => None,
-            },
+            spin_us: o.wait.spin_us(),
+            layout: plan.layout.as_str().to_string(),
+            cpus: common::placement::format_cpu_list(&plan.cpus),
         },
         hops,
+        floor,
+        over_floor,
+        deadline_misses_over_timer: ratio(deadline_misses as f64, timer.deadline_misses as f64),
+        timer,
+        dora: DoraComparison {
+            leader_to_follower_p50_us: l2f,
+            dora_p50_free_us: DORA_P50_FREE_US,
+            dora_p50_one_vcpu_us: DORA_P50_ONE_VCPU_US,
+            times_below_free: ratio(DORA_P50_FREE_US, l2f),
+            times_below_one_vcpu: ratio(DORA_P50_ONE_VCPU_US, l2f),
+        },
         baselines,
         ratios,
         processes,
@@ -266,7 +340,80 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
     };
     let json = serde_json::to_string_pretty(&report).map_err(|e| RunError::Other(e.to_string()))?;
     std::fs::write(o.out.join("bench.json"), json).map_err(RunError::io("writing bench.json"))?;
+    drop(claim);
     Ok(report)
+}
+
+fn describe_plan(plan: &common::placement::Plan) -> String {
+    if plan.cpus.is_empty() {
+        "no affinity".into()
+    } else {
+        format!(
+            "{} on CPU {}",
+            plan.layout.as_str(),
+            common::placement::format_cpu_list(&plan.cpus)
+        )
+    }
+}
+
+/// Each hop's p50 and p99 over the floor's.
+fn over_floor(hops: &BTreeMap<String, Percentiles>, floor: &Percentiles) -> BTreeMap<String, f64> {
+    let mut r = BTreeMap::new();
+    for (hop, p) in hops {
+        r.insert(format!("{hop}_p50"), ratio(p.p50_us, floor.p50_us));
+        r.insert(format!("{hop}_p99"), ratio(p.p99_us, floor.p99_us));
+    }
+    r
+}
+
+/// The floor: iceoryx2 1 → 1 with the fleet's wake mechanism and placement.
+fn run_floor(o: &BenchOptions, plan: &common::placement::Plan) -> Result<Percentiles, RunError> {
+    let dir = o.out.join("baselines").join("floor");
+    run_pattern(o, plan, Transport::Iceoryx2, Pattern::Floor, &dir)?;
+    Ok(latency::merged_histograms(&dir)
+        .get(Pattern::Floor.hop())
+        .map(Percentiles::of)
+        .unwrap_or_default())
+}
+
+/// The bare timer loop, in a process of its own, for as long as the fleet ran.
+fn run_timer(
+    o: &BenchOptions,
+    plan: &common::placement::Plan,
+) -> Result<peer::TimerReport, RunError> {
+    let dir = o.out.join("baselines").join("timer");
+    std::fs::create_dir_all(&dir).map_err(RunError::io(format!("creating {}", dir.display())))?;
+    let dir = dir
+        .canonicalize()
+        .map_err(RunError::io(format!("resolving {}", dir.display())))?;
+    let domain = Domain::fresh();
+    ipc::write_config_file(&dir, &domain.prefix, &domain.root)
+        .map_err(RunError::io("writing config/iceoryx2.toml"))?;
+    let config = ipc::load_config(&dir)?;
+    let spec = PeerSpec {
+        transport: Transport::Iceoryx2,
+        pattern: Pattern::PlantState,
+        role: Role::Timer,
+        index: 0,
+        peers: o.followers,
+        rate_hz: o.plant_hz,
+        count: (o.duration * o.plant_hz as f64).round().max(1.0) as u64,
+        start_ns: 0,
+        dir: dir.clone(),
+        wait: o.wait.as_str().to_string(),
+        spin_us: o.wait.spin_us().unwrap_or(0),
+        targets: vec![],
+        cpus: plan.cpus_of("plant"),
+    };
+    let result = run_specs(o, &[spec], &dir, "timer", o.duration);
+    let cleanup = domain.remove_all(&config);
+    if cleanup.shm_files_left > 0 || cleanup.root_left {
+        tracing::warn!(?cleanup, "iceoryx2 files of the timer loop are left");
+    }
+    result?;
+    let text = std::fs::read_to_string(peer::timer_file(&dir))
+        .map_err(RunError::io("reading the timer loop's report"))?;
+    serde_json::from_str(&text).map_err(|e| RunError::Other(format!("timer.json: {e}")))
 }
 
 fn prepare_out(dir: &Path) -> Result<(), RunError> {
@@ -333,12 +480,16 @@ fn ratios(
 }
 
 /// One transport, both fan-outs, each in processes of its own.
-fn baseline(o: &BenchOptions, t: Transport) -> Result<Baseline, RunError> {
+fn baseline(
+    o: &BenchOptions,
+    plan: &common::placement::Plan,
+    t: Transport,
+) -> Result<Baseline, RunError> {
     let dir = o.out.join("baselines").join(t.as_str());
     let mut per = BTreeMap::new();
     for p in Pattern::ALL {
         let pdir = dir.join(p.hop());
-        run_pattern(o, t, p, &pdir)?;
+        run_pattern(o, plan, t, p, &pdir)?;
         per.extend(latency::merged_histograms(&pdir));
     }
     let get = |p: Pattern| per.get(p.hop()).map(Percentiles::of).unwrap_or_default();
@@ -355,7 +506,13 @@ fn baseline(o: &BenchOptions, t: Transport) -> Result<Baseline, RunError> {
     })
 }
 
-fn run_pattern(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(), RunError> {
+fn run_pattern(
+    o: &BenchOptions,
+    plan: &common::placement::Plan,
+    t: Transport,
+    p: Pattern,
+    dir: &Path,
+) -> Result<(), RunError> {
     std::fs::create_dir_all(dir).map_err(RunError::io(format!("creating {}", dir.display())))?;
     let dir = dir
         .canonicalize()
@@ -364,7 +521,7 @@ fn run_pattern(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result
     ipc::write_config_file(&dir, &domain.prefix, &domain.root)
         .map_err(RunError::io("writing config/iceoryx2.toml"))?;
     let config = ipc::load_config(&dir)?;
-    let result = run_peers(o, t, p, &dir);
+    let result = run_peers(o, plan, t, p, &dir);
     // Every peer is reaped once run_peers returns (its Fleet is dropped).
     let cleanup = domain.remove_all(&config);
     if cleanup.shm_files_left > 0 || cleanup.root_left {
@@ -373,17 +530,19 @@ fn run_pattern(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result
     result
 }
 
-fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(), RunError> {
+fn run_peers(
+    o: &BenchOptions,
+    plan: &common::placement::Plan,
+    t: Transport,
+    p: Pattern,
+    dir: &Path,
+) -> Result<(), RunError> {
     let n = o.followers;
     let rate_hz = match p {
         Pattern::PlantState => o.plant_hz,
         _ => o.camera_hz,
     };
     let count = (o.baseline_duration * rate_hz as f64).round().max(1.0) as u64;
-    let (wait, spin_us) = match o.wait {
-        WaitStrategy::Hybrid { spin_us } => ("hybrid", spin_us),
-        w => (w.as_str(), 0),
-    };
     let spec = |role, index, start_ns, targets: Vec<String>| PeerSpec {
         transport: t,
         pattern: p,
@@ -394,25 +553,16 @@ fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(
         count,
         start_ns,
         dir: dir.to_path_buf(),
-        wait: wait.to_string(),
-        spin_us,
+        wait: o.wait.as_str().to_string(),
+        spin_us: o.wait.spin_us().unwrap_or(0),
         targets,
+        cpus: plan.cpus_of(&p.stands_for(role, index)),
     };
+    let what = format!("baseline {} {}", t.as_str(), p.hop());
     let mut fleet = Fleet::new(dir)?;
-    let add = |fleet: &mut Fleet, s: &PeerSpec| -> Result<usize, RunError> {
-        let json = serde_json::to_string(s).map_err(|e| RunError::Other(e.to_string()))?;
-        fleet.add(
-            &s.name(),
-            "ringleader",
-            vec!["bench-peer".into(), "--spec".into(), json],
-        );
-        let i = fleet.members.len() - 1;
-        fleet.spawn(i)?;
-        Ok(i)
-    };
     let receivers = p.receivers(n);
     for i in 0..receivers {
-        add(&mut fleet, &spec(Role::Receiver, i, 0, vec![]))?;
+        add_peer(&mut fleet, &spec(Role::Receiver, i, 0, vec![]))?;
     }
     // Receivers say where they listen once they can receive.
     let mut addresses = vec![String::new(); receivers];
@@ -428,9 +578,7 @@ fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(
             let dead = fleet.poll();
             if !dead.is_empty() || setup.elapsed() > Duration::from_secs(60) {
                 return Err(RunError::ChildFailed(format!(
-                    "baseline {} {}: receiver-{i} did not start; see {}",
-                    t.as_str(),
-                    p.hop(),
+                    "{what}: receiver-{i} did not start; see {}",
                     dir.join("logs").display()
                 )));
             }
@@ -441,20 +589,53 @@ fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(
     let senders = p.senders(n);
     let start_ns = monotonic_ns() + 1_000_000_000 + 20_000_000 * senders as u64;
     for i in 0..senders {
-        add(
+        add_peer(
             &mut fleet,
             &spec(Role::Sender, i, start_ns, addresses.clone()),
         )?;
     }
-    crate::write_pids(dir, &fleet);
-    let limit = Duration::from_secs_f64(o.baseline_duration + 60.0 + 0.01 * senders as f64);
+    let limit = o.baseline_duration + 60.0 + 0.01 * senders as f64;
+    wait_for_peers(&mut fleet, dir, &what, limit)
+}
+
+/// Starts `ringleader bench-peer` for a spec.
+fn add_peer(fleet: &mut Fleet, s: &PeerSpec) -> Result<usize, RunError> {
+    let json = serde_json::to_string(s).map_err(|e| RunError::Other(e.to_string()))?;
+    fleet.add(
+        &s.name(),
+        "ringleader",
+        vec!["bench-peer".into(), "--spec".into(), json],
+    );
+    let i = fleet.members.len() - 1;
+    fleet.spawn(i)?;
+    Ok(i)
+}
+
+/// Starts `specs` and waits until each has finished.
+fn run_specs(
+    o: &BenchOptions,
+    specs: &[PeerSpec],
+    dir: &Path,
+    what: &str,
+    seconds: f64,
+) -> Result<(), RunError> {
+    let _ = o;
+    let mut fleet = Fleet::new(dir)?;
+    for s in specs {
+        add_peer(&mut fleet, s)?;
+    }
+    wait_for_peers(&mut fleet, dir, what, seconds + 60.0)
+}
+
+/// Reaps the peers as they finish; each must end successfully within `limit_s`.
+fn wait_for_peers(fleet: &mut Fleet, dir: &Path, what: &str, limit_s: f64) -> Result<(), RunError> {
+    crate::write_pids(dir, fleet);
+    let limit = Duration::from_secs_f64(limit_s);
     let begun = Instant::now();
     while fleet.members.iter().any(|m| m.alive()) {
         if begun.elapsed() > limit {
             return Err(RunError::ChildFailed(format!(
-                "baseline {} {} did not finish within {} s; see {}",
-                t.as_str(),
-                p.hop(),
+                "{what} did not finish within {} s; see {}",
                 limit.as_secs(),
                 dir.join("logs").display()
             )));
@@ -467,9 +648,7 @@ fn run_peers(o: &BenchOptions, t: Transport, p: Pattern, dir: &Path) -> Result<(
     for m in &fleet.members {
         if !m.exit.is_some_and(|s| s.success()) {
             return Err(RunError::ChildFailed(format!(
-                "baseline {} {}: {} ended with {}; see {}",
-                t.as_str(),
-                p.hop(),
+                "{what}: {} ended with {}; see {}",
                 m.name,
                 crate::describe(m.exit),
                 dir.join("logs").join(format!("{}.log", m.name)).display()
@@ -494,29 +673,64 @@ fn row(name: &str, p: &Percentiles) -> String {
     )
 }
 
+/// "12.3× below" or "2.0× above" for a ratio reference / measured.
+fn below_or_above(times_below: f64) -> String {
+    if times_below >= 1.0 {
+        format!("{times_below:.1}× below")
+    } else {
+        format!("{:.1}× above", 1.0 / times_below)
+    }
+}
+
 /// The table `ringleader bench` prints.
 pub fn table(r: &BenchReport) -> String {
     let c = &r.config;
     let n = c.followers;
     let mut s = format!(
-        "bench  {n} followers, realtime {} s, plant {} Hz, camera {} Hz, wait {}{}\n",
+        "bench  {n} followers, realtime {} s, plant {} Hz, camera {} Hz, wait {}{}, placement {}{}\n",
         c.duration_s,
         c.plant_hz,
         c.camera_hz,
         c.wait,
         c.spin_us
             .map(|u| format!(" (spin {u} µs)"))
-            .unwrap_or_default()
+            .unwrap_or_default(),
+        c.layout,
+        if c.cpus.is_empty() {
+            String::new()
+        } else {
+            format!(" on CPU {}", c.cpus)
+        }
     );
     s += &format!(
-        "{:<26} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}\n",
+        "{:<26} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}   over the floor\n",
         "hop [µs]", "count", "p50", "p90", "p99", "p99.9", "max"
     );
+    let floor_of = |hop: &str| {
+        let get = |q: &str| {
+            r.over_floor
+                .get(&format!("{hop}_{q}"))
+                .copied()
+                .unwrap_or(f64::NAN)
+        };
+        format!("   p50 {:.1}×, p99 {:.1}×", get("p50"), get("p99"))
+    };
     for hop in HOPS {
         if let Some(p) = r.hops.get(hop) {
-            s += &row(hop, p);
+            s += row(hop, p).trim_end();
+            s += &floor_of(hop);
+            s.push('\n');
         }
     }
+    s += &row("floor: a hand-off 1→1", &r.floor);
+    s += &format!(
+        "dora-rs    leader_to_follower p50 {:.1} µs against dora-rs's {:.0} µs left free ({}) and {:.1} µs on one vCPU ({}); dora's are the hot-path issue's figures for a 40 B message on this machine type, not measured here\n",
+        r.dora.leader_to_follower_p50_us,
+        r.dora.dora_p50_free_us,
+        below_or_above(r.dora.times_below_free),
+        r.dora.dora_p50_one_vcpu_us,
+        below_or_above(r.dora.times_below_one_vcpu),
+    );
     s += &format!(
         "baselines, same payloads (72 B broadcast, 136 B command at {} Hz; plant/state at {} Hz), same wait, {} s each:\n",
         c.camera_hz, c.plant_hz, c.baseline_duration_s
@@ -562,7 +776,20 @@ pub fn table(r: &BenchReport) -> String {
             ))
             .unwrap_or_default()
     );
-    s += &format!("{:<26} {:>8} {:>12}\n", "process", "CPU %", "peak RSS MiB");
+    s += &format!(
+        "           bare timer loop on the plant's CPU{}: {} of {} ticks missed, lateness p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; the fleet missed {:.2}× as many\n",
+        if r.timer.sched_fifo { ", SCHED_FIFO" } else { "" },
+        r.timer.deadline_misses,
+        r.timer.ticks,
+        r.timer.tick_lateness.p50_us,
+        r.timer.tick_lateness.p99_us,
+        r.timer.tick_lateness.max_us,
+        r.deadline_misses_over_timer
+    );
+    s += &format!(
+        "{:<26} {:>8} {:>12} {:>8} {:>9}\n",
+        "process", "CPU %", "peak RSS MiB", "CPUs", "wake/frm"
+    );
     let followers: Vec<&ProcessFigures> = r
         .processes
         .iter()
@@ -574,10 +801,12 @@ pub fn table(r: &BenchReport) -> String {
         .filter(|p| !p.name.starts_with("follower-"))
     {
         s += &format!(
-            "{:<26} {:>8.1} {:>12.1}\n",
+            "{:<26} {:>8.1} {:>12.1} {:>8} {:>9.2}\n",
             p.name,
             p.cpu_percent,
-            p.peak_rss_kib as f64 / 1024.0
+            p.peak_rss_kib as f64 / 1024.0,
+            p.cpus,
+            p.wakeups_per_frame
         );
     }
     if !followers.is_empty() {

@@ -3,12 +3,14 @@
 //! wait strategy and the fleet's pacing. Receivers record now − stamp, as the fleet's processes
 //! do, into `DIR/latency/<peer>.json`.
 
-use common::ipc::{self, names, Inbox, Limits, Outbox, WaitStrategy};
+use common::ipc::{self, names, Limits, WaitStrategy};
 use common::latency::HopRecorder;
 use common::messages::{
     monotonic_ns, sleep_until_ns, Command, LeaderState, PlantStateHeader, RobotState,
 };
 use common::process::RunError;
+use common::wake::{self, source, Ringer, WakeCtx};
+use iceoryx2::prelude::Node;
 use serde::{Deserialize, Serialize};
 use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
@@ -45,6 +47,10 @@ pub enum Pattern {
     /// One sender, one receiver, at the plant's rate: `plant/state`, N + 1 `RobotState`s behind
     /// a `PlantStateHeader` (5.7 KB at 100 followers), where copying starts to cost.
     PlantState,
+    /// The floor: one sender, one receiver, the broadcast's payload at the camera's rate, with
+    /// the fleet's wake mechanism and placement (the leader's CPU and a follower's). No hop of
+    /// the fleet can be cheaper than this hand-off.
+    Floor,
 }
 
 impl Pattern {
@@ -55,13 +61,28 @@ impl Pattern {
             Pattern::OneToMany => "one_to_many",
             Pattern::ManyToOne => "many_to_one",
             Pattern::PlantState => "plant_state",
+            Pattern::Floor => "floor",
+        }
+    }
+
+    /// The fleet process whose CPUs a peer of this pattern takes: the placement of the hop it
+    /// stands in for.
+    pub fn stands_for(self, role: Role, index: usize) -> String {
+        let follower = format!("follower-{}", index + 1);
+        match (self, role) {
+            (Pattern::OneToMany | Pattern::Floor, Role::Sender) => "leader".into(),
+            (Pattern::OneToMany | Pattern::Floor, Role::Receiver) => follower,
+            (Pattern::ManyToOne, Role::Sender) => follower,
+            (Pattern::ManyToOne, Role::Receiver) => "plant".into(),
+            (Pattern::PlantState, Role::Sender) | (_, Role::Timer) => "plant".into(),
+            (Pattern::PlantState, Role::Receiver) => "tracker".into(),
         }
     }
 
     /// Bytes on the wire with N followers.
     pub fn payload_bytes(self, n: usize) -> usize {
         match self {
-            Pattern::OneToMany => core::mem::size_of::<LeaderState>(),
+            Pattern::OneToMany | Pattern::Floor => core::mem::size_of::<LeaderState>(),
             Pattern::ManyToOne => core::mem::size_of::<Command>(),
             Pattern::PlantState => {
                 core::mem::size_of::<PlantStateHeader>()
@@ -74,7 +95,7 @@ impl Pattern {
     /// (or tick) number is the first word of all three.
     fn stamp_offset(self) -> usize {
         match self {
-            Pattern::OneToMany => core::mem::offset_of!(LeaderState, stamp_ns),
+            Pattern::OneToMany | Pattern::Floor => core::mem::offset_of!(LeaderState, stamp_ns),
             Pattern::ManyToOne => core::mem::offset_of!(Command, stamp_ns),
             Pattern::PlantState => core::mem::offset_of!(PlantStateHeader, stamp_ns),
         }
@@ -82,7 +103,7 @@ impl Pattern {
 
     pub fn senders(self, n: usize) -> usize {
         match self {
-            Pattern::OneToMany | Pattern::PlantState => 1,
+            Pattern::OneToMany | Pattern::PlantState | Pattern::Floor => 1,
             Pattern::ManyToOne => n,
         }
     }
@@ -90,7 +111,7 @@ impl Pattern {
     pub fn receivers(self, n: usize) -> usize {
         match self {
             Pattern::OneToMany => n,
-            Pattern::ManyToOne | Pattern::PlantState => 1,
+            Pattern::ManyToOne | Pattern::PlantState | Pattern::Floor => 1,
         }
     }
 }
@@ -105,6 +126,8 @@ fn touch(states: &[RobotState]) -> f64 {
 pub enum Role {
     Sender,
     Receiver,
+    /// The bare timer loop (`timer_loop`), beside no one.
+    Timer,
 }
 
 /// Everything one peer needs, passed as JSON on its command line.
@@ -125,23 +148,22 @@ pub struct PeerSpec {
     pub spin_us: u32,
     /// Senders over sockets: the receivers' addresses.
     pub targets: Vec<String>,
+    /// The CPUs this peer runs on (those of the fleet process it stands in for), if placed.
+    #[serde(default)]
+    pub cpus: Option<Vec<usize>>,
 }
 
 impl PeerSpec {
     pub fn wait_strategy(&self) -> Result<WaitStrategy, RunError> {
         let w: WaitStrategy = self.wait.parse().map_err(RunError::Other)?;
-        Ok(match w {
-            WaitStrategy::Hybrid { .. } => WaitStrategy::Hybrid {
-                spin_us: self.spin_us,
-            },
-            w => w,
-        })
+        Ok(w.with_spin(self.spin_us).unwrap_or(w))
     }
 
     pub fn name(&self) -> String {
         let role = match self.role {
             Role::Sender => "sender",
             Role::Receiver => "receiver",
+            Role::Timer => "timer",
         };
         format!("{role}-{}", self.index)
     }
@@ -150,6 +172,11 @@ impl PeerSpec {
 /// The file a receiver writes once it can receive; it holds its address.
 pub fn ready_file(dir: &Path, index: usize) -> PathBuf {
     dir.join("ready").join(format!("receiver-{index}"))
+}
+
+/// Where the timer loop writes its `TimerReport`.
+pub fn timer_file(dir: &Path) -> PathBuf {
+    dir.join("timer.json")
 }
 
 /// The frame number that tells receivers a sender is done.
@@ -207,9 +234,20 @@ fn service_many_to_one(i: usize) -> String {
 pub fn run(spec: &PeerSpec) -> Result<(), RunError> {
     let wait = spec.wait_strategy()?;
     ipc::set_wait_strategy(wait);
+    if let Some(cpus) = &spec.cpus {
+        let set = common::placement::cpu_set(cpus);
+        // SAFETY: sets this process's own affinity from a set we own.
+        unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
+    }
     std::fs::create_dir_all(spec.dir.join("ready"))
         .map_err(RunError::io("creating the ready folder"))?;
     match (spec.transport, spec.role) {
+        (_, Role::Timer) => {
+            let report = timer_loop(spec)?;
+            let json =
+                serde_json::to_string(&report).map_err(|e| RunError::Other(e.to_string()))?;
+            std::fs::write(timer_file(&spec.dir), json).map_err(RunError::io("writing timer.json"))
+        }
         (Transport::Iceoryx2, Role::Sender) => iceoryx2_sender(spec),
         (Transport::Iceoryx2, Role::Receiver) => iceoryx2_receiver(spec),
         (_, Role::Sender) => socket_sender(spec),
@@ -250,45 +288,68 @@ fn finish(spec: &PeerSpec, hops: &HopRecorder) -> Result<(), RunError> {
         .map_err(RunError::io("writing the latency histogram"))
 }
 
-fn iceoryx2_sender(spec: &PeerSpec) -> Result<(), RunError> {
+/// A receiver's doorbell name: `receiver-<i>` of the pattern's domain.
+fn receiver_bell(i: usize) -> String {
+    format!("receiver-{i}")
+}
+
+fn wake_ctx(spec: &PeerSpec) -> Result<(Node<ipc::Svc>, WakeCtx), RunError> {
     let config = ipc::load_config(&spec.dir)?;
     let lim = Limits::new(spec.peers + 1);
     let node = ipc::create_node(&config, &spec.name())?;
+    Ok((node, WakeCtx::new(&config, lim, spec.wait_strategy()?)))
+}
+
+/// Publishes, then rings each receiver, as the fleet's processes do.
+fn iceoryx2_sender(spec: &PeerSpec) -> Result<(), RunError> {
+    let (node, wake) = wake_ctx(spec)?;
+    let lim = wake.limits;
+    let receivers: Vec<Ringer> = (0..spec.pattern.receivers(spec.peers))
+        .map(|i| Ringer::open(&wake, &node, &receiver_bell(i)))
+        .collect::<Result<_, _>>()?;
+    let ring_all = || -> Result<(), RunError> {
+        for r in &receivers {
+            r.ring(source::robot(spec.index))?;
+        }
+        Ok(())
+    };
     match spec.pattern {
-        Pattern::OneToMany => {
-            let out = Outbox::<LeaderState>::open(
-                &node,
-                &lim,
-                service_one_to_many(),
-                lim.broadcast(),
-                lim.event_one_to_many(),
-            )?;
+        Pattern::OneToMany | Pattern::Floor => {
+            let out =
+                ipc::publisher::<LeaderState>(&node, &lim, service_one_to_many(), lim.broadcast())?;
             paced(spec, |frame| {
-                Ok(out.send(LeaderState {
-                    frame,
-                    stamp_ns: monotonic_ns(),
-                    valid: 1,
-                    ..Default::default()
-                })?)
+                ipc::ctx(
+                    out.send_copy(LeaderState {
+                        frame,
+                        stamp_ns: monotonic_ns(),
+                        valid: 1,
+                        ..Default::default()
+                    }),
+                    || "sending the broadcast".to_string(),
+                )?;
+                ring_all()
             })
         }
         Pattern::ManyToOne => {
-            let out = Outbox::<Command>::open(
+            let out = ipc::publisher::<Command>(
                 &node,
                 &lim,
                 &service_many_to_one(spec.index),
                 lim.per_robot(),
-                lim.event_one_to_one(),
             )?;
             paced(spec, |frame| {
-                Ok(out.send(Command {
-                    frame,
-                    seq: frame,
-                    stamp_ns: monotonic_ns(),
-                    robot: spec.index as u32,
-                    valid: 1,
-                    ..Default::default()
-                })?)
+                ipc::ctx(
+                    out.send_copy(Command {
+                        frame,
+                        seq: frame,
+                        stamp_ns: monotonic_ns(),
+                        robot: spec.index as u32,
+                        valid: 1,
+                        ..Default::default()
+                    }),
+                    || "sending a command".to_string(),
+                )?;
+                ring_all()
             })
         }
         Pattern::PlantState => {
@@ -300,9 +361,8 @@ fn iceoryx2_sender(spec: &PeerSpec) -> Result<(), RunError> {
                     .create(),
                 || "publisher on plant/state".to_string(),
             )?;
-            let notifier = ipc::notifier(&node, &lim, names::PLANT_STATE, lim.event_one_to_one())?;
             paced(spec, |tick| {
-                // As the plant does: loan, write in place, stamp, send, notify.
+                // As the plant does: loan, write in place, stamp, send, ring.
                 let mut sample = ipc::ctx(publisher.loan_slice_uninit(robots), || {
                     "loan plant/state".to_string()
                 })?;
@@ -319,114 +379,131 @@ fn iceoryx2_sender(spec: &PeerSpec) -> Result<(), RunError> {
                     ..Default::default()
                 });
                 ipc::ctx(sample.send(), || "send plant/state".to_string())?;
-                ipc::ctx(notifier.notify(), || "notify plant/state".to_string())?;
-                Ok(())
+                ring_all()
             })
         }
     }
 }
 
+/// Sleeps on its doorbell (or the WaitSet path), woken by every message, and drains.
 fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
-    let config = ipc::load_config(&spec.dir)?;
-    let lim = Limits::new(spec.peers + 1);
-    let node = ipc::create_node(&config, &spec.name())?;
+    let (node, wake) = wake_ctx(spec)?;
+    let lim = wake.limits;
     let mut tally = Tally::new(spec.pattern.hop());
-    let waitset = ipc::new_waitset()?;
-    match spec.pattern {
-        Pattern::OneToMany => {
-            let inbox = Inbox::<LeaderState>::open(
-                &node,
-                &lim,
-                service_one_to_many(),
-                lim.broadcast(),
-                lim.event_one_to_many(),
-            )?;
-            let _guard = ipc::attach(&waitset, &inbox.listener, "broadcast")?;
-            write_ready(spec, names::LEADER_STATE)?;
-            while tally.ends < 1 {
-                let mut woke = false;
-                if !ipc::wait_once(&waitset, Duration::from_secs(1), |_| woke = true)? {
-                    break;
-                }
-                if woke {
-                    inbox.clear_events()?;
-                }
-                inbox.drain(|m| {
-                    tally.message(m.frame, m.stamp_ns);
-                })?;
-                tally.check_silence()?;
-            }
-        }
-        Pattern::ManyToOne => {
-            let inboxes = (0..spec.peers)
-                .map(|i| {
-                    Inbox::<Command>::open(
-                        &node,
-                        &lim,
-                        &service_many_to_one(i),
-                        lim.per_robot(),
-                        lim.event_one_to_one(),
-                    )
-                })
-                .collect::<Result<Vec<_>, _>>()?;
-            let guards = inboxes
-                .iter()
-                .map(|b| ipc::attach(&waitset, &b.listener, "command"))
-                .collect::<Result<Vec<_>, _>>()?;
-            write_ready(spec, "commands")?;
-            let mut fired = vec![false; inboxes.len()];
-            while tally.ends < spec.peers {
-                let running = ipc::wait_once(&waitset, Duration::from_secs(1), |id| {
-                    for (k, g) in guards.iter().enumerate() {
-                        fired[k] |= id.has_event_from(g);
-                    }
-                })?;
-                if !running {
-                    break;
-                }
-                // As the plant does: consume the wake-ups that fired, then read every robot.
-                for (k, b) in inboxes.iter().enumerate() {
-                    if std::mem::take(&mut fired[k]) {
-                        b.clear_events()?;
-                    }
-                    b.drain(|m| {
+    let senders = spec.pattern.senders(spec.peers);
+    wake::with_waker(&wake, &node, &receiver_bell(spec.index), |waker| {
+        let mut rang = common::doorbell::Rang::default();
+        let mut wait = |tally: &Tally| -> Result<bool, RunError> {
+            waker.wait(1, Some(monotonic_ns() + 1_000_000_000), &mut rang)?;
+            rang.clear_all();
+            tally.check_silence()?;
+            Ok(!ipc::termination_requested())
+        };
+        match spec.pattern {
+            Pattern::OneToMany | Pattern::Floor => {
+                let sub = ipc::subscriber::<LeaderState>(
+                    &node,
+                    &lim,
+                    service_one_to_many(),
+                    lim.broadcast(),
+                )?;
+                write_ready(spec, names::LEADER_STATE)?;
+                while tally.ends < 1 && wait(&tally)? {
+                    ipc::drain(&sub, "broadcast", |m| {
                         tally.message(m.frame, m.stamp_ns);
                     })?;
                 }
-                tally.check_silence()?;
             }
-        }
-        Pattern::PlantState => {
-            let svc = ipc::open_plant_state(&node, &lim)?;
-            let subscriber = ipc::ctx(svc.subscriber_builder().create(), || {
-                "subscriber on plant/state".to_string()
-            })?;
-            let listener = ipc::listener(&node, &lim, names::PLANT_STATE, lim.event_one_to_one())?;
-            let _guard = ipc::attach(&waitset, &listener, "plant/state")?;
-            write_ready(spec, names::PLANT_STATE)?;
-            let mut sink = 0.0;
-            while tally.ends < 1 {
-                let mut woke = false;
-                if !ipc::wait_once(&waitset, Duration::from_secs(1), |_| woke = true)? {
-                    break;
-                }
-                if woke {
-                    ipc::ctx(listener.try_wait(|_| {}), || "draining events".to_string())?;
-                }
-                while let Some(s) =
-                    ipc::ctx(subscriber.receive(), || "receiving plant/state".to_string())?
-                {
-                    let h = *s.user_header();
-                    if tally.message(h.tick, h.stamp_ns) {
-                        sink += touch(s.payload());
+            Pattern::ManyToOne => {
+                let subs = (0..spec.peers)
+                    .map(|i| {
+                        ipc::subscriber::<Command>(
+                            &node,
+                            &lim,
+                            &service_many_to_one(i),
+                            lim.per_robot(),
+                        )
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                write_ready(spec, "commands")?;
+                while tally.ends < senders && wait(&tally)? {
+                    for sub in &subs {
+                        ipc::drain(sub, "command", |m| {
+                            tally.message(m.frame, m.stamp_ns);
+                        })?;
                     }
                 }
-                tally.check_silence()?;
             }
-            std::hint::black_box(sink);
+            Pattern::PlantState => {
+                let svc = ipc::open_plant_state(&node, &lim)?;
+                let subscriber = ipc::ctx(svc.subscriber_builder().create(), || {
+                    "subscriber on plant/state".to_string()
+                })?;
+                write_ready(spec, names::PLANT_STATE)?;
+                let mut sink = 0.0;
+                while tally.ends < 1 && wait(&tally)? {
+                    while let Some(s) =
+                        ipc::ctx(subscriber.receive(), || "receiving plant/state".to_string())?
+                    {
+                        let h = *s.user_header();
+                        if tally.message(h.tick, h.stamp_ns) {
+                            sink += touch(s.payload());
+                        }
+                    }
+                }
+                std::hint::black_box(sink);
+            }
         }
-    }
+        Ok::<_, RunError>(())
+    })??;
     finish(spec, &tally.hops)
+}
+
+/// The machine's own timer floor beside the fleet: a loop on absolute CLOCK_MONOTONIC deadlines
+/// at the plant's rate, sleeping as the realtime plant does (its doorbell with a deadline, or
+/// the WaitSet with a timerfd), at its priority and on its CPU, with nothing to do.
+pub fn timer_loop(spec: &PeerSpec) -> Result<TimerReport, RunError> {
+    let (node, wake) = wake_ctx(spec)?;
+    let period = 1_000_000_000 / spec.rate_hz.max(1) as u64;
+    let fifo = common::process::realtime_priority();
+    let mut lateness = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
+        .map_err(|e| RunError::Other(format!("histogram: {e}")))?;
+    let mut misses = 0;
+    wake::with_waker(&wake, &node, "timer", |waker| {
+        let mut rang = common::doorbell::Rang::default();
+        let start = monotonic_ns() + period;
+        for k in 0..spec.count {
+            let deadline = start + k * period;
+            while monotonic_ns() < deadline {
+                waker.wait(1, Some(deadline), &mut rang)?;
+                if ipc::termination_requested() {
+                    return Ok(());
+                }
+            }
+            let late = monotonic_ns() - deadline;
+            let _ = lateness.record(late.max(1));
+            if late > period {
+                misses += 1;
+            }
+        }
+        Ok::<_, RunError>(())
+    })??;
+    Ok(TimerReport {
+        ticks: spec.count,
+        deadline_misses: misses,
+        tick_lateness: common::latency::Percentiles::of(&lateness),
+        sched_fifo: fifo,
+    })
+}
+
+/// What the bare timer loop measured.
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+pub struct TimerReport {
+    pub ticks: u64,
+    pub deadline_misses: u64,
+    pub tick_lateness: common::latency::Percentiles,
+    /// It ran SCHED_FIFO, as the realtime plant does where permitted.
+    pub sched_fifo: bool,
 }
 
 enum Socket {

@@ -349,6 +349,19 @@ mod tests {
                 camera_hz: 50,
                 wait: "event".into(),
                 spin_us: None,
+                layout: "together".into(),
+                cpus: "0".into(),
+            },
+            floor: pct(5.0, 20.0),
+            over_floor: Default::default(),
+            timer: Default::default(),
+            deadline_misses_over_timer: 1.0,
+            dora: super::super::DoraComparison {
+                leader_to_follower_p50_us: 50.0 * f.sqrt(),
+                dora_p50_free_us: super::super::DORA_P50_FREE_US,
+                dora_p50_one_vcpu_us: super::super::DORA_P50_ONE_VCPU_US,
+                times_below_free: 1.0,
+                times_below_one_vcpu: 1.0,
             },
             hops,
             baselines: [
@@ -364,6 +377,8 @@ mod tests {
                     name: format!("p{i}"),
                     cpu_percent: 1.5,
                     peak_rss_kib: 9000,
+                    cpus: "0".into(),
+                    wakeups_per_frame: 1.0,
                 })
                 .collect(),
             deadline_misses: n as u64 / 10,

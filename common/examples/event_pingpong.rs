@@ -20,11 +20,14 @@
 //! - `busy`: publish without notifying; the subscriber is polled in a tight loop (no syscall at
 //!   all): the floor of iceoryx2.
 //! - `unix`: a blocking `recv` on a unix datagram socket pair: the floor of a kernel wake-up.
+//! - `doorbell`: publish without notifying, then ring the partner's doorbell (a futex in shared
+//!   memory, `common::doorbell`); each side sleeps on its own doorbell: the fleet's default.
 //!
 //! Each run has its own iceoryx2 prefix and root under /tmp, and removes both when it ends: no
 //! file with its prefix stays in /dev/shm.
 
 use clap::{Parser, ValueEnum};
+use common::doorbell::{Bell, BellConfig, Doorbell, Rang};
 use common::ipc::{self, Inbox, Limits, Outbox, WaitStrategy};
 use common::messages::monotonic_ns;
 use hdrhistogram::Histogram;
@@ -71,6 +74,10 @@ enum Mode {
     Busy,
     /// blocking unix datagram socket pair
     Unix,
+    /// iceoryx2 publish + a ring of the partner's doorbell (common::doorbell, a futex in
+    /// shared memory); sleep on its own doorbell after `spin_us` of polling it — the fleet's
+    /// default path
+    Doorbell,
 }
 
 #[derive(Debug, Parser)]
@@ -388,9 +395,16 @@ fn ping_in(args: &Args, domain: &Domain) -> Res<Histogram<u64>> {
                     .map_err(|e| e.to_string())?;
             let waitset = ipc::new_waitset().map_err(|e| e.to_string())?;
             let _guard = ipc::attach(&waitset, &inbox.listener, PONG).map_err(|e| e.to_string())?;
+            let doorbells = (mode == Mode::Doorbell)
+                .then(|| bells(&domain.prefix, "doorbell-ping", "doorbell-pong"))
+                .transpose()?;
+            let wake = match &doorbells {
+                Some((mine, theirs)) => Wake::Bell { mine, theirs },
+                None => Wake::Set(&waitset),
+            };
             let child = spawn_partner(args, domain, None)?;
             // The partner says hello once its ports exist.
-            let hello = receive(mode, args.spin_us as u64, &waitset, &inbox)?;
+            let hello = receive(mode, args.spin_us as u64, &wake, &inbox)?;
             if hello.seq != END - 1 {
                 return Err(format!("unexpected hello {}", hello.seq));
             }
@@ -402,8 +416,8 @@ fn ping_in(args: &Args, domain: &Domain) -> Res<Histogram<u64>> {
                 gap(args.gap_us);
                 m.seq = k;
                 m.stamp_ns = monotonic_ns();
-                send(mode, &out, m)?;
-                let back = receive(mode, args.spin_us as u64, &waitset, &inbox)?;
+                send(mode, &wake, &out, m)?;
+                let back = receive(mode, args.spin_us as u64, &wake, &inbox)?;
                 if back.seq != k {
                     return Err(format!("echo {} for {k}", back.seq));
                 }
@@ -414,8 +428,8 @@ fn ping_in(args: &Args, domain: &Domain) -> Res<Histogram<u64>> {
             let wall = started.elapsed();
             let mine_after = usage(libc::RUSAGE_SELF);
             m.seq = END;
-            send(mode, &out, m)?;
-            theirs = receive(mode, args.spin_us as u64, &waitset, &inbox)?.pad;
+            send(mode, &wake, &out, m)?;
+            theirs = receive(mode, args.spin_us as u64, &wake, &inbox)?.pad;
             reap(child)?;
             (wall, before, mine_after)
         }
@@ -426,7 +440,9 @@ fn ping_in(args: &Args, domain: &Domain) -> Res<Histogram<u64>> {
     let pong_cpu = theirs[0] as f64 / 1000.0 / total;
     let wall_per = wall.as_secs_f64() * 1e6 / total;
     let mode = match args.mode {
-        Mode::Hybrid | Mode::SpinSub => format!("{}{}", mode_name(args.mode), args.spin_us),
+        Mode::Hybrid | Mode::SpinSub | Mode::Doorbell => {
+            format!("{}{}", mode_name(args.mode), args.spin_us)
+        }
         m => mode_name(m),
     };
     if args.terse {
@@ -517,8 +533,16 @@ fn pong(args: &Args) -> Res<()> {
                     .map_err(|e| e.to_string())?;
             let waitset = ipc::new_waitset().map_err(|e| e.to_string())?;
             let _guard = ipc::attach(&waitset, &inbox.listener, PING).map_err(|e| e.to_string())?;
+            let doorbells = (mode == Mode::Doorbell)
+                .then(|| bells(prefix, "doorbell-pong", "doorbell-ping"))
+                .transpose()?;
+            let wake = match &doorbells {
+                Some((mine, theirs)) => Wake::Bell { mine, theirs },
+                None => Wake::Set(&waitset),
+            };
             send(
                 mode,
+                &wake,
                 &out,
                 Msg {
                     seq: END - 1,
@@ -527,37 +551,76 @@ fn pong(args: &Args) -> Res<()> {
             )?;
             let before = usage(libc::RUSAGE_SELF);
             loop {
-                let mut m = receive(mode, args.spin_us as u64, &waitset, &inbox)?;
+                let mut m = receive(mode, args.spin_us as u64, &wake, &inbox)?;
                 if m.seq == END {
                     m.pad = spent_since(&before);
-                    send(mode, &out, m)?;
+                    send(mode, &wake, &out, m)?;
                     return Ok(());
                 }
-                send(mode, &out, m)?;
+                send(mode, &wake, &out, m)?;
             }
         }
     }
 }
 
-fn send(mode: Mode, out: &Outbox<Msg>, m: Msg) -> Res<()> {
-    if mode == Mode::Busy {
-        out.publish_quiet(m)
-    } else {
-        out.send(m)
+/// How a side is woken: its WaitSet (the iceoryx2 event modes) or its doorbell.
+enum Wake<'a> {
+    Set(&'a iceoryx2::prelude::WaitSet<ipc::Svc>),
+    Bell {
+        mine: &'a Doorbell,
+        theirs: &'a Bell,
+    },
+}
+
+/// Both doorbells of a side: its own and its partner's.
+fn bells(domain_prefix: &str, me: &str, partner: &str) -> Res<(Doorbell, Bell)> {
+    use iceoryx2::prelude::SemanticString;
+    let prefix =
+        iceoryx2::prelude::FileName::new(domain_prefix.as_bytes()).map_err(|e| format!("{e:?}"))?;
+    let cfg = BellConfig::new(&prefix);
+    let mine = Doorbell::create(&cfg, me).map_err(|e| e.to_string())?;
+    let theirs = Bell::open(&cfg, partner).map_err(|e| e.to_string())?;
+    Ok((mine, theirs))
+}
+
+fn send(mode: Mode, wake: &Wake, out: &Outbox<Msg>, m: Msg) -> Res<()> {
+    match (mode, wake) {
+        (Mode::Busy, _) => out.publish_quiet(m),
+        (Mode::Doorbell, Wake::Bell { theirs, .. }) => {
+            let r = out.publish_quiet(m);
+            theirs.ring(0);
+            r
+        }
+        _ => out.send(m),
     }
     .map_err(|e| e.to_string())
 }
 
 /// The next message on `inbox`, waiting as `mode` says: as the fleet's processes do, wait,
 /// consume the wake-up, then read the subscriber.
-fn receive(
-    mode: Mode,
-    spin_us: u64,
-    waitset: &iceoryx2::prelude::WaitSet<ipc::Svc>,
-    inbox: &Inbox<Msg>,
-) -> Res<Msg> {
+fn receive(mode: Mode, spin_us: u64, wake: &Wake, inbox: &Inbox<Msg>) -> Res<Msg> {
     let since = Instant::now();
     loop {
+        if let Wake::Bell { mine, .. } = wake {
+            if let Some(s) = inbox.subscriber.receive().map_err(|e| format!("{e:?}"))? {
+                return Ok(*s.payload());
+            }
+            let mut rang = Rang::default();
+            mine.wait(
+                1,
+                Some(monotonic_ns() + 1_000_000_000),
+                Duration::from_micros(spin_us),
+                &mut rang,
+            )
+            .map_err(|e| e.to_string())?;
+            if since.elapsed() > SILENCE {
+                return Err(format!("nothing on {} for {SILENCE:?}", inbox.name));
+            }
+            continue;
+        }
+        let Wake::Set(waitset) = wake else {
+            unreachable!("the doorbell is handled above")
+        };
         match mode {
             Mode::Busy => (),
             Mode::SpinSub => {

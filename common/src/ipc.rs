@@ -1,9 +1,11 @@
 //! Service names, limits and the iceoryx2 set-up shared by every process of a run.
 //!
-//! Every pub-sub service that wakes someone has an event service of the same name beside it:
-//! the sender publishes, then notifies; the receiver sleeps on a WaitSet attached to its
-//! listener and drains its subscriber. All limits derive from the scenario alone, so that every
-//! process opens every service with the same settings whatever order they start in.
+//! Data moves on publish-subscribe services; what wakes a process is its doorbell
+//! (`crate::wake`). The broadcasts that outside observers follow (`plant/state`, `leader/state`,
+//! `station/fleet`) also keep an event service of the same name, which the fleet notifies but
+//! does not listen to. All limits derive from the scenario alone, so that every process opens
+//! every service with the same settings whatever order they start in; the station creates them
+//! all before it starts a process (`RunServices`).
 
 use crate::messages::*;
 use iceoryx2::port::listener::Listener;
@@ -34,17 +36,14 @@ pub fn ctx<T, E: core::fmt::Debug>(
 
 pub mod names {
     pub const PLANT_STATE: &str = "plant/state";
-    pub const TRACKER_TRIGGER: &str = "tracker/trigger";
     pub const TRACKER_ACK: &str = "tracker/ack";
     pub const LEADER_STATE: &str = "leader/state";
     pub const MISSION: &str = "mission";
-    pub const READY: &str = "station/ready";
     pub const FLEET: &str = "station/fleet";
     pub const PAUSE: &str = "plant/pause";
     pub const RESUME: &str = "station/resume";
     pub const CONTROL: &str = "station/control";
     pub const CONTROL_REPLY: &str = "station/control-reply";
-    pub const START: &str = "station/start";
     /// The recorder's progress (pub-sub and event), lockstep runs with a recording only.
     pub const RECORDER_PROGRESS: &str = "recorder/progress";
     /// Event: the lockstep plant waits for the recorder's progress.
@@ -250,20 +249,6 @@ impl Limits {
             max_subscribers: OBSERVERS,
             buffer: 16,
             history: 0,
-        }
-    }
-    pub fn event_control(&self) -> EventSpec {
-        EventSpec {
-            max_notifiers: OBSERVERS + 1,
-            max_listeners: 2,
-            max_event_id: 8,
-        }
-    }
-    pub fn event_ready(&self) -> EventSpec {
-        EventSpec {
-            max_notifiers: self.robots + 4 + OBSERVERS,
-            max_listeners: 2,
-            max_event_id: self.robots + 4,
         }
     }
 }

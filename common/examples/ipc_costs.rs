@@ -29,6 +29,13 @@ fn main() {
         std::hint::black_box(sub.receive().expect("recv").is_none());
     }
     let empty = t.elapsed().as_nanos() as f64 / n as f64;
+    let notifier = ipc::notifier(&node, &lim, "x/event", lim.event_one_to_one()).expect("notifier");
+    let t = Instant::now();
+    for _ in 0..n {
+        notifier.notify().expect("notify");
+    }
+    let notify = t.elapsed().as_nanos() as f64 / n as f64;
+    println!("notify with no listener: {notify:.0} ns");
     let bells = common::doorbell::BellConfig::of(&cfg);
     let owner = common::doorbell::Doorbell::create(&bells, "doorbell-costs").expect("bell");
     let ring = common::doorbell::Bell::open(&bells, "doorbell-costs").expect("ring");

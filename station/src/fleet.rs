@@ -252,6 +252,19 @@ impl Member {
     }
 }
 
+/// How the members of a fleet are scheduled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Policy {
+    Normal,
+    /// SCHED_BATCH: a woken process does not preempt the one that woke it. Lockstep: the chain
+    /// is sequential, so preempting the waker only adds context switches.
+    Batch,
+    /// SCHED_FIFO at this priority where permitted. Realtime: the fleet's wake-ups are not
+    /// delayed behind other work on the machine; every process sleeps between its inputs, and
+    /// the plant raises itself above the others.
+    Fifo(i32),
+}
+
 /// The children of a run. Dropping it stops and reaps every one of them.
 pub struct Fleet {
     pub members: Vec<Member>,
@@ -259,9 +272,8 @@ pub struct Fleet {
     log_dir: PathBuf,
     /// Where each member runs (`[placement]`); None: wherever the kernel puts it.
     plan: Option<common::placement::Plan>,
-    /// Start members under SCHED_BATCH: a woken process does not preempt the one that woke it
-    /// (lockstep: the chain is sequential, so preempting only adds context switches).
-    batch: bool,
+    /// The scheduling policy members start under.
+    policy: Policy,
     /// Affinity was asked for and did not take (a restricted cgroup): warned once.
     affinity_warned: bool,
 }
@@ -284,15 +296,15 @@ impl Fleet {
             bin_dir: bin_dir()?,
             log_dir,
             plan: None,
-            batch: false,
+            policy: Policy::Normal,
             affinity_warned: false,
         })
     }
 
-    /// Places every member started from now on as `plan` says, under SCHED_BATCH if `batch`.
-    pub fn place(&mut self, plan: common::placement::Plan, batch: bool) {
+    /// Places every member started from now on as `plan` says, under `policy`.
+    pub fn place(&mut self, plan: common::placement::Plan, policy: Policy) {
         self.plan = Some(plan);
-        self.batch = batch;
+        self.policy = policy;
     }
 
     pub fn add(&mut self, name: &str, binary: &str, args: Vec<String>) {
@@ -332,7 +344,7 @@ impl Fleet {
             .map_err(RunError::io("duplicating a log file"))?;
         let cpus = self.plan.as_ref().and_then(|p| p.cpus_of(&m.name));
         let set = cpus.as_deref().map(common::placement::cpu_set);
-        let batch = self.batch;
+        let policy = self.policy;
         let mut cmd = Command::new(&exe);
         cmd.args(&m.args)
             .stdin(Stdio::null())
@@ -353,9 +365,17 @@ impl Fleet {
                 if let Some(set) = &set {
                     libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set);
                 }
-                if batch {
-                    let param = libc::sched_param { sched_priority: 0 };
-                    libc::sched_setscheduler(0, libc::SCHED_BATCH, &param);
+                let (which, priority) = match policy {
+                    Policy::Normal => (libc::SCHED_OTHER, 0),
+                    Policy::Batch => (libc::SCHED_BATCH, 0),
+                    Policy::Fifo(p) => (libc::SCHED_FIFO, p),
+                };
+                if which != libc::SCHED_OTHER {
+                    // Where it is not permitted the child runs at normal priority.
+                    let param = libc::sched_param {
+                        sched_priority: priority,
+                    };
+                    libc::sched_setscheduler(0, which, &param);
                 }
                 Ok(())
             });

@@ -6,7 +6,7 @@
 //! ready), publishes the fleet's new state on `station/fleet`, and only then lets the plant go
 //! on. Nothing in what the robots do depends on a wall-clock timeout.
 
-use crate::fleet::{cleanup_dead_nodes, Fleet};
+use crate::fleet::{cleanup_dead_nodes, Fleet, Policy};
 use common::doorbell::Rang;
 use common::ipc::{self, names, Outbox, Svc};
 use common::messages::*;
@@ -420,7 +420,16 @@ pub fn supervise(
     )?;
     let ports = Ports::open(s, &node, &wake)?;
     let mut fleet = Fleet::new(run_dir)?;
-    fleet.place(plan.clone(), s.clock == ClockMode::Lockstep);
+    fleet.place(
+        plan.clone(),
+        match s.clock {
+            ClockMode::Lockstep => Policy::Batch,
+            ClockMode::Realtime if std::env::var_os("RINGLEADER_RT_FIFO").is_some() => {
+                Policy::Fifo(5)
+            }
+            ClockMode::Realtime => Policy::Normal,
+        },
+    );
     for (name, binary, args) in member_commands(s, run_dir) {
         fleet.add(&name, &binary, args);
     }

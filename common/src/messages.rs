@@ -13,7 +13,7 @@ pub mod status {
     pub const BRAKING: u32 = 1 << 1;
     /// The command was scaled down to `plant.u_max` this tick.
     pub const U_SATURATED: u32 = 1 << 2;
-    /// The velocity was scaled down to `plant.v_max` this tick.
+    /// The velocity of this state was scaled down to `plant.v_max` by the step that produced it.
     pub const V_SATURATED: u32 = 1 << 3;
     /// The robot's controller process is down (killed, exited) or frozen (SIGSTOP), as the
     /// station knows it. The robot is still in the world: an obstacle the others sense.

@@ -1,7 +1,7 @@
 //! The frame every ringleader process shares: logging, the run context and exit codes.
 
 use crate::ipc::{self, IpcError, Limits};
-use crate::scenario::{Overrides, Scenario, ScenarioError};
+use crate::scenario::{FleetScenario, ScenarioError};
 use std::path::{Path, PathBuf};
 
 /// Exit codes of every ringleader binary (README, "Exit codes").
@@ -116,27 +116,28 @@ pub fn fds_needed(robots: usize) -> u64 {
 
 /// File names inside a run folder.
 pub mod files {
+    /// The whole scenario, curve included: the station's, and `ringleader plot`'s.
     pub const RESOLVED_SCENARIO: &str = "scenario.resolved.toml";
+    /// The scenario without the curve: what every process of the fleet reads (Assumption 1).
+    pub const FLEET_SCENARIO: &str = "fleet.resolved.toml";
     pub const TRAJECTORY: &str = "trajectory.csv";
     pub const PLANT_REPORT: &str = "plant-report.json";
     pub const SUMMARY: &str = "summary.json";
     pub const LOGS: &str = "logs";
 }
 
-/// What a child process of a run needs: the resolved scenario and the run's iceoryx2 config.
+/// What a child process of a run needs: the resolved scenario without the curve, and the run's
+/// iceoryx2 config.
 pub struct RunContext {
     pub run_dir: PathBuf,
-    pub scenario: Scenario,
+    pub scenario: FleetScenario,
     pub config: iceoryx2::config::Config,
     pub limits: Limits,
 }
 
 impl RunContext {
     pub fn open(run_dir: &Path) -> Result<Self, RunError> {
-        let scenario = Scenario::load(
-            &run_dir.join(files::RESOLVED_SCENARIO),
-            &Overrides::default(),
-        )?;
+        let scenario = FleetScenario::load_fleet(&run_dir.join(files::FLEET_SCENARIO))?;
         let _ = raise_fd_limit();
         let config = ipc::load_config(run_dir)?;
         let limits = Limits::new(scenario.robot_count());

@@ -242,9 +242,19 @@ pub struct FollowerSpec {
     pub start: [f64; 2],
 }
 
-/// A validated scenario with every default and every seeded start resolved.
+/// What the plant, the tracker and the robots hold in place of the curve: nothing. Assumption 1:
+/// the curve is the leader's alone, and the leader learns it from the station's `mission`, never
+/// from a file. A process built on `FleetScenario` cannot name the curve (no field holds it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Withheld;
+
+/// The scenario as every process but the station reads it (`fleet.resolved.toml`).
+pub type FleetScenario = Scenario<Withheld>;
+
+/// A validated scenario with every default and every seeded start resolved. The station's holds
+/// the curve (`Scenario`); the one the fleet's processes read does not (`FleetScenario`).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Scenario {
+pub struct Scenario<C = CurveSpec> {
     pub name: String,
     pub duration: f64,
     pub seed: u64,
@@ -255,7 +265,7 @@ pub struct Scenario {
     pub lockstep_timeout: f64,
     pub plant: PlantSpec,
     pub tracker: TrackerSpec,
-    pub curve: CurveSpec,
+    pub curve: C,
     pub leader: LeaderGains,
     pub leader_start: [f64; 2],
     pub followers: Vec<FollowerSpec>,
@@ -330,8 +340,33 @@ fn rate(field: &str, x: f64) -> Result<u32, ScenarioError> {
     Ok(x as u32)
 }
 
+/// The most plant ticks any time of a run may span. f64 holds every whole number up to 2^53
+/// exactly, so tick times k·dt and tick counts derived from seconds stay exact, and sums of two
+/// tick counts cannot overflow a u64. (`duration = 1e300` would otherwise saturate the tick
+/// count at u64::MAX, and the run would never end.)
+pub const MAX_TICKS: u64 = 1 << 53;
+
+/// The longest wall-clock span, s, a process may be asked to wait or to pace a run over: it is
+/// added to the monotonic clock (`Instant`, `Duration`), which must not overflow. About 31 years.
+pub const MAX_WALL_SECONDS: f64 = 1e9;
+
+/// A time as a count of plant ticks (rounded), refused when the count does not fit a run.
+fn tick_count(field: &str, seconds: f64, rate_hz: u32) -> Result<u64, ScenarioError> {
+    let ticks = (seconds * rate_hz as f64).round();
+    if ticks > MAX_TICKS as f64 {
+        return Err(invalid(
+            field,
+            format!(
+                "{seconds} s is {ticks:e} plant ticks at plant.rate_hz = {rate_hz}, more than a run can count (2^53 = {MAX_TICKS})"
+            ),
+        ));
+    }
+    Ok(ticks as u64)
+}
+
 /// A time that must be a whole number of plant ticks.
 fn whole_ticks(field: &str, seconds: f64, rate_hz: u32) -> Result<u64, ScenarioError> {
+    tick_count(field, seconds, rate_hz)?;
     let ticks = seconds * rate_hz as f64;
     let rounded = ticks.round();
     if (ticks - rounded).abs() > 1e-6 * rounded.max(1.0) {
@@ -433,7 +468,40 @@ impl Scenario {
             command_timeout: positive("plant.command_timeout", p.command_timeout.unwrap_or(0.2))?,
             brake: non_negative("plant.brake", p.brake.unwrap_or(5.0))?,
         };
-        whole_ticks("duration", duration, plant_rate)?;
+        let duration_ticks = whole_ticks("duration", duration, plant_rate)?;
+        if duration_ticks == 0 {
+            return Err(invalid(
+                "duration",
+                format!("{duration} s is shorter than one plant tick (1/{plant_rate} s)"),
+            ));
+        }
+        tick_count("plant.command_timeout", plant.command_timeout, plant_rate)?;
+        if lockstep_timeout > MAX_WALL_SECONDS {
+            return Err(invalid(
+                "clock.lockstep_timeout",
+                format!("{lockstep_timeout} s is longer than the {MAX_WALL_SECONDS:e} s a process can wait"),
+            ));
+        }
+        // Realtime paces the run on the monotonic clock, one tick every dt/speed wall seconds; the
+        // plant computes that period in every mode.
+        let period = 1.0 / plant_rate as f64 / speed;
+        if !(1e-9..=MAX_WALL_SECONDS).contains(&period) {
+            return Err(invalid(
+                "clock.speed",
+                format!(
+                    "{speed} makes a plant tick last {period:e} wall seconds in realtime, outside the clock's 1 ns … {MAX_WALL_SECONDS:e} s"
+                ),
+            ));
+        }
+        if mode == ClockMode::Realtime && duration / speed > MAX_WALL_SECONDS {
+            return Err(invalid(
+                "duration",
+                format!(
+                    "{duration} s at clock.speed = {speed} lasts {:e} wall seconds in realtime, longer than the {MAX_WALL_SECONDS:e} s the clock can pace",
+                    duration / speed
+                ),
+            ));
+        }
 
         let t = raw.tracker.clone().unwrap_or_default();
         let tracker_rate = rate("tracker.rate_hz", t.rate_hz.unwrap_or(plant_rate as f64))?;
@@ -446,7 +514,17 @@ impl Scenario {
             ));
         }
         let latency = non_negative("tracker.latency", t.latency.unwrap_or(0.0))?;
-        whole_ticks("tracker.latency", latency, plant_rate)?;
+        let latency_ticks = whole_ticks("tracker.latency", latency, plant_rate)?;
+        // Frame 0 reaches the robots `latency` after the start; the run's last commands are
+        // applied one tick before its end.
+        if latency_ticks >= duration_ticks {
+            return Err(invalid(
+                "tracker.latency",
+                format!(
+                    "{latency} s is not shorter than the run (duration = {duration} s): no frame would ever reach a robot"
+                ),
+            ));
+        }
         let dropout = non_negative("tracker.dropout", t.dropout.unwrap_or(0.0))?;
         if dropout >= 1.0 {
             return Err(invalid(
@@ -579,6 +657,13 @@ impl Scenario {
                         "needs min below max on both axes",
                     ));
                 }
+                // The uniform draw needs a finite width (rand panics on an overflowing range).
+                if !((bx.max[0] - bx.min[0]).is_finite() && (bx.max[1] - bx.min[1]).is_finite()) {
+                    return Err(invalid(
+                        "followers.start_box",
+                        "is wider than a finite number can say",
+                    ));
+                }
                 // Its own stream of the scenario seed, so that tracker noise never shifts starts.
                 let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
                 rng.set_stream(1);
@@ -643,11 +728,19 @@ impl Scenario {
             "record.trajectory_interval",
             rec.trajectory_interval.unwrap_or(0.1),
         )?;
-        whole_ticks(
+        if whole_ticks(
             "record.trajectory_interval",
             trajectory_interval,
             plant_rate,
-        )?;
+        )? == 0
+        {
+            return Err(invalid(
+                "record.trajectory_interval",
+                format!(
+                    "{trajectory_interval} s is shorter than one plant tick (1/{plant_rate} s)"
+                ),
+            ));
+        }
         let record_mcap = ov.record || rec.mcap.unwrap_or(false);
 
         let s = raw.summary.clone().unwrap_or_default();
@@ -761,6 +854,61 @@ impl Scenario {
         })
     }
 
+    /// The same scenario without the curve, as `fleet.resolved.toml` gives it to the fleet.
+    pub fn without_curve(self) -> FleetScenario {
+        Scenario {
+            name: self.name,
+            duration: self.duration,
+            seed: self.seed,
+            clock: self.clock,
+            speed: self.speed,
+            lockstep_timeout: self.lockstep_timeout,
+            plant: self.plant,
+            tracker: self.tracker,
+            curve: Withheld,
+            leader: self.leader,
+            leader_start: self.leader_start,
+            followers: self.followers,
+            leader_timeout: self.leader_timeout,
+            ring: self.ring,
+            barrier: self.barrier,
+            trajectory_interval: self.trajectory_interval,
+            record_mcap: self.record_mcap,
+            settle_after: self.settle_after,
+            faults: self.faults,
+            wait: self.wait,
+        }
+    }
+}
+
+impl FleetScenario {
+    /// Reads the file the station writes for the fleet (`fleet.resolved.toml`).
+    pub fn load_fleet(path: &Path) -> Result<FleetScenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse_fleet(&text, path)
+    }
+
+    /// Parses a fleet file. One that holds a `[curve]` is refused: a process that reads it must
+    /// not be given the curve (Assumption 1).
+    pub fn parse_fleet(text: &str, path: &Path) -> Result<FleetScenario, ScenarioError> {
+        let raw: RawScenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        if raw.curve.is_some() {
+            return Err(invalid(
+                "curve",
+                "must not be in a fleet file: only the leader learns the curve, from the station's mission (Assumption 1)",
+            ));
+        }
+        Ok(Scenario::from_raw(raw, &Overrides::default())?.without_curve())
+    }
+}
+
+impl<C> Scenario<C> {
     pub fn follower_count(&self) -> usize {
         self.followers.len()
     }
@@ -787,10 +935,26 @@ impl Scenario {
             latency_ticks: self.ticks(self.tracker.latency),
         }
     }
+}
 
+impl Scenario {
     /// The scenario as a raw file with every default and seeded start written out, so that
     /// every process of a run reads the very same numbers.
     pub fn to_resolved_toml(&self) -> String {
+        toml::to_string(&self.to_raw()).unwrap_or_else(|e| format!("# could not serialise: {e}\n"))
+    }
+
+    /// `to_resolved_toml` without `[curve]`: the file the plant, the tracker, the leader and the
+    /// followers read (Assumption 1; the leader takes the curve from the mission).
+    pub fn to_fleet_toml(&self) -> String {
+        let raw = RawScenario {
+            curve: None,
+            ..self.to_raw()
+        };
+        toml::to_string(&raw).unwrap_or_else(|e| format!("# could not serialise: {e}\n"))
+    }
+
+    fn to_raw(&self) -> RawScenario {
         let each = |f: &dyn Fn(&FollowerSpec) -> f64| {
             PerFollower::Each(self.followers.iter().map(f).collect())
         };
@@ -798,7 +962,7 @@ impl Scenario {
             CurveSpec::Circle { center, radius } => ("circle", Some(radius), None, center),
             CurveSpec::Ellipse { center, semi_axes } => ("ellipse", None, Some(semi_axes), center),
         };
-        let raw = RawScenario {
+        RawScenario {
             name: Some(self.name.clone()),
             duration: Some(self.duration),
             seed: Some(self.seed),
@@ -888,8 +1052,7 @@ impl Scenario {
                     .to_string(),
                 })
                 .collect(),
-        };
-        toml::to_string(&raw).unwrap_or_else(|e| format!("# could not serialise: {e}\n"))
+        }
     }
 }
 
@@ -1184,5 +1347,128 @@ mod tests {
             "one spelling per process"
         );
         assert_eq!(fault_target_index("plant", 3), None);
+    }
+
+    #[test]
+    fn a_duration_whose_ticks_overflow_is_refused_by_name() {
+        // 1e300 s would saturate the tick count at u64::MAX: a run that never ends.
+        let e = err("duration = 1e300\n");
+        assert!(e.contains("duration") && e.contains("2^53"), "{e}");
+        // Just past 2^53 ticks at 1 kHz, and the largest duration that still fits.
+        let e = err("duration = 9007199254741.0\n[summary]\nsettle_after = 1.0\n");
+        assert!(e.starts_with("duration "), "{e}");
+        let s = parse("duration = 9007199254740.0\n[summary]\nsettle_after = 1.0\n")
+            .expect("2^53 − 992 ticks fit");
+        assert_eq!(s.total_ticks(), 9_007_199_254_740_000);
+        let e = Scenario::parse(
+            "",
+            Path::new("x"),
+            &Overrides {
+                duration: Some(1e300),
+                ..Default::default()
+            },
+        )
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+        assert!(e.starts_with("duration "), "the command line too: {e}");
+    }
+
+    #[test]
+    fn a_latency_no_frame_outlives_is_refused_by_name() {
+        let e = err("[tracker]\nlatency = 1e9\n");
+        assert!(
+            e.contains("tracker.latency") && e.contains("no frame would ever reach a robot"),
+            "{e}"
+        );
+        // Equal to the run: frame 0 would arrive on the last state, after the last command.
+        let e = err("duration = 2.0\n[tracker]\nlatency = 2.0\n");
+        assert!(e.contains("tracker.latency"), "{e}");
+        let s = parse("duration = 2.0\n[tracker]\nlatency = 1.999\n").expect("one tick early");
+        assert_eq!(s.camera().latency_ticks, s.total_ticks() - 1);
+        let e = err("[tracker]\nlatency = 1e300\n");
+        assert!(e.contains("tracker.latency") && e.contains("2^53"), "{e}");
+    }
+
+    #[test]
+    fn every_time_whose_ticks_or_wall_clock_overflow_is_refused_by_name() {
+        for (text, field) in [
+            (
+                "[plant]\ncommand_timeout = 1e300\n",
+                "plant.command_timeout",
+            ),
+            (
+                "[record]\ntrajectory_interval = 1e300\n",
+                "record.trajectory_interval",
+            ),
+            (
+                "[clock]\nlockstep_timeout = 1e300\n",
+                "clock.lockstep_timeout",
+            ),
+            (
+                "[clock]\nlockstep_timeout = 2e9\n",
+                "clock.lockstep_timeout",
+            ),
+            // A realtime tick shorter than the clock's nanosecond, or a run longer than the
+            // clock can pace: the plant computes the period in every clock mode.
+            ("[clock]\nspeed = 1e300\n", "clock.speed"),
+            ("[clock]\nspeed = 1e-300\n", "clock.speed"),
+            ("[clock]\nspeed = 1e-13\n", "clock.speed"),
+            (
+                "duration = 1000.0\n[clock]\nmode = \"realtime\"\nspeed = 1e-7\n",
+                "duration",
+            ),
+            (
+                "[followers]\nstart_box = { min = [-1e308, 0.0], max = [1e308, 1.0] }\n",
+                "followers.start_box",
+            ),
+        ] {
+            let e = err(text);
+            assert!(e.starts_with(&format!("{field} ")), "{text}: {e}");
+        }
+        // The edges that still run: 1 ns ticks at 1 kHz, and a 1e9 s wait.
+        assert!(parse("[clock]\nspeed = 1e6\n").is_ok());
+        assert!(parse("[clock]\nlockstep_timeout = 1e9\n").is_ok());
+    }
+
+    #[test]
+    fn times_shorter_than_one_tick_are_refused_by_name() {
+        let e = err("duration = 1e-12\n");
+        assert!(
+            e.contains("duration") && e.contains("one plant tick"),
+            "{e}"
+        );
+        let e = err("[record]\ntrajectory_interval = 1e-9\n");
+        assert!(e.contains("record.trajectory_interval"), "{e}");
+    }
+
+    #[test]
+    fn the_fleet_file_holds_no_curve_and_a_fleet_file_with_one_is_refused() {
+        let text = "seed = 3\n[followers]\ncount = 2\n";
+        let a = parse(&format!(
+            "{text}[curve]\ncenter = [12.5, -7.25]\nradius = 171.0\n"
+        ))
+        .expect("valid");
+        let b = parse(&format!(
+            "{text}[curve]\nkind = \"ellipse\"\nsemi_axes = [90.0, 40.0]\n"
+        ))
+        .expect("valid");
+        // What the fleet reads is the same whatever the curve: nothing in it depends on C.
+        assert_eq!(a.to_fleet_toml(), b.to_fleet_toml());
+        assert!(
+            !a.to_fleet_toml().contains("curve"),
+            "{}",
+            a.to_fleet_toml()
+        );
+        assert!(!a.to_fleet_toml().contains("171"), "{}", a.to_fleet_toml());
+        let fleet = FleetScenario::parse_fleet(&a.to_fleet_toml(), Path::new("f")).expect("valid");
+        assert_eq!(fleet, a.clone().without_curve());
+        assert_eq!(fleet.curve, Withheld);
+        // The station's file has the curve: a process of the fleet refuses to read it.
+        let e = FleetScenario::parse_fleet(&a.to_resolved_toml(), Path::new("f"))
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.starts_with("curve ") && e.contains("Assumption 1"), "{e}");
     }
 }

@@ -15,6 +15,10 @@ pub struct Robot {
     /// What was applied over the last tick.
     pub applied: V2,
     pub status: u32,
+    /// The speed limit scaled v down in the step that produced it. Kept apart from `status`,
+    /// which `inputs` rebuilds every tick, so that the bit reaches the state's readers
+    /// (plant/state, trajectory.csv, the counters) with the velocity it describes.
+    pub v_limited: bool,
     /// The station reports the robot's process down or frozen.
     pub down: bool,
 }
@@ -29,7 +33,7 @@ pub struct World {
 }
 
 impl World {
-    pub fn new(s: &Scenario) -> Self {
+    pub fn new<C>(s: &Scenario<C>) -> Self {
         let mut starts = vec![s.leader_start];
         starts.extend(s.followers.iter().map(|f| f.start));
         let robots = starts
@@ -40,6 +44,7 @@ impl World {
                 command: None,
                 applied: V2::zeros(),
                 status: status::WAITING,
+                v_limited: false,
                 down: false,
             })
             .collect();
@@ -73,6 +78,7 @@ impl World {
             r.applied = u;
             r.status = st
                 | if hit { status::U_SATURATED } else { 0 }
+                | if r.v_limited { status::V_SATURATED } else { 0 }
                 | if r.down { status::PROCESS_DOWN } else { 0 };
         }
     }
@@ -86,9 +92,14 @@ impl World {
             r.v += u * dt;
             let (v, hit) = saturate(r.v, self.v_max);
             r.v = v;
-            if hit {
-                r.status |= status::V_SATURATED;
-            }
+            r.v_limited = hit;
+            // plant/state publishes this state before the next `inputs`: its V_SATURATED bit
+            // must already describe the new velocity.
+            r.status = if hit {
+                r.status | status::V_SATURATED
+            } else {
+                r.status & !status::V_SATURATED
+            };
         }
     }
 
@@ -244,16 +255,91 @@ mod tests {
         assert!(g.take().is_empty());
     }
 
+    /// The plant's tick as `plant::run` orders it: inputs, then the readers of the tick (the
+    /// counters and trajectory.csv), then the step, then plant/state.
+    fn tick(w: &mut World, k: u64, counters: &mut [crate::stats::RobotCounters]) -> Vec<u32> {
+        w.inputs(k);
+        crate::stats::count_status(counters, w.robots.iter().map(|r| r.status));
+        let logged = w.robots.iter().map(|r| r.status).collect();
+        w.integrate();
+        logged
+    }
+
     #[test]
     fn limits_scale_input_and_speed() {
         let mut w = world("[plant]\nrate_hz = 10\nu_max = 1.0\nv_max = 0.5\n");
         w.set_command(1, V2::new(30.0, 40.0), 0);
         w.inputs(0);
-        assert!((w.robots[1].applied.norm() - 1.0).abs() < 1e-12);
+        assert!((w.robots[1].applied - V2::new(0.6, 0.8)).norm() < 1e-12);
+        assert_ne!(w.robots[1].status & status::U_SATURATED, 0);
         for _ in 0..20 {
             w.integrate();
         }
         assert!((w.robots[1].v.norm() - 0.5).abs() < 1e-12);
-        assert_ne!(w.robots[1].status & status::V_SATURATED, 0);
+    }
+
+    #[test]
+    fn the_v_saturated_bit_reaches_the_logged_status_the_counters_and_plant_state() {
+        // u = 2 cm/s² at 10 Hz: v = 0.2, 0.4, then 0.6 is cut to v_max = 0.5 by the step of
+        // tick 2 and by every step after it. The state of tick k carries the bit when the step
+        // that produced it (tick k − 1) cut it: ticks 3 … 9 of 10.
+        let mut w = world("[plant]\nrate_hz = 10\nv_max = 0.5\n");
+        let mut counters = vec![crate::stats::RobotCounters::default(); 2];
+        let mut logged = vec![];
+        for k in 0..10 {
+            w.set_command(1, V2::new(2.0, 0.0), k);
+            logged.push(tick(&mut w, k, &mut counters)[1]);
+            // What plant/state publishes after the step: the bit of the velocity it carries.
+            let published = w.wire_state(1).status & status::V_SATURATED != 0;
+            assert_eq!(published, k >= 2, "plant/state after tick {k}");
+        }
+        let with_bit: Vec<u64> = (0..10)
+            .filter(|&k| logged[k as usize] & status::V_SATURATED != 0)
+            .collect();
+        assert_eq!(with_bit, vec![3, 4, 5, 6, 7, 8, 9]);
+        assert_eq!(counters[1].v_saturated_ticks, 7);
+        assert_eq!(counters[1].u_saturated_ticks, 0);
+        // The leader never moved: its bit never shows.
+        assert_eq!(counters[0].v_saturated_ticks, 0);
+        // Once the robot slows below the limit, the bit goes with the step that ends it.
+        w.set_command(1, V2::new(-2.0, 0.0), 10);
+        assert_ne!(tick(&mut w, 10, &mut counters)[1] & status::V_SATURATED, 0);
+        assert_eq!(w.wire_state(1).status & status::V_SATURATED, 0);
+        w.set_command(1, V2::new(-2.0, 0.0), 11);
+        assert_eq!(tick(&mut w, 11, &mut counters)[1] & status::V_SATURATED, 0);
+        assert_eq!(counters[1].v_saturated_ticks, 8);
+    }
+
+    #[test]
+    fn the_counters_count_waiting_braking_and_saturated_ticks() {
+        // 10 Hz, command_timeout 0.2 s = 2 ticks: robot 1's only command (at tick 0) holds over
+        // ticks 0, 1, 2 and the brake takes over at tick 3; the leader never commands and waits
+        // all 10 ticks. u = 50 > u_max = 10: saturated while the command holds.
+        let mut w =
+            world("[plant]\nrate_hz = 10\nu_max = 10.0\ncommand_timeout = 0.2\nbrake = 1.0\n");
+        let mut counters = vec![crate::stats::RobotCounters::default(); 2];
+        w.set_command(1, V2::new(50.0, 0.0), 0);
+        let mut braking_from = None;
+        for k in 0..10 {
+            let st = tick(&mut w, k, &mut counters)[1];
+            if st & status::BRAKING != 0 && braking_from.is_none() {
+                braking_from = Some(k);
+            }
+        }
+        assert_eq!(braking_from, Some(3));
+        assert_eq!(
+            (
+                counters[1].u_saturated_ticks,
+                counters[1].braking_ticks,
+                counters[1].waiting_ticks
+            ),
+            (3, 7, 0)
+        );
+        assert_eq!(
+            (counters[0].waiting_ticks, counters[0].braking_ticks),
+            (10, 0)
+        );
+        // Braking is u = −b_brake·v: v = 3 cm/s after three ticks at 10 cm/s², then it decays.
+        assert!((w.robots[1].v.x - 3.0 * 0.9f64.powi(7)).abs() < 1e-9);
     }
 }

@@ -92,6 +92,8 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         .map_err(RunError::io(format!("resolving {}", run_dir.display())))?;
     std::fs::write(run_dir.join(files::RESOLVED_SCENARIO), s.to_resolved_toml())
         .map_err(RunError::io("writing the resolved scenario"))?;
+    std::fs::write(run_dir.join(files::FLEET_SCENARIO), s.to_fleet_toml())
+        .map_err(RunError::io("writing the fleet's scenario"))?;
     let domain = Domain::fresh();
     ipc::write_config_file(&run_dir, &domain.prefix, &domain.root)
         .map_err(RunError::io("writing config/iceoryx2.toml"))?;

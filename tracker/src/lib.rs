@@ -44,7 +44,7 @@ pub struct Camera {
 }
 
 impl Camera {
-    pub fn new(s: &Scenario) -> Result<Self, RunError> {
+    pub fn new<C>(s: &Scenario<C>) -> Result<Self, RunError> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed);
         // Stream 1 seeds the start box; the camera has its own.
         rng.set_stream(2);

@@ -109,8 +109,13 @@ pub struct ControlTerms {
 }
 
 /// eq. (2)–(5): u = −k ∇(f²) − b v + ω J n, with ∇(f²) = 2 f ∇f and n = ∇f/|∇f|.
-/// The paper's R_θ with θ = ∓π/2 on either side of C, applied to e' = ∇f²/|∇f²| = sign(f)·n,
-/// gives ω J n on both sides (the two sign switches cancel), so this form is also defined on C.
+///
+/// The circulation follows the paper's words and figures, not its formula (README, Deviations):
+/// eq. (3)–(5) taken literally, e′ = ∇f²/|∇f²| = sign(f)·n turned by R_θ with θ = −π/2 where
+/// f > 0 and π/2 otherwise, give ω Jᵀ n on both sides of C, counter-clockwise for ω > 0. The
+/// text under eq. (5) and Figs. 5–6 say clockwise for ω > 0, which is what e′ gives when it
+/// points "towards the direction of decreasing f²" (−sign(f)·n), as the paper also says: then
+/// ω J n on both sides, a form that is also defined on C.
 pub fn leader_control(curve: &CurveSpec, gains: &LeaderGains, q: V2, v: V2) -> ControlTerms {
     let (f, grad_f) = curve.implicit(q);
     let tracking = -gains.k * (2.0 * f * grad_f);
@@ -346,13 +351,24 @@ mod tests {
     }
 
     #[test]
-    fn leader_converges_to_the_curve_from_near_the_centre() {
-        // Proposition 1, with the paper's simulation gains and start.
+    fn leader_converges_to_the_offset_orbit_the_equations_predict() {
+        // Proposition 1 with the paper's simulation gains and start. On a circular orbit of
+        // radius ρ at the cruise speed V = ω/b (Proposition 2) the tracking term alone supplies
+        // the centripetal acceleration: 4kρ(ρ² − r²) = V²/ρ, so the leader rides just outside
+        // C, by e = ρ − r ≈ V²/(8kr³) = 0.005 cm here. A dropped factor 2 in ∇f² = 2f∇f doubles
+        // e, a quartered k quadruples it.
         let g = LeaderGains {
             k: 5e-5,
             b: 5.0,
             omega: 20.0,
         };
+        let (r, speed) = (200.0_f64, 20.0 / 5.0);
+        let mut rho = r;
+        for _ in 0..50 {
+            rho = (r * r + speed * speed / (4.0 * g.k * rho * rho)).sqrt();
+        }
+        let predicted = rho - r;
+        assert!((predicted - 0.005).abs() < 1e-4, "{predicted}");
         let dt = 1e-3;
         let (mut q, mut v) = (V2::new(5.0, 3.0), V2::zeros());
         for _ in 0..100_000 {
@@ -360,7 +376,69 @@ mod tests {
             q += v * dt + 0.5 * u * dt * dt;
             v += u * dt;
         }
-        assert!(circle().distance(q) < 0.5);
+        let offset = q.norm() - r;
+        assert!(
+            (offset - predicted).abs() < 0.05 * predicted,
+            "offset {offset} cm, predicted {predicted} cm"
+        );
+        assert!(
+            (v.norm() - speed).abs() < 1e-3 * speed,
+            "speed {}",
+            v.norm()
+        );
+    }
+
+    #[test]
+    fn leader_terms_off_the_curve_match_eq_2_by_hand() {
+        let g = LeaderGains {
+            k: 5e-5,
+            b: 5.0,
+            omega: 20.0,
+        };
+        // Outside the circle at (210, 0): f = 210² − 200² = 4100, ∇f = (420, 0),
+        // ∇f² = 2·4100·420 = 3 444 000, −k∇f² = −172.2; clockwise there is −y.
+        let t = leader_control(&circle(), &g, V2::new(210.0, 0.0), V2::new(1.0, 2.0));
+        assert!(close(t.tracking, V2::new(-172.2, 0.0), 1e-9), "{t:?}");
+        assert!(close(t.damping, V2::new(-5.0, -10.0), 1e-12), "{t:?}");
+        assert!(close(t.circulation, V2::new(0.0, -20.0), 1e-12), "{t:?}");
+        assert!(close(t.u, V2::new(-177.2, -30.0), 1e-9), "{t:?}");
+        // Inside, at (0, 150): f = −17 500, ∇f = (0, 300), −k·2f∇f = (0, 525) outward; clockwise
+        // at the top of the circle is +x.
+        let t = leader_control(&circle(), &g, V2::new(0.0, 150.0), V2::zeros());
+        assert!(close(t.tracking, V2::new(0.0, 525.0), 1e-9), "{t:?}");
+        assert!(close(t.u, V2::new(20.0, 525.0), 1e-9), "{t:?}");
+        // Off centre, an ellipse: d = (3, 1) from its centre, a = 4, b = 2: f = 9/16 + 1/4 − 1
+        // = −0.1875, ∇f = (6/16, 2/4) = (0.375, 0.5), −k·2f∇f = (11 250, 15 000) for k = 8e4;
+        // n = (0.6, 0.8), J n = (0.8, −0.6).
+        let e = CurveSpec::Ellipse {
+            center: [1.0, 2.0],
+            semi_axes: [4.0, 2.0],
+        };
+        let g = LeaderGains {
+            k: 8e4,
+            b: 2.0,
+            omega: 10.0,
+        };
+        let t = leader_control(&e, &g, V2::new(4.0, 3.0), V2::new(-1.0, 0.5));
+        assert!(
+            close(t.tracking, V2::new(11_250.0, 15_000.0), 1e-7),
+            "{t:?}"
+        );
+        assert!(close(t.damping, V2::new(2.0, -1.0), 1e-12), "{t:?}");
+        assert!(close(t.circulation, V2::new(8.0, -6.0), 1e-12), "{t:?}");
+        assert!(close(t.u, V2::new(11_260.0, 14_993.0), 1e-7), "{t:?}");
+        // At the centre ∇f = 0: no direction to circulate, and no tracking either.
+        let t = leader_control(
+            &circle(),
+            &LeaderGains {
+                k: 5e-5,
+                b: 5.0,
+                omega: 20.0,
+            },
+            V2::zeros(),
+            V2::zeros(),
+        );
+        assert_eq!(t.u, V2::zeros());
     }
 
     #[test]
@@ -371,7 +449,7 @@ mod tests {
             omega: -20.0,
         };
         let t = leader_control(&circle(), &g, V2::new(200.0, 0.0), V2::zeros());
-        assert!(t.u.y > 0.0);
+        assert!(close(t.u, V2::new(0.0, 20.0), 1e-12), "{t:?}");
     }
 
     #[test]
@@ -388,6 +466,43 @@ mod tests {
     }
 
     #[test]
+    fn ellipse_distance_is_exact_between_the_nodes_of_the_coarse_scan() {
+        // q = p(θ) + δ·n̂(θ): on the normal through p(θ), at distance |δ| from the curve (inside,
+        // |δ| is below the radius of curvature there). θ lies halfway between two of the 64 scan
+        // nodes, where the scan alone is off by about 1e-4 cm: only Newton's step gets it.
+        let (a, b) = (4.0, 2.0);
+        let e = CurveSpec::Ellipse {
+            center: [1.0, -2.0],
+            semi_axes: [a, b],
+        };
+        let node = std::f64::consts::TAU / 64.0;
+        for (k, delta) in [
+            (3.5, 1.5),
+            (3.5, -0.5),
+            (20.5, 0.75),
+            (45.5, 3.0),
+            (60.5, -0.25),
+        ] {
+            let th: f64 = k * node;
+            let p = V2::new(a * th.cos(), b * th.sin());
+            let n = V2::new(th.cos() / a, th.sin() / b).normalize();
+            let q = e.center() + p + delta * n;
+            let d = e.distance(q);
+            assert!(
+                (d - f64::abs(delta)).abs() < 1e-9,
+                "θ = {th}, δ = {delta}: distance {d}"
+            );
+        }
+        // The circle's distance is exact: | |q − c| − r |.
+        let c = CurveSpec::Circle {
+            center: [3.0, 4.0],
+            radius: 10.0,
+        };
+        assert!((c.distance(V2::new(3.0 + 9.0, 4.0 + 12.0)) - 5.0).abs() < 1e-12);
+        assert!((c.distance(V2::new(6.0, 8.0)) - 5.0).abs() < 1e-12);
+    }
+
+    #[test]
     fn region_force_is_zero_in_the_ring_and_points_into_it_outside() {
         let (k1, k2) = (6.0, 6.0);
         assert_eq!(region_force(&RING, k1, k2, V2::new(40.0, 0.0)), V2::zeros());
@@ -399,6 +514,43 @@ mod tests {
         // inside r₂: +k₂·4(r₂² − ρ²)d, pushing away from the leader
         let inn = region_force(&RING, k1, k2, V2::new(0.0, 10.0));
         assert_eq!(inn, V2::new(0.0, 6.0 * 4.0 * (400.0 - 100.0) * 10.0));
+    }
+
+    /// Central differences of a potential of q.
+    fn gradient(f: impl Fn(V2) -> f64, q: V2) -> V2 {
+        let h = 1e-5;
+        V2::new(
+            (f(q + V2::new(h, 0.0)) - f(q - V2::new(h, 0.0))) / (2.0 * h),
+            (f(q + V2::new(0.0, h)) - f(q - V2::new(0.0, h))) / (2.0 * h),
+        )
+    }
+
+    #[test]
+    fn region_force_is_minus_the_gradient_of_eq_7_and_8() {
+        // u_r = −k₁∇f₁² − k₂∇f₂², f₁ = ρ² − r₁² outside r₁, f₂ = r₂² − ρ² inside r₂; the
+        // gains differ so that a swapped k₁/k₂ shows.
+        let (k1, k2) = (6.0, 0.5);
+        let potential = |d: V2| {
+            let rho2 = d.norm_squared();
+            let f1 = if rho2 > 3600.0 { rho2 - 3600.0 } else { 0.0 };
+            let f2 = if rho2 < 400.0 { 400.0 - rho2 } else { 0.0 };
+            k1 * f1 * f1 + k2 * f2 * f2
+        };
+        for d in [
+            V2::new(42.0, 56.0),
+            V2::new(-61.0, 3.0),
+            V2::new(-5.0, -12.0),
+            V2::new(11.0, 9.0),
+            V2::new(0.5, -0.25),
+            V2::new(30.0, -40.0),
+        ] {
+            let want = -gradient(potential, d);
+            let got = region_force(&RING, k1, k2, d);
+            assert!(
+                (got - want).norm() <= 1e-6 * want.norm().max(1.0),
+                "d = {d:?}: {got:?} vs {want:?}"
+            );
+        }
     }
 
     #[test]
@@ -422,12 +574,46 @@ mod tests {
         let near = avoidance_force(&BARRIER, &[V2::new(10.01, 0.0)]).x;
         let far = avoidance_force(&BARRIER, &[V2::new(20.0, 0.0)]).x;
         assert!(near > 1000.0 * far);
-        // antisymmetric, as the bidirectional sensing of Assumption 3 needs
-        let q = V2::new(8.0, -11.0);
-        assert_eq!(
-            avoidance_gradient(&BARRIER, q),
-            -avoidance_gradient(&BARRIER, -q)
-        );
+    }
+
+    #[test]
+    fn avoidance_is_the_gradient_of_eq_10_for_both_robots_of_a_pair() {
+        // f^a(q_ij) = (min{0, (|q_ij|² − R_d²)/(|q_ij|² − r_d²)})², eq. (10). Its gradient with
+        // respect to q_i is the law's ∇_i f^a; with respect to q_j it is −∇_i f^a (the
+        // antisymmetry Proposition 3's proof needs, from Assumption 3). Both by central
+        // differences of the potential itself, off the axes.
+        let (big, small) = (25.0_f64 * 25.0, 10.0_f64 * 10.0);
+        let potential = |q_ij: V2| {
+            let s = q_ij.norm_squared();
+            let m = ((s - big) / (s - small)).min(0.0);
+            m * m
+        };
+        let q_j = V2::new(-3.0, 7.5);
+        for q_ij in [
+            V2::new(8.0, -11.0),
+            V2::new(-12.0, 5.0),
+            V2::new(17.0, 14.0),
+            V2::new(0.5, -10.5),
+            V2::new(-20.0, -9.0),
+        ] {
+            let q_i = q_j + q_ij;
+            let law = avoidance_gradient(&BARRIER, q_ij);
+            let wrt_i = gradient(|x| potential(x - q_j), q_i);
+            let wrt_j = gradient(|x| potential(q_i - x), q_j);
+            let tol = 1e-6 * law.norm().max(1e-3);
+            assert!(
+                (law - wrt_i).norm() <= tol,
+                "{q_ij:?}: {law:?} vs {wrt_i:?}"
+            );
+            assert!(
+                (law + wrt_j).norm() <= tol,
+                "{q_ij:?}: {law:?} vs −{wrt_j:?}"
+            );
+        }
+        // The input sums over the neighbours, in the order given: −k_a Σ_j ∇_i f^a.
+        let pair = [V2::new(15.0, 0.0), V2::new(0.0, -12.0)];
+        let sum = avoidance_gradient(&BARRIER, pair[0]) + avoidance_gradient(&BARRIER, pair[1]);
+        assert!(close(avoidance_force(&BARRIER, &pair), -20.0 * sum, 1e-9));
     }
 
     #[test]
@@ -477,17 +663,169 @@ mod tests {
     }
 
     #[test]
-    fn centripetal_compensation_holds_a_circular_orbit() {
-        // With compensation c = 1 the designed orbit is a circle at ρ; its centripetal
-        // acceleration (ω/b)²/ρ points at the leader.
-        let e_c = V2::new(-1.0, 0.0);
-        let c = centripetal_compensation(1.0, 100.0, 2.5, 40.0, e_c);
-        assert!(close(c, V2::new(-(40.0 * 40.0) / 40.0, 0.0), 1e-12));
+    fn centripetal_compensation_points_at_the_leader_with_v_squared_over_rho() {
+        // c (ω/b)²/ρ e_c at points all round the leader and at several radii.
+        for k in 0..36 {
+            let th = k as f64 * 10f64.to_radians();
+            for rho in [5.0, 20.0, 37.5, 60.0] {
+                let e_c = -V2::new(th.cos(), th.sin());
+                let c = centripetal_compensation(0.8, 100.0, 2.5, rho, e_c);
+                let want = 0.8 * 40.0 * 40.0 / rho * e_c;
+                assert!(close(c, want, 1e-9), "θ = {th}, ρ = {rho}: {c:?}");
+            }
+        }
+    }
+
+    /// A follower around a still leader, started on the designed orbit: radius ρ₀, tangential
+    /// speed ω/b. Returns (min ρ, max ρ, laps) over `seconds`.
+    fn orbit(centripetal: f64, rho0: f64, seconds: f64) -> (f64, f64, f64) {
+        let g = FollowerGains {
+            k1: 6.0,
+            k2: 6.0,
+            b: 2.5,
+            omega: 100.0,
+            centripetal,
+        };
+        let dt = 1e-4;
+        // Clockwise for ω > 0: at (ρ₀, 0) the follower moves −y.
+        let (mut q, mut v) = (V2::new(rho0, 0.0), V2::new(0.0, -g.omega / g.b));
+        let (mut lo, mut hi, mut angle, mut last) = (rho0, rho0, 0.0, 0.0_f64);
+        for _ in 0..(seconds / dt) as usize {
+            let u = follower_control(&g, &RING, &BARRIER, q, v, V2::zeros(), V2::zeros(), &[]).u;
+            q += v * dt + 0.5 * u * dt * dt;
+            v += u * dt;
+            lo = lo.min(q.norm());
+            hi = hi.max(q.norm());
+            let a = q.y.atan2(q.x);
+            let mut step = a - last;
+            if step > std::f64::consts::PI {
+                step -= std::f64::consts::TAU;
+            } else if step < -std::f64::consts::PI {
+                step += std::f64::consts::TAU;
+            }
+            angle += step;
+            last = a;
+        }
+        (lo, hi, angle / std::f64::consts::TAU)
     }
 
     #[test]
-    fn follower_settles_in_the_ring_around_a_still_leader() {
-        // Proposition 3 + 5: a stationary leader, one follower starting outside the ring.
+    fn centripetal_compensation_holds_the_designed_orbit_for_whole_laps() {
+        // With c = 1, (ω/b)²/ρ is exactly the centripetal acceleration of the designed orbit
+        // (speed ω/b, radius ρ): the follower stays on it, lap after lap, clockwise for ω > 0.
+        // At 40 cm/s on ρ = 40 cm a lap takes 2π s.
+        let (lo, hi, laps) = orbit(1.0, 40.0, 20.0);
+        assert!(lo > 39.9 && hi < 40.1, "ρ in [{lo}, {hi}]");
+        assert!(
+            (laps + 20.0 / std::f64::consts::TAU).abs() < 0.01,
+            "{laps} laps"
+        );
+        // Without it nothing inside the ring supplies that acceleration: the follower drifts out
+        // to r₁, where the region force takes over (Remark 3).
+        let (_, hi, _) = orbit(0.0, 40.0, 20.0);
+        assert!(hi > 60.0, "without compensation ρ reaches only {hi}");
+        // Over-compensated it spirals in to r₂.
+        let (lo, _, _) = orbit(2.0, 40.0, 20.0);
+        assert!(lo < 20.0, "over-compensated ρ stays above {lo}");
+    }
+
+    #[test]
+    fn the_centripetal_term_is_part_of_the_follower_input() {
+        // At d = (40, 0) at rest: circulation (0, −100); compensation (ω/b)²/ρ = 40²/40 = 40
+        // toward the leader, (−40, 0); no other term acts.
+        let g = FollowerGains {
+            k1: 6.0,
+            k2: 6.0,
+            b: 2.5,
+            omega: 100.0,
+            centripetal: 1.0,
+        };
+        let t = follower_control(
+            &g,
+            &RING,
+            &BARRIER,
+            V2::new(41.0, 2.0),
+            V2::new(0.5, 0.5),
+            V2::new(1.0, 2.0),
+            V2::new(0.5, 0.5),
+            &[],
+        );
+        assert!(close(t.centripetal, V2::new(-40.0, 0.0), 1e-12), "{t:?}");
+        assert!(close(t.u, V2::new(-40.0, -100.0), 1e-12), "{t:?}");
+        let off = follower_control(
+            &FollowerGains {
+                centripetal: 0.0,
+                ..g
+            },
+            &RING,
+            &BARRIER,
+            V2::new(41.0, 2.0),
+            V2::new(0.5, 0.5),
+            V2::new(1.0, 2.0),
+            V2::new(0.5, 0.5),
+            &[],
+        );
+        assert_eq!(off.centripetal, V2::zeros());
+        assert!(close(t.u - off.u, V2::new(-40.0, 0.0), 1e-12));
+    }
+
+    #[test]
+    fn every_term_of_eq_6_enters_the_follower_input() {
+        // Outside r₁ at d = (70, 0), moving, with a neighbour 15 cm away: each term by hand.
+        let g = FollowerGains {
+            k1: 1e-3,
+            k2: 6.0,
+            b: 2.0,
+            omega: 10.0,
+            centripetal: 0.5,
+        };
+        let t = follower_control(
+            &g,
+            &RING,
+            &BARRIER,
+            V2::new(70.0, 0.0),
+            V2::new(1.0, -3.0),
+            V2::zeros(),
+            V2::new(0.5, 0.0),
+            &[V2::new(0.0, 15.0)],
+        );
+        let region = V2::new(-1e-3 * 4.0 * 1300.0 * 70.0, 0.0);
+        let damping = V2::new(-1.0, 6.0);
+        let s = 225.0;
+        let avoid = V2::new(
+            0.0,
+            -20.0 * 4.0 * 525.0 * (s - 625.0) / (s - 100.0_f64).powi(3) * 15.0,
+        );
+        let circ = V2::new(0.0, -10.0);
+        let comp = V2::new(-0.5 * 25.0 / 70.0, 0.0);
+        assert!(close(t.tracking, region, 1e-9), "{t:?}");
+        assert!(close(t.damping, damping, 1e-12), "{t:?}");
+        assert!(close(t.avoidance, avoid, 1e-9), "{t:?}");
+        assert!(close(t.circulation, circ, 1e-12), "{t:?}");
+        assert!(close(t.centripetal, comp, 1e-12), "{t:?}");
+        assert!(
+            close(t.u, region + damping + avoid + circ + comp, 1e-9),
+            "{t:?}"
+        );
+        // On top of the leader e_c is undefined: neither circulation nor compensation.
+        let on = follower_control(
+            &g,
+            &RING,
+            &BARRIER,
+            V2::new(3.0, 4.0),
+            V2::zeros(),
+            V2::new(3.0, 4.0),
+            V2::zeros(),
+            &[],
+        );
+        assert_eq!((on.circulation, on.centripetal), (V2::zeros(), V2::zeros()));
+    }
+
+    #[test]
+    fn follower_settles_in_the_ring_around_a_still_leader_and_laps_it() {
+        // Propositions 3 and 5 with the experiment's gains: a stationary leader, one follower
+        // starting outside the ring. It enters the ring and then goes round the leader
+        // counter-clockwise (ω < 0), whole laps of unwrapped angle, not a sign of a sum.
         let g = FollowerGains {
             k1: 5e-5,
             k2: 5e-5,
@@ -501,20 +839,29 @@ mod tests {
         };
         let dt = 1e-3;
         let (mut q, mut v) = (V2::new(90.0, 10.0), V2::zeros());
-        let mut signed_area = 0.0;
+        let (mut angle, mut last) = (0.0, q.y.atan2(q.x));
+        let (mut lo, mut hi) = (f64::INFINITY, 0.0_f64);
         for k in 0..300_000 {
             let u = follower_control(&g, &ring, &BARRIER, q, v, V2::zeros(), V2::zeros(), &[]).u;
             q += v * dt + 0.5 * u * dt * dt;
             v += u * dt;
-            if k > 200_000 {
-                signed_area += cross_z(q, v);
+            if k >= 200_000 {
+                let a = q.y.atan2(q.x);
+                let step = (a - last + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
+                angle += step;
+                lo = lo.min(q.norm());
+                hi = hi.max(q.norm());
             }
+            last = q.y.atan2(q.x);
         }
-        let rho = q.norm();
-        assert!((20.0 - 0.5..=40.0 + 0.5).contains(&rho), "rho {rho}");
+        assert!(lo >= 20.0 - 0.5 && hi <= 40.0 + 0.5, "ρ in [{lo}, {hi}]");
+        // 100 s at |ω|/b = 2 cm/s near ρ ≈ 40 cm: about 100·2/(2π·40) ≈ 0.8 laps.
+        let laps = angle / std::f64::consts::TAU;
+        let designed = 100.0 * 2.0 / (std::f64::consts::TAU * hi);
         assert!(
-            signed_area > 0.0,
-            "negative ω must circulate counter-clockwise"
+            laps > 0.0 && (laps - designed).abs() < 0.25 * designed,
+            "{laps} laps, designed {designed}"
         );
     }
 

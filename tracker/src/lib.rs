@@ -31,9 +31,18 @@ pub struct Frame {
     pub neighbours: Vec<Vec<[f64; 2]>>,
 }
 
+/// Words of a robot's noise stream reserved for one frame. A frame draws three numbers (the
+/// dropout and two Gaussians, about 6 words; the Gaussian sampler rejects rarely), so one
+/// frame's draws never reach into the next frame's words.
+const WORDS_PER_FRAME: u128 = 64;
+
 /// The camera model, free of I/O so that it can be tested and replayed.
 pub struct Camera {
-    rng: rand_chacha::ChaCha8Rng,
+    /// One noise stream per robot (ChaCha stream 2 + robot of the scenario's seed; stream 1
+    /// seeds the start box), positioned by frame number. So the noise of (seed, frame, robot)
+    /// is the same whenever it is drawn: a restarted tracker continues the stream, and one
+    /// robot's dropout never shifts another's noise.
+    streams: Vec<rand_chacha::ChaCha8Rng>,
     noise: Normal<f64>,
     dropout: f64,
     velocity: VelocityMode,
@@ -45,11 +54,15 @@ pub struct Camera {
 
 impl Camera {
     pub fn new<C>(s: &Scenario<C>) -> Result<Self, RunError> {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed);
-        // Stream 1 seeds the start box; the camera has its own.
-        rng.set_stream(2);
+        let streams = (0..s.robot_count())
+            .map(|i| {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed);
+                rng.set_stream(2 + i as u64);
+                rng
+            })
+            .collect();
         Ok(Camera {
-            rng,
+            streams,
             noise: Normal::new(0.0, s.tracker.noise_std)
                 .map_err(|e| RunError::Other(format!("tracker.noise_std: {e}")))?,
             dropout: s.tracker.dropout,
@@ -63,31 +76,46 @@ impl Camera {
 
     /// Captures the state of `tick` into the delay line.
     pub fn capture(&mut self, tick: u64, t: f64, truth: &[RobotState]) {
+        let number = tick / self.schedule.decimation;
         let mut robots = Vec::with_capacity(truth.len());
         for (i, r) in truth.iter().enumerate() {
-            // Always draw the same numbers per robot and frame, so that one robot's dropout
-            // never shifts another robot's noise.
-            let missed = self.rng.gen::<f64>() < self.dropout;
-            let nx = self.noise.sample(&mut self.rng);
-            let ny = self.noise.sample(&mut self.rng);
+            let Some(rng) = self.streams.get_mut(i) else {
+                // More robots in plant/state than in the scenario: the tracker checks the count
+                // before it captures, so this is unreachable; such a robot is not seen.
+                robots.push(Measurement {
+                    q: r.q,
+                    v: r.v,
+                    seen: false,
+                });
+                continue;
+            };
+            rng.set_word_pos(number as u128 * WORDS_PER_FRAME);
+            let missed = rng.gen::<f64>() < self.dropout;
+            let nx = self.noise.sample(rng);
+            let ny = self.noise.sample(rng);
             let q = [r.q[0] + nx, r.q[1] + ny];
-            let v = match self.velocity {
-                VelocityMode::Ideal => r.v,
-                VelocityMode::Difference => match self.last_seen[i] {
+            let (v, known) = match self.velocity {
+                VelocityMode::Ideal => (r.v, true),
+                VelocityMode::Difference => match self.last_seen.get(i).copied().flatten() {
                     Some((q0, t0)) if t > t0 => {
-                        [(q[0] - q0[0]) / (t - t0), (q[1] - q0[1]) / (t - t0)]
+                        ([(q[0] - q0[0]) / (t - t0), (q[1] - q0[1]) / (t - t0)], true)
                     }
-                    // The first sighting has no difference yet; robots start at rest.
-                    _ => [0.0, 0.0],
+                    // Robots start at rest, so the first frame of a run knows v = 0. A robot
+                    // first seen later (after a tracker restart, or dropped out since the
+                    // start) has one position and no difference: it is not reported this frame
+                    // rather than reported at rest.
+                    _ => ([0.0, 0.0], t == 0.0),
                 },
             };
             if !missed {
-                self.last_seen[i] = Some((q, t));
+                if let Some(slot) = self.last_seen.get_mut(i) {
+                    *slot = Some((q, t));
+                }
             }
             robots.push(Measurement {
                 q,
                 v,
-                seen: !missed,
+                seen: !missed && known,
             });
         }
         // Range sensing is on board: it sees every follower within R_d, whatever the camera missed.
@@ -107,7 +135,6 @@ impl Camera {
                 }
             }
         }
-        let number = tick / self.schedule.decimation;
         self.queue.push_back(Frame {
             number,
             t_capture: t,
@@ -410,5 +437,84 @@ mod tests {
             (v[0] - 50.0).abs() < 1e-9 && (v[1] + 100.0).abs() < 1e-9,
             "{v:?}"
         );
+    }
+
+    #[test]
+    fn a_restarted_camera_continues_the_noise_stream() {
+        let s = scenario("[tracker]\nnoise_std = 0.3\ndropout = 0.2\n");
+        let mut first = Camera::new(&s).expect("first");
+        let mut frames = vec![];
+        for k in 0..50 {
+            first.capture(k, k as f64 * 0.01, &truth());
+            frames.push(first.due(k).expect("frame"));
+        }
+        // A tracker started at frame 20 measures what the first one did from there on.
+        let mut restarted = Camera::new(&s).expect("restarted");
+        for k in 20..50 {
+            restarted.capture(k, k as f64 * 0.01, &truth());
+            assert_eq!(
+                restarted.due(k).expect("frame"),
+                frames[k as usize],
+                "frame {k}"
+            );
+        }
+        // The noise is keyed by frame and by robot: no two of them repeat a number.
+        let mut errors: Vec<f64> = frames
+            .iter()
+            .flat_map(|f| {
+                f.robots
+                    .iter()
+                    .zip(truth())
+                    .map(|(m, r)| m.q[0] - r.q[0])
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let n = errors.len();
+        errors.sort_by(f64::total_cmp);
+        errors.dedup();
+        assert_eq!(errors.len(), n, "a noise value repeats");
+        // Another seed, other noise.
+        let mut other = Camera::new(&Scenario { seed: 6, ..s }).expect("other");
+        other.capture(0, 0.0, &truth());
+        assert_ne!(
+            other.due(0).expect("frame").robots[1].q,
+            frames[0].robots[1].q
+        );
+    }
+
+    #[test]
+    fn the_noise_of_a_frame_does_not_depend_on_the_frames_captured_before_it() {
+        // Capturing every frame or every other one gives frame 10 the same noise.
+        let s = scenario("[tracker]\nnoise_std = 0.5\n");
+        let (mut every, mut some) = (Camera::new(&s).expect("a"), Camera::new(&s).expect("b"));
+        for k in 0..=10 {
+            every.capture(k, k as f64 * 0.01, &truth());
+            if k % 2 == 0 {
+                some.capture(k, k as f64 * 0.01, &truth());
+            }
+        }
+        assert_eq!(every.due(10), some.due(10));
+    }
+
+    #[test]
+    fn velocity_by_differences_withholds_a_robot_first_seen_after_the_start() {
+        // A tracker (re)started at t = 0.07 s has no earlier position: one frame of positions
+        // gives no difference, so the robots are not reported rather than reported at rest.
+        let s = scenario("[tracker]\nvelocity = \"difference\"\n");
+        let mut c = Camera::new(&s).expect("camera");
+        let mut t = truth();
+        c.capture(7, 0.07, &t);
+        let f = c.due(7).expect("frame 7");
+        assert!(f.robots.iter().all(|m| !m.seen), "{f:?}");
+        t[1].q = [0.3, -0.2];
+        c.capture(8, 0.08, &t);
+        let f = c.due(8).expect("frame 8");
+        assert!(f.robots.iter().all(|m| m.seen));
+        let v = f.robots[1].v;
+        assert!(
+            (v[0] - 30.0).abs() < 1e-9 && (v[1] + 20.0).abs() < 1e-9,
+            "{v:?}"
+        );
+        assert_eq!(f.robots[0].v, [0.0, 0.0], "robot 0 did not move");
     }
 }

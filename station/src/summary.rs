@@ -1,6 +1,6 @@
 //! The run's summary: what a reviewer checks against the paper (DESIGN.md, "Running").
 
-use common::control::{cross_z, V2};
+use common::control::V2;
 use common::scenario::Scenario;
 use common::trajectory::Trajectory;
 use serde::Serialize;
@@ -16,8 +16,43 @@ pub struct LeaderSummary {
     pub speed_min: f64,
     pub speed_max: f64,
     pub speed_target: f64,
-    pub speed_error_max_percent: f64,
+    /// Worst |speed − target| after settling, % of the target; none for a target of 0 (ω_ℓ = 0).
+    pub speed_error_max_percent: Option<f64>,
+    /// Sense of the net angular progress around the curve's centre after settling.
     pub circulation: String,
+    /// Turns around the curve's centre after settling, from the unwrapped angle of q − c
+    /// (negative: clockwise). Logged steps must be less than half a turn apart.
+    pub laps_after_settle: f64,
+    /// First logged time the leader is on the curve or past it, seen from its start, s.
+    pub reached_curve_at: Option<f64>,
+    /// Fig. 5: the farthest the leader goes past the curve after reaching it, before it comes
+    /// back to its start's side (or the run ends), cm, when, and as % of the start's distance
+    /// to the curve. None when it starts on the curve or never reaches it.
+    pub overshoot: Option<f64>,
+    pub overshoot_at: Option<f64>,
+    pub overshoot_percent: Option<f64>,
+}
+
+/// Proposition 4's condition, Assumption 4: the leader slower than every follower, |v_ℓ| < |v_i|,
+/// measured at the logged steps among the followers whose process runs.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SpeedOrdering {
+    pub holds_fraction: f64,
+    pub holds_fraction_after_settle: f64,
+    pub failures_after_settle: usize,
+    pub first_failure: Option<SpeedFailure>,
+    pub first_failure_after_settle: Option<SpeedFailure>,
+    pub leader_speed_max_after_settle: f64,
+    pub follower_speed_min_after_settle: f64,
+}
+
+/// A logged step at which a follower was not faster than the leader.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SpeedFailure {
+    pub t: f64,
+    pub robot: usize,
+    pub leader_speed: f64,
+    pub follower_speed: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -34,8 +69,12 @@ pub struct FollowerSummary {
     /// ρ = |q_i − q_ℓ| after settling, cm.
     pub rho_min: f64,
     pub rho_max: f64,
-    /// Around the leader, after settling.
+    pub rho_mean: f64,
+    /// Sense of the net angular progress around the leader after settling.
     pub circulation: String,
+    /// Proposition 5: turns around the leader after settling, from the unwrapped angle of
+    /// q_i − q_ℓ (negative: clockwise). Logged steps must be less than half a turn apart.
+    pub laps_after_settle: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -49,6 +88,8 @@ pub struct Summary {
     pub run_dir: String,
     pub leader: LeaderSummary,
     pub followers: Vec<FollowerSummary>,
+    /// Proposition 4's condition, measured.
+    pub assumption_4: SpeedOrdering,
     /// Every fault: when it was injected, detected, and when the robot rejoined, with ring
     /// occupancy and minimum distance among the living followers during the outage and after.
     pub faults: Vec<FaultSummary>,
@@ -238,6 +279,125 @@ pub fn fault_summaries(
         .collect()
 }
 
+/// Net turns of a sequence of vectors around their origin: the angle unwrapped step by step
+/// (each step taken as the shorter way round), over 2π. Negative is clockwise.
+fn laps(points: impl Iterator<Item = V2>) -> f64 {
+    let mut last: Option<f64> = None;
+    let mut total = 0.0;
+    for p in points {
+        if p.norm_squared() == 0.0 {
+            continue;
+        }
+        let a = p.y.atan2(p.x);
+        if let Some(l) = last {
+            total += (a - l + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+        }
+        last = Some(a);
+    }
+    total / std::f64::consts::TAU
+}
+
+/// Where the leader first reaches the curve, and how far past it it then goes (Fig. 5).
+fn overshoot(
+    s: &Scenario,
+    traj: &Trajectory,
+) -> (Option<f64>, Option<f64>, Option<f64>, Option<f64>) {
+    let side = |r: &common::trajectory::Row| {
+        let f = s.curve.implicit(V2::new(r.q[0], r.q[1])).0;
+        if f > 0.0 {
+            1
+        } else if f < 0.0 {
+            -1
+        } else {
+            0
+        }
+    };
+    let Some(first) = traj.steps.first().map(|st| &st[0]) else {
+        return (None, None, None, None);
+    };
+    let start_side = side(first);
+    let start_distance = s.curve.distance(V2::new(first.q[0], first.q[1]));
+    let Some(reach) = traj.steps.iter().position(|st| side(&st[0]) != start_side) else {
+        return (None, None, None, None);
+    };
+    let reached_at = Some(traj.steps[reach][0].t);
+    if start_side == 0 {
+        return (reached_at, None, None, None);
+    }
+    let mut best: Option<(f64, f64)> = None;
+    for st in &traj.steps[reach..] {
+        let l = &st[0];
+        if side(l) == start_side {
+            break;
+        }
+        let d = s.curve.distance(V2::new(l.q[0], l.q[1]));
+        if best.is_none_or(|b| d > b.0) {
+            best = Some((d, l.t));
+        }
+    }
+    (
+        reached_at,
+        best.map(|b| b.0),
+        best.map(|b| b.1),
+        best.map(|b| 100.0 * b.0 / start_distance),
+    )
+}
+
+fn speed_ordering(s: &Scenario, traj: &Trajectory) -> SpeedOrdering {
+    let speed = |r: &common::trajectory::Row| V2::new(r.v[0], r.v[1]).norm();
+    let (mut holds, mut holds_settled, mut settled) = (0usize, 0usize, 0usize);
+    let (mut failures_settled, mut first, mut first_settled) = (0usize, None, None);
+    let (mut leader_max, mut follower_min) = (0.0_f64, f64::INFINITY);
+    for st in &traj.steps {
+        let l = &st[0];
+        let after = l.t >= s.settle_after;
+        let vl = speed(l);
+        // The slowest living follower decides.
+        let slowest = st[1..]
+            .iter()
+            .filter(|r| r.status & common::messages::status::PROCESS_DOWN == 0)
+            .map(|r| (r.robot, speed(r)))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let ok = slowest.is_none_or(|(_, vi)| vl < vi);
+        holds += ok as usize;
+        if after {
+            settled += 1;
+            holds_settled += ok as usize;
+            leader_max = leader_max.max(vl);
+            if let Some((_, vi)) = slowest {
+                follower_min = follower_min.min(vi);
+            }
+        }
+        if let (false, Some((robot, vi))) = (ok, slowest) {
+            let failure = SpeedFailure {
+                t: l.t,
+                robot,
+                leader_speed: vl,
+                follower_speed: vi,
+            };
+            if after {
+                failures_settled += 1;
+                first_settled.get_or_insert(failure.clone());
+            }
+            first.get_or_insert(failure);
+        }
+    }
+    SpeedOrdering {
+        holds_fraction: holds as f64 / traj.steps.len().max(1) as f64,
+        holds_fraction_after_settle: holds_settled as f64 / settled.max(1) as f64,
+        failures_after_settle: failures_settled,
+        first_failure: first,
+        first_failure_after_settle: first_settled,
+        leader_speed_max_after_settle: leader_max,
+        follower_speed_min_after_settle: if follower_min.is_finite() {
+            follower_min
+        } else {
+            0.0
+        },
+    }
+}
+
 fn direction(signed: f64) -> String {
     if signed < 0.0 {
         "clockwise".into()
@@ -263,8 +423,8 @@ pub fn summarise(
         .filter(|st| st[0].t >= s.settle_after)
         .collect();
 
-    let (mut d2, mut dmax, mut smean, mut smin, mut smax, mut lcirc) =
-        (0.0, 0.0_f64, 0.0, f64::INFINITY, 0.0_f64, 0.0);
+    let (mut d2, mut dmax, mut smean, mut smin, mut smax) =
+        (0.0, 0.0_f64, 0.0, f64::INFINITY, 0.0_f64);
     for st in &settled {
         let l = &st[0];
         let q = V2::new(l.q[0], l.q[1]);
@@ -276,19 +436,30 @@ pub fn summarise(
         smean += sp;
         smin = smin.min(sp);
         smax = smax.max(sp);
-        lcirc += cross_z(q - center, v);
     }
     let m = settled.len().max(1) as f64;
+    let smin = if smin.is_finite() { smin } else { 0.0 };
+    let leader_laps = laps(
+        settled
+            .iter()
+            .map(|st| V2::new(st[0].q[0], st[0].q[1]) - center),
+    );
+    let (reached_curve_at, overshoot, overshoot_at, overshoot_percent) = overshoot(s, traj);
     let leader = LeaderSummary {
         curve_distance_rms: (d2 / m).sqrt(),
         curve_distance_max: dmax,
         speed_mean: smean / m,
-        speed_min: if smin.is_finite() { smin } else { 0.0 },
+        speed_min: smin,
         speed_max: smax,
         speed_target: target,
-        speed_error_max_percent: 100.0 * ((smax - target).abs().max((smin - target).abs()))
-            / target,
-        circulation: direction(lcirc),
+        speed_error_max_percent: (target > 0.0)
+            .then(|| 100.0 * ((smax - target).abs().max((smin - target).abs())) / target),
+        circulation: direction(leader_laps),
+        laps_after_settle: leader_laps,
+        reached_curve_at,
+        overshoot,
+        overshoot_at,
+        overshoot_percent,
     };
 
     let (r_in, r_out) = (s.ring.r_inner, s.ring.r_outer);
@@ -296,7 +467,7 @@ pub fn summarise(
         .map(|i| {
             let (mut inside, mut inside_settled, mut entered, mut stays) =
                 (0usize, 0usize, None, None);
-            let (mut rmin, mut rmax, mut circ) = (f64::INFINITY, 0.0_f64, 0.0);
+            let (mut rmin, mut rmax, mut rsum) = (f64::INFINITY, 0.0_f64, 0.0);
             for st in &traj.steps {
                 let (l, f) = (&st[0], &st[i]);
                 let d = V2::new(f.q[0] - l.q[0], f.q[1] - l.q[1]);
@@ -313,9 +484,14 @@ pub fn summarise(
                     inside_settled += ok as usize;
                     rmin = rmin.min(rho);
                     rmax = rmax.max(rho);
-                    circ += cross_z(d, V2::new(f.v[0] - l.v[0], f.v[1] - l.v[1]));
+                    rsum += rho;
                 }
             }
+            let turns = laps(
+                settled
+                    .iter()
+                    .map(|st| V2::new(st[i].q[0] - st[0].q[0], st[i].q[1] - st[0].q[1])),
+            );
             FollowerSummary {
                 robot: i,
                 name: common::ipc::robot_name(i),
@@ -325,7 +501,9 @@ pub fn summarise(
                 stays_inside_from: stays,
                 rho_min: if rmin.is_finite() { rmin } else { 0.0 },
                 rho_max: rmax,
-                circulation: direction(circ),
+                rho_mean: rsum / m,
+                circulation: direction(turns),
+                laps_after_settle: turns,
             }
         })
         .collect();
@@ -340,6 +518,7 @@ pub fn summarise(
         run_dir: run_dir.to_string(),
         leader,
         followers,
+        assumption_4: speed_ordering(s, traj),
         faults: fault_summaries(s, traj, &plant, faults),
         plant,
         latency: Value::Null,
@@ -365,17 +544,38 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
         sum.scenario, sum.clock, sum.followers_count, sum.duration, sum.settle_after
     );
     out += &format!(
-        "leader     curve distance rms {:.3} cm, max {:.3} cm; speed {:.3} cm/s (target ω/b = {:.3}, worst {:.2}%); {}\n",
-        l.curve_distance_rms, l.curve_distance_max, l.speed_mean, l.speed_target, l.speed_error_max_percent, l.circulation
+        "leader     curve distance rms {:.3} cm, max {:.3} cm; speed {:.3} cm/s (target ω/b = {:.3}, worst {}); {} ({:.2} laps)\n",
+        l.curve_distance_rms,
+        l.curve_distance_max,
+        l.speed_mean,
+        l.speed_target,
+        l.speed_error_max_percent
+            .map_or("-".to_string(), |e| format!("{e:.2}%")),
+        l.circulation,
+        l.laps_after_settle
     );
+    if let (Some(o), Some(at), Some(pc)) = (l.overshoot, l.overshoot_at, l.overshoot_percent) {
+        out += &format!(
+            "           reaches the curve at {:.1} s, overshoots it by {o:.2} cm at {at:.1} s ({pc:.1}% of its start's distance)\n",
+            l.reached_curve_at.unwrap_or(at)
+        );
+    }
     out += &format!(
-        "{:<12} {:>8} {:>8} {:>9} {:>9} {:>8} {:>8}  {}\n",
-        "follower", "in ring", "settled", "enters", "stays", "ρ min", "ρ max", "circulation"
+        "{:<12} {:>8} {:>8} {:>9} {:>9} {:>8} {:>8} {:>7}  {}\n",
+        "follower",
+        "in ring",
+        "settled",
+        "enters",
+        "stays",
+        "ρ min",
+        "ρ max",
+        "laps",
+        "circulation"
     );
     for f in &sum.followers {
         let t = |x: Option<f64>| x.map_or("never".to_string(), |v| format!("{v:.1} s"));
         out += &format!(
-            "{:<12} {:>7.1}% {:>7.1}% {:>9} {:>9} {:>8.2} {:>8.2}  {}\n",
+            "{:<12} {:>7.1}% {:>7.1}% {:>9} {:>9} {:>8.2} {:>8.2} {:>7.2}  {}\n",
             f.name,
             100.0 * f.inside_ring_fraction,
             100.0 * f.inside_ring_fraction_after_settle,
@@ -383,9 +583,25 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
             t(f.stays_inside_from),
             f.rho_min,
             f.rho_max,
+            f.laps_after_settle,
             f.circulation
         );
     }
+    let a4 = &sum.assumption_4;
+    out += &format!(
+        "assumption 4 (v_ℓ < v_i) holds at {:.1}% of logged steps after settling (leader ≤ {:.2} cm/s, followers ≥ {:.2} cm/s){}\n",
+        100.0 * a4.holds_fraction_after_settle,
+        a4.leader_speed_max_after_settle,
+        a4.follower_speed_min_after_settle,
+        a4.first_failure_after_settle.as_ref().map_or(String::new(), |f| format!(
+            "; fails {} times, first at {:.1} s ({} at {:.2} cm/s, leader {:.2} cm/s)",
+            a4.failures_after_settle,
+            f.t,
+            common::ipc::robot_name(f.robot),
+            f.follower_speed,
+            f.leader_speed
+        ))
+    );
     out += &format!(
         "ring [{}, {}] cm; min follower distance {} (after settling {}), r_d = {} cm; {} steps below r_d\n",
         s.ring.r_inner,
@@ -395,6 +611,20 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
         s.barrier.safe_distance,
         g("steps_below_safe_distance")
     );
+    // Every breach of r_d, named: the transient the barrier cannot always prevent.
+    for e in p["below_safe_distance"].as_array().into_iter().flatten() {
+        let num = |k: &str| e[k].as_f64().unwrap_or(f64::NAN);
+        let robot = |k: &str| common::ipc::robot_name(e[k].as_u64().unwrap_or(0) as usize);
+        out += &format!(
+            "below r_d  {} and {} from {:.3} s to {:.3} s, closest {:.2} cm ({:.2} cm inside r_d)\n",
+            robot("a"),
+            robot("b"),
+            num("t_start"),
+            num("t_end"),
+            num("min_distance"),
+            s.barrier.safe_distance - num("min_distance")
+        );
+    }
     for fs in &sum.faults {
         let t = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2} s"));
         let r = &fs.record;
@@ -445,4 +675,410 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
     }
     out.push('\n');
     out
+}
+
+#[cfg(test)]
+mod tests {
+    //! Made-up trajectories whose answers are known by hand.
+    use super::*;
+    use crate::supervisor::FaultRecord;
+    use common::messages::status::PROCESS_DOWN;
+    use common::scenario::Overrides;
+    use common::trajectory::Row;
+    use serde_json::json;
+    use std::path::Path;
+
+    fn scenario(extra: &str) -> Scenario {
+        let text = format!(
+            "duration = 100.0\n[followers]\ncount = 2\n[summary]\nsettle_after = 5.0\n{extra}"
+        );
+        Scenario::parse(&text, Path::new("t"), &Overrides::default()).expect("valid")
+    }
+
+    fn row(t: f64, robot: usize, q: [f64; 2], v: [f64; 2], status: u32) -> Row {
+        Row {
+            t,
+            robot,
+            q,
+            v,
+            u: [0.0; 2],
+            status,
+        }
+    }
+
+    /// One logged step: the leader, then each follower at `rho`·(cos a, sin a) from it.
+    fn step(t: f64, leader: [f64; 2], followers: &[(f64, f64)]) -> Vec<Row> {
+        let mut st = vec![row(t, 0, leader, [0.0; 2], 0)];
+        for (i, (rho, a)) in followers.iter().enumerate() {
+            let q = [leader[0] + rho * a.cos(), leader[1] + rho * a.sin()];
+            st.push(row(t, i + 1, q, [0.0; 2], 0));
+        }
+        st
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() < 1e-9
+    }
+
+    #[test]
+    fn ring_fractions_entry_and_stay_times_count_the_edges_as_inside() {
+        // Logged at t = 0 … 9, settled from t = 5; ring [20, 60] cm, edges included.
+        let rho1 = [70.0, 50.0, 50.0, 65.0, 40.0, 30.0, 30.0, 30.0, 30.0, 30.0];
+        let rho2 = [
+            10.0, 20.0, 60.0, 60.0001, 25.0, 25.0, 22.0, 25.0, 28.0, 19.99,
+        ];
+        let traj = Trajectory {
+            steps: (0..10)
+                .map(|k| step(k as f64, [100.0, 0.0], &[(rho1[k], 0.0), (rho2[k], 1.0)]))
+                .collect(),
+        };
+        let sum = summarise(&scenario(""), &traj, json!({}), &[], "run");
+        let (f1, f2) = (&sum.followers[0], &sum.followers[1]);
+        assert!(close(f1.inside_ring_fraction, 0.8), "{f1:?}");
+        assert!(close(f1.inside_ring_fraction_after_settle, 1.0), "{f1:?}");
+        assert_eq!(
+            (f1.entered_ring_at, f1.stays_inside_from),
+            (Some(1.0), Some(4.0))
+        );
+        assert!(close(f1.rho_min, 30.0) && close(f1.rho_max, 30.0) && close(f1.rho_mean, 30.0));
+        // Follower 2: inside at t = 1, 2 (on r₂ and on r₁), out by 0.1 µm at 3, in at 4 … 8,
+        // out at 9: it never stays.
+        assert!(close(f2.inside_ring_fraction, 0.7), "{f2:?}");
+        assert!(close(f2.inside_ring_fraction_after_settle, 0.8), "{f2:?}");
+        assert_eq!(
+            (f2.entered_ring_at, f2.stays_inside_from),
+            (Some(1.0), None)
+        );
+        assert!(
+            close(f2.rho_min, 19.99) && close(f2.rho_max, 28.0),
+            "{f2:?}"
+        );
+        assert!(close(
+            f2.rho_mean,
+            (25.0 + 22.0 + 25.0 + 28.0 + 19.99) / 5.0
+        ));
+        // A follower that never gets in.
+        let never = Trajectory {
+            steps: (0..10)
+                .map(|k| step(k as f64, [0.0, 0.0], &[(80.0, 0.0), (5.0, 0.0)]))
+                .collect(),
+        };
+        let sum = summarise(&scenario(""), &never, json!({}), &[], "run");
+        assert_eq!(sum.followers[0].entered_ring_at, None);
+        assert_eq!(sum.followers[1].stays_inside_from, None);
+        assert_eq!(sum.followers[0].inside_ring_fraction, 0.0);
+    }
+
+    #[test]
+    fn laps_unwrap_the_angle_around_a_moving_leader() {
+        // After settling (t ≥ 5) follower 1 turns 0.5 rad clockwise per step, follower 2 0.3 rad
+        // counter-clockwise, around a leader that itself moves: 29 steps after the first settled
+        // one.
+        let traj = Trajectory {
+            steps: (0..35)
+                .map(|k| {
+                    let a = k as f64;
+                    step(
+                        a,
+                        [3.0 * a, -2.0 * a],
+                        &[(40.0, -0.5 * a), (30.0, 1.0 + 0.3 * a)],
+                    )
+                })
+                .collect(),
+        };
+        let sum = summarise(&scenario(""), &traj, json!({}), &[], "run");
+        let tau = std::f64::consts::TAU;
+        let (f1, f2) = (&sum.followers[0], &sum.followers[1]);
+        assert!(close(f1.laps_after_settle, -29.0 * 0.5 / tau), "{f1:?}");
+        assert_eq!(f1.circulation, "clockwise");
+        assert!(close(f2.laps_after_settle, 29.0 * 0.3 / tau), "{f2:?}");
+        assert_eq!(f2.circulation, "counter-clockwise");
+        // A follower that swings ±1 rad around the leader makes no progress whatever its
+        // velocity says.
+        let swing = Trajectory {
+            steps: (0..20)
+                .map(|k| {
+                    let a = if k % 2 == 0 { 1.0 } else { -1.0 };
+                    let mut st = step(k as f64, [0.0, 0.0], &[(40.0, a), (40.0, 0.0)]);
+                    st[1].v = [-50.0, 0.0];
+                    st
+                })
+                .collect(),
+        };
+        let sum = summarise(&scenario(""), &swing, json!({}), &[], "run");
+        assert!(
+            sum.followers[0].laps_after_settle.abs() < 0.2,
+            "{:?}",
+            sum.followers[0]
+        );
+        assert_eq!(sum.followers[1].circulation, "none");
+    }
+
+    #[test]
+    fn the_leader_summary_measures_distance_speed_and_sense_on_a_circle() {
+        // Circle r = 100 at (10, 20). After settling: the leader 0.5 cm outside, then 1 cm
+        // inside, going clockwise a quarter turn at |v| = 5 cm/s; target ω/b = 4 cm/s.
+        let s = scenario("[curve]\ncenter = [10.0, 20.0]\nradius = 100.0\n");
+        let c = [10.0, 20.0];
+        let at = |rho: f64, a: f64| [c[0] + rho * a.cos(), c[1] + rho * a.sin()];
+        let half_pi = std::f64::consts::FRAC_PI_2;
+        let traj = Trajectory {
+            steps: vec![
+                vec![row(0.0, 0, at(50.0, 0.0), [0.0, 0.0], 0)],
+                vec![row(5.0, 0, at(100.5, 0.0), [3.0, -4.0], 0)],
+                vec![row(6.0, 0, at(99.0, -half_pi / 2.0), [4.0, 3.0], 0)],
+                vec![row(7.0, 0, at(100.0, -half_pi), [0.0, 5.0], 0)],
+            ],
+        };
+        let sum = summarise(&s, &traj, json!({}), &[], "run");
+        let l = &sum.leader;
+        assert!(close(l.curve_distance_max, 1.0), "{l:?}");
+        assert!(
+            close(l.curve_distance_rms, ((0.25 + 1.0) / 3.0f64).sqrt()),
+            "{l:?}"
+        );
+        assert!(
+            close(l.speed_mean, 5.0) && close(l.speed_target, 4.0),
+            "{l:?}"
+        );
+        assert!(close(l.speed_error_max_percent.expect("target > 0"), 25.0));
+        assert!(close(l.laps_after_settle, -0.25), "{l:?}");
+        assert_eq!(l.circulation, "clockwise");
+        // A still leader (ω = 0) has no relative speed error to report, and no sense.
+        let still =
+            scenario("[curve]\ncenter = [10.0, 20.0]\nradius = 100.0\n[leader]\nomega = 0.0\n");
+        let parked = Trajectory {
+            steps: vec![vec![row(6.0, 0, at(100.0, 1.0), [0.0, 0.0], 0)]; 3],
+        };
+        let l = summarise(&still, &parked, json!({}), &[], "run").leader;
+        assert_eq!((l.speed_target, l.speed_error_max_percent), (0.0, None));
+        assert_eq!(l.circulation, "none");
+    }
+
+    #[test]
+    fn the_leader_summary_measures_the_distance_to_an_ellipse_between_scan_nodes() {
+        // Points on the normal through p(θ) at |δ| from the ellipse a = 4, b = 2.
+        let s =
+            scenario("[curve]\nkind = \"ellipse\"\nsemi_axes = [4.0, 2.0]\n[leader]\nk = 8e4\n");
+        let (a, b) = (4.0_f64, 2.0_f64);
+        let at = |th: f64, delta: f64| {
+            let n = V2::new(th.cos() / a, th.sin() / b).normalize();
+            let p = V2::new(a * th.cos(), b * th.sin()) + delta * n;
+            [p.x, p.y]
+        };
+        let traj = Trajectory {
+            steps: vec![
+                vec![row(5.0, 0, at(0.35, 0.3), [0.0; 2], 0)],
+                vec![row(6.0, 0, at(2.2, -0.4), [0.0; 2], 0)],
+            ],
+        };
+        let l = summarise(&s, &traj, json!({}), &[], "run").leader;
+        assert!(close(l.curve_distance_max, 0.4), "{l:?}");
+        assert!(
+            close(l.curve_distance_rms, ((0.09 + 0.16) / 2.0f64).sqrt()),
+            "{l:?}"
+        );
+    }
+
+    #[test]
+    fn the_overshoot_is_the_farthest_excursion_past_the_curve_after_reaching_it() {
+        // Start 90 cm inside a circle of r = 100; reach it at t = 3, out to 104 at t = 4, back
+        // inside at t = 6 (where the excursion ends), a later 3 cm excursion does not count.
+        let s = scenario("[curve]\nradius = 100.0\n");
+        let rho = [10.0, 50.0, 90.0, 101.0, 104.0, 103.0, 99.0, 103.0, 100.0];
+        let traj = Trajectory {
+            steps: rho
+                .iter()
+                .enumerate()
+                .map(|(k, r)| vec![row(k as f64, 0, [*r, 0.0], [0.0; 2], 0)])
+                .collect(),
+        };
+        let l = summarise(&s, &traj, json!({}), &[], "run").leader;
+        assert_eq!(l.reached_curve_at, Some(3.0));
+        assert!(close(l.overshoot.expect("overshoot"), 4.0), "{l:?}");
+        assert_eq!(l.overshoot_at, Some(4.0));
+        assert!(
+            close(l.overshoot_percent.expect("%"), 400.0 / 90.0),
+            "{l:?}"
+        );
+        // From outside, inwards: the overshoot is inside.
+        let inwards = Trajectory {
+            steps: [150.0, 120.0, 97.0, 98.5, 100.2]
+                .iter()
+                .enumerate()
+                .map(|(k, r)| vec![row(k as f64, 0, [0.0, *r], [0.0; 2], 0)])
+                .collect(),
+        };
+        let l = summarise(&s, &inwards, json!({}), &[], "run").leader;
+        assert_eq!((l.reached_curve_at, l.overshoot_at), (Some(2.0), Some(2.0)));
+        assert!(close(l.overshoot.expect("overshoot"), 3.0), "{l:?}");
+        assert!(close(l.overshoot_percent.expect("%"), 6.0), "{l:?}");
+        // Never reaching the curve, or starting on it: no overshoot.
+        let short = Trajectory {
+            steps: vec![vec![row(0.0, 0, [10.0, 0.0], [0.0; 2], 0)]; 3],
+        };
+        assert_eq!(
+            summarise(&s, &short, json!({}), &[], "run")
+                .leader
+                .overshoot,
+            None
+        );
+        let on = Trajectory {
+            steps: vec![
+                vec![row(0.0, 0, [100.0, 0.0], [0.0; 2], 0)],
+                vec![row(1.0, 0, [0.0, 100.5], [0.0; 2], 0)],
+            ],
+        };
+        let l = summarise(&s, &on, json!({}), &[], "run").leader;
+        assert_eq!((l.reached_curve_at, l.overshoot), (Some(1.0), None));
+    }
+
+    #[test]
+    fn assumption_4_is_measured_at_every_logged_step_among_living_followers() {
+        // The leader at 2 cm/s (at rest at t = 0), followers at 3 cm/s; follower 2 slows to
+        // 1 cm/s at t = 6 and 7, and is down (not counted) at t = 8 at 0.5 cm/s.
+        let traj = Trajectory {
+            steps: (0..10)
+                .map(|k| {
+                    let t = k as f64;
+                    let vl = if k == 0 { 0.0 } else { 2.0 };
+                    let v2 = match k {
+                        0 => 0.0,
+                        6 | 7 => 1.0,
+                        8 => 0.5,
+                        _ => 3.0,
+                    };
+                    vec![
+                        row(t, 0, [0.0, 0.0], [vl, 0.0], 0),
+                        row(t, 1, [30.0, 0.0], [0.0, if k == 0 { 0.0 } else { 3.0 }], 0),
+                        row(
+                            t,
+                            2,
+                            [-30.0, 0.0],
+                            [0.0, v2],
+                            if k == 8 { PROCESS_DOWN } else { 0 },
+                        ),
+                    ]
+                })
+                .collect(),
+        };
+        let a4 = summarise(&scenario(""), &traj, json!({}), &[], "run").assumption_4;
+        assert!(close(a4.holds_fraction, 0.7), "{a4:?}");
+        assert!(close(a4.holds_fraction_after_settle, 0.6), "{a4:?}");
+        assert_eq!(a4.failures_after_settle, 2);
+        assert_eq!(
+            a4.first_failure,
+            Some(SpeedFailure {
+                t: 0.0,
+                robot: 1,
+                leader_speed: 0.0,
+                follower_speed: 0.0
+            })
+        );
+        assert_eq!(
+            a4.first_failure_after_settle,
+            Some(SpeedFailure {
+                t: 6.0,
+                robot: 2,
+                leader_speed: 2.0,
+                follower_speed: 1.0
+            })
+        );
+        assert!(close(a4.leader_speed_max_after_settle, 2.0));
+        assert!(close(a4.follower_speed_min_after_settle, 1.0));
+    }
+
+    fn fault(target: &str, action: &str, at: f64) -> FaultRecord {
+        FaultRecord {
+            target: target.into(),
+            action: action.into(),
+            origin: "scenario".into(),
+            scheduled_at: Some(at),
+            injected_at: at,
+            detected_at: at,
+            apply_ms: 1.0,
+        }
+    }
+
+    #[test]
+    fn fault_windows_count_the_living_followers_and_find_the_rejoin() {
+        // Follower 2 is killed at 3 s; the watchdog brakes it at 3.2 s; it is restarted at 6 s
+        // and commanded again at once; it is back inside the ring at 7 s. Follower 1 sits in the
+        // ring at ρ = 30 throughout; follower 2 drifts at ρ = 80 until t = 7, then ρ = 40.
+        let s = scenario("");
+        let traj = Trajectory {
+            steps: (0..=10)
+                .map(|k| {
+                    let t = k as f64;
+                    let down = (3.0..6.0).contains(&t);
+                    let rho2 = if t < 7.0 { 80.0 } else { 40.0 };
+                    let mut st = step(t, [0.0, 0.0], &[(30.0, 0.0), (rho2, 0.0)]);
+                    if down {
+                        st[2].status = PROCESS_DOWN;
+                    }
+                    st
+                })
+                .collect(),
+        };
+        let plant = json!({"status_changes": [
+            {"robot": 1, "t": 0.0, "braking": false, "waiting": false, "process_down": false},
+            {"robot": 2, "t": 0.0, "braking": false, "waiting": false, "process_down": false},
+            {"robot": 2, "t": 3.0, "braking": false, "waiting": false, "process_down": true},
+            {"robot": 2, "t": 3.2, "braking": true, "waiting": false, "process_down": true},
+            {"robot": 2, "t": 6.0, "braking": false, "waiting": false, "process_down": false},
+        ]});
+        let faults = [
+            fault("follower-2", "kill", 3.0),
+            fault("follower-2", "restart", 6.0),
+        ];
+        let fs = fault_summaries(&s, &traj, &plant, &faults);
+        assert_eq!(fs.len(), 2);
+        let (kill, restart) = (&fs[0], &fs[1]);
+        assert_eq!(kill.braking_at, Some(3.2));
+        assert_eq!(restart.braking_at, None, "a restart brakes nothing");
+        assert_eq!(
+            (kill.rejoined_at, restart.rejoined_at),
+            (Some(7.0), Some(7.0))
+        );
+        // During [3, 7]: steps 3 … 7. Living: follower 1 at each (5 in), follower 2 at 6 (out)
+        // and 7 (in): 6 of 7 inside. Closest living pair: 80 − 30 = 50 at t = 6, 10 at t = 7.
+        let during = kill.during.as_ref().expect("window");
+        assert_eq!((during.from, during.to), (3.0, 7.0));
+        assert!(
+            close(during.living_in_ring_fraction, 6.0 / 7.0),
+            "{during:?}"
+        );
+        assert_eq!(during.living_min_pairwise, Some(10.0));
+        // After: [7, 10], both in, 10 cm apart.
+        let after = kill.after.as_ref().expect("after");
+        assert!(close(after.living_in_ring_fraction, 1.0));
+        assert_eq!(after.living_min_pairwise, Some(10.0));
+        // A kill that is never revived: no rejoin, the window runs to the end.
+        let fs = fault_summaries(&s, &traj, &plant, &faults[..1]);
+        assert_eq!(fs[0].rejoined_at, None);
+        assert_eq!(fs[0].during.as_ref().map(|w| w.to), Some(100.0));
+    }
+
+    #[test]
+    fn the_table_names_every_breach_of_r_d() {
+        let s = scenario("");
+        let traj = Trajectory {
+            steps: vec![step(0.0, [0.0, 0.0], &[(30.0, 0.0), (30.0, 1.0)])],
+        };
+        let plant = json!({
+            "steps_below_safe_distance": 100,
+            "min_pairwise": {"distance": 9.25, "t": 1.55, "a": 1, "b": 2},
+            "below_safe_distance": [
+                {"a": 1, "b": 2, "t_start": 1.5, "t_end": 1.6, "steps": 100, "min_distance": 9.25}
+            ],
+        });
+        let sum = summarise(&s, &traj, plant, &[], "run");
+        let table = table(&sum, &s);
+        assert!(
+            table.contains("below r_d  follower-1 and follower-2 from 1.500 s to 1.600 s, closest 9.25 cm (0.75 cm inside r_d)"),
+            "{table}"
+        );
+        assert!(table.contains("min follower distance 9.25 cm"), "{table}");
+        assert!(table.contains("100 steps below r_d"), "{table}");
+    }
 }

@@ -350,6 +350,15 @@ pub const MAX_TICKS: u64 = 1 << 53;
 /// added to the monotonic clock (`Instant`, `Duration`), which must not overflow. About 31 years.
 pub const MAX_WALL_SECONDS: f64 = 1e9;
 
+/// A number for an error message: plain, or in exponent form when that is shorter to read.
+fn show(x: f64) -> String {
+    if x != 0.0 && !(1e-4..1e9).contains(&x.abs()) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
+}
+
 /// A time as a count of plant ticks (rounded), refused when the count does not fit a run.
 fn tick_count(field: &str, seconds: f64, rate_hz: u32) -> Result<u64, ScenarioError> {
     let ticks = (seconds * rate_hz as f64).round();
@@ -357,7 +366,8 @@ fn tick_count(field: &str, seconds: f64, rate_hz: u32) -> Result<u64, ScenarioEr
         return Err(invalid(
             field,
             format!(
-                "{seconds} s is {ticks:e} plant ticks at plant.rate_hz = {rate_hz}, more than a run can count (2^53 = {MAX_TICKS})"
+                "{} s is {ticks:e} plant ticks at plant.rate_hz = {rate_hz}, more than a run can count (2^53 = {MAX_TICKS})",
+                show(seconds)
             ),
         ));
     }
@@ -521,7 +531,8 @@ impl Scenario {
             return Err(invalid(
                 "tracker.latency",
                 format!(
-                    "{latency} s is not shorter than the run (duration = {duration} s): no frame would ever reach a robot"
+                    "{} s is not shorter than the run (duration = {duration} s): no frame would ever reach a robot",
+                    show(latency)
                 ),
             ));
         }

@@ -11,7 +11,8 @@ fn assert_percentiles(v: &serde_json::Value, what: &str) {
         let x = v[f]
             .as_f64()
             .unwrap_or_else(|| panic!("{what}.{f} missing in {v}"));
-        assert!(x.is_finite() && x >= 0.0, "{what}.{f} = {x}");
+        // Latencies are recorded from 1 ns up, and every hop carried messages.
+        assert!(x.is_finite() && x > 0.0, "{what}.{f} = {x}");
     }
     let p = |f: &str| v[f].as_f64().unwrap_or(f64::NAN);
     assert!(
@@ -111,7 +112,14 @@ fn bench_measures_every_hop_and_every_baseline() {
         .expect("processes")
         .iter()
         .map(|p| {
-            assert!(p["cpu_percent"].as_f64().is_some_and(|c| c >= 0.0), "{p}");
+            // Every process worked, and none used more than the machine's cores.
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
+            assert!(
+                p["cpu_percent"]
+                    .as_f64()
+                    .is_some_and(|c| c > 0.0 && c <= 100.0 * cores),
+                "{p}"
+            );
             assert!(p["peak_rss_kib"].as_u64().is_some_and(|r| r > 0), "{p}");
             p["name"].as_str().expect("name")
         })
@@ -119,12 +127,25 @@ fn bench_measures_every_hop_and_every_baseline() {
     for want in ["plant", "tracker", "leader", "follower-1", "follower-2"] {
         assert!(names.contains(&want), "{want} missing from {names:?}");
     }
-    assert!(b["deadline_misses"].as_u64().is_some());
     assert_eq!(b["ticks"], 1000);
     assert!(
-        b["ratios"]["leader_to_follower_p99_over_iceoryx2_one_to_many_p99"]
-            .as_f64()
-            .is_some()
+        b["deadline_misses"].as_u64() <= Some(1000),
+        "{}",
+        b["deadline_misses"]
+    );
+    // The ratio is the one it names, from the figures beside it.
+    let ratio = b["ratios"]["leader_to_follower_p99_over_iceoryx2_one_to_many_p99"]
+        .as_f64()
+        .expect("ratio");
+    let hop = b["hops"]["leader_to_follower"]["p99_us"]
+        .as_f64()
+        .expect("hop p99");
+    let bare = b["baselines"]["iceoryx2"]["one_to_many"]["p99_us"]
+        .as_f64()
+        .expect("baseline p99");
+    assert!(
+        (ratio - hop / bare).abs() <= 1e-12 * ratio,
+        "{ratio} vs {hop} / {bare}"
     );
     for d in bench_dirs(&out) {
         assert_clean(&d);

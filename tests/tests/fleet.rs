@@ -118,9 +118,13 @@ fn paper_simulation_reproduces_figures_5_to_8() {
         after >= 10.0,
         "followers closer than r_d after settling: {after}"
     );
-    // The transient is reported: the whole-run minimum and every step below r_d.
+    // Fig. 8 holds over the whole run, the transient included (paper_claims.rs names any
+    // breach); the plant's minimum and its count of steps below r_d agree.
     let whole = f(&sum["plant"], &["min_pairwise", "distance"]);
-    assert!(whole <= after);
+    assert!(
+        whole >= 10.0,
+        "followers closer than r_d in the transient: {whole}"
+    );
     let below = sum["plant"]["steps_below_safe_distance"]
         .as_u64()
         .expect("count");
@@ -133,7 +137,17 @@ fn paper_simulation_reproduces_figures_5_to_8() {
         .sum();
     assert_eq!(below, event_steps);
     assert_eq!(below == 0, whole >= 10.0);
-    assert!(f(&sum["plant"], &["speedup"]) > 0.0);
+    // The plant's timing adds up: 300 s in 300 000 ticks, at simulated / wall seconds.
+    let p = &sum["plant"];
+    assert_eq!(
+        (p["ticks"].as_u64(), f(p, &["simulated_seconds"])),
+        (Some(300_000), 300.0)
+    );
+    let speedup = f(p, &["speedup"]);
+    assert!(
+        (speedup * f(p, &["wall_seconds"]) - 300.0).abs() < 1e-6 * 300.0,
+        "{p}"
+    );
     assert!(ran.stdout().contains("real time"), "{}", ran.describe());
     assert_clean(&run);
 }
@@ -197,9 +211,36 @@ fn realtime_fleet_keeps_the_paper_checks_at_speed_4() {
     check_leader(&sum, 2.0, 0.04, "clockwise");
     check_followers(&sum, 20.0, 60.0, 2.0, "clockwise");
     assert!(f(&sum["plant"], &["min_pairwise_after_settle", "distance"]) >= 10.0 - 2.0);
-    // Reported, not asserted: these machines are shared.
-    assert!(sum["plant"]["deadline_misses"].is_u64(), "{}", sum["plant"]);
-    assert!(f(&sum["plant"], &["tick_lateness", "p99_us"]) >= 0.0);
+    // Timing is reported, not bounded (these machines are shared), but it must be consistent:
+    // the percentiles are ordered, and the share of ticks that started more than a period
+    // (250 µs at 4×) late agrees with where the period falls among them.
+    let p = &sum["plant"];
+    let lat = |q: &str| f(p, &["tick_lateness", q]);
+    let (p50, p90, p99, max) = (lat("p50_us"), lat("p90_us"), lat("p99_us"), lat("max_us"));
+    assert!(
+        0.0 < p50 && p50 <= p90 && p90 <= p99 && p99 <= lat("p999_us") && lat("p999_us") <= max,
+        "{p}"
+    );
+    assert!(max <= 1e6 * f(p, &["wall_seconds"]), "{p}");
+    let ticks = p["ticks"].as_u64().expect("ticks") as f64;
+    let misses = p["deadline_misses"].as_u64().expect("deadline_misses") as f64 / ticks;
+    let period_us = 1e6 / (1000.0 * 4.0);
+    // HDR percentiles hold 3 significant digits: 1 % margins.
+    if p50 > 1.01 * period_us {
+        assert!(
+            misses >= 0.5,
+            "p50 {p50} µs but {misses} of ticks missed: {p}"
+        );
+    }
+    if p90 < 0.99 * period_us {
+        assert!(
+            misses <= 0.1,
+            "p90 {p90} µs but {misses} of ticks missed: {p}"
+        );
+    }
+    if max < 0.99 * period_us {
+        assert_eq!(misses, 0.0, "{p}");
+    }
     let speed = f(&sum["plant"], &["speedup"]);
     assert!((speed - 4.0).abs() < 0.4, "realtime at 4× ran at {speed}×");
     // Every hop of a frame's life is measured, from the messages' CLOCK_MONOTONIC stamps.

@@ -679,23 +679,39 @@ mod tests {
     /// A follower around a still leader, started on the designed orbit: radius ρ₀, tangential
     /// speed ω/b. Returns (min ρ, max ρ, laps) over `seconds`.
     fn orbit(centripetal: f64, rho0: f64, seconds: f64) -> (f64, f64, f64) {
+        orbit_from(2.5, centripetal, rho0, true, seconds)
+    }
+
+    /// As `orbit`, with damping `b`, started on the orbit's speed or at rest.
+    fn orbit_from(
+        b: f64,
+        centripetal: f64,
+        rho0: f64,
+        moving: bool,
+        seconds: f64,
+    ) -> (f64, f64, f64) {
         let g = FollowerGains {
             k1: 6.0,
             k2: 6.0,
-            b: 2.5,
+            b,
             omega: 100.0,
             centripetal,
         };
         let dt = 1e-4;
         // Clockwise for ω > 0: at (ρ₀, 0) the follower moves −y.
-        let (mut q, mut v) = (V2::new(rho0, 0.0), V2::new(0.0, -g.omega / g.b));
-        let (mut lo, mut hi, mut angle, mut last) = (rho0, rho0, 0.0, 0.0_f64);
-        for _ in 0..(seconds / dt) as usize {
+        let v0 = if moving { -g.omega / g.b } else { 0.0 };
+        let (mut q, mut v) = (V2::new(rho0, 0.0), V2::new(0.0, v0));
+        // ρ's range over the second half of the run, turns over all of it.
+        let (mut lo, mut hi, mut angle, mut last) = (f64::INFINITY, 0.0_f64, 0.0, 0.0_f64);
+        let steps = (seconds / dt) as usize;
+        for k in 0..steps {
             let u = follower_control(&g, &RING, &BARRIER, q, v, V2::zeros(), V2::zeros(), &[]).u;
             q += v * dt + 0.5 * u * dt * dt;
             v += u * dt;
-            lo = lo.min(q.norm());
-            hi = hi.max(q.norm());
+            if k >= steps / 2 {
+                lo = lo.min(q.norm());
+                hi = hi.max(q.norm());
+            }
             let a = q.y.atan2(q.x);
             let mut step = a - last;
             if step > std::f64::consts::PI {
@@ -727,6 +743,39 @@ mod tests {
         // Over-compensated it spirals in to r₂.
         let (lo, _, _) = orbit(2.0, 40.0, 20.0);
         assert!(lo < 20.0, "over-compensated ρ stays above {lo}");
+    }
+
+    #[test]
+    fn with_compensation_a_follower_keeps_the_radius_where_it_reached_its_speed() {
+        // What Remark 2's term does here: every radius is an orbit (the term cancels the
+        // centripetal acceleration of speed ω/b exactly), so a follower keeps the radius it
+        // has when its speed relative to the leader reaches ω/b. Spinning up from rest it is
+        // slower than that, the term pulls harder than its orbit needs, and it spirals in: the
+        // more, the smaller b (slower spin-up, stronger pull (ω/b)²). So radii depend on b_fi
+        // through the transient and the start, not by design (from rest at 45 cm: 27.2 cm for
+        // b = 1.75, 44.4 cm for b = 4.75); without the term every follower ends on r₁ whatever
+        // its b.
+        let (lo_soft, hi_soft, _) = orbit_from(1.75, 1.0, 45.0, false, 40.0);
+        let (lo_stiff, hi_stiff, _) = orbit_from(4.75, 1.0, 45.0, false, 40.0);
+        assert!(
+            hi_soft < 35.0 && lo_soft > 20.0,
+            "b = 1.75: ρ in [{lo_soft}, {hi_soft}]"
+        );
+        assert!(
+            lo_stiff > 40.0 && hi_stiff < 45.0,
+            "b = 4.75: ρ in [{lo_stiff}, {hi_stiff}]"
+        );
+        // Once at speed it stays: over the second half of a run from the orbit's speed, ρ moves
+        // by under a millimetre.
+        let (lo, hi, _) = orbit_from(4.75, 1.0, 44.0, true, 20.0);
+        assert!(hi - lo < 0.1, "ρ in [{lo}, {hi}]");
+        for b in [1.75, 4.75] {
+            let (_, hi, _) = orbit_from(b, 0.0, 45.0, false, 40.0);
+            assert!(
+                hi > 60.0,
+                "b = {b} without compensation stays below r₁: {hi}"
+            );
+        }
     }
 
     #[test]

@@ -148,8 +148,12 @@ fn circle_overshoot(traj: &Trajectory, center: [f64; 2], r: f64) -> (f64, f64) {
 fn fig_5_the_leader_overshoots_the_curve_as_the_independent_loop_does() {
     let f = simulation();
     let (r, c) = (200.0, [0.0, 0.0]);
+    let reference = reference::run(&f.s);
+    // The fleet is the sampled-data loop (lockstep_matches_sampled_data_loop), here too.
+    let worst = max_position_difference(&f.traj, &reference);
+    assert!(worst <= 1e-6, "fleet and loop differ by {worst} cm");
     let (fleet, at) = circle_overshoot(&f.traj, c, r);
-    let (loop_, loop_at) = circle_overshoot(&reference::run(&f.s), c, r);
+    let (loop_, loop_at) = circle_overshoot(&reference, c, r);
     assert!(
         (fleet - loop_).abs() <= 1e-6 && at == loop_at,
         "fleet {fleet} cm at {at} s, loop {loop_} cm at {loop_at} s"
@@ -162,7 +166,7 @@ fn fig_5_the_leader_overshoots_the_curve_as_the_independent_loop_does() {
     assert!((num(l, &["overshoot"]) - fleet).abs() < 1e-9, "{l}");
     assert_eq!(num(l, &["overshoot_at"]), at, "{l}");
     eprintln!(
-        "Fig. 5: reaches C at {} s, overshoot {fleet:.3} cm at {at} s ({:.2}% of its start's distance)",
+        "Fig. 5: reaches C at {} s, overshoot {fleet:.3} cm at {at} s ({:.2}% of its start's distance); fleet − loop ≤ {worst:e} cm",
         num(l, &["reached_curve_at"]),
         num(l, &["overshoot_percent"])
     );

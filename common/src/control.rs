@@ -272,11 +272,6 @@ pub fn saturate(x: V2, limit: Option<f64>) -> (V2, bool) {
     }
 }
 
-/// z-component of r × v: negative when the motion around the origin of r is clockwise.
-pub fn cross_z(r: V2, v: V2) -> f64 {
-    r.x * v.y - r.y * v.x
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -347,7 +342,11 @@ mod tests {
             "off curve by {}",
             circle().distance(q)
         );
-        assert!(cross_z(q, v) < 0.0, "leader must circulate clockwise");
+        // Clockwise: v is q turned a quarter clockwise, scaled (z of q × v is −|q||v|).
+        assert!(
+            close(v / v.norm(), j_cw() * q / q.norm(), 1e-3),
+            "leader must circulate clockwise: q {q:?}, v {v:?}"
+        );
     }
 
     #[test]
@@ -463,6 +462,15 @@ mod tests {
         assert!(g.x > 0.0 && g.y == 0.0);
         assert!((e.distance(V2::new(7.0, 2.0)) - 2.0).abs() < 1e-9);
         assert!((e.distance(V2::new(1.0, 5.0)) - 1.0).abs() < 1e-9);
+        // Off the curve, a = 5, b = 3, d = (4, 1.5): f = 16/25 + 2.25/9 − 1 = −0.11,
+        // ∇f = (2·4/25, 2·1.5/9) = (0.32, 1/3).
+        let e = CurveSpec::Ellipse {
+            center: [-1.0, 0.5],
+            semi_axes: [5.0, 3.0],
+        };
+        let (f, g) = e.implicit(V2::new(3.0, 2.0));
+        assert!((f + 0.11).abs() < 1e-12, "{f}");
+        assert!(close(g, V2::new(0.32, 1.0 / 3.0), 1e-12), "{g:?}");
     }
 
     #[test]
@@ -476,10 +484,14 @@ mod tests {
             semi_axes: [a, b],
         };
         let node = std::f64::consts::TAU / 64.0;
+        // Near θ = π/2 and π a wrong second derivative would send Newton the wrong way.
         for (k, delta) in [
             (3.5, 1.5),
             (3.5, -0.5),
+            (16.5, 0.75),
+            (16.5, -0.9),
             (20.5, 0.75),
+            (31.5, 3.0),
             (45.5, 3.0),
             (60.5, -0.25),
         ] {
@@ -493,6 +505,26 @@ mod tests {
                 "θ = {th}, δ = {delta}: distance {d}"
             );
         }
+        // Inside an elongated ellipse on its minor axis the nearest point is the co-vertex
+        // (0, ±b): a Newton step from the major axis (θ = 0, a stationary point too) would stay
+        // there, 4 cm away. Only the scan finds the right start.
+        let long = CurveSpec::Ellipse {
+            center: [2.0, 1.0],
+            semi_axes: [4.0, 1.0],
+        };
+        assert!((long.distance(V2::new(2.0, 1.5)) - 0.5).abs() < 1e-9);
+        assert!((long.distance(V2::new(2.0, 0.75)) - 0.75).abs() < 1e-9);
+        // Just above its major axis, 0.995 below the top at θ = 16.5 nodes and 1.003 above the
+        // bottom: two minima 8 mm apart, and a scan with gaps of a third of a radian can start
+        // Newton in the wrong one.
+        let th = 16.5 * node;
+        let n = V2::new(th.cos() / 4.0, th.sin()).normalize();
+        let q = long.center() + V2::new(4.0 * th.cos(), th.sin()) - 0.995 * n;
+        assert!(
+            (long.distance(q) - 0.995).abs() < 1e-9,
+            "{}",
+            long.distance(q)
+        );
         // The circle's distance is exact: | |q − c| − r |.
         let c = CurveSpec::Circle {
             center: [3.0, 4.0],
@@ -564,6 +596,9 @@ mod tests {
             V2::zeros()
         );
         assert_eq!(avoidance_force(&BARRIER, &[V2::new(5.0, 0.0)]), V2::zeros());
+        // At r_d itself the paper leaves the gradient undefined (its denominator is zero);
+        // the law gives zero there too rather than an infinite push.
+        assert_eq!(avoidance_force(&BARRIER, &[V2::new(6.0, 8.0)]), V2::zeros());
         let f = avoidance_force(&BARRIER, &[V2::new(15.0, 0.0)]);
         // −k_a · 4 (R² − r²)(s − R²)/(s − r²)³ · q_ij
         let s = 225.0;
@@ -921,6 +956,11 @@ mod tests {
         assert!(close(u, V2::new(600.0, 800.0), 1e-9));
         let (u, hit) = saturate(V2::new(3.0, 4.0), Some(1000.0));
         assert!(!hit && u == V2::new(3.0, 4.0));
+        // At the limit exactly nothing is scaled, and it is not reported as saturated.
+        assert_eq!(
+            saturate(V2::new(3.0, 4.0), Some(5.0)),
+            (V2::new(3.0, 4.0), false)
+        );
         assert_eq!(saturate(V2::new(1e9, 0.0), None).0, V2::new(1e9, 0.0));
     }
 }

@@ -298,11 +298,17 @@ fn laps(points: impl Iterator<Item = V2>) -> f64 {
     total / std::f64::consts::TAU
 }
 
+/// Fig. 5's transient, as `LeaderSummary` reports it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Transient {
+    reached_curve_at: Option<f64>,
+    overshoot: Option<f64>,
+    overshoot_at: Option<f64>,
+    overshoot_percent: Option<f64>,
+}
+
 /// Where the leader first reaches the curve, and how far past it it then goes (Fig. 5).
-fn overshoot(
-    s: &Scenario,
-    traj: &Trajectory,
-) -> (Option<f64>, Option<f64>, Option<f64>, Option<f64>) {
+fn overshoot(s: &Scenario, traj: &Trajectory) -> Transient {
     let side = |r: &common::trajectory::Row| {
         let f = s.curve.implicit(V2::new(r.q[0], r.q[1])).0;
         if f > 0.0 {
@@ -314,16 +320,19 @@ fn overshoot(
         }
     };
     let Some(first) = traj.steps.first().map(|st| &st[0]) else {
-        return (None, None, None, None);
+        return Transient::default();
     };
     let start_side = side(first);
     let start_distance = s.curve.distance(V2::new(first.q[0], first.q[1]));
     let Some(reach) = traj.steps.iter().position(|st| side(&st[0]) != start_side) else {
-        return (None, None, None, None);
+        return Transient::default();
     };
-    let reached_at = Some(traj.steps[reach][0].t);
+    let reached_curve_at = Some(traj.steps[reach][0].t);
     if start_side == 0 {
-        return (reached_at, None, None, None);
+        return Transient {
+            reached_curve_at,
+            ..Transient::default()
+        };
     }
     let mut best: Option<(f64, f64)> = None;
     for st in &traj.steps[reach..] {
@@ -336,12 +345,12 @@ fn overshoot(
             best = Some((d, l.t));
         }
     }
-    (
-        reached_at,
-        best.map(|b| b.0),
-        best.map(|b| b.1),
-        best.map(|b| 100.0 * b.0 / start_distance),
-    )
+    Transient {
+        reached_curve_at,
+        overshoot: best.map(|b| b.0),
+        overshoot_at: best.map(|b| b.1),
+        overshoot_percent: best.map(|b| 100.0 * b.0 / start_distance),
+    }
 }
 
 fn speed_ordering(s: &Scenario, traj: &Trajectory) -> SpeedOrdering {
@@ -444,7 +453,7 @@ pub fn summarise(
             .iter()
             .map(|st| V2::new(st[0].q[0], st[0].q[1]) - center),
     );
-    let (reached_curve_at, overshoot, overshoot_at, overshoot_percent) = overshoot(s, traj);
+    let transient = overshoot(s, traj);
     let leader = LeaderSummary {
         curve_distance_rms: (d2 / m).sqrt(),
         curve_distance_max: dmax,
@@ -456,10 +465,10 @@ pub fn summarise(
             .then(|| 100.0 * ((smax - target).abs().max((smin - target).abs())) / target),
         circulation: direction(leader_laps),
         laps_after_settle: leader_laps,
-        reached_curve_at,
-        overshoot,
-        overshoot_at,
-        overshoot_percent,
+        reached_curve_at: transient.reached_curve_at,
+        overshoot: transient.overshoot,
+        overshoot_at: transient.overshoot_at,
+        overshoot_percent: transient.overshoot_percent,
     };
 
     let (r_in, r_out) = (s.ring.r_inner, s.ring.r_outer);
@@ -901,6 +910,12 @@ mod tests {
             close(l.overshoot_percent.expect("%"), 400.0 / 90.0),
             "{l:?}"
         );
+        let sum = summarise(&s, &traj, json!({}), &[], "run");
+        assert!(
+            table(&sum, &s).contains("\n           reaches the curve at 3.0 s, overshoots it by 4.00 cm at 4.0 s (4.4% of its start's distance)\n"),
+            "{}",
+            table(&sum, &s)
+        );
         // From outside, inwards: the overshoot is inside.
         let inwards = Trajectory {
             steps: [150.0, 120.0, 97.0, 98.5, 100.2]
@@ -1080,5 +1095,94 @@ mod tests {
         );
         assert!(table.contains("min follower distance 9.25 cm"), "{table}");
         assert!(table.contains("100 steps below r_d"), "{table}");
+    }
+
+    #[test]
+    fn the_table_prints_every_figure_of_the_summary() {
+        // The leader goes clockwise on the 200 cm circle at 4 cm/s = ω/b, 0.01 rad per step;
+        // follower 1 sits 30 cm to its right at 14 cm/s; follower 2 70 cm out until t = 3, then
+        // 40 cm above it at 8 cm/s, stopping at t = 7 (slower than the leader once).
+        let s = scenario("");
+        let traj = Trajectory {
+            steps: (0..10)
+                .map(|k| {
+                    let t = k as f64;
+                    let th = -0.01 * t;
+                    let lq = [200.0 * th.cos(), 200.0 * th.sin()];
+                    let lv = [4.0 * th.sin(), -4.0 * th.cos()];
+                    let off2 = if k < 3 { [70.0, 0.0] } else { [0.0, 40.0] };
+                    let v2 = if k == 7 {
+                        [0.0, 0.0]
+                    } else {
+                        [2.0 * lv[0], 2.0 * lv[1]]
+                    };
+                    vec![
+                        row(t, 0, lq, lv, 0),
+                        row(t, 1, [lq[0] + 30.0, lq[1]], [lv[0], lv[1] - 10.0], 0),
+                        row(t, 2, [lq[0] + off2[0], lq[1] + off2[1]], v2, 0),
+                    ]
+                })
+                .collect(),
+        };
+        let plant = json!({
+            "steps_below_safe_distance": 100,
+            "min_pairwise": {"distance": 9.25, "t": 1.55, "a": 1, "b": 2},
+            "below_safe_distance": [],
+            "wall_seconds": 2.5,
+            "speedup": 40.0,
+            "deadline_misses": 3,
+            "tick_lateness": {"p50_us": 12.0, "p99_us": 345.6, "max_us": 1000.0},
+            "status_changes": [
+                {"robot": 2, "t": 0.0, "braking": false, "waiting": false, "process_down": false},
+                {"robot": 2, "t": 1.2, "braking": true, "waiting": false, "process_down": false},
+            ],
+        });
+        let mut sum = summarise(&s, &traj, plant, &[fault("follower-2", "kill", 1.0)], "run");
+        sum.latency = json!({"plant_to_tracker": {"p50_us": 8.0, "p99_us": 57.0}});
+        let table = table(&sum, &s);
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(
+            lines[0],
+            "run scenario  (lockstep clock, 2 followers, 100 s simulated, settled after 5 s)"
+        );
+        // 4 settled steps of 0.01 rad: −0.04/2π = −0.0064 laps.
+        assert_eq!(
+            lines[1],
+            "leader     curve distance rms 0.000 cm, max 0.000 cm; speed 4.000 cm/s (target ω/b = 4.000, worst 0.00%); clockwise (-0.01 laps)"
+        );
+        let words = |l: &str| l.split_whitespace().map(str::to_string).collect::<Vec<_>>();
+        assert_eq!(
+            words(lines[2]),
+            words("follower in ring settled enters stays ρ min ρ max laps circulation")
+        );
+        assert_eq!(
+            words(lines[3]),
+            words("follower-1 100.0% 100.0% 0.0 s 0.0 s 30.00 30.00 0.00 none")
+        );
+        // In the ring from t = 3: 7 of 10 steps, all 5 settled ones.
+        assert_eq!(
+            words(lines[4]),
+            words("follower-2 70.0% 100.0% 3.0 s 3.0 s 40.00 40.00 0.00 none")
+        );
+        assert_eq!(
+            lines[5],
+            "assumption 4 (v_ℓ < v_i) holds at 80.0% of logged steps after settling (leader ≤ 4.00 cm/s, followers ≥ 0.00 cm/s); fails 1 times, first at 7.0 s (follower-2 at 0.00 cm/s, leader 4.00 cm/s)"
+        );
+        assert_eq!(
+            lines[6],
+            "ring [20, 60] cm; min follower distance 9.25 cm (after settling -), r_d = 10 cm; 100 steps below r_d"
+        );
+        // During the outage (t = 1 … 9) both followers count as living: 9 + 7 of 18 steps in
+        // the ring; they are 40 cm apart at t = 1, 2 and 50 cm after.
+        assert_eq!(
+            lines[7],
+            "fault      follower-2 kill (scenario) at 1.00 s; watchdog brakes 1.20 s; rejoined -; during: 88.9% of living followers in ring, min distance 40.00 cm"
+        );
+        assert_eq!(lines[8], "latency    plant_to_tracker p50 8 / p99 57 µs");
+        assert_eq!(
+            lines[9],
+            "timing     wall 2.50 s, 40.00× real time, 3 deadline misses, tick lateness p50 12 µs p99 346 µs max 1000 µs"
+        );
+        assert_eq!(lines.len(), 10, "{table}");
     }
 }

@@ -200,6 +200,16 @@ mod tests {
     }
 
     #[test]
+    fn a_robot_without_a_command_is_braked_too() {
+        // No command has reached robot 1 yet; if it moves (pushed, say) the brake slows it.
+        let mut w = world("[plant]\nbrake = 5.0\n");
+        w.robots[1].v = V2::new(10.0, -4.0);
+        w.inputs(0);
+        assert_eq!(w.robots[1].applied, V2::new(-50.0, 20.0));
+        assert_eq!(w.robots[1].status, status::WAITING);
+    }
+
+    #[test]
     fn stale_commands_fall_back_to_the_brake() {
         let mut w = world("[plant]\nrate_hz = 100\ncommand_timeout = 0.05\nbrake = 5.0\n");
         w.robots[1].v = V2::new(10.0, 0.0);
@@ -235,6 +245,12 @@ mod tests {
             g.accept(1, &cmd(1, 4, [1.0, 2.0])).is_none(),
             "older sequence number"
         );
+        // valid = 0: an answer that keeps the previous command, counted as held.
+        let hold = Command {
+            valid: 0,
+            ..cmd(1, 6, [9.0, 9.0])
+        };
+        assert_eq!(g.accept(1, &hold).map(|c| c.seq), Some(6));
         assert!(g.accept(1, &cmd(1, 7, [f64::NAN, 0.0])).is_none());
         assert!(g.accept(1, &cmd(1, 8, [f64::INFINITY, 0.0])).is_none());
         assert!(g.accept(2, &cmd(2, 1, [0.5, 0.0])).is_some());
@@ -248,6 +264,7 @@ mod tests {
             ),
             (2, 1, 2, 2)
         );
+        assert_eq!(c.held, 1);
         assert_eq!(
             g.take(),
             vec![(1, V2::new(1.0, 2.0)), (2, V2::new(0.5, 0.0))]

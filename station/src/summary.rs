@@ -824,6 +824,20 @@ mod tests {
     }
 
     #[test]
+    fn laps_skip_a_step_on_the_leader_and_take_each_step_the_short_way_round() {
+        let tau = std::f64::consts::TAU;
+        let at = |a: f64| V2::new(a.cos(), a.sin());
+        // 0.2, a step on the leader itself (no angle), 0.6, then 0.4 rad more: 0.8 rad.
+        let pts = [at(0.2), V2::zeros(), at(0.6), at(1.0)];
+        assert!(close(laps(pts.into_iter()), 0.8 / tau));
+        // From 3 rad to −3 rad is 0.283 rad counter-clockwise across ±π, not 6 rad clockwise;
+        // then 0.5 rad more.
+        let pts = [at(3.0), at(-3.0), at(-2.5)];
+        assert!(close(laps(pts.into_iter()), (tau - 6.0 + 0.5) / tau));
+        assert_eq!(laps(std::iter::empty()), 0.0);
+    }
+
+    #[test]
     fn the_leader_summary_measures_distance_speed_and_sense_on_a_circle() {
         // Circle r = 100 at (10, 20). After settling: the leader 0.5 cm outside, then 1 cm
         // inside, going clockwise a quarter turn at |v| = 5 cm/s; target ω/b = 4 cm/s.
@@ -891,10 +905,11 @@ mod tests {
 
     #[test]
     fn the_overshoot_is_the_farthest_excursion_past_the_curve_after_reaching_it() {
-        // Start 90 cm inside a circle of r = 100; reach it at t = 3, out to 104 at t = 4, back
-        // inside at t = 6 (where the excursion ends), a later 3 cm excursion does not count.
+        // Start 90 cm inside a circle of r = 100; reach it at t = 3, out to 104 at t = 4 and
+        // again at 5 (the first time counts), back inside at t = 6 (where the excursion ends);
+        // a later excursion does not count.
         let s = scenario("[curve]\nradius = 100.0\n");
-        let rho = [10.0, 50.0, 90.0, 101.0, 104.0, 103.0, 99.0, 103.0, 100.0];
+        let rho = [10.0, 50.0, 90.0, 101.0, 104.0, 104.0, 99.0, 105.0, 100.0];
         let traj = Trajectory {
             steps: rho
                 .iter()

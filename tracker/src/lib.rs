@@ -517,4 +517,75 @@ mod tests {
         );
         assert_eq!(f.robots[0].v, [0.0, 0.0], "robot 0 did not move");
     }
+
+    #[test]
+    fn the_noise_is_the_documented_function_of_seed_frame_and_robot() {
+        // README: ChaCha8 of the scenario's seed, stream 2 + robot, 64 words per frame; each
+        // frame draws the dropout, then the x and the y noise. A client can reproduce it.
+        let s = scenario("[tracker]\nnoise_std = 0.3\ndropout = 0.5\n");
+        let mut c = Camera::new(&s).expect("camera");
+        let noise = Normal::new(0.0, 0.3).expect("normal");
+        for k in [0u64, 1, 2, 17, 1000] {
+            c.capture(k, k as f64 * 0.01, &truth());
+            let f = c.due(k).expect("frame");
+            for (i, r) in truth().iter().enumerate() {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+                rng.set_stream(2 + i as u64);
+                rng.set_word_pos(k as u128 * 64);
+                let missed = rng.gen::<f64>() < 0.5;
+                let (nx, ny) = (noise.sample(&mut rng), noise.sample(&mut rng));
+                let m = &f.robots[i];
+                assert_eq!(m.seen, !missed, "frame {k}, robot {i}");
+                assert_eq!(m.q, [r.q[0] + nx, r.q[1] + ny], "frame {k}, robot {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_range_view_holds_the_followers_strictly_within_r_d_off_the_axes() {
+        // Followers at (0, 0), (12, 9) (15 cm away) and (−15, −20) (25 cm = R_d exactly from
+        // the first): q_i − q_j both ways, and R_d itself is outside.
+        let s = scenario("");
+        let mut c = Camera::new(&s).expect("camera");
+        let mut t = truth();
+        t[1].q = [0.0, 0.0];
+        t[2].q = [12.0, 9.0];
+        t[3].q = [-15.0, -20.0];
+        c.capture(0, 0.0, &t);
+        let f = c.due(0).expect("frame");
+        assert_eq!(f.neighbours[1], vec![[-12.0, -9.0]]);
+        assert_eq!(f.neighbours[2], vec![[12.0, 9.0]]);
+        assert!(f.neighbours[3].is_empty(), "{:?}", f.neighbours[3]);
+        assert!(f.neighbours[0].is_empty(), "the leader has no view");
+    }
+
+    #[test]
+    fn a_frame_due_later_drops_the_older_ones_still_queued() {
+        // A frame that was never taken out (its tick's state was unusable) is stale once a
+        // later frame is due.
+        let s = scenario("");
+        let mut c = Camera::new(&s).expect("camera");
+        c.capture(0, 0.0, &truth());
+        c.capture(1, 0.01, &truth());
+        assert_eq!(c.due(1).map(|f| f.number), Some(1));
+        assert_eq!(c.due(0), None, "frame 0 was dropped");
+        assert_eq!(c.due(1), None, "frame 1 was taken");
+    }
+
+    #[test]
+    fn velocity_by_differences_needs_time_between_sightings() {
+        // The same tick captured twice: no time passed, so no difference, not an infinite one.
+        let s = scenario("[tracker]\nvelocity = \"difference\"\n");
+        let mut c = Camera::new(&s).expect("camera");
+        c.capture(0, 0.0, &truth());
+        c.capture(3, 0.03, &truth());
+        c.capture(3, 0.03, &truth());
+        let first = c.due(3).expect("frame 3");
+        assert!(first.robots.iter().all(|m| m.seen), "{first:?}");
+        let again = c.due(3).expect("frame 3 again");
+        assert!(
+            again.robots.iter().all(|m| !m.seen && m.v == [0.0, 0.0]),
+            "{again:?}"
+        );
+    }
 }

@@ -194,13 +194,15 @@ pub fn fault_summaries(
         .enumerate()
         .map(|(k, f)| {
             let robot = robot_of(&f.target);
+            // The index of the next fault on fault k's target.
             let same_after = |k: usize| {
                 faults[k + 1..]
                     .iter()
-                    .find(|g| g.target == faults[k].target)
+                    .position(|g| g.target == faults[k].target)
+                    .map(|p| k + 1 + p)
             };
             let next_same = same_after(k);
-            let horizon = next_same.map_or(end, |g| g.injected_at);
+            let horizon = next_same.map_or(end, |g| faults[g].injected_at);
             let revives = matches!(f.action.as_str(), "restart" | "continue");
             // The robot's (braking, waiting, down) state just before time t.
             let state_before = |r: usize, t: f64| {
@@ -226,18 +228,11 @@ pub fn fault_summaries(
             let revive = if revives {
                 Some(k)
             } else {
-                next_same
-                    .filter(|g| matches!(g.action.as_str(), "restart" | "continue"))
-                    .and_then(|_| {
-                        faults[k + 1..]
-                            .iter()
-                            .position(|g| g.target == f.target)
-                            .map(|p| k + 1 + p)
-                    })
+                next_same.filter(|&g| matches!(faults[g].action.as_str(), "restart" | "continue"))
             };
             let rejoined_at = revive.and_then(|gi| {
                 let g = &faults[gi];
-                let bound = same_after(gi).map_or(end, |h| h.injected_at);
+                let bound = same_after(gi).map_or(end, |h| faults[h].injected_at);
                 let commanding = match robot {
                     Some(r) => changes
                         .iter()
@@ -290,8 +285,9 @@ fn laps(points: impl Iterator<Item = V2>) -> f64 {
         }
         let a = p.y.atan2(p.x);
         if let Some(l) = last {
-            total += (a - l + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-                - std::f64::consts::PI;
+            // The step to [−π, π]: the shorter way round.
+            let step = a - l;
+            total += step - std::f64::consts::TAU * (step / std::f64::consts::TAU).round();
         }
         last = Some(a);
     }
@@ -1087,6 +1083,307 @@ mod tests {
         let fs = fault_summaries(&s, &traj, &plant, &faults[..1]);
         assert_eq!(fs[0].rejoined_at, None);
         assert_eq!(fs[0].during.as_ref().map(|w| w.to), Some(100.0));
+    }
+
+    fn change(robot: usize, t: f64, braking: bool, down: bool) -> Value {
+        json!({"robot": robot, "t": t, "braking": braking, "waiting": false, "process_down": down})
+    }
+
+    #[test]
+    fn a_leader_stopped_and_continued_rejoins_when_commanded_again() {
+        // The leader frozen at 2 s, braked by the watchdog at 2.2 s, continued at 4 s and
+        // commanded at once: a leader rejoins when commanded (it has no ring to get back to).
+        let s = scenario("");
+        let traj = Trajectory {
+            steps: (0..=10)
+                .map(|k| step(k as f64, [0.0, 0.0], &[(30.0, 0.0), (30.0, 2.0)]))
+                .collect(),
+        };
+        let plant = json!({"status_changes": [
+            change(0, 0.0, false, false),
+            change(0, 2.0, false, true),
+            change(0, 2.2, true, true),
+            change(0, 4.0, false, false),
+        ]});
+        let faults = [
+            fault("leader", "stop", 2.0),
+            fault("leader", "continue", 4.0),
+        ];
+        let fs = fault_summaries(&s, &traj, &plant, &faults);
+        assert_eq!(
+            (fs[0].braking_at, fs[0].rejoined_at),
+            (Some(2.2), Some(4.0))
+        );
+        assert_eq!((fs[1].braking_at, fs[1].rejoined_at), (None, Some(4.0)));
+        let during = fs[0].during.as_ref().expect("window");
+        assert_eq!((during.from, during.to), (2.0, 4.0));
+        // Two followers 30 cm from the leader, 2 rad apart: 2·30·sin(1) cm.
+        let d = 60.0 * 1.0f64.sin();
+        assert!(
+            close(during.living_min_pairwise.expect("pair"), d),
+            "{during:?}"
+        );
+        assert_eq!(
+            fs[0].after.as_ref().map(|w| (w.from, w.to)),
+            Some((4.0, 100.0))
+        );
+    }
+
+    #[test]
+    fn a_dead_tracker_brakes_no_robot_of_its_own_and_rejoins_at_its_restart() {
+        let s = scenario("");
+        let traj = Trajectory {
+            steps: (0..=10)
+                .map(|k| step(k as f64, [0.0, 0.0], &[(30.0, 0.0), (40.0, 3.0)]))
+                .collect(),
+        };
+        let faults = [
+            fault("tracker", "kill", 1.0),
+            fault("tracker", "restart", 3.0),
+        ];
+        let fs = fault_summaries(&s, &traj, &json!({"status_changes": []}), &faults);
+        assert_eq!((fs[0].braking_at, fs[0].rejoined_at), (None, Some(3.0)));
+        assert_eq!((fs[1].braking_at, fs[1].rejoined_at), (None, Some(3.0)));
+        assert_eq!(
+            fs[0].during.as_ref().map(|w| (w.from, w.to)),
+            Some((1.0, 3.0))
+        );
+    }
+
+    #[test]
+    fn a_follower_killed_twice_has_each_outage_bounded_by_the_next_fault() {
+        // follower-1: killed at 1 s (braked 1.2 s), restarted at 3 s (commanded from 3.0 s,
+        // back in the ring at 4 s), killed for good at 5 s (braked 5.2 s). Its down change of
+        // the first kill comes from the plant 0.3 ms early, within half a tick: the same time.
+        let s = scenario("");
+        let traj = Trajectory {
+            steps: (0..=10)
+                .map(|k| {
+                    let rho1 = if (1..4).contains(&k) { 90.0 } else { 30.0 };
+                    step(k as f64, [0.0, 0.0], &[(rho1, 0.0), (40.0, 3.0)])
+                })
+                .collect(),
+        };
+        let plant = json!({"status_changes": [
+            change(1, 0.0, false, false),
+            change(1, 0.9997, false, true),
+            change(1, 1.2, true, true),
+            change(1, 3.0, false, false),
+            change(1, 5.0, false, true),
+            change(1, 5.2, true, true),
+        ]});
+        let faults = [
+            fault("follower-1", "kill", 1.0),
+            fault("follower-1", "restart", 3.0),
+            fault("follower-1", "kill", 5.0),
+        ];
+        let fs = fault_summaries(&s, &traj, &plant, &faults);
+        let got: Vec<(Option<f64>, Option<f64>)> =
+            fs.iter().map(|f| (f.braking_at, f.rejoined_at)).collect();
+        assert_eq!(
+            got,
+            vec![(Some(1.2), Some(4.0)), (None, Some(4.0)), (Some(5.2), None)]
+        );
+        assert_eq!(fs[2].during.as_ref().map(|w| w.to), Some(100.0));
+        assert!(fs[2].after.is_none());
+        // During the first outage follower 1 is out of the ring at 1, 2, 3 and in at 4; the
+        // rows are not marked down, so it counts as living: 1 + 4 of 8 inside.
+        let w = fs[0].during.as_ref().expect("window");
+        assert!(close(w.living_in_ring_fraction, 5.0 / 8.0), "{w:?}");
+    }
+
+    #[test]
+    fn a_restart_with_no_status_change_rejoins_at_once_if_the_robot_was_commanded() {
+        // A hand restart of follower-2 whose new process answered within the same tick: the
+        // plant saw no change (its state was clear before), so the robot was commanded all
+        // along; it is in the ring, so it rejoined at the restart. Without any change at all
+        // the robot counts as waiting (the plant's initial state), and it never rejoined.
+        let s = scenario("");
+        let traj = Trajectory {
+            steps: (0..=10)
+                .map(|k| step(k as f64, [0.0, 0.0], &[(30.0, 0.0), (40.0, 3.0)]))
+                .collect(),
+        };
+        let clear = json!({"status_changes": [change(2, 0.0, false, false)]});
+        let faults = [fault("follower-2", "restart", 6.0)];
+        let fs = fault_summaries(&s, &traj, &clear, &faults);
+        assert_eq!(fs[0].rejoined_at, Some(6.0));
+        let none = fault_summaries(&s, &traj, &json!({}), &faults);
+        assert_eq!(none[0].rejoined_at, None);
+        assert!(none[0].after.is_none());
+    }
+
+    /// The leader at (50, −20) throughout, follower 1 at `rho1(k)` and follower 2 at 40 cm,
+    /// logged at t = 0 … 10.
+    fn away_from_the_origin(rho1: impl Fn(usize) -> f64) -> Trajectory {
+        Trajectory {
+            steps: (0..=10)
+                .map(|k| step(k as f64, [50.0, -20.0], &[(rho1(k), 0.5), (40.0, 3.0)]))
+                .collect(),
+        }
+    }
+
+    fn outcomes(
+        plant: Value,
+        faults: &[FaultRecord],
+        traj: &Trajectory,
+    ) -> Vec<(Option<f64>, Option<f64>)> {
+        fault_summaries(&scenario(""), traj, &plant, faults)
+            .iter()
+            .map(|f| (f.braking_at, f.rejoined_at))
+            .collect()
+    }
+
+    #[test]
+    fn changes_within_half_a_tick_of_a_fault_count_as_at_the_fault() {
+        // Times come from the plant and from the station: half a tick (0.5 ms) is the same
+        // moment. A brake 0.2 ms or exactly 0.5 ms before the kill is the kill's; one 0.3 ms
+        // after the next fault still belongs to this outage.
+        let traj = away_from_the_origin(|_| 30.0);
+        let kill = [fault("follower-1", "kill", 1.0)];
+        for early in [0.9998, 0.9995] {
+            let plant = json!({"status_changes": [
+                change(1, 0.0, false, false),
+                change(1, early, true, true),
+            ]});
+            assert_eq!(outcomes(plant, &kill, &traj), vec![(Some(early), None)]);
+        }
+        let plant = json!({"status_changes": [
+            change(1, 0.0, false, false),
+            change(1, 1.0, false, true),
+            change(1, 3.0003, true, true),
+        ]});
+        let faults = [
+            fault("follower-1", "kill", 1.0),
+            fault("follower-1", "restart", 3.0),
+        ];
+        assert_eq!(outcomes(plant, &faults, &traj)[0], (Some(3.0003), None));
+    }
+
+    #[test]
+    fn a_robot_already_braking_when_frozen_gives_the_watchdog_nothing_new() {
+        // Braking since 1.7 s (its commands had stopped, e.g. no camera), then frozen at 2 s.
+        let plant = json!({"status_changes": [
+            change(1, 0.0, false, false),
+            change(1, 1.7, true, false),
+            change(1, 2.0, true, true),
+        ]});
+        let traj = away_from_the_origin(|_| 30.0);
+        let stop = [fault("follower-1", "stop", 2.0)];
+        assert_eq!(outcomes(plant, &stop, &traj), vec![(None, None)]);
+    }
+
+    #[test]
+    fn the_rejoin_of_a_follower_is_its_own_and_is_found_past_other_faults() {
+        // follower-1 killed at 1 s, follower-2 at 2 s, follower-1 restarted at 3 s and
+        // commanded from 4.5 s; the leader's own changes (commanded at 3.2 s) are not its.
+        // Follower 1 is out of the ring until t = 3, in from 4: back at the first step after
+        // 4.5 s, t = 5.
+        let plant = json!({"status_changes": [
+            change(1, 0.0, false, false),
+            change(2, 0.0, false, false),
+            change(1, 1.0, false, true),
+            change(2, 2.0, false, true),
+            change(0, 3.2, false, false),
+            change(1, 3.0, true, false),
+            change(1, 4.5, false, false),
+        ]});
+        let traj = away_from_the_origin(|k| if k <= 3 { 80.0 } else { 30.0 });
+        let faults = [
+            fault("follower-1", "kill", 1.0),
+            fault("follower-2", "kill", 2.0),
+            fault("follower-1", "restart", 3.0),
+        ];
+        let got = outcomes(plant, &faults, &traj);
+        assert_eq!(got[0].1, Some(5.0), "{got:?}");
+        assert_eq!(got[1].1, None, "follower-2 is never revived: {got:?}");
+        assert_eq!(got[2].1, Some(5.0), "{got:?}");
+    }
+
+    #[test]
+    fn a_revived_leader_rejoins_at_its_first_fully_clear_state() {
+        // Restarted at 3 s: waiting for its first command at 3.0, braking at 3.3 (not waiting,
+        // not down), commanded at 3.6.
+        let traj = away_from_the_origin(|_| 30.0);
+        let restart = [fault("leader", "restart", 3.0)];
+        let plant = json!({"status_changes": [
+            change(0, 0.0, false, false),
+            {"robot": 0, "t": 3.0, "braking": false, "waiting": true, "process_down": false},
+            change(0, 3.3, true, false),
+            change(0, 3.6, false, false),
+        ]});
+        assert_eq!(outcomes(plant, &restart, &traj), vec![(None, Some(3.6))]);
+        // Commanded 0.2 ms before the restart's recorded time: that is the restart's tick.
+        let plant = json!({"status_changes": [
+            change(0, 0.0, true, false),
+            change(0, 2.9998, false, false),
+        ]});
+        assert_eq!(outcomes(plant, &restart, &traj), vec![(None, Some(2.9998))]);
+        // Commanded 0.3 ms after the next fault on it: still within this revival.
+        let faults = [
+            fault("leader", "restart", 3.0),
+            fault("leader", "kill", 5.0),
+        ];
+        let plant = json!({"status_changes": [
+            change(0, 0.0, true, false),
+            {"robot": 0, "t": 3.0, "braking": false, "waiting": true, "process_down": false},
+            change(0, 5.0003, false, false),
+        ]});
+        assert_eq!(outcomes(plant, &faults, &traj)[0], (None, Some(5.0003)));
+        // Not commanded before the next fault at 6.5 s (only at 7 s): no rejoin.
+        let faults = [
+            fault("leader", "restart", 6.0),
+            fault("leader", "stop", 6.5),
+        ];
+        let plant = json!({"status_changes": [
+            change(0, 0.0, false, false),
+            {"robot": 0, "t": 6.0002, "braking": false, "waiting": true, "process_down": false},
+            change(0, 7.0, false, false),
+        ]});
+        assert_eq!(outcomes(plant, &faults, &traj)[0], (None, None));
+    }
+
+    #[test]
+    fn a_follower_rejoins_when_it_is_back_within_the_ring_around_the_leader() {
+        // The leader at (0, −50); follower 1 restarted at 2 s and commanded at once, 80 cm
+        // from the leader until t = 2, then 25 cm straight above it (at (0, −25)).
+        let traj = Trajectory {
+            steps: (0..=10)
+                .map(|k| {
+                    let rho = if k <= 2 { 80.0 } else { 25.0 };
+                    step(
+                        k as f64,
+                        [0.0, -50.0],
+                        &[(rho, std::f64::consts::FRAC_PI_2), (40.0, 0.0)],
+                    )
+                })
+                .collect(),
+        };
+        let plant = json!({"status_changes": [
+            change(1, 0.0, false, false),
+            change(1, 1.0, false, true),
+            change(1, 2.0, false, false),
+        ]});
+        let faults = [
+            fault("follower-1", "kill", 1.0),
+            fault("follower-1", "restart", 2.0),
+        ];
+        assert_eq!(
+            outcomes(plant, &faults, &traj),
+            vec![(None, Some(3.0)), (None, Some(3.0))]
+        );
+    }
+
+    #[test]
+    fn a_fault_after_the_last_logged_step_has_no_window() {
+        let traj = away_from_the_origin(|_| 30.0);
+        let fs = fault_summaries(
+            &scenario(""),
+            &traj,
+            &json!({}),
+            &[fault("follower-1", "kill", 99.5)],
+        );
+        assert!(fs[0].during.is_none(), "{:?}", fs[0].during);
     }
 
     #[test]

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 #[derive(Parser)]
 #[command(version)]
 struct Args {
-    /// The run folder (holds scenario.resolved.toml and config/iceoryx2.toml).
+    /// The run folder (holds fleet.resolved.toml and config/iceoryx2.toml).
     #[arg(long)]
     run: PathBuf,
 }

@@ -915,6 +915,7 @@ impl Scenario {
             settle_after: self.settle_after,
             faults: self.faults,
             wait: self.wait,
+            placement: self.placement,
         }
     }
 }

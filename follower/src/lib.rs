@@ -311,7 +311,7 @@ fn answer(
     ports: &Ports,
     matcher: &mut FrameMatcher,
     leader_running: bool,
-    s: &common::scenario::Scenario,
+    s: &common::scenario::FleetScenario,
 ) -> Result<(), RunError> {
     if let Some((p, l, v)) = matcher.ready() {
         return ports.send(me.step(&p, &l, v.as_ref()));

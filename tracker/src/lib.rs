@@ -48,6 +48,8 @@ pub struct Camera {
     streams: Vec<rand_chacha::ChaCha8Rng>,
     noise: Normal<f64>,
     dropout: f64,
+    /// No noise and no dropouts: the stream is not drawn from.
+    perfect: bool,
     velocity: VelocityMode,
     sensing_range: f64,
     last_seen: Vec<Option<([f64; 2], f64)>>,
@@ -69,6 +71,7 @@ impl Camera {
             noise: Normal::new(0.0, s.tracker.noise_std)
                 .map_err(|e| RunError::Other(format!("tracker.noise_std: {e}")))?,
             dropout: s.tracker.dropout,
+            perfect: s.tracker.noise_std == 0.0 && s.tracker.dropout == 0.0,
             velocity: s.tracker.velocity,
             sensing_range: s.barrier.sensing_range,
             last_seen: vec![None; s.robot_count()],
@@ -92,11 +95,17 @@ impl Camera {
                 });
                 continue;
             };
-            rng.set_word_pos(number as u128 * WORDS_PER_FRAME);
-            let missed = rng.gen::<f64>() < self.dropout;
-            let nx = self.noise.sample(rng);
-            let ny = self.noise.sample(rng);
-            let q = [r.q[0] + nx, r.q[1] + ny];
+            // A perfect camera draws nothing: seeking and drawing cost more than the rest of
+            // the frame, and they would change nothing.
+            let (missed, q) = if self.perfect {
+                (false, r.q)
+            } else {
+                rng.set_word_pos(number as u128 * WORDS_PER_FRAME);
+                let missed = rng.gen::<f64>() < self.dropout;
+                let nx = self.noise.sample(rng);
+                let ny = self.noise.sample(rng);
+                (missed, [r.q[0] + nx, r.q[1] + ny])
+            };
             let (v, known) = match self.velocity {
                 VelocityMode::Ideal => (r.v, true),
                 VelocityMode::Difference => match self.last_seen.get(i).copied().flatten() {

@@ -1,5 +1,5 @@
 //! The paper's control laws as pure functions (Lin, Sanchez-Porras & Liu 2015, eq. 2–13).
-//! Conventions (DESIGN.md): cm and s, x right, y up, positive ω circulates clockwise,
+//! Conventions (docs/design.md): cm and s, x right, y up, positive ω circulates clockwise,
 //! J = [[0, 1], [−1, 0]] turns a vector a quarter turn clockwise.
 
 use nalgebra::{Matrix2, Vector2};
@@ -180,7 +180,7 @@ pub fn region_force(ring: &Ring, k1: f64, k2: f64, d: V2) -> V2 {
 }
 
 /// ∇_i f^a_ij of eq. (10) for q_ij = q_i − q_j: zero outside R_d, and zero inside r_d where the
-/// paper's gradient is zero too (DESIGN.md: a fast approach can pass the barrier; it is measured).
+/// paper's gradient is zero too (docs/design.md: a fast approach can pass the barrier; it is measured).
 pub fn avoidance_gradient(barrier: &Barrier, q_ij: V2) -> V2 {
     let s = q_ij.norm_squared();
     let big = barrier.sensing_range * barrier.sensing_range;

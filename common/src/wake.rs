@@ -222,13 +222,6 @@ pub fn with_waker<R>(
 }
 
 impl Waker<'_> {
-    /// Polls for up to `spin` before each sleep from now on (the doorbell only).
-    pub fn set_spin(&mut self, spin: Duration) {
-        if let Waker::Bell { spin: s, .. } = self {
-            *s = spin;
-        }
-    }
-
     /// Sleeps until `wake_at` counted rings have come (the WaitSet path: any ring), an urgent
     /// ring or a signal comes, or `deadline` (CLOCK_MONOTONIC ns) passes. Adds what rang to
     /// `rang`. The caller checks `ipc::termination_requested()` afterwards.

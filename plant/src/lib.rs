@@ -194,9 +194,6 @@ impl Plant<'_, '_, '_> {
         if s.clock == ClockMode::Realtime && s.wait.spin_within(Duration::MAX).is_zero() {
             common::process::realtime_priority();
         }
-        if let Some(us) = std::env::var("RINGLEADER_PLANT_SPIN_US").ok().and_then(|v| v.parse().ok()) {
-            self.waker.set_spin(Duration::from_micros(us));
-        }
         let t0 = Instant::now();
         let t0_ns = monotonic_ns();
         let mut tick: u64 = 0;
@@ -318,9 +315,10 @@ impl Plant<'_, '_, '_> {
     /// Realtime: sleeps until the tick's absolute CLOCK_MONOTONIC deadline, taking each command
     /// as it arrives meanwhile. Returns false when woken by SIGTERM before the deadline.
     fn await_tick(&mut self, sim: &mut Sim, deadline_ns: u64) -> Result<bool, RunError> {
-        let wake_at = realtime_wake_at();
         loop {
-            let (running, woke) = self.sleep(wake_at, Some(deadline_ns))?;
+            // Each command wakes the plant (docs/hot-path.md: waiting for all of
+            // them saved nothing measurable and made robot_to_plant report the last one's time).
+            let (running, woke) = self.sleep(1, Some(deadline_ns))?;
             // A restarted robot's new pid comes in the station's news, before its commands.
             self.station_news()?;
             let due = woke == Woke::TimedOut || monotonic_ns() >= deadline_ns;
@@ -328,7 +326,14 @@ impl Plant<'_, '_, '_> {
             let all = due || self.rang.urgent || self.rang.has(common::doorbell::OVERFLOW);
             for i in 0..self.ports.cmds.len() {
                 if self.rang.take(source::robot(i)) || all {
-                    receive_commands(self.ports, sim, &mut self.auth, &self.fleet, (i, None), |_| {})?;
+                    receive_commands(
+                        self.ports,
+                        sim,
+                        &mut self.auth,
+                        &self.fleet,
+                        (i, None),
+                        |_| {},
+                    )?;
                 }
             }
             self.forget_rings();
@@ -493,14 +498,6 @@ impl Plant<'_, '_, '_> {
             self.rang.urgent = false;
         }
     }
-}
-
-/// Experiment: how many commands wake the realtime plant (RINGLEADER_PLANT_WAKE_AT, default 1).
-fn realtime_wake_at() -> u32 {
-    std::env::var("RINGLEADER_PLANT_WAKE_AT")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1)
 }
 
 /// Which publishers may command which robot: only one of the process the station launched for

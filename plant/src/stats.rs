@@ -1,5 +1,5 @@
 //! What the plant measures every tick, because only it sees every tick: collisions between
-//! followers (the barrier can be crossed, DESIGN.md), saturation, watchdog fallbacks, and in
+//! followers (the barrier can be crossed, docs/design.md), saturation, watchdog fallbacks, and in
 //! realtime the tick lateness against absolute deadlines.
 
 use common::messages::status;

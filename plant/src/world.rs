@@ -1,5 +1,5 @@
 //! The world as the plant integrates it: N+1 double integrators (eq. 1) under a zero-order hold,
-//! with actuator and speed limits and the command watchdog (DESIGN.md, "The sampled-data loop").
+//! with actuator and speed limits and the command watchdog (docs/design.md, "The sampled-data loop").
 
 use crate::stats::CommandCounters;
 use common::control::{saturate, V2};

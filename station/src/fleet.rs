@@ -259,10 +259,6 @@ pub enum Policy {
     /// SCHED_BATCH: a woken process does not preempt the one that woke it. Lockstep: the chain
     /// is sequential, so preempting the waker only adds context switches.
     Batch,
-    /// SCHED_FIFO at this priority where permitted. Realtime: the fleet's wake-ups are not
-    /// delayed behind other work on the machine; every process sleeps between its inputs, and
-    /// the plant raises itself above the others.
-    Fifo(i32),
 }
 
 /// The children of a run. Dropping it stops and reaps every one of them.
@@ -365,17 +361,9 @@ impl Fleet {
                 if let Some(set) = &set {
                     libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set);
                 }
-                let (which, priority) = match policy {
-                    Policy::Normal => (libc::SCHED_OTHER, 0),
-                    Policy::Batch => (libc::SCHED_BATCH, 0),
-                    Policy::Fifo(p) => (libc::SCHED_FIFO, p),
-                };
-                if which != libc::SCHED_OTHER {
-                    // Where it is not permitted the child runs at normal priority.
-                    let param = libc::sched_param {
-                        sched_priority: priority,
-                    };
-                    libc::sched_setscheduler(0, which, &param);
+                if policy == Policy::Batch {
+                    let param = libc::sched_param { sched_priority: 0 };
+                    libc::sched_setscheduler(0, libc::SCHED_BATCH, &param);
                 }
                 Ok(())
             });

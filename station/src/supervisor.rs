@@ -424,9 +424,6 @@ pub fn supervise(
         plan.clone(),
         match s.clock {
             ClockMode::Lockstep => Policy::Batch,
-            ClockMode::Realtime if std::env::var_os("RINGLEADER_RT_FIFO").is_some() => {
-                Policy::Fifo(5)
-            }
             ClockMode::Realtime => Policy::Normal,
         },
     );

@@ -1,6 +1,6 @@
 //! The end-to-end harness: unique run folders, the real binaries started as separate processes,
 //! and everything they printed shown when an assertion fails. Also the independent
-//! single-process implementation of DESIGN.md's sampled-data loop that lockstep must equal.
+//! single-process implementation of the sampled-data loop (docs/design.md) that lockstep must equal.
 
 pub mod reference;
 

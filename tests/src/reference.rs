@@ -1,4 +1,4 @@
-//! An independent single-process implementation of DESIGN.md's sampled-data loop, written from
+//! An independent single-process implementation of the sampled-data loop (docs/design.md), written from
 //! the paper's equations (Lin, Sanchez-Porras & Liu 2015, eq. 1–13) with its own vector
 //! arithmetic. It shares no code with `common::control`: it reads the scenario's numbers and
 //! nothing else, so a wrong law in `common` makes the fleet differ from it.
@@ -165,7 +165,7 @@ impl FollowerLaw {
     }
 
     /// The gradient of eq. (10) as the paper prints it, for R_d > |q_ij| > r_d; zero elsewhere
-    /// (the paper's own value inside r_d, DESIGN.md).
+    /// (the paper's own value inside r_d, docs/design.md).
     pub fn avoidance_gradient(&self, q_ij: P) -> P {
         let s = dot(q_ij, q_ij);
         let (big, small) = (self.big_r_d * self.big_r_d, self.r_d * self.r_d);

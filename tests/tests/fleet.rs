@@ -22,7 +22,7 @@ fn perfect_camera(text: &str) -> String {
 }
 
 /// Contract: fleet in lockstep with a perfect camera == the single-process sampled-data loop
-/// (DESIGN.md), to 1e-6 cm in position, at every logged step, for every robot.
+/// (docs/design.md), to 1e-6 cm in position, at every logged step, for every robot.
 #[test]
 fn lockstep_matches_sampled_data_loop() {
     let dir = TestDir::new("exact");

@@ -62,11 +62,7 @@ pub mod names {
 
 /// Process name of robot `id`: `leader` for 0, `follower-<id>` otherwise.
 pub fn robot_name(id: usize) -> String {
-    if id == 0 {
-        "leader".to_string()
-    } else {
-        format!("follower-{id}")
-    }
+    crate::id::ProcessId::robot(id).to_string()
 }
 
 /// Ready ids: 0 plant, 1 tracker, 2 + robot id for the robots.

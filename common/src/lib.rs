@@ -3,6 +3,7 @@
 
 pub mod control;
 pub mod doorbell;
+pub mod id;
 pub mod ipc;
 pub mod latency;
 pub mod messages;

@@ -6,6 +6,7 @@
 //! of a frame's chain run decides what a frame costs. The station sets each process's CPU
 //! affinity as it starts it (`sched_setaffinity` between fork and exec).
 
+use crate::id::ProcessId;
 use serde::{Deserialize, Serialize};
 
 /// How the processes of a run are spread over its CPUs.
@@ -221,9 +222,12 @@ impl Plan {
         match self.layout {
             Layout::Free => None,
             Layout::Together => Some(self.cpus.clone()),
-            Layout::PlantApart => Some(if name == "plant" { vec![*first] } else { rest }),
-            Layout::Split => Some(match name {
-                "plant" | "tracker" | "leader" => vec![*first],
+            Layout::PlantApart => Some(match name.parse() {
+                Ok(ProcessId::Plant) => vec![*first],
+                _ => rest,
+            }),
+            Layout::Split => Some(match name.parse() {
+                Ok(ProcessId::Plant | ProcessId::Tracker | ProcessId::Leader) => vec![*first],
                 _ => rest,
             }),
         }

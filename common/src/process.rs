@@ -35,6 +35,9 @@ pub enum RunError {
         #[source]
         source: std::io::Error,
     },
+    /// SIGINT or SIGTERM: the run was stopped on request, and cleaned up.
+    #[error("interrupted {0}")]
+    Interrupted(&'static str),
     #[error("{0}")]
     Other(String),
 }
@@ -51,7 +54,9 @@ impl RunError {
             RunError::Ipc(_) => exit_code::IPC_SETUP_FAILED,
             RunError::PeerLost(_) => exit_code::PEER_LOST,
             RunError::ChildFailed(_) => exit_code::CHILD_FAILED,
-            RunError::Io { .. } | RunError::Other(_) => exit_code::FAILURE,
+            RunError::Io { .. } | RunError::Interrupted(_) | RunError::Other(_) => {
+                exit_code::FAILURE
+            }
         }
     }
 }

@@ -2,6 +2,7 @@
 //! unknown keys, then a validated, resolved `Scenario` that every process uses.
 
 use crate::control::{Barrier, CurveSpec, FollowerGains, LeaderGains, Ring};
+use crate::id::ProcessId;
 pub use crate::ipc::WaitStrategy;
 use crate::placement::{Cpus, Layout, Placement};
 use rand::{Rng, SeedableRng};
@@ -1153,15 +1154,13 @@ fn placement(raw: &RawScenario, ov: &Overrides) -> Result<Placement, ScenarioErr
     })
 }
 
+/// The index of a fault target in a fleet of `n` followers: its robot id, or n + 1 for the
+/// tracker. The plant is not a fault target: without it there is no world to fault.
 pub fn fault_target_index(target: &str, n: usize) -> Option<usize> {
-    match target {
-        "leader" => Some(0),
-        "tracker" => Some(n + 1),
-        _ => target
-            .strip_prefix("follower-")
-            .filter(|i| i.bytes().all(|b| b.is_ascii_digit()) && !i.starts_with('0'))
-            .and_then(|i| i.parse::<usize>().ok())
-            .filter(|i| (1..=n).contains(i)),
+    match target.parse().ok()? {
+        ProcessId::Tracker => Some(n + 1),
+        ProcessId::Plant => None,
+        p => p.robot_id().filter(|_| p.in_fleet(n)),
     }
 }
 

@@ -3,6 +3,7 @@
 //! run's station over iceoryx2, which applies it as it applies scheduled faults (in lockstep at
 //! the plant's next tick) and answers when it has taken effect.
 
+use common::id::ProcessId;
 use common::ipc::{self, names, Inbox, Limits};
 use common::messages::*;
 use common::process::{files, RunError};
@@ -191,12 +192,11 @@ pub fn status(run_dir: &Path) -> Result<String, RunError> {
     for p in pids["processes"].as_array().into_iter().flatten() {
         let name = p["name"].as_str().unwrap_or("?");
         let pid = p["pid"].as_u64().unwrap_or(0) as u32;
-        let robot = match (name, &robot_status) {
-            ("leader", Some((_, st))) => describe_status(st.first().copied()),
-            (n, Some((_, st))) if n.starts_with("follower-") => {
-                let i: usize = n.trim_start_matches("follower-").parse().unwrap_or(0);
-                describe_status(st.get(i).copied())
-            }
+        let robot = match (
+            name.parse::<ProcessId>().map(ProcessId::robot_id),
+            &robot_status,
+        ) {
+            (Ok(Some(i)), Some((_, st))) => describe_status(st.get(i).copied()),
             _ => String::new(),
         };
         let (cpus, on) = where_it_runs(pid);

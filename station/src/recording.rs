@@ -614,7 +614,7 @@ pub fn fleet_json(h: &FleetHeader, entries: &[ProcessEntry]) -> Vec<u8> {
         .enumerate()
         .map(|(i, e)| {
             let name = if i == robots {
-                "tracker".to_string()
+                common::id::ProcessId::Tracker.to_string()
             } else {
                 ipc::robot_name(i)
             };

@@ -157,13 +157,10 @@ fn window(s: &Scenario, traj: &Trajectory, from: f64, to: f64) -> Option<Window>
 }
 
 fn robot_of(target: &str) -> Option<usize> {
-    if target == "leader" {
-        Some(0)
-    } else {
-        target
-            .strip_prefix("follower-")
-            .and_then(|i| i.parse().ok())
-    }
+    target
+        .parse::<common::id::ProcessId>()
+        .ok()
+        .and_then(|p| p.robot_id())
 }
 
 pub fn fault_summaries(

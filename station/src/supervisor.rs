@@ -8,6 +8,7 @@
 
 use crate::fleet::{cleanup_dead_nodes, Fleet, Policy};
 use common::doorbell::Rang;
+use common::id::ProcessId;
 use common::ipc::{self, names, Outbox, Svc};
 use common::messages::*;
 use common::process::RunError;
@@ -148,9 +149,11 @@ struct State<'a, 'w, 'x> {
 
 /// The process names of a fleet, in member order: plant, tracker, leader, follower-1 ….
 pub fn member_names(followers: usize) -> Vec<String> {
-    let mut v = vec!["plant".to_string(), "tracker".to_string()];
-    v.extend((0..=followers).map(ipc::robot_name));
-    v
+    [ProcessId::Plant, ProcessId::Tracker]
+        .into_iter()
+        .chain((0..=followers).map(ProcessId::robot))
+        .map(|p| p.to_string())
+        .collect()
 }
 
 impl State<'_, '_, '_> {
@@ -322,6 +325,12 @@ impl State<'_, '_, '_> {
                     self.run_dir.display()
                 )));
             }
+            // At the last tick the other processes end as the plant does, and their exits can
+            // be reaped before the plant's: that is the run's end, not a fault.
+            let last_tick = self.s.duration - 0.5 / f64::from(self.s.plant.rate_hz);
+            if m.exit.is_some_and(|e| e.success()) && self.sim_t >= last_tick {
+                continue;
+            }
             let name = m.name.clone();
             tracing::warn!(process = %name, t = self.sim_t, "process exited ({}); treated as a fault", crate::describe(m.exit));
             cleanup_dead_nodes(self.config);
@@ -464,13 +473,13 @@ fn member_commands(s: &Scenario, run_dir: &Path) -> Vec<(String, String, Vec<Str
         .into_iter()
         .map(|name| {
             let mut args = vec!["--run".to_string(), run_arg.clone()];
-            let binary = match name.as_str() {
-                "plant" | "tracker" | "leader" => name.clone(),
-                f => {
+            let binary = match name.parse() {
+                Ok(ProcessId::Follower(i)) => {
                     args.push("--id".into());
-                    args.push(f.trim_start_matches("follower-").to_string());
+                    args.push(i.to_string());
                     "follower".to_string()
                 }
+                _ => name.clone(),
             };
             (name, binary, args)
         })
@@ -518,9 +527,7 @@ impl State<'_, '_, '_> {
             self.waker
                 .wait(1, Some(monotonic_ns() + 200_000_000), &mut self.rang)?;
             if ipc::termination_requested() {
-                return Err(RunError::Other(
-                    "interrupted while the fleet was starting".into(),
-                ));
+                return Err(RunError::Interrupted("while the fleet was starting"));
             }
         }
     }
@@ -548,7 +555,7 @@ impl State<'_, '_, '_> {
             self.rang.clear_all();
             if ipc::termination_requested() {
                 bar.abandon_with_message("interrupted");
-                return Err(RunError::Other("interrupted".into()));
+                return Err(RunError::Interrupted("during the run"));
             }
             while let Some(sample) =
                 ipc::ctx(ports.state.receive(), || "receiving plant/state".into())?

@@ -198,7 +198,18 @@ pub fn spawn_run(scenario: &Path, run_dir: &Path, args: &[&str]) -> std::process
 
 pub fn summary(run_dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(run_dir.join("summary.json")).expect("summary.json exists");
-    serde_json::from_str(&text).expect("summary.json is JSON")
+    let sum: serde_json::Value = serde_json::from_str(&text).expect("summary.json is JSON");
+    // Every test's run also checks this: the processes that end with the run, reaped before the
+    // plant, are not faults (a race the station once lost at random).
+    let end = sum["duration"].as_f64().unwrap_or(f64::INFINITY);
+    for f in sum["faults"].as_array().into_iter().flatten() {
+        let at_end = f["injected_at"].as_f64().is_some_and(|t| t >= end - 1e-9);
+        assert!(
+            !(f["origin"] == "unplanned" && at_end),
+            "the run's own end was reported as a fault: {f}"
+        );
+    }
+    sum
 }
 
 pub fn trajectory(run_dir: &Path) -> common::trajectory::Trajectory {

@@ -661,7 +661,7 @@ fn wait_for_peers(fleet: &mut Fleet, dir: &Path, what: &str, limit_s: f64) -> Re
 /// Ctrl-C or SIGTERM: the peers are stopped when their Fleet is dropped.
 fn interrupted() -> Result<(), RunError> {
     if ipc::termination_requested() {
-        return Err(RunError::PeerLost("interrupted".into()));
+        return Err(RunError::Interrupted("during the benchmark"));
     }
     Ok(())
 }

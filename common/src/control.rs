@@ -110,7 +110,7 @@ pub struct ControlTerms {
 
 /// eq. (2)–(5): u = −k ∇(f²) − b v + ω J n, with ∇(f²) = 2 f ∇f and n = ∇f/|∇f|.
 ///
-/// The circulation follows the paper's words and figures, not its formula (README, Deviations):
+/// The circulation follows the paper's words and figures, not its formula (docs/deviations.md):
 /// eq. (3)–(5) taken literally, e′ = ∇f²/|∇f²| = sign(f)·n turned by R_θ with θ = −π/2 where
 /// f > 0 and π/2 otherwise, give ω Jᵀ n on both sides of C, counter-clockwise for ω > 0. The
 /// text under eq. (5) and Figs. 5–6 say clockwise for ω > 0, which is what e′ gives when it

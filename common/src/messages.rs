@@ -1,5 +1,5 @@
 //! Wire types. Every hot-path message is `#[repr(C)]`, `Copy` and `ZeroCopySend` with a stable
-//! `type_name`, so that any language that can lay out a C struct can join a fleet (README,
+//! `type_name`, so that any language that can lay out a C struct can join a fleet (docs/wire-types.md,
 //! "Wire types"). Vectors are `[f64; 2]` in cm, cm/s or cm/s²; times are simulated seconds.
 
 use iceoryx2::prelude::ZeroCopySend;
@@ -335,8 +335,8 @@ mod tests {
     }
 
     #[test]
-    fn wire_layouts_match_the_readme() {
-        // External clients mirror these layouts (README, "Wire types": keep both in step, and
+    fn wire_layouts_match_the_docs() {
+        // External clients mirror these layouts (docs/wire-types.md: keep both in step, and
         // examples/python/watch_fleet.py for RobotState and PlantStateHeader).
         layout!(RobotState, size 56, q @ 0, v @ 16, u @ 32, status @ 48, robot @ 52);
         layout!(
@@ -381,7 +381,7 @@ mod tests {
     #[test]
     fn wire_type_names_are_the_rust_names() {
         // SAFETY: calling type_name has no precondition; its contract (the same layout everywhere)
-        // is what wire_layouts_match_the_readme checks.
+        // is what wire_layouts_match_the_docs checks.
         let names = unsafe {
             [
                 RobotState::type_name(),

@@ -4,7 +4,7 @@ use crate::ipc::{self, IpcError, Limits};
 use crate::scenario::{FleetScenario, ScenarioError};
 use std::path::{Path, PathBuf};
 
-/// Exit codes of every ringleader binary (README, "Exit codes").
+/// Exit codes of every ringleader binary (docs/cli.md, "Exit codes").
 pub mod exit_code {
     pub const OK: i32 = 0;
     /// Anything not covered below.

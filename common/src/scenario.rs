@@ -1,4 +1,4 @@
-//! Scenario files (README, "Scenario format"), in two stages: a raw serde model that refuses
+//! Scenario files (docs/scenario.md), in two stages: a raw serde model that refuses
 //! unknown keys, then a validated, resolved `Scenario` that every process uses.
 
 use crate::control::{Barrier, CurveSpec, FollowerGains, LeaderGains, Ring};

@@ -5,7 +5,7 @@ position in cm.
     .venv/bin/python examples/python/watch_fleet.py --run runs/<name>-<time> --count 10
 
 Exit status: 0 after COUNT messages or at the end of the run, 1 on any error (no run, no fleet,
-types that do not match), 130 on Ctrl-C. The wire types are described in the README ("Wire
+types that do not match), 130 on Ctrl-C. The wire types are described in docs/wire-types.md ("Wire
 types"); the classes below mirror common/src/messages.rs byte for byte.
 """
 
@@ -65,7 +65,7 @@ def open_with_retry(what, open_fn, deadline):
         except (iox2.PublishSubscribeOpenError, iox2.EventOpenError) as e:
             reason = e.args[0] if e.args else repr(e)
             if reason == "IncompatibleTypes":
-                reason += " (the fleet's wire types differ from this script's: README, Wire types)"
+                reason += " (the fleet's wire types differ from this script's: docs/wire-types.md)"
             if reason != "DoesNotExist":
                 raise Failure(f"cannot open {what}: {reason}")
             if time.monotonic() > deadline:

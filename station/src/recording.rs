@@ -1,6 +1,6 @@
 //! `RUN_DIR/recording.mcap`: what the recorder received, as JSON messages with JSON schemas,
 //! plus Foxglove's well-known `foxglove.SceneUpdate` and `foxglove.FrameTransforms` so that the
-//! robots show up in Foxglove's 3D panel without any set-up (README, "Recordings").
+//! robots show up in Foxglove's 3D panel without any set-up (docs/recording.md).
 //!
 //! Every message's `log_time` is **simulated** time in nanoseconds (t × 1e9), so that Foxglove's
 //! timeline is the simulation's; its `publish_time` is the CLOCK_MONOTONIC stamp the publisher

@@ -1,4 +1,4 @@
-//! The run's summary: what a reviewer checks against the paper (README, "Reading the summary").
+//! The run's summary: what a reviewer checks against the paper (docs/outputs.md, "Reading the summary").
 
 use common::control::V2;
 use common::scenario::Scenario;

@@ -111,7 +111,7 @@ impl LeaderLaw {
 
     /// eq. (3)–(5): u_c = ω R_θ e′, θ = −π/2 where f > 0 and π/2 otherwise, e′ the unit vector
     /// towards decreasing f² (the paper's words; its formula ∇f²/|∇f²| points the other way and
-    /// would turn ω > 0 counter-clockwise, against its own Figs. 5–6: README, Deviations). On C
+    /// would turn ω > 0 counter-clockwise, against its own Figs. 5–6: docs/deviations.md). On C
     /// (f = 0) the paper takes e′ at a point q_p next to q on its normal, inside, where f < 0:
     /// the direction is ∇f/|∇f| there as at q.
     pub fn circulation(&self, f: f64, grad_f: P) -> P {
@@ -132,7 +132,7 @@ pub struct FollowerLaw {
     pub k2: f64,
     pub b: f64,
     pub omega: f64,
-    /// Remark 2's compensation gain c (README, Deviations: c (ω/b)²/ρ e_c).
+    /// Remark 2's compensation gain c (docs/deviations.md: c (ω/b)²/ρ e_c).
     pub c: f64,
     pub r1: f64,
     pub r2: f64,

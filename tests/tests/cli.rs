@@ -141,7 +141,7 @@ fn every_binary_explains_itself() {
     }
 }
 
-/// Stiff gains without limits make the followers' laws overflow (README, deviations): their
+/// Stiff gains without limits make the followers' laws overflow (docs/deviations.md): their
 /// non-finite commands are dropped and counted, the watchdog brakes them, and lockstep never
 /// waits on an answer it refused.
 #[test]

@@ -1,6 +1,6 @@
 //! The paper's claims (Lin, Sanchez-Porras & Liu 2015), each checked end to end on the real
 //! binaries, one process per robot, from what the robots did (`trajectory.csv`) and what the
-//! station measured (`summary.json`). README, "The paper's claims, checked", states each check
+//! station measured (`summary.json`). docs/paper-claims.md states each check
 //! and the figure it measured. Fleets are short in simulated time and run in lockstep.
 
 use common::scenario::Scenario;
@@ -484,7 +484,7 @@ fn proposition_3_followers_converge_around_a_stationary_leader_and_avoid_each_ot
     let got = enters_the_ring_and_keeps_to_it(&f);
     // The proof's v_⊥ → 0 sets the circulation aside; here followers at different radii
     // circulate at different angular speeds, keep meeting within R_d, and each meeting is a
-    // radial push: v_⊥ does not vanish (README, Deviations). Measured, not asserted.
+    // radial push: v_⊥ does not vanish (docs/deviations.md). Measured, not asserted.
     let (_, radial) = speeds(&f, f.s.settle_after, f.s.duration);
     eprintln!(
         "Proposition 3, still leader: (follower, enters at s, strays cm) {got:?}; |v_⊥| up to {radial:.2} cm/s after settling"
@@ -498,7 +498,7 @@ fn proposition_3_without_circulation_followers_come_to_rest_in_the_ring_and_the_
     // rushing into the ring pass the barrier while the input limit (u_max) clips the avoidance,
     // and the paper's gradient is zero inside r_d, so nothing pushes them apart again. The test
     // names every breach and holds the plant's report against the trajectory; if the barrier
-    // ever holds here, README's deviation is stale and this test says so.
+    // ever holds here, docs/deviations.md is stale and this test says so.
     let f = stationary_leader("claims-still-no-circulation", "0.0");
     let got = enters_the_ring_and_keeps_to_it(&f);
     let (early, _) = speeds(&f, 4.0, 6.0);
@@ -510,7 +510,7 @@ fn proposition_3_without_circulation_followers_come_to_rest_in_the_ring_and_the_
     let named = breaches(&f);
     assert!(
         !named.is_empty(),
-        "no breach of r_d: the barrier held; update README (Deviations, Proposition 3)"
+        "no breach of r_d: the barrier held; update docs/deviations.md and docs/paper-claims.md (Proposition 3)"
     );
     let r_d = f.s.barrier.safe_distance;
     for e in f.sum["plant"]["below_safe_distance"]
@@ -614,7 +614,7 @@ fn remark_2_compensation_keeps_followers_off_the_outer_circle_and_remark_3_witho
         "without compensation: mean ρ {b:?}"
     );
     // Remark 2: with it the fleet keeps off the outer circle on average, and the radii differ
-    // by follower (they depend on b_fi through the spin-up, README).
+    // by follower (they depend on b_fi through the spin-up, docs/deviations.md).
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let spread = |v: &[f64]| {
         v.iter().cloned().fold(f64::MIN, f64::max) - v.iter().cloned().fold(f64::MAX, f64::min)

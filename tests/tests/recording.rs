@@ -155,7 +155,7 @@ fn recording_holds_every_topic_with_exact_counts_in_lockstep() {
             assert_eq!(robot["vx"].as_f64(), Some(row.v[0]), "t = {}", row.t);
             assert_eq!(robot["vy"].as_f64(), Some(row.v[1]), "t = {}", row.t);
             // (status and u in plant/state belong to the tick that ended there, trajectory.csv's
-            // to the tick that starts: README, "Wire types".)
+            // to the tick that starts: docs/wire-types.md.)
         }
     }
 

@@ -593,7 +593,7 @@ mod tests {
 
     #[test]
     fn the_noise_is_the_documented_function_of_seed_frame_and_robot() {
-        // README: ChaCha8 of the scenario's seed, stream 2 + robot, 64 words per frame; each
+        // docs/deviations.md: ChaCha8 of the scenario's seed, stream 2 + robot, 64 words per frame; each
         // frame draws the dropout, then the x and the y noise. A client can reproduce it.
         let s = scenario("[tracker]\nnoise_std = 0.3\ndropout = 0.5\n");
         let mut c = Camera::new(&s).expect("camera");

@@ -2,13 +2,16 @@
 //! laws as pure functions, service naming and the iceoryx2 set-up.
 
 pub mod control;
+pub mod domain;
 pub mod doorbell;
 pub mod id;
 pub mod ipc;
 pub mod latency;
 pub mod messages;
+pub mod mission;
 pub mod placement;
 pub mod process;
+pub mod run_folder;
 pub mod scenario;
 pub mod trajectory;
 pub mod wake;

@@ -61,6 +61,17 @@ impl RunError {
     }
 }
 
+/// An error that ends a program: the exit code it maps to (docs/cli.md, "Exit codes").
+pub trait Failure: std::error::Error {
+    fn exit_code(&self) -> i32;
+}
+
+impl Failure for RunError {
+    fn exit_code(&self) -> i32 {
+        RunError::exit_code(self)
+    }
+}
+
 /// Prints the whole error chain, as `{:#}` does for anyhow.
 pub fn report(program: &str, err: &dyn std::error::Error) {
     let mut msg = format!("{program}: error: {err}");

@@ -1,14 +1,9 @@
 //! The station: the paper's mission planning station and the user's entry point. It launches a
 //! process per robot, hands the curve to the leader alone, supervises the run, and reports.
 
-pub mod bench;
-pub mod control;
-pub mod figures;
 pub mod fleet;
+pub mod hand;
 pub mod placement;
-pub mod recorder;
-pub mod recording;
-pub mod replay;
 pub mod summary;
 pub mod supervisor;
 
@@ -26,46 +21,7 @@ pub struct RunOptions {
     pub progress: bool,
 }
 
-/// `runs/<name>-<UTC time>` from the current time, e.g. `runs/paper-simulation-20261213T051500Z`.
-pub fn default_run_dir(name: &str) -> PathBuf {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0) as i64;
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + (m <= 2) as i64;
-    PathBuf::from("runs").join(format!(
-        "{name}-{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    ))
-}
-
-pub(crate) fn prepare_run_dir(dir: &Path) -> Result<(), RunError> {
-    if dir.exists() {
-        let busy = std::fs::read_dir(dir)
-            .map_err(RunError::io(format!("reading {}", dir.display())))?
-            .next()
-            .is_some();
-        if busy {
-            return Err(RunError::Other(format!(
-                "run folder {} already holds files; choose another --out",
-                dir.display()
-            )));
-        }
-    }
-    std::fs::create_dir_all(dir).map_err(RunError::io(format!("creating {}", dir.display())))
-}
+pub use common::run_folder::{default_run_dir, prepare_run_dir};
 
 /// The outcome of `ringleader run`.
 pub struct RunOutcome {
@@ -103,7 +59,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     let mut recorder = None;
     let mut start_recorder = || -> Result<(), RunError> {
         if s.record_mcap {
-            recorder = Some(recorder::start(&s, &run_dir)?);
+            recorder = Some(record::capture::start(&s, &run_dir)?);
         }
         Ok(())
     };
@@ -116,7 +72,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         &mut start_recorder,
     );
     // The fleet is gone: the recorder drains what is left and its node goes.
-    let recorded = recorder.map(recorder::Recorder::stop);
+    let recorded = recorder.map(record::capture::Recorder::stop);
     // Every child is gone once `supervise` returns (its Fleet is dropped); only now may the
     // run's shared memory be removed.
     let cleanup = domain.remove_all(&config);
@@ -191,8 +147,8 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
 fn recording_events(
     s: &Scenario,
     sum: &summary::Summary,
-    report: &recorder::RecorderReport,
-    writer: &recording::Writer,
+    report: &record::capture::RecorderReport,
+    writer: &record::file::Writer,
 ) -> Result<serde_json::Value, RunError> {
     let faults = sum
         .faults
@@ -204,12 +160,12 @@ fn recording_events(
             )
         })
         .collect();
-    writer.send(recording::Job::Events {
-        topic: recording::Topic::Faults,
+    writer.send(record::file::Job::Events {
+        topic: record::file::Topic::Faults,
         messages: faults,
     })?;
-    writer.send(recording::Job::Events {
-        topic: recording::Topic::Latency,
+    writer.send(record::file::Job::Events {
+        topic: record::file::Topic::Latency,
         messages: vec![(s.duration, sum.latency.clone())],
     })?;
     let messages = writer.count()? + 1;
@@ -233,7 +189,7 @@ fn finish_recording(
     run_dir: &Path,
     sum: &summary::Summary,
     summary_json: Vec<u8>,
-    writer: recording::Writer,
+    writer: record::file::Writer,
 ) -> Result<String, RunError> {
     let path = writer.path.clone();
     let summary_value = serde_json::to_value(sum).unwrap_or_default();
@@ -375,7 +331,7 @@ fn collect_usage(fleet: &Fleet, frames: u64) -> Vec<ProcessUsage> {
         .collect()
 }
 
-pub(crate) fn describe(st: Option<std::process::ExitStatus>) -> String {
+pub fn describe(st: Option<std::process::ExitStatus>) -> String {
     use std::os::unix::process::ExitStatusExt;
     match st {
         Some(s) if s.code().is_some() => format!("exit status {}", s.code().unwrap_or(-1)),
@@ -385,7 +341,7 @@ pub(crate) fn describe(st: Option<std::process::ExitStatus>) -> String {
 }
 
 /// `RUN_DIR/pids.json`, so that `ringleader clean` can find what a killed station left.
-pub(crate) fn write_pids(run_dir: &Path, fleet: &Fleet) {
+pub fn write_pids(run_dir: &Path, fleet: &Fleet) {
     let list: Vec<serde_json::Value> = fleet
         .members
         .iter()

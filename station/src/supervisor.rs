@@ -104,7 +104,7 @@ impl Ports {
     fn send_mission(&self, s: &Scenario) -> Result<(), RunError> {
         ipc::ctx(
             self.mission
-                .send_copy(leader::mission_of(&s.curve, &s.leader)),
+                .send_copy(common::mission::mission_of(&s.curve, &s.leader)),
             || "sending the mission".into(),
         )?;
         self.bells[2].ring_urgent(source::STATION)?;

@@ -4,8 +4,8 @@
 //! clients can watch a run again. The run folder gets `config/iceoryx2.toml` and
 //! `scenario.resolved.toml` as a run's does.
 
-use crate::fleet::Domain;
-use crate::recording;
+use crate::file;
+use common::domain::Domain;
 use common::ipc::{self, names, Outbox, Svc};
 use common::messages::*;
 use common::process::RunError;
@@ -153,8 +153,8 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
     let run_dir = opts
         .run_dir
         .clone()
-        .unwrap_or_else(|| crate::default_run_dir(&format!("{}-replay", s.name)));
-    crate::prepare_run_dir(&run_dir)?;
+        .unwrap_or_else(|| common::run_folder::default_run_dir(&format!("{}-replay", s.name)));
+    common::run_folder::prepare_run_dir(&run_dir)?;
     std::fs::write(
         run_dir.join(common::process::files::RESOLVED_SCENARIO),
         resolved,
@@ -233,8 +233,8 @@ fn publish_all(
         .map_err(|e| bad(&opts.recording, format!("not a readable MCAP file: {e}")))?;
     let started = Instant::now();
     let mut first: Option<u64> = None;
-    let plant_state = recording::Topic::PlantState.name();
-    let leader_state = recording::Topic::LeaderState.name();
+    let plant_state = file::Topic::PlantState.name();
+    let leader_state = file::Topic::LeaderState.name();
     for message in stream {
         let message = message.map_err(|e| bad(&opts.recording, e))?;
         let topic = message.channel.topic.as_str();
@@ -303,8 +303,7 @@ mod tests {
             status: status::U_SATURATED,
             robot: 0,
         };
-        let v: Value =
-            serde_json::from_slice(&recording::plant_state_json(&h, &[r])).expect("JSON");
+        let v: Value = serde_json::from_slice(&file::plant_state_json(&h, &[r])).expect("JSON");
         let (h2, robots) = plant_state_of(&v).expect("decodes");
         assert_eq!((h2.tick, h2.t, h2.finished, h2.robots), (12, 0.012, 1, 1));
         assert_eq!(robots, vec![r]);
@@ -317,8 +316,8 @@ mod tests {
             robot: 2,
             valid: 1,
         };
-        let back = pose_of(&serde_json::from_slice(&recording::pose_json(&p)).expect("JSON"))
-            .expect("decodes");
+        let back =
+            pose_of(&serde_json::from_slice(&file::pose_json(&p)).expect("JSON")).expect("decodes");
         assert_eq!(
             (back.frame, back.q, back.v, back.robot, back.valid),
             (3, p.q, p.v, 2, 1)

@@ -60,10 +60,10 @@ pub enum FigureError {
     Draw { figure: String, message: String },
 }
 
-impl FigureError {
+impl common::process::Failure for FigureError {
     /// A folder that is not a run folder is a wrong argument (exit code 2, as for the scenario);
     /// anything else is a plain failure.
-    pub fn exit_code(&self) -> i32 {
+    fn exit_code(&self) -> i32 {
         match self {
             FigureError::Missing { .. }
             | FigureError::Empty { .. }
@@ -147,7 +147,7 @@ impl RunData {
 }
 
 /// Registers the embedded font once per process; plotters' ab_glyph text looks fonts up by name.
-pub(crate) fn register_fonts() -> Result<(), FigureError> {
+pub fn register_fonts() -> Result<(), FigureError> {
     static DONE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     let ok = *DONE.get_or_init(|| {
         use plotters::style::FontStyle;

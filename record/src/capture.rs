@@ -9,7 +9,7 @@
 //! it counts what it missed from the sequence numbers (gaps in `plant/state` ticks and in each
 //! robot's pose frames while the tracker kept running), and the summary reports them.
 
-use crate::recording::{Job, Received, Writer};
+use crate::file::{Job, Received, Writer};
 use common::ipc::{self, names, Outbox, Svc};
 use common::messages::*;
 use common::process::RunError;

@@ -90,7 +90,7 @@ type Getter = Box<dyn Fn(&BenchReport) -> f64>;
 /// `sweep.png`: latency, deadline misses, CPU and memory against the number of followers.
 pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
     use plotters::prelude::*;
-    crate::figures::register_fonts().map_err(|e| RunError::Other(e.to_string()))?;
+    figures::register_fonts().map_err(|e| RunError::Other(e.to_string()))?;
     let err = |e: String| RunError::Other(format!("drawing {}: {e}", path.display()));
     let root = BitMapBackend::new(path, (1500, 1000)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
@@ -313,7 +313,7 @@ pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bench::{Baseline, BenchConfig, ProcessFigures};
+    use crate::{Baseline, BenchConfig, ProcessFigures};
     use common::latency::Percentiles;
 
     fn pct(p50: f64, p99: f64) -> Percentiles {

@@ -5,7 +5,6 @@
 pub mod peer;
 pub mod sweep;
 
-use crate::fleet::{Domain, Fleet};
 use common::ipc::{self, WaitStrategy};
 use common::latency::{self, Percentiles, HOPS};
 use common::messages::monotonic_ns;
@@ -13,6 +12,7 @@ use common::placement::Layout;
 use common::process::RunError;
 use peer::{Pattern, PeerSpec, Role, Transport};
 use serde::Serialize;
+use station::fleet::{Domain, Fleet};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -247,7 +247,7 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
         layout: o.layout,
         cpus_field: "--cpus",
     };
-    let claim = crate::placement::plan(&placement, &format!("bench-{}", std::process::id()))?;
+    let claim = station::placement::plan(&placement, &format!("bench-{}", std::process::id()))?;
     let plan = claim.plan.clone();
     let scenario = o.out.join("bench-scenario.toml");
     std::fs::write(&scenario, scenario_toml(o))
@@ -263,7 +263,7 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
             describe_plan(&plan)
         );
     }
-    let outcome = crate::run(&crate::RunOptions {
+    let outcome = station::run(&station::RunOptions {
         scenario: scenario.clone(),
         out: Some(o.out.join("fleet")),
         overrides: common::scenario::Overrides {
@@ -629,7 +629,7 @@ fn run_specs(
 
 /// Reaps the peers as they finish; each must end successfully within `limit_s`.
 fn wait_for_peers(fleet: &mut Fleet, dir: &Path, what: &str, limit_s: f64) -> Result<(), RunError> {
-    crate::write_pids(dir, fleet);
+    station::write_pids(dir, fleet);
     let limit = Duration::from_secs_f64(limit_s);
     let begun = Instant::now();
     while fleet.members.iter().any(|m| m.alive()) {
@@ -650,7 +650,7 @@ fn wait_for_peers(fleet: &mut Fleet, dir: &Path, what: &str, limit_s: f64) -> Re
             return Err(RunError::ChildFailed(format!(
                 "{what}: {} ended with {}; see {}",
                 m.name,
-                crate::describe(m.exit),
+                station::describe(m.exit),
                 dir.join("logs").join(format!("{}.log", m.name)).display()
             )));
         }

@@ -1,0 +1,135 @@
+//! One run's iceoryx2 domain: its prefix and root, what it leaves in `/dev/shm` and under the
+//! root, and how it is removed. The station, the replay and the benchmark all create domains.
+
+use crate::ipc::{self, Svc};
+use crate::process::RunError;
+use iceoryx2::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// Identity of one run's iceoryx2 domain.
+#[derive(Debug, Clone)]
+pub struct Domain {
+    pub prefix: String,
+    pub root: PathBuf,
+}
+
+impl Domain {
+    /// A fresh prefix and root, unique per run, short enough for unix socket paths.
+    pub fn fresh() -> Self {
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos())
+            .unwrap_or(0);
+        let mix = (nanos as u64) ^ ((std::process::id() as u64) << 32) ^ (nanos >> 64) as u64;
+        let id = format!(
+            "{:08x}",
+            (mix ^ (mix >> 29)).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32
+        );
+        Domain {
+            prefix: format!("rl{id}_"),
+            root: PathBuf::from(format!("/tmp/ringleader/{id}/")),
+        }
+    }
+
+    /// The run's id: the last component of its root.
+    pub fn id(&self) -> String {
+        self.root
+            .file_name()
+            .map_or_else(|| self.prefix.clone(), |n| n.to_string_lossy().to_string())
+    }
+
+    /// Reads the domain back from a run folder's iceoryx2 config.
+    pub fn of_run(run_dir: &Path) -> Result<Self, RunError> {
+        let c = ipc::load_config(run_dir)?;
+        Ok(Domain {
+            prefix: c.global.prefix.to_string(),
+            root: PathBuf::from(c.global.root_path().to_string()),
+        })
+    }
+
+    /// Files of this domain left in /dev/shm.
+    pub fn shm_files(&self) -> Vec<PathBuf> {
+        let mut out = vec![];
+        if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+            for e in rd.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&self.prefix) {
+                    out.push(e.path());
+                }
+            }
+        }
+        out.sort();
+        out
+    }
+
+    /// Files (not directories) left under the root.
+    pub fn root_files(&self) -> Vec<PathBuf> {
+        fn walk(p: &Path, out: &mut Vec<PathBuf>) {
+            if let Ok(rd) = std::fs::read_dir(p) {
+                for e in rd.flatten() {
+                    let path = e.path();
+                    if path.is_dir() {
+                        walk(&path, out);
+                    } else {
+                        out.push(path);
+                    }
+                }
+            }
+        }
+        let mut out = vec![];
+        walk(&self.root, &mut out);
+        out
+    }
+
+    /// Removes what dead nodes left, then every file of the domain. Only call once no process
+    /// of the run is alive: deleting shared memory under a live process corrupts it.
+    pub fn remove_all(&self, config: &iceoryx2::config::Config) -> CleanupReport {
+        let (dead, alive) = cleanup_dead_nodes(config);
+        let mut report = CleanupReport {
+            dead_nodes_cleaned: dead,
+            alive_nodes_seen: alive,
+            ..Default::default()
+        };
+        for f in self.shm_files() {
+            if std::fs::remove_file(&f).is_ok() {
+                report.shm_files_removed += 1;
+            }
+        }
+        report.root_files_removed = self.root_files().len();
+        let _ = std::fs::remove_dir_all(&self.root);
+        // Leave /tmp/ringleader itself when other runs use it.
+        if let Some(parent) = self.root.parent() {
+            let _ = std::fs::remove_dir(parent);
+        }
+        report.shm_files_left = self.shm_files().len();
+        report.root_left = self.root.exists();
+        report
+    }
+}
+
+/// Removes what dead nodes of the run left (their ports, connections and shared memory), so
+/// that a restarted process never trips over stale state. Returns (dead cleaned, alive seen).
+pub fn cleanup_dead_nodes(config: &iceoryx2::config::Config) -> (usize, usize) {
+    let (mut dead, mut alive) = (0, 0);
+    let _ = Node::<Svc>::list(config, |state| {
+        match state {
+            NodeState::Dead(view) => {
+                dead += 1;
+                let _ = view.try_remove_stale_resources();
+            }
+            NodeState::Alive(_) => alive += 1,
+            _ => {}
+        }
+        CallbackProgression::Continue
+    });
+    (dead, alive)
+}
+
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct CleanupReport {
+    pub dead_nodes_cleaned: usize,
+    pub alive_nodes_seen: usize,
+    pub shm_files_removed: usize,
+    pub root_files_removed: usize,
+    pub shm_files_left: usize,
+    pub root_left: bool,
+}

@@ -1,7 +1,7 @@
 //! The station's recorder: a thread with its own iceoryx2 node that subscribes to every topic of
 //! the run, sleeps on a WaitSet (woken in lockstep by the plant's nudges on `recorder/wait`, in
 //! realtime by every `plant/state`, and by `station/fleet`), copies what it drains into batches for the MCAP writer thread
-//! (`recording.rs`), and publishes its progress on `recorder/progress`.
+//! (`file.rs`), and publishes its progress on `recorder/progress`.
 //!
 //! Completeness: the subscribers have safe overflow (the oldest sample goes when a buffer is
 //! full), so in lockstep the plant keeps within `ipc::RECORDER_MAX_LAG` ticks of the recorder's

@@ -716,11 +716,14 @@ pub enum WaitStrategy {
 
 impl Default for WaitStrategy {
     fn default() -> Self {
-        WaitStrategy::Doorbell { spin_us: 0 }
+        WaitStrategy::DEFAULT
     }
 }
 
 impl WaitStrategy {
+    /// The default: the doorbell, without polling first.
+    pub const DEFAULT: WaitStrategy = WaitStrategy::Doorbell { spin_us: 0 };
+    /// `hybrid`'s spin when the scenario gives none.
     pub const DEFAULT_SPIN_US: u32 = 50;
 
     /// How long to poll before sleeping, in a wait of at most `timeout`.

@@ -79,7 +79,7 @@ pub const MAX_CPU: usize = 8191;
 impl Placement {
     /// The default, from measurements (docs/placement.md): the whole fleet on one CPU, chosen
     /// per run, for both clocks.
-    pub fn default_for_all() -> Self {
+    pub const fn default_for_all() -> Self {
         Placement {
             cpus: Cpus::Auto,
             layout: Layout::Together,

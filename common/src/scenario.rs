@@ -1,12 +1,16 @@
 //! Scenario files (docs/scenario.md), in two stages: a raw serde model that refuses
 //! unknown keys, then a validated, resolved `Scenario` that every process uses.
+//!
+//! Each section of the raw model resolves itself (`RawClock::resolve`, `RawPlant::resolve`, …);
+//! `Scenario::from_raw` calls them in the file's order. Every default is defined once, in
+//! [`defaults`]; a test checks docs/scenario.md's table of defaults against it.
 
 use crate::control::{Barrier, CurveSpec, FollowerGains, LeaderGains, Ring};
 use crate::id::ProcessId;
 pub use crate::ipc::WaitStrategy;
 use crate::placement::{Cpus, Layout, Placement};
 use rand::{Rng, SeedableRng};
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
@@ -30,12 +34,234 @@ fn invalid(field: impl Into<String>, message: impl Into<String>) -> ScenarioErro
     }
 }
 
+/// Every default of a scenario field, defined once. `Scenario::from_raw` takes its defaults from
+/// here, and the test `the_documented_defaults_are_the_code_s` checks the table "Fields and
+/// defaults" of docs/scenario.md against these constants.
+pub mod defaults {
+    use super::{ClockMode, CurveKind, RawBox, VelocityMode, WaitStrategy};
+    use crate::placement::Placement;
+
+    pub const NAME: &str = "scenario";
+    pub const DURATION: f64 = 60.0;
+    pub const SEED: u64 = 1;
+
+    pub const CLOCK_MODE: ClockMode = ClockMode::Lockstep;
+    pub const SPEED: f64 = 1.0;
+    pub const LOCKSTEP_TIMEOUT: f64 = 2.0;
+
+    pub const PLANT_RATE_HZ: f64 = 1000.0;
+    pub const COMMAND_TIMEOUT: f64 = 0.2;
+    pub const BRAKE: f64 = 5.0;
+
+    // tracker.rate_hz defaults to plant.rate_hz.
+    pub const LATENCY: f64 = 0.0;
+    pub const NOISE_STD: f64 = 0.0;
+    pub const DROPOUT: f64 = 0.0;
+    pub const VELOCITY: VelocityMode = VelocityMode::Ideal;
+
+    pub const CURVE_KIND: CurveKind = CurveKind::Circle;
+    pub const CURVE_CENTER: [f64; 2] = [0.0, 0.0];
+    pub const CURVE_RADIUS: f64 = 200.0;
+
+    pub const LEADER_K: f64 = 5e-5;
+    pub const LEADER_B: f64 = 5.0;
+    pub const LEADER_OMEGA: f64 = 20.0;
+    pub const LEADER_START: [f64; 2] = [5.0, 3.0];
+
+    pub const FOLLOWER_COUNT: i64 = 8;
+    pub const FOLLOWER_K1: f64 = 6.0;
+    pub const FOLLOWER_K2: f64 = 6.0;
+    pub const FOLLOWER_B: f64 = 2.0;
+    pub const FOLLOWER_OMEGA: f64 = 100.0;
+    pub const FOLLOWER_CENTRIPETAL: f64 = 0.0;
+    pub const START_BOX: RawBox = RawBox {
+        min: [-150.0, -150.0],
+        max: [150.0, 150.0],
+    };
+    pub const LEADER_TIMEOUT: f64 = 0.5;
+
+    pub const R_OUTER: f64 = 60.0;
+    pub const R_INNER: f64 = 20.0;
+
+    pub const AVOIDANCE_K: f64 = 20.0;
+    pub const SENSING_RANGE: f64 = 25.0;
+    pub const SAFE_DISTANCE: f64 = 10.0;
+
+    pub const TRAJECTORY_INTERVAL: f64 = 0.1;
+    pub const MCAP: bool = false;
+
+    /// `summary.settle_after` defaults to `duration / SETTLE_AFTER_DIVISOR`.
+    pub const SETTLE_AFTER_DIVISOR: f64 = 2.0;
+
+    /// Doorbell, no spin; `hybrid` spins `WaitStrategy::DEFAULT_SPIN_US` unless told.
+    pub const WAIT: WaitStrategy = WaitStrategy::DEFAULT;
+
+    pub const PLACEMENT: Placement = Placement::default_for_all();
+}
+
 /// A number for every follower, or one per follower.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum PerFollower {
     One(f64),
     Each(Vec<f64>),
+}
+
+/// An enumeration a scenario spells as one word per value (`clock.mode = "lockstep"`).
+pub trait Keyword: Copy + std::str::FromStr<Err = String> {
+    fn word(self) -> &'static str;
+}
+
+/// A keyword field of the raw model (`clock.mode`, `ipc.wait`, …): the value its word names, or
+/// the word and why it names none. The refusal waits for validation, which names the field
+/// (`clock.mode unknown clock mode "fast", …`): serde's own would name the key without its section.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RawWord<T> {
+    Known(T),
+    Unknown { word: String, error: String },
+}
+
+impl<T: Keyword> RawWord<T> {
+    fn resolve(&self, field: &str) -> Result<T, ScenarioError> {
+        match self {
+            RawWord::Known(t) => Ok(*t),
+            RawWord::Unknown { error, .. } => Err(invalid(field, error.clone())),
+        }
+    }
+}
+
+impl<'de, T: Keyword> Deserialize<'de> for RawWord<T> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let word = String::deserialize(d)?;
+        Ok(match word.parse() {
+            Ok(t) => RawWord::Known(t),
+            Err(error) => RawWord::Unknown { word, error },
+        })
+    }
+}
+
+impl<T: Keyword> Serialize for RawWord<T> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            RawWord::Known(t) => s.serialize_str(t.word()),
+            RawWord::Unknown { word, .. } => s.serialize_str(word),
+        }
+    }
+}
+
+/// The value of an optional keyword field: the file's, or `default` when it has none.
+fn keyword<T: Keyword>(
+    value: &Option<RawWord<T>>,
+    field: &str,
+    default: T,
+) -> Result<T, ScenarioError> {
+    value.as_ref().map_or(Ok(default), |w| w.resolve(field))
+}
+
+/// `unknown clock mode "fast", expected "lockstep" or "realtime"`.
+fn unknown_word(what: &str, word: &str, expected: &[&str]) -> String {
+    let quoted: Vec<String> = expected.iter().map(|w| format!("\"{w}\"")).collect();
+    let list = match quoted.split_last() {
+        Some((last, [])) => last.clone(),
+        Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+        None => String::new(),
+    };
+    format!("unknown {what} \"{word}\", expected {list}")
+}
+
+/// An enumeration with one spelling per value, in one table: the enum, `as_str`, `FromStr`
+/// (refusing any other word with the accepted ones), `Display` and `Keyword`.
+macro_rules! keyword_enum {
+    (
+        $(#[$meta:meta])*
+        pub enum $ty:ident ($what:literal) {
+            $($(#[$vmeta:meta])* $variant:ident = $word:literal,)+
+        }
+    ) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+        pub enum $ty {
+            $($(#[$vmeta])* $variant,)+
+        }
+
+        impl $ty {
+            pub const ALL: &'static [$ty] = &[$($ty::$variant),+];
+
+            pub fn as_str(self) -> &'static str {
+                match self {
+                    $($ty::$variant => $word,)+
+                }
+            }
+        }
+
+        impl std::str::FromStr for $ty {
+            type Err = String;
+            fn from_str(s: &str) -> Result<Self, Self::Err> {
+                Self::ALL
+                    .iter()
+                    .copied()
+                    .find(|v| v.as_str() == s)
+                    .ok_or_else(|| unknown_word($what, s, &[$($word),+]))
+            }
+        }
+
+        impl std::fmt::Display for $ty {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.as_str())
+            }
+        }
+
+        impl Keyword for $ty {
+            fn word(self) -> &'static str {
+                self.as_str()
+            }
+        }
+    };
+}
+
+keyword_enum! {
+    pub enum ClockMode ("clock mode") {
+        Lockstep = "lockstep",
+        Realtime = "realtime",
+    }
+}
+
+keyword_enum! {
+    pub enum VelocityMode ("mode") {
+        /// The true velocity, as if the camera measured it perfectly.
+        Ideal = "ideal",
+        /// Differences of consecutive measured positions, as a real camera.
+        Difference = "difference",
+    }
+}
+
+keyword_enum! {
+    /// `curve.kind`: which `CurveSpec` the `[curve]` section describes.
+    pub enum CurveKind ("curve") {
+        Circle = "circle",
+        Ellipse = "ellipse",
+    }
+}
+
+keyword_enum! {
+    pub enum FaultAction ("action") {
+        Kill = "kill",
+        Stop = "stop",
+        Continue = "continue",
+        Restart = "restart",
+    }
+}
+
+impl Keyword for WaitStrategy {
+    fn word(self) -> &'static str {
+        self.as_str()
+    }
+}
+
+impl Keyword for Layout {
+    fn word(self) -> &'static str {
+        self.as_str()
+    }
 }
 
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -63,7 +289,7 @@ pub struct RawScenario {
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawClock {
-    pub mode: Option<String>,
+    pub mode: Option<RawWord<ClockMode>>,
     pub speed: Option<f64>,
     pub lockstep_timeout: Option<f64>,
 }
@@ -85,13 +311,13 @@ pub struct RawTracker {
     pub latency: Option<f64>,
     pub noise_std: Option<f64>,
     pub dropout: Option<f64>,
-    pub velocity: Option<String>,
+    pub velocity: Option<RawWord<VelocityMode>>,
 }
 
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawCurve {
-    pub kind: Option<String>,
+    pub kind: Option<RawWord<CurveKind>>,
     pub center: Option<[f64; 2]>,
     pub radius: Option<f64>,
     pub semi_axes: Option<[f64; 2]>,
@@ -158,7 +384,7 @@ pub struct RawSummary {
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawIpc {
-    pub wait: Option<String>,
+    pub wait: Option<RawWord<WaitStrategy>>,
     pub spin_us: Option<f64>,
 }
 
@@ -166,7 +392,7 @@ pub struct RawIpc {
 #[serde(deny_unknown_fields)]
 pub struct RawPlacement {
     pub cpus: Option<RawCpus>,
-    pub layout: Option<String>,
+    pub layout: Option<RawWord<Layout>>,
 }
 
 /// `"auto"` or a list of CPU numbers.
@@ -177,56 +403,21 @@ pub enum RawCpus {
     List(Vec<i64>),
 }
 
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+impl RawCpus {
+    fn of(cpus: &Cpus) -> RawCpus {
+        match cpus {
+            Cpus::Auto => RawCpus::Word("auto".into()),
+            Cpus::List(l) => RawCpus::List(l.iter().map(|c| *c as i64).collect()),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawFault {
     pub at: f64,
     pub target: String,
-    pub action: String,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ClockMode {
-    Lockstep,
-    Realtime,
-}
-
-impl ClockMode {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            ClockMode::Lockstep => "lockstep",
-            ClockMode::Realtime => "realtime",
-        }
-    }
-}
-
-impl std::str::FromStr for ClockMode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "lockstep" => Ok(ClockMode::Lockstep),
-            "realtime" => Ok(ClockMode::Realtime),
-            other => Err(format!(
-                "unknown clock mode \"{other}\", expected \"lockstep\" or \"realtime\""
-            )),
-        }
-    }
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum VelocityMode {
-    /// The true velocity, as if the camera measured it perfectly.
-    Ideal,
-    /// Differences of consecutive measured positions, as a real camera.
-    Difference,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FaultAction {
-    Kill,
-    Stop,
-    Continue,
-    Restart,
+    pub action: RawWord<FaultAction>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -374,6 +565,12 @@ pub const MAX_TICKS: u64 = 1 << 53;
 /// added to the monotonic clock (`Instant`, `Duration`), which must not overflow. About 31 years.
 pub const MAX_WALL_SECONDS: f64 = 1e9;
 
+/// The most followers a scenario may have.
+pub const MAX_FOLLOWERS: i64 = 4096;
+
+/// The longest spin, µs, `ipc.spin_us` may ask for.
+const MAX_SPIN_US: f64 = 1_000_000.0;
+
 /// A number for an error message: plain, or in exponent form when that is shorter to read.
 fn show(x: f64) -> String {
     if x != 0.0 && !(1e-4..1e9).contains(&x.abs()) {
@@ -442,6 +639,530 @@ fn per_follower(
     Ok(values)
 }
 
+/// `name`: it names the run folder.
+fn resolve_name(name: Option<&str>) -> Result<String, ScenarioError> {
+    let name = name.unwrap_or(defaults::NAME);
+    if name.is_empty()
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
+    {
+        return Err(invalid(
+            "name",
+            format!("\"{name}\" must be non-empty and use only letters, digits, '-', '_' and '.'"),
+        ));
+    }
+    Ok(name.to_string())
+}
+
+/// `[clock]`, resolved.
+#[derive(Clone, Copy)]
+struct Clock {
+    mode: ClockMode,
+    speed: f64,
+    lockstep_timeout: f64,
+}
+
+impl RawClock {
+    /// `[clock]` and its overrides (`--clock`, `--speed`).
+    fn resolve(&self, ov: &Overrides) -> Result<Clock, ScenarioError> {
+        let mode = match ov.clock {
+            Some(m) => m,
+            None => keyword(&self.mode, "clock.mode", defaults::CLOCK_MODE)?,
+        };
+        let speed = ov.speed.or(self.speed).unwrap_or(defaults::SPEED);
+        let lockstep_timeout = self.lockstep_timeout.unwrap_or(defaults::LOCKSTEP_TIMEOUT);
+        Ok(Clock {
+            mode,
+            speed: positive("clock.speed", speed)?,
+            lockstep_timeout: positive("clock.lockstep_timeout", lockstep_timeout)?,
+        })
+    }
+}
+
+impl RawPlant {
+    fn resolve(&self) -> Result<PlantSpec, ScenarioError> {
+        let command_timeout = self.command_timeout.unwrap_or(defaults::COMMAND_TIMEOUT);
+        Ok(PlantSpec {
+            rate_hz: rate(
+                "plant.rate_hz",
+                self.rate_hz.unwrap_or(defaults::PLANT_RATE_HZ),
+            )?,
+            u_max: self.u_max.map(|x| positive("plant.u_max", x)).transpose()?,
+            v_max: self.v_max.map(|x| positive("plant.v_max", x)).transpose()?,
+            command_timeout: positive("plant.command_timeout", command_timeout)?,
+            brake: non_negative("plant.brake", self.brake.unwrap_or(defaults::BRAKE))?,
+        })
+    }
+}
+
+/// The times of the run against the plant's tick and the monotonic clock; returns the run's
+/// length in ticks.
+fn check_times(duration: f64, clock: &Clock, plant: &PlantSpec) -> Result<u64, ScenarioError> {
+    let plant_rate = plant.rate_hz;
+    let duration_ticks = whole_ticks("duration", duration, plant_rate)?;
+    if duration_ticks == 0 {
+        return Err(invalid(
+            "duration",
+            format!("{duration} s is shorter than one plant tick (1/{plant_rate} s)"),
+        ));
+    }
+    tick_count("plant.command_timeout", plant.command_timeout, plant_rate)?;
+    let Clock {
+        mode,
+        speed,
+        lockstep_timeout,
+    } = *clock;
+    if lockstep_timeout > MAX_WALL_SECONDS {
+        return Err(invalid(
+            "clock.lockstep_timeout",
+            format!(
+                "{lockstep_timeout} s is longer than the {MAX_WALL_SECONDS:e} s a process can wait"
+            ),
+        ));
+    }
+    // Realtime paces the run on the monotonic clock, one tick every dt/speed wall seconds; the
+    // plant computes that period in every mode.
+    let period = 1.0 / plant_rate as f64 / speed;
+    if !(1e-9..=MAX_WALL_SECONDS).contains(&period) {
+        return Err(invalid(
+            "clock.speed",
+            format!(
+                "{speed} makes a plant tick last {period:e} wall seconds in realtime, outside the clock's 1 ns … {MAX_WALL_SECONDS:e} s"
+            ),
+        ));
+    }
+    if mode == ClockMode::Realtime && duration / speed > MAX_WALL_SECONDS {
+        return Err(invalid(
+            "duration",
+            format!(
+                "{duration} s at clock.speed = {speed} lasts {:e} wall seconds in realtime, longer than the {MAX_WALL_SECONDS:e} s the clock can pace",
+                duration / speed
+            ),
+        ));
+    }
+    Ok(duration_ticks)
+}
+
+impl RawTracker {
+    /// `[tracker]`, for a run of `duration` s (`duration_ticks` plant ticks).
+    fn resolve(
+        &self,
+        plant_rate: u32,
+        duration: f64,
+        duration_ticks: u64,
+    ) -> Result<TrackerSpec, ScenarioError> {
+        let tracker_rate = rate("tracker.rate_hz", self.rate_hz.unwrap_or(plant_rate as f64))?;
+        if !plant_rate.is_multiple_of(tracker_rate) {
+            return Err(invalid(
+                "tracker.rate_hz",
+                format!(
+                    "{tracker_rate} Hz must divide plant.rate_hz = {plant_rate} Hz, so frames fall on plant ticks"
+                ),
+            ));
+        }
+        let latency = non_negative("tracker.latency", self.latency.unwrap_or(defaults::LATENCY))?;
+        let latency_ticks = whole_ticks("tracker.latency", latency, plant_rate)?;
+        // Frame 0 reaches the robots `latency` after the start; the run's last commands are
+        // applied one tick before its end.
+        if latency_ticks >= duration_ticks {
+            return Err(invalid(
+                "tracker.latency",
+                format!(
+                    "{} s is not shorter than the run (duration = {duration} s): no frame would ever reach a robot",
+                    show(latency)
+                ),
+            ));
+        }
+        let dropout = non_negative("tracker.dropout", self.dropout.unwrap_or(defaults::DROPOUT))?;
+        if dropout >= 1.0 {
+            return Err(invalid(
+                "tracker.dropout",
+                format!("is a probability in [0, 1), got {dropout}"),
+            ));
+        }
+        let velocity = keyword(&self.velocity, "tracker.velocity", defaults::VELOCITY)?;
+        let noise_std = self.noise_std.unwrap_or(defaults::NOISE_STD);
+        Ok(TrackerSpec {
+            rate_hz: tracker_rate,
+            latency,
+            noise_std: non_negative("tracker.noise_std", noise_std)?,
+            dropout,
+            velocity,
+        })
+    }
+}
+
+impl RawCurve {
+    fn resolve(&self) -> Result<CurveSpec, ScenarioError> {
+        let center = finite2(
+            "curve.center",
+            self.center.unwrap_or(defaults::CURVE_CENTER),
+        )?;
+        match keyword(&self.kind, "curve.kind", defaults::CURVE_KIND)? {
+            CurveKind::Circle => {
+                if self.semi_axes.is_some() {
+                    return Err(invalid(
+                        "curve.semi_axes",
+                        "is for kind = \"ellipse\"; a circle takes radius",
+                    ));
+                }
+                let radius = self.radius.unwrap_or(defaults::CURVE_RADIUS);
+                Ok(CurveSpec::Circle {
+                    center,
+                    radius: positive("curve.radius", radius)?,
+                })
+            }
+            CurveKind::Ellipse => {
+                if self.radius.is_some() {
+                    return Err(invalid(
+                        "curve.radius",
+                        "is for kind = \"circle\"; an ellipse takes semi_axes = [a, b]",
+                    ));
+                }
+                let ax = self.semi_axes.ok_or_else(|| {
+                    invalid("curve.semi_axes", "is required for kind = \"ellipse\"")
+                })?;
+                Ok(CurveSpec::Ellipse {
+                    center,
+                    semi_axes: [
+                        positive("curve.semi_axes[0]", ax[0])?,
+                        positive("curve.semi_axes[1]", ax[1])?,
+                    ],
+                })
+            }
+        }
+    }
+}
+
+impl RawLeader {
+    /// The leader's gains and start.
+    fn resolve(&self) -> Result<(LeaderGains, [f64; 2]), ScenarioError> {
+        let gains = LeaderGains {
+            k: positive("leader.k", self.k.unwrap_or(defaults::LEADER_K))?,
+            b: positive("leader.b", self.b.unwrap_or(defaults::LEADER_B))?,
+            omega: finite("leader.omega", self.omega.unwrap_or(defaults::LEADER_OMEGA))?,
+        };
+        let start = finite2("leader.start", self.start.unwrap_or(defaults::LEADER_START))?;
+        Ok((gains, start))
+    }
+}
+
+impl RawFollowers {
+    /// The followers, and `leader_timeout`.
+    fn resolve(&self, seed: u64) -> Result<(Vec<FollowerSpec>, f64), ScenarioError> {
+        let n = self.count()?;
+        let k1 = positive("followers.k1", self.k1.unwrap_or(defaults::FOLLOWER_K1))?;
+        let k2 = positive("followers.k2", self.k2.unwrap_or(defaults::FOLLOWER_K2))?;
+        let b = per_follower("followers.b", self.b.as_ref(), defaults::FOLLOWER_B, n)?;
+        for (i, x) in b.iter().enumerate() {
+            positive(&format!("followers.b[{i}]"), *x)?;
+        }
+        let omega = per_follower(
+            "followers.omega",
+            self.omega.as_ref(),
+            defaults::FOLLOWER_OMEGA,
+            n,
+        )?;
+        let centripetal = per_follower(
+            "followers.centripetal",
+            self.centripetal.as_ref(),
+            defaults::FOLLOWER_CENTRIPETAL,
+            n,
+        )?;
+        let starts = self.starts(n, seed)?;
+        let followers = (0..n)
+            .map(|i| FollowerSpec {
+                gains: FollowerGains {
+                    k1,
+                    k2,
+                    b: b[i],
+                    omega: omega[i],
+                    centripetal: centripetal[i],
+                },
+                start: starts[i],
+            })
+            .collect();
+        let leader_timeout = self.leader_timeout.unwrap_or(defaults::LEADER_TIMEOUT);
+        let leader_timeout = positive("followers.leader_timeout", leader_timeout)?;
+        Ok((followers, leader_timeout))
+    }
+
+    fn count(&self) -> Result<usize, ScenarioError> {
+        let count = self.count.unwrap_or(defaults::FOLLOWER_COUNT);
+        if count < 1 {
+            return Err(invalid(
+                "followers.count",
+                format!("must be at least 1, got {count}"),
+            ));
+        }
+        if count > MAX_FOLLOWERS {
+            return Err(invalid(
+                "followers.count",
+                format!("{count} is more than {MAX_FOLLOWERS}"),
+            ));
+        }
+        Ok(count as usize)
+    }
+
+    /// The starts of the `n` followers: the file's list, or drawn from the start box.
+    fn starts(&self, n: usize, seed: u64) -> Result<Vec<[f64; 2]>, ScenarioError> {
+        match (&self.start, &self.start_box) {
+            (Some(_), Some(_)) => Err(invalid(
+                "followers.start",
+                "and followers.start_box exclude each other; give one",
+            )),
+            (Some(list), None) => {
+                if list.len() != n {
+                    return Err(invalid(
+                        "followers.start",
+                        format!(
+                            "has {} positions, expected {n} (followers.count)",
+                            list.len()
+                        ),
+                    ));
+                }
+                for (i, s) in list.iter().enumerate() {
+                    finite2(&format!("followers.start[{i}]"), *s)?;
+                }
+                Ok(list.clone())
+            }
+            (None, bx) => box_starts(bx.as_ref().unwrap_or(&defaults::START_BOX), n, seed),
+        }
+    }
+}
+
+/// `n` starts drawn uniformly from `bx`, seeded.
+fn box_starts(bx: &RawBox, n: usize, seed: u64) -> Result<Vec<[f64; 2]>, ScenarioError> {
+    finite2("followers.start_box.min", bx.min)?;
+    finite2("followers.start_box.max", bx.max)?;
+    if !(bx.min[0] < bx.max[0] && bx.min[1] < bx.max[1]) {
+        return Err(invalid(
+            "followers.start_box",
+            "needs min below max on both axes",
+        ));
+    }
+    // The uniform draw needs a finite width (rand panics on an overflowing range).
+    if !((bx.max[0] - bx.min[0]).is_finite() && (bx.max[1] - bx.min[1]).is_finite()) {
+        return Err(invalid(
+            "followers.start_box",
+            "is wider than a finite number can say",
+        ));
+    }
+    // Its own stream of the scenario seed, so that tracker noise never shifts starts.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(1);
+    Ok((0..n)
+        .map(|_| {
+            [
+                rng.gen_range(bx.min[0]..bx.max[0]),
+                rng.gen_range(bx.min[1]..bx.max[1]),
+            ]
+        })
+        .collect())
+}
+
+impl RawRegion {
+    fn resolve(&self) -> Result<Ring, ScenarioError> {
+        let ring = Ring {
+            r_outer: positive("region.r_outer", self.r_outer.unwrap_or(defaults::R_OUTER))?,
+            r_inner: positive("region.r_inner", self.r_inner.unwrap_or(defaults::R_INNER))?,
+        };
+        if ring.r_outer <= ring.r_inner {
+            return Err(invalid(
+                "region.r_outer",
+                format!(
+                    "must be larger than region.r_inner ({} ≤ {})",
+                    ring.r_outer, ring.r_inner
+                ),
+            ));
+        }
+        Ok(ring)
+    }
+}
+
+impl RawAvoidance {
+    fn resolve(&self) -> Result<Barrier, ScenarioError> {
+        let sensing_range = self.sensing_range.unwrap_or(defaults::SENSING_RANGE);
+        let safe_distance = self.safe_distance.unwrap_or(defaults::SAFE_DISTANCE);
+        let barrier = Barrier {
+            k: non_negative("avoidance.k", self.k.unwrap_or(defaults::AVOIDANCE_K))?,
+            sensing_range: positive("avoidance.sensing_range", sensing_range)?,
+            safe_distance: positive("avoidance.safe_distance", safe_distance)?,
+        };
+        if barrier.sensing_range <= barrier.safe_distance {
+            return Err(invalid(
+                "avoidance.sensing_range",
+                format!(
+                    "must be larger than avoidance.safe_distance ({} ≤ {})",
+                    barrier.sensing_range, barrier.safe_distance
+                ),
+            ));
+        }
+        Ok(barrier)
+    }
+}
+
+impl RawRecord {
+    /// `trajectory_interval`, and whether to write the MCAP recording (`--record` too).
+    fn resolve(&self, plant_rate: u32, ov: &Overrides) -> Result<(f64, bool), ScenarioError> {
+        let field = "record.trajectory_interval";
+        let interval = self
+            .trajectory_interval
+            .unwrap_or(defaults::TRAJECTORY_INTERVAL);
+        let interval = positive(field, interval)?;
+        if whole_ticks(field, interval, plant_rate)? == 0 {
+            return Err(invalid(
+                field,
+                format!("{interval} s is shorter than one plant tick (1/{plant_rate} s)"),
+            ));
+        }
+        Ok((interval, ov.record || self.mcap.unwrap_or(defaults::MCAP)))
+    }
+}
+
+impl RawSummary {
+    /// `settle_after`, for a run of `duration` s.
+    fn resolve(&self, duration: f64, ov: &Overrides) -> Result<f64, ScenarioError> {
+        let half = duration / defaults::SETTLE_AFTER_DIVISOR;
+        let mut settle_after =
+            non_negative("summary.settle_after", self.settle_after.unwrap_or(half))?;
+        // A shorter run asked for on the command line still gets a settled half to check.
+        if settle_after >= duration && ov.duration.is_some() {
+            settle_after = half;
+        }
+        if settle_after >= duration {
+            return Err(invalid(
+                "summary.settle_after",
+                format!("{settle_after} s must be before the end of the run ({duration} s)"),
+            ));
+        }
+        Ok(settle_after)
+    }
+}
+
+impl RawIpc {
+    fn resolve(&self) -> Result<WaitStrategy, ScenarioError> {
+        let w = keyword(&self.wait, "ipc.wait", defaults::WAIT)?;
+        let Some(us) = self.spin_us else {
+            return Ok(w);
+        };
+        let Some(w) = w.with_spin(0) else {
+            return Err(invalid(
+                "ipc.spin_us",
+                format!(
+                    "is the spin budget of wait = \"doorbell\" or \"hybrid\"; this scenario waits by \"{}\"",
+                    w.as_str()
+                ),
+            ));
+        };
+        if matches!(w, WaitStrategy::Hybrid { .. }) {
+            positive("ipc.spin_us", us)?;
+        }
+        non_negative("ipc.spin_us", us)?;
+        if us.fract() != 0.0 || us > MAX_SPIN_US {
+            return Err(invalid(
+                "ipc.spin_us",
+                format!("must be a whole number of µs up to 1e6, got {us}"),
+            ));
+        }
+        Ok(w.with_spin(us as u32).unwrap_or(w))
+    }
+}
+
+impl RawPlacement {
+    /// `[placement]` and its overrides (`--cpus`, `--placement`). Whether the machine has the
+    /// CPUs is for the station to check, on the machine that runs the fleet.
+    fn resolve(&self, ov: &Overrides) -> Result<Placement, ScenarioError> {
+        let layout = match ov.layout {
+            Some(l) => l,
+            None => keyword(&self.layout, "placement.layout", defaults::PLACEMENT.layout)?,
+        };
+        let (field, cpus) = self.cpus(ov)?;
+        if let Cpus::List(l) = &cpus {
+            crate::placement::check_cpus(l).map_err(|e| invalid(field, e))?;
+            if l.len() < layout.min_cpus() {
+                return Err(invalid(
+                    field,
+                    format!(
+                        "names {} CPU(s); layout \"{}\" needs at least {}",
+                        l.len(),
+                        layout.as_str(),
+                        layout.min_cpus()
+                    ),
+                ));
+            }
+        }
+        Ok(Placement {
+            cpus,
+            layout,
+            cpus_field: field,
+        })
+    }
+
+    /// The CPUs, and the field (or flag) that named them.
+    fn cpus(&self, ov: &Overrides) -> Result<(&'static str, Cpus), ScenarioError> {
+        let field = "placement.cpus";
+        match (&ov.cpus, &self.cpus) {
+            (Some(l), _) => Ok(("--cpus", Cpus::List(l.clone()))),
+            (None, None) => Ok((field, defaults::PLACEMENT.cpus)),
+            (None, Some(RawCpus::Word(w))) if w == "auto" => Ok((field, Cpus::Auto)),
+            (None, Some(RawCpus::Word(w))) => Err(invalid(
+                field,
+                format!("\"{w}\" is neither \"auto\" nor a list of CPU numbers"),
+            )),
+            (None, Some(RawCpus::List(l))) => {
+                let cpus = l
+                    .iter()
+                    .map(|&c| usize::try_from(c))
+                    .collect::<Result<Vec<_>, _>>()
+                    .map_err(|_| invalid(field, format!("{l:?} has a negative CPU")))?;
+                Ok((field, Cpus::List(cpus)))
+            }
+        }
+    }
+}
+
+impl RawFault {
+    /// `faults[i]`, in a run of `duration` s with `n` followers.
+    fn resolve(&self, i: usize, duration: f64, n: usize) -> Result<Fault, ScenarioError> {
+        let field = format!("faults[{i}]");
+        non_negative(&format!("{field}.at"), self.at)?;
+        if self.at > duration {
+            return Err(invalid(
+                format!("{field}.at"),
+                format!("{} s is after the end of the run ({duration} s)", self.at),
+            ));
+        }
+        let action = self.action.resolve(&format!("{field}.action"))?;
+        if fault_target_index(&self.target, n).is_none() {
+            return Err(invalid(
+                format!("{field}.target"),
+                format!(
+                    "\"{}\" is not a process of this fleet (leader, follower-1 … follower-{n}, tracker)",
+                    self.target
+                ),
+            ));
+        }
+        Ok(Fault {
+            at: self.at,
+            target: self.target.clone(),
+            action,
+        })
+    }
+}
+
+/// `[[faults]]`, in the order they fire.
+fn resolve_faults(raw: &[RawFault], duration: f64, n: usize) -> Result<Vec<Fault>, ScenarioError> {
+    let mut faults = raw
+        .iter()
+        .enumerate()
+        .map(|(i, f)| f.resolve(i, duration, n))
+        .collect::<Result<Vec<_>, _>>()?;
+    faults.sort_by(|a, b| a.at.total_cmp(&b.at));
+    Ok(faults)
+}
+
 impl Scenario {
     /// Reads, parses and validates a scenario file.
     pub fn load(path: &Path, overrides: &Overrides) -> Result<Scenario, ScenarioError> {
@@ -464,417 +1185,37 @@ impl Scenario {
         Self::from_raw(raw, overrides)
     }
 
+    /// Validates every section, in the file's order, and fills in every default.
     pub fn from_raw(raw: RawScenario, ov: &Overrides) -> Result<Scenario, ScenarioError> {
-        let name = raw.name.clone().unwrap_or_else(|| "scenario".to_string());
-        if name.is_empty()
-            || !name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
-        {
-            return Err(invalid(
-                "name",
-                format!(
-                    "\"{name}\" must be non-empty and use only letters, digits, '-', '_' and '.'"
-                ),
-            ));
-        }
-        let duration = positive("duration", ov.duration.or(raw.duration).unwrap_or(60.0))?;
-        let seed = raw.seed.unwrap_or(1);
-
-        let clock = raw.clock.clone().unwrap_or_default();
-        let mode = match (ov.clock, clock.mode.as_deref()) {
-            (Some(m), _) => m,
-            (None, None) => ClockMode::Lockstep,
-            (None, Some(s)) => s.parse().map_err(|e: String| invalid("clock.mode", e))?,
-        };
-        let speed = positive("clock.speed", ov.speed.or(clock.speed).unwrap_or(1.0))?;
-        let lockstep_timeout = positive(
-            "clock.lockstep_timeout",
-            clock.lockstep_timeout.unwrap_or(2.0),
-        )?;
-
-        let p = raw.plant.clone().unwrap_or_default();
-        let plant_rate = rate("plant.rate_hz", p.rate_hz.unwrap_or(1000.0))?;
-        let plant = PlantSpec {
-            rate_hz: plant_rate,
-            u_max: p.u_max.map(|x| positive("plant.u_max", x)).transpose()?,
-            v_max: p.v_max.map(|x| positive("plant.v_max", x)).transpose()?,
-            command_timeout: positive("plant.command_timeout", p.command_timeout.unwrap_or(0.2))?,
-            brake: non_negative("plant.brake", p.brake.unwrap_or(5.0))?,
-        };
-        let duration_ticks = whole_ticks("duration", duration, plant_rate)?;
-        if duration_ticks == 0 {
-            return Err(invalid(
-                "duration",
-                format!("{duration} s is shorter than one plant tick (1/{plant_rate} s)"),
-            ));
-        }
-        tick_count("plant.command_timeout", plant.command_timeout, plant_rate)?;
-        if lockstep_timeout > MAX_WALL_SECONDS {
-            return Err(invalid(
-                "clock.lockstep_timeout",
-                format!("{lockstep_timeout} s is longer than the {MAX_WALL_SECONDS:e} s a process can wait"),
-            ));
-        }
-        // Realtime paces the run on the monotonic clock, one tick every dt/speed wall seconds; the
-        // plant computes that period in every mode.
-        let period = 1.0 / plant_rate as f64 / speed;
-        if !(1e-9..=MAX_WALL_SECONDS).contains(&period) {
-            return Err(invalid(
-                "clock.speed",
-                format!(
-                    "{speed} makes a plant tick last {period:e} wall seconds in realtime, outside the clock's 1 ns … {MAX_WALL_SECONDS:e} s"
-                ),
-            ));
-        }
-        if mode == ClockMode::Realtime && duration / speed > MAX_WALL_SECONDS {
-            return Err(invalid(
-                "duration",
-                format!(
-                    "{duration} s at clock.speed = {speed} lasts {:e} wall seconds in realtime, longer than the {MAX_WALL_SECONDS:e} s the clock can pace",
-                    duration / speed
-                ),
-            ));
-        }
-
-        let t = raw.tracker.clone().unwrap_or_default();
-        let tracker_rate = rate("tracker.rate_hz", t.rate_hz.unwrap_or(plant_rate as f64))?;
-        if plant_rate % tracker_rate != 0 {
-            return Err(invalid(
-                "tracker.rate_hz",
-                format!(
-                    "{tracker_rate} Hz must divide plant.rate_hz = {plant_rate} Hz, so frames fall on plant ticks"
-                ),
-            ));
-        }
-        let latency = non_negative("tracker.latency", t.latency.unwrap_or(0.0))?;
-        let latency_ticks = whole_ticks("tracker.latency", latency, plant_rate)?;
-        // Frame 0 reaches the robots `latency` after the start; the run's last commands are
-        // applied one tick before its end.
-        if latency_ticks >= duration_ticks {
-            return Err(invalid(
-                "tracker.latency",
-                format!(
-                    "{} s is not shorter than the run (duration = {duration} s): no frame would ever reach a robot",
-                    show(latency)
-                ),
-            ));
-        }
-        let dropout = non_negative("tracker.dropout", t.dropout.unwrap_or(0.0))?;
-        if dropout >= 1.0 {
-            return Err(invalid(
-                "tracker.dropout",
-                format!("is a probability in [0, 1), got {dropout}"),
-            ));
-        }
-        let velocity = match t.velocity.as_deref().unwrap_or("ideal") {
-            "ideal" => VelocityMode::Ideal,
-            "difference" => VelocityMode::Difference,
-            other => {
-                return Err(invalid(
-                    "tracker.velocity",
-                    format!("unknown mode \"{other}\", expected \"ideal\" or \"difference\""),
-                ))
-            }
-        };
-        let tracker = TrackerSpec {
-            rate_hz: tracker_rate,
-            latency,
-            noise_std: non_negative("tracker.noise_std", t.noise_std.unwrap_or(0.0))?,
-            dropout,
-            velocity,
-        };
-
-        let c = raw.curve.clone().unwrap_or_default();
-        let center = finite2("curve.center", c.center.unwrap_or([0.0, 0.0]))?;
-        let curve = match c.kind.as_deref().unwrap_or("circle") {
-            "circle" => {
-                if c.semi_axes.is_some() {
-                    return Err(invalid(
-                        "curve.semi_axes",
-                        "is for kind = \"ellipse\"; a circle takes radius",
-                    ));
-                }
-                CurveSpec::Circle {
-                    center,
-                    radius: positive("curve.radius", c.radius.unwrap_or(200.0))?,
-                }
-            }
-            "ellipse" => {
-                if c.radius.is_some() {
-                    return Err(invalid(
-                        "curve.radius",
-                        "is for kind = \"circle\"; an ellipse takes semi_axes = [a, b]",
-                    ));
-                }
-                let ax = c.semi_axes.ok_or_else(|| {
-                    invalid("curve.semi_axes", "is required for kind = \"ellipse\"")
-                })?;
-                CurveSpec::Ellipse {
-                    center,
-                    semi_axes: [
-                        positive("curve.semi_axes[0]", ax[0])?,
-                        positive("curve.semi_axes[1]", ax[1])?,
-                    ],
-                }
-            }
-            other => {
-                return Err(invalid(
-                    "curve.kind",
-                    format!("unknown curve \"{other}\", expected \"circle\" or \"ellipse\""),
-                ))
-            }
-        };
-
-        let l = raw.leader.clone().unwrap_or_default();
-        let leader = LeaderGains {
-            k: positive("leader.k", l.k.unwrap_or(5e-5))?,
-            b: positive("leader.b", l.b.unwrap_or(5.0))?,
-            omega: finite("leader.omega", l.omega.unwrap_or(20.0))?,
-        };
-        let leader_start = finite2("leader.start", l.start.unwrap_or([5.0, 3.0]))?;
-
-        let f = raw.followers.clone().unwrap_or_default();
-        let count = f.count.unwrap_or(8);
-        if count < 1 {
-            return Err(invalid(
-                "followers.count",
-                format!("must be at least 1, got {count}"),
-            ));
-        }
-        if count > 4096 {
-            return Err(invalid(
-                "followers.count",
-                format!("{count} is more than 4096"),
-            ));
-        }
-        let n = count as usize;
-        let k1 = positive("followers.k1", f.k1.unwrap_or(6.0))?;
-        let k2 = positive("followers.k2", f.k2.unwrap_or(6.0))?;
-        let b = per_follower("followers.b", f.b.as_ref(), 2.0, n)?;
-        for (i, x) in b.iter().enumerate() {
-            positive(&format!("followers.b[{i}]"), *x)?;
-        }
-        let omega = per_follower("followers.omega", f.omega.as_ref(), 100.0, n)?;
-        let centripetal = per_follower("followers.centripetal", f.centripetal.as_ref(), 0.0, n)?;
-        let starts: Vec<[f64; 2]> = match (&f.start, &f.start_box) {
-            (Some(_), Some(_)) => {
-                return Err(invalid(
-                    "followers.start",
-                    "and followers.start_box exclude each other; give one",
-                ))
-            }
-            (Some(list), None) => {
-                if list.len() != n {
-                    return Err(invalid(
-                        "followers.start",
-                        format!(
-                            "has {} positions, expected {n} (followers.count)",
-                            list.len()
-                        ),
-                    ));
-                }
-                for (i, s) in list.iter().enumerate() {
-                    finite2(&format!("followers.start[{i}]"), *s)?;
-                }
-                list.clone()
-            }
-            (None, bx) => {
-                let bx = bx.clone().unwrap_or(RawBox {
-                    min: [-150.0, -150.0],
-                    max: [150.0, 150.0],
-                });
-                finite2("followers.start_box.min", bx.min)?;
-                finite2("followers.start_box.max", bx.max)?;
-                if !(bx.min[0] < bx.max[0] && bx.min[1] < bx.max[1]) {
-                    return Err(invalid(
-                        "followers.start_box",
-                        "needs min below max on both axes",
-                    ));
-                }
-                // The uniform draw needs a finite width (rand panics on an overflowing range).
-                if !((bx.max[0] - bx.min[0]).is_finite() && (bx.max[1] - bx.min[1]).is_finite()) {
-                    return Err(invalid(
-                        "followers.start_box",
-                        "is wider than a finite number can say",
-                    ));
-                }
-                // Its own stream of the scenario seed, so that tracker noise never shifts starts.
-                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-                rng.set_stream(1);
-                (0..n)
-                    .map(|_| {
-                        [
-                            rng.gen_range(bx.min[0]..bx.max[0]),
-                            rng.gen_range(bx.min[1]..bx.max[1]),
-                        ]
-                    })
-                    .collect()
-            }
-        };
-        let followers = (0..n)
-            .map(|i| FollowerSpec {
-                gains: FollowerGains {
-                    k1,
-                    k2,
-                    b: b[i],
-                    omega: omega[i],
-                    centripetal: centripetal[i],
-                },
-                start: starts[i],
-            })
-            .collect();
-
-        let leader_timeout = positive("followers.leader_timeout", f.leader_timeout.unwrap_or(0.5))?;
-
-        let r = raw.region.clone().unwrap_or_default();
-        let ring = Ring {
-            r_outer: positive("region.r_outer", r.r_outer.unwrap_or(60.0))?,
-            r_inner: positive("region.r_inner", r.r_inner.unwrap_or(20.0))?,
-        };
-        if ring.r_outer <= ring.r_inner {
-            return Err(invalid(
-                "region.r_outer",
-                format!(
-                    "must be larger than region.r_inner ({} ≤ {})",
-                    ring.r_outer, ring.r_inner
-                ),
-            ));
-        }
-
-        let a = raw.avoidance.clone().unwrap_or_default();
-        let barrier = Barrier {
-            k: non_negative("avoidance.k", a.k.unwrap_or(20.0))?,
-            sensing_range: positive("avoidance.sensing_range", a.sensing_range.unwrap_or(25.0))?,
-            safe_distance: positive("avoidance.safe_distance", a.safe_distance.unwrap_or(10.0))?,
-        };
-        if barrier.sensing_range <= barrier.safe_distance {
-            return Err(invalid(
-                "avoidance.sensing_range",
-                format!(
-                    "must be larger than avoidance.safe_distance ({} ≤ {})",
-                    barrier.sensing_range, barrier.safe_distance
-                ),
-            ));
-        }
-
-        let rec = raw.record.clone().unwrap_or_default();
-        let trajectory_interval = positive(
-            "record.trajectory_interval",
-            rec.trajectory_interval.unwrap_or(0.1),
-        )?;
-        if whole_ticks(
-            "record.trajectory_interval",
-            trajectory_interval,
-            plant_rate,
-        )? == 0
-        {
-            return Err(invalid(
-                "record.trajectory_interval",
-                format!(
-                    "{trajectory_interval} s is shorter than one plant tick (1/{plant_rate} s)"
-                ),
-            ));
-        }
-        let record_mcap = ov.record || rec.mcap.unwrap_or(false);
-
-        let s = raw.summary.clone().unwrap_or_default();
-        let mut settle_after = non_negative(
-            "summary.settle_after",
-            s.settle_after.unwrap_or(duration / 2.0),
-        )?;
-        // A shorter run asked for on the command line still gets a settled half to check.
-        if settle_after >= duration && ov.duration.is_some() {
-            settle_after = duration / 2.0;
-        }
-        if settle_after >= duration {
-            return Err(invalid(
-                "summary.settle_after",
-                format!("{settle_after} s must be before the end of the run ({duration} s)"),
-            ));
-        }
-
-        let ipc = raw.ipc.clone().unwrap_or_default();
-        let wait: WaitStrategy = ipc
-            .wait
-            .as_deref()
-            .unwrap_or("doorbell")
-            .parse()
-            .map_err(|e: String| invalid("ipc.wait", e))?;
-        let wait = match (wait, ipc.spin_us) {
-            (w, None) => w,
-            (w, Some(us)) => {
-                let Some(w) = w.with_spin(0) else {
-                    return Err(invalid(
-                        "ipc.spin_us",
-                        format!(
-                            "is the spin budget of wait = \"doorbell\" or \"hybrid\"; this scenario waits by \"{}\"",
-                            w.as_str()
-                        ),
-                    ));
-                };
-                if matches!(w, WaitStrategy::Hybrid { .. }) {
-                    positive("ipc.spin_us", us)?;
-                }
-                non_negative("ipc.spin_us", us)?;
-                if us.fract() != 0.0 || us > 1_000_000.0 {
-                    return Err(invalid(
-                        "ipc.spin_us",
-                        format!("must be a whole number of µs up to 1e6, got {us}"),
-                    ));
-                }
-                w.with_spin(us as u32).unwrap_or(w)
-            }
-        };
-
-        let mut faults = Vec::new();
-        for (i, fault) in raw.faults.iter().enumerate() {
-            let field = format!("faults[{i}]");
-            non_negative(&format!("{field}.at"), fault.at)?;
-            if fault.at > duration {
-                return Err(invalid(
-                    format!("{field}.at"),
-                    format!("{} s is after the end of the run ({duration} s)", fault.at),
-                ));
-            }
-            let action = match fault.action.as_str() {
-                "kill" => FaultAction::Kill,
-                "stop" => FaultAction::Stop,
-                "continue" => FaultAction::Continue,
-                "restart" => FaultAction::Restart,
-                other => {
-                    return Err(invalid(
-                        format!("{field}.action"),
-                        format!(
-                            "unknown action \"{other}\", expected kill, stop, continue or restart"
-                        ),
-                    ))
-                }
-            };
-            if fault_target_index(&fault.target, n).is_none() {
-                return Err(invalid(
-                    format!("{field}.target"),
-                    format!(
-                        "\"{}\" is not a process of this fleet (leader, follower-1 … follower-{n}, tracker)",
-                        fault.target
-                    ),
-                ));
-            }
-            faults.push(Fault {
-                at: fault.at,
-                target: fault.target.clone(),
-                action,
-            });
-        }
-        faults.sort_by(|a, b| a.at.total_cmp(&b.at));
-
+        let name = resolve_name(raw.name.as_deref())?;
+        let duration = ov.duration.or(raw.duration).unwrap_or(defaults::DURATION);
+        let duration = positive("duration", duration)?;
+        let seed = raw.seed.unwrap_or(defaults::SEED);
+        let clock = raw.clock.unwrap_or_default().resolve(ov)?;
+        let plant = raw.plant.unwrap_or_default().resolve()?;
+        let duration_ticks = check_times(duration, &clock, &plant)?;
+        let tracker =
+            raw.tracker
+                .unwrap_or_default()
+                .resolve(plant.rate_hz, duration, duration_ticks)?;
+        let curve = raw.curve.unwrap_or_default().resolve()?;
+        let (leader, leader_start) = raw.leader.unwrap_or_default().resolve()?;
+        let (followers, leader_timeout) = raw.followers.unwrap_or_default().resolve(seed)?;
+        let ring = raw.region.unwrap_or_default().resolve()?;
+        let barrier = raw.avoidance.unwrap_or_default().resolve()?;
+        let (trajectory_interval, record_mcap) =
+            raw.record.unwrap_or_default().resolve(plant.rate_hz, ov)?;
+        let settle_after = raw.summary.unwrap_or_default().resolve(duration, ov)?;
+        let wait = raw.ipc.unwrap_or_default().resolve()?;
+        let faults = resolve_faults(&raw.faults, duration, followers.len())?;
+        let placement = raw.placement.unwrap_or_default().resolve(ov)?;
         Ok(Scenario {
             name,
             duration,
             seed,
-            clock: mode,
-            speed,
-            lockstep_timeout,
+            clock: clock.mode,
+            speed: clock.speed,
+            lockstep_timeout: clock.lockstep_timeout,
             plant,
             tracker,
             curve,
@@ -889,7 +1230,7 @@ impl Scenario {
             settle_after,
             faults,
             wait,
-            placement: placement(&raw, ov)?,
+            placement,
         })
     }
 
@@ -995,19 +1336,12 @@ impl Scenario {
     }
 
     fn to_raw(&self) -> RawScenario {
-        let each = |f: &dyn Fn(&FollowerSpec) -> f64| {
-            PerFollower::Each(self.followers.iter().map(f).collect())
-        };
-        let (kind, radius, semi_axes, center) = match self.curve {
-            CurveSpec::Circle { center, radius } => ("circle", Some(radius), None, center),
-            CurveSpec::Ellipse { center, semi_axes } => ("ellipse", None, Some(semi_axes), center),
-        };
         RawScenario {
             name: Some(self.name.clone()),
             duration: Some(self.duration),
             seed: Some(self.seed),
             clock: Some(RawClock {
-                mode: Some(self.clock.as_str().to_string()),
+                mode: Some(RawWord::Known(self.clock)),
                 speed: Some(self.speed),
                 lockstep_timeout: Some(self.lockstep_timeout),
             }),
@@ -1023,37 +1357,16 @@ impl Scenario {
                 latency: Some(self.tracker.latency),
                 noise_std: Some(self.tracker.noise_std),
                 dropout: Some(self.tracker.dropout),
-                velocity: Some(
-                    match self.tracker.velocity {
-                        VelocityMode::Ideal => "ideal",
-                        VelocityMode::Difference => "difference",
-                    }
-                    .to_string(),
-                ),
+                velocity: Some(RawWord::Known(self.tracker.velocity)),
             }),
-            curve: Some(RawCurve {
-                kind: Some(kind.to_string()),
-                center: Some(center),
-                radius,
-                semi_axes,
-            }),
+            curve: Some(self.raw_curve()),
             leader: Some(RawLeader {
                 k: Some(self.leader.k),
                 b: Some(self.leader.b),
                 omega: Some(self.leader.omega),
                 start: Some(self.leader_start),
             }),
-            followers: Some(RawFollowers {
-                count: Some(self.followers.len() as i64),
-                k1: Some(self.followers[0].gains.k1),
-                k2: Some(self.followers[0].gains.k2),
-                b: Some(each(&|f| f.gains.b)),
-                omega: Some(each(&|f| f.gains.omega)),
-                centripetal: Some(each(&|f| f.gains.centripetal)),
-                start_box: None,
-                start: Some(self.followers.iter().map(|f| f.start).collect()),
-                leader_timeout: Some(self.leader_timeout),
-            }),
+            followers: Some(self.raw_followers()),
             region: Some(RawRegion {
                 r_outer: Some(self.ring.r_outer),
                 r_inner: Some(self.ring.r_inner),
@@ -1071,15 +1384,12 @@ impl Scenario {
                 settle_after: Some(self.settle_after),
             }),
             ipc: Some(RawIpc {
-                wait: Some(self.wait.as_str().to_string()),
+                wait: Some(RawWord::Known(self.wait)),
                 spin_us: self.wait.spin_us().map(f64::from),
             }),
             placement: Some(RawPlacement {
-                cpus: Some(match &self.placement.cpus {
-                    Cpus::Auto => RawCpus::Word("auto".into()),
-                    Cpus::List(l) => RawCpus::List(l.iter().map(|c| *c as i64).collect()),
-                }),
-                layout: Some(self.placement.layout.as_str().to_string()),
+                cpus: Some(RawCpus::of(&self.placement.cpus)),
+                layout: Some(RawWord::Known(self.placement.layout)),
             }),
             faults: self
                 .faults
@@ -1087,75 +1397,48 @@ impl Scenario {
                 .map(|f| RawFault {
                     at: f.at,
                     target: f.target.clone(),
-                    action: match f.action {
-                        FaultAction::Kill => "kill",
-                        FaultAction::Stop => "stop",
-                        FaultAction::Continue => "continue",
-                        FaultAction::Restart => "restart",
-                    }
-                    .to_string(),
+                    action: RawWord::Known(f.action),
                 })
                 .collect(),
         }
     }
-}
 
-/// The liveness index of a fault target: the robot id for `leader` (0) and `follower-<i>`
-/// (1 ≤ i ≤ n), n + 1 for `tracker`.
-/// `[placement]` and its overrides (`--cpus`, `--placement`). Whether the machine has the CPUs
-/// is for the station to check, on the machine that runs the fleet.
-fn placement(raw: &RawScenario, ov: &Overrides) -> Result<Placement, ScenarioError> {
-    let p = raw.placement.clone().unwrap_or_default();
-    let default = Placement::default_for_all();
-    let layout = match (ov.layout, p.layout.as_deref()) {
-        (Some(l), _) => l,
-        (None, Some(l)) => l
-            .parse()
-            .map_err(|e: String| invalid("placement.layout", e))?,
-        (None, None) => default.layout,
-    };
-    let (field, cpus) = match (&ov.cpus, &p.cpus) {
-        (Some(l), _) => ("--cpus", Cpus::List(l.clone())),
-        (None, None) => ("placement.cpus", default.cpus),
-        (None, Some(RawCpus::Word(w))) if w == "auto" => ("placement.cpus", Cpus::Auto),
-        (None, Some(RawCpus::Word(w))) => {
-            return Err(invalid(
-                "placement.cpus",
-                format!("\"{w}\" is neither \"auto\" nor a list of CPU numbers"),
-            ))
-        }
-        (None, Some(RawCpus::List(l))) => {
-            let cpus = l
-                .iter()
-                .map(|&c| usize::try_from(c))
-                .collect::<Result<Vec<_>, _>>()
-                .map_err(|_| invalid("placement.cpus", format!("{l:?} has a negative CPU")))?;
-            ("placement.cpus", Cpus::List(cpus))
-        }
-    };
-    if let Cpus::List(l) = &cpus {
-        crate::placement::check_cpus(l).map_err(|e| invalid(field, e))?;
-        if l.len() < layout.min_cpus() {
-            return Err(invalid(
-                field,
-                format!(
-                    "names {} CPU(s); layout \"{}\" needs at least {}",
-                    l.len(),
-                    layout.as_str(),
-                    layout.min_cpus()
-                ),
-            ));
+    fn raw_curve(&self) -> RawCurve {
+        let (kind, radius, semi_axes, center) = match self.curve {
+            CurveSpec::Circle { center, radius } => (CurveKind::Circle, Some(radius), None, center),
+            CurveSpec::Ellipse { center, semi_axes } => {
+                (CurveKind::Ellipse, None, Some(semi_axes), center)
+            }
+        };
+        RawCurve {
+            kind: Some(RawWord::Known(kind)),
+            center: Some(center),
+            radius,
+            semi_axes,
         }
     }
-    Ok(Placement {
-        cpus,
-        layout,
-        cpus_field: field,
-    })
+
+    fn raw_followers(&self) -> RawFollowers {
+        let each = |f: &dyn Fn(&FollowerSpec) -> f64| {
+            PerFollower::Each(self.followers.iter().map(f).collect())
+        };
+        RawFollowers {
+            count: Some(self.followers.len() as i64),
+            k1: Some(self.followers[0].gains.k1),
+            k2: Some(self.followers[0].gains.k2),
+            b: Some(each(&|f| f.gains.b)),
+            omega: Some(each(&|f| f.gains.omega)),
+            centripetal: Some(each(&|f| f.gains.centripetal)),
+            start_box: None,
+            start: Some(self.followers.iter().map(|f| f.start).collect()),
+            leader_timeout: Some(self.leader_timeout),
+        }
+    }
 }
 
-/// The index of a fault target in a fleet of `n` followers: its robot id, or n + 1 for the
-/// tracker. The plant is not a fault target: without it there is no world to fault.
+/// The index of a fault target in a fleet of `n` followers: its robot id (0 for `leader`, i for
+/// `follower-<i>`, 1 ≤ i ≤ n), or n + 1 for the tracker. The plant is not a fault target: without
+/// it there is no world to fault.
 pub fn fault_target_index(target: &str, n: usize) -> Option<usize> {
     match target.parse().ok()? {
         ProcessId::Tracker => Some(n + 1),
@@ -1215,10 +1498,73 @@ mod tests {
 
     #[test]
     fn an_empty_file_takes_every_default() {
+        use defaults::*;
         let s = parse("").expect("defaults are valid");
         assert_eq!(s.followers.len(), 8);
         assert_eq!(s.clock, ClockMode::Lockstep);
         assert_eq!(s.plant.rate_hz, 1000);
+        assert_eq!(
+            (s.name.as_str(), s.duration, s.seed),
+            (NAME, DURATION, SEED)
+        );
+        assert_eq!((s.clock, s.speed), (CLOCK_MODE, SPEED));
+        assert_eq!(s.lockstep_timeout, LOCKSTEP_TIMEOUT);
+        let plant = PlantSpec {
+            rate_hz: PLANT_RATE_HZ as u32,
+            u_max: None,
+            v_max: None,
+            command_timeout: COMMAND_TIMEOUT,
+            brake: BRAKE,
+        };
+        assert_eq!(s.plant, plant);
+        let tracker = TrackerSpec {
+            rate_hz: plant.rate_hz,
+            latency: LATENCY,
+            noise_std: NOISE_STD,
+            dropout: DROPOUT,
+            velocity: VELOCITY,
+        };
+        assert_eq!(s.tracker, tracker);
+        let curve = CurveSpec::Circle {
+            center: CURVE_CENTER,
+            radius: CURVE_RADIUS,
+        };
+        assert_eq!(s.curve, curve);
+        let leader = LeaderGains {
+            k: LEADER_K,
+            b: LEADER_B,
+            omega: LEADER_OMEGA,
+        };
+        assert_eq!((s.leader, s.leader_start), (leader, LEADER_START));
+        assert_eq!(s.followers.len() as i64, FOLLOWER_COUNT);
+        let gains = FollowerGains {
+            k1: FOLLOWER_K1,
+            k2: FOLLOWER_K2,
+            b: FOLLOWER_B,
+            omega: FOLLOWER_OMEGA,
+            centripetal: FOLLOWER_CENTRIPETAL,
+        };
+        for f in &s.followers {
+            assert_eq!(f.gains, gains);
+            for axis in 0..2 {
+                assert!((START_BOX.min[axis]..START_BOX.max[axis]).contains(&f.start[axis]));
+            }
+        }
+        assert_eq!(s.leader_timeout, LEADER_TIMEOUT);
+        assert_eq!((s.ring.r_outer, s.ring.r_inner), (R_OUTER, R_INNER));
+        let barrier = (
+            s.barrier.k,
+            s.barrier.sensing_range,
+            s.barrier.safe_distance,
+        );
+        assert_eq!(barrier, (AVOIDANCE_K, SENSING_RANGE, SAFE_DISTANCE));
+        assert_eq!(
+            (s.trajectory_interval, s.record_mcap),
+            (TRAJECTORY_INTERVAL, MCAP)
+        );
+        assert_eq!(s.settle_after, DURATION / SETTLE_AFTER_DIVISOR);
+        assert_eq!((s.faults.len(), s.wait), (0, WAIT));
+        assert_eq!(s.placement, PLACEMENT);
     }
 
     #[test]
@@ -1610,5 +1956,194 @@ mod tests {
             .map(|e| e.to_string())
             .unwrap_or_default();
         assert!(e.starts_with("curve ") && e.contains("Assumption 1"), "{e}");
+    }
+}
+
+/// docs/scenario.md's table "Fields and defaults", checked against `defaults`.
+#[cfg(test)]
+mod documented_defaults {
+    use super::defaults::*;
+    use super::{RawCpus, WaitStrategy};
+    use serde::Serialize;
+
+    /// A default as the table gives it: a TOML value, words (a default derived from another
+    /// field), or none.
+    #[derive(Debug)]
+    enum Shown {
+        Value(toml::Value),
+        Text(String),
+        Absent,
+    }
+
+    fn value<T: Serialize>(x: T) -> Shown {
+        Shown::Value(toml::Value::try_from(x).expect("a default serialises"))
+    }
+
+    fn text(t: impl Into<String>) -> Shown {
+        Shown::Text(t.into())
+    }
+
+    /// Every field the table lists, with the code's default.
+    fn code() -> Vec<(&'static str, Shown)> {
+        let spins = format!(
+            "{} (doorbell), {} (hybrid)",
+            WAIT.spin_us().unwrap_or(0),
+            WaitStrategy::DEFAULT_SPIN_US
+        );
+        vec![
+            ("name", value(NAME)),
+            ("duration", value(DURATION)),
+            ("seed", value(SEED)),
+            ("clock.mode", value(CLOCK_MODE.as_str())),
+            ("clock.speed", value(SPEED)),
+            ("clock.lockstep_timeout", value(LOCKSTEP_TIMEOUT)),
+            ("plant.rate_hz", value(PLANT_RATE_HZ)),
+            ("plant.u_max", Shown::Absent),
+            ("plant.v_max", Shown::Absent),
+            ("plant.command_timeout", value(COMMAND_TIMEOUT)),
+            ("plant.brake", value(BRAKE)),
+            ("tracker.rate_hz", text("plant.rate_hz")),
+            ("tracker.latency", value(LATENCY)),
+            ("tracker.noise_std", value(NOISE_STD)),
+            ("tracker.dropout", value(DROPOUT)),
+            ("tracker.velocity", value(VELOCITY.as_str())),
+            ("curve.kind", value(CURVE_KIND.as_str())),
+            ("curve.center", value(CURVE_CENTER)),
+            ("curve.radius", value(CURVE_RADIUS)),
+            ("curve.semi_axes", Shown::Absent),
+            ("leader.k", value(LEADER_K)),
+            ("leader.b", value(LEADER_B)),
+            ("leader.omega", value(LEADER_OMEGA)),
+            ("leader.start", value(LEADER_START)),
+            ("followers.count", value(FOLLOWER_COUNT)),
+            ("followers.k1", value(FOLLOWER_K1)),
+            ("followers.k2", value(FOLLOWER_K2)),
+            ("followers.b", value(FOLLOWER_B)),
+            ("followers.omega", value(FOLLOWER_OMEGA)),
+            ("followers.centripetal", value(FOLLOWER_CENTRIPETAL)),
+            ("followers.start_box", value(START_BOX)),
+            ("followers.start", Shown::Absent),
+            ("followers.leader_timeout", value(LEADER_TIMEOUT)),
+            ("region.r_outer", value(R_OUTER)),
+            ("region.r_inner", value(R_INNER)),
+            ("avoidance.k", value(AVOIDANCE_K)),
+            ("avoidance.sensing_range", value(SENSING_RANGE)),
+            ("avoidance.safe_distance", value(SAFE_DISTANCE)),
+            ("record.trajectory_interval", value(TRAJECTORY_INTERVAL)),
+            ("record.mcap", value(MCAP)),
+            (
+                "summary.settle_after",
+                text(format!("duration / {SETTLE_AFTER_DIVISOR}")),
+            ),
+            ("ipc.wait", value(WAIT.as_str())),
+            ("ipc.spin_us", text(spins)),
+            ("placement.cpus", value(RawCpus::of(&PLACEMENT.cpus))),
+            ("placement.layout", value(PLACEMENT.layout.as_str())),
+            ("[[faults]]", Shown::Absent),
+        ]
+    }
+
+    fn toml_value(text: &str) -> Option<toml::Value> {
+        let mut table: toml::Table = toml::from_str(&format!("v = {text}")).ok()?;
+        table.remove("v")
+    }
+
+    /// The rows of the table: a row may give several fields (`leader.k`, `leader.b`, …) and as
+    /// many comma-separated defaults.
+    fn doc() -> Vec<(String, Shown)> {
+        let page = include_str!("../../docs/scenario.md");
+        let table = page
+            .split("\n## Fields and defaults\n")
+            .nth(1)
+            .and_then(|rest| rest.split("\n## ").next())
+            .expect("docs/scenario.md has a section \"Fields and defaults\"");
+        let mut rows = vec![];
+        for line in table.lines().filter(|l| l.starts_with("| `")) {
+            let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+            let fields: Vec<String> = cells[1]
+                .split(", ")
+                .map(|f| f.trim_matches('`').to_string())
+                .collect();
+            let default = cells[2].replace('`', "");
+            if fields.len() == 1 {
+                let shown = match toml_value(&default) {
+                    Some(v) => Shown::Value(v),
+                    None if default == "—" || default.starts_with("none") => Shown::Absent,
+                    None => Shown::Text(default),
+                };
+                rows.push((fields[0].clone(), shown));
+                continue;
+            }
+            let Some(toml::Value::Array(values)) = toml_value(&format!("[{default}]")) else {
+                panic!("{line}: the defaults of several fields are a list of TOML values");
+            };
+            assert_eq!(values.len(), fields.len(), "{line}");
+            rows.extend(fields.into_iter().zip(values.into_iter().map(Shown::Value)));
+        }
+        rows
+    }
+
+    /// Numbers compare as numbers (`1000` is `1000.0`), everything else literally.
+    fn same(a: &toml::Value, b: &toml::Value) -> bool {
+        use toml::Value::{Array, Float, Integer, Table};
+        match (a, b) {
+            (Integer(_) | Float(_), Integer(_) | Float(_)) => number(a) == number(b),
+            (Array(a), Array(b)) => a.len() == b.len() && a.iter().zip(b).all(|(a, b)| same(a, b)),
+            (Table(a), Table(b)) => {
+                a.len() == b.len() && a.iter().all(|(k, v)| b.get(k).is_some_and(|w| same(v, w)))
+            }
+            _ => a == b,
+        }
+    }
+
+    fn number(v: &toml::Value) -> Option<f64> {
+        match v {
+            toml::Value::Integer(i) => Some(*i as f64),
+            toml::Value::Float(x) => Some(*x),
+            _ => None,
+        }
+    }
+
+    fn agree(doc: &Shown, code: &Shown) -> bool {
+        match (doc, code) {
+            (Shown::Value(a), Shown::Value(b)) => same(a, b),
+            (Shown::Text(a), Shown::Text(b)) => a == b,
+            (Shown::Absent, Shown::Absent) => true,
+            _ => false,
+        }
+    }
+
+    #[test]
+    fn the_documented_defaults_are_the_code_s() {
+        let doc = doc();
+        let code = code();
+        for (field, shown) in &doc {
+            let Some((_, default)) = code.iter().find(|(f, _)| f == field) else {
+                panic!("docs/scenario.md gives a default for {field}, which the code has not");
+            };
+            assert!(
+                agree(shown, default),
+                "docs/scenario.md: {field} defaults to {shown:?}, the code to {default:?}"
+            );
+        }
+        for (field, _) in &code {
+            let times = doc.iter().filter(|(f, _)| f == field).count();
+            assert_eq!(times, 1, "docs/scenario.md lists {field} {times} times");
+        }
+    }
+
+    #[test]
+    fn a_wrong_default_in_the_table_is_caught() {
+        let wrong = |text: &str| Shown::Value(toml_value(text).expect("TOML"));
+        assert!(!agree(&wrong("61.0"), &value(DURATION)));
+        assert!(agree(&wrong("60"), &value(DURATION)));
+        assert!(!agree(&wrong("\"realtime\""), &value(CLOCK_MODE.as_str())));
+        assert!(!agree(
+            &wrong("{ min = [-150.0, -150.0], max = [150.0, 151.0] }"),
+            &value(START_BOX)
+        ));
+        let code = code();
+        let settle = code.iter().find(|(f, _)| *f == "summary.settle_after");
+        assert!(!agree(&text("duration / 3"), &settle.expect("listed").1));
     }
 }

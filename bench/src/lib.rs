@@ -153,6 +153,18 @@ pub struct ProcessFigures {
     pub wakeups_per_frame: f64,
 }
 
+impl From<&station::ProcessUsage> for ProcessFigures {
+    fn from(u: &station::ProcessUsage) -> Self {
+        ProcessFigures {
+            name: u.name.clone(),
+            cpu_percent: u.cpu_percent,
+            peak_rss_kib: u.peak_rss_kib,
+            cpus: u.cpus.clone(),
+            wakeups_per_frame: u.wakeups_per_frame,
+        }
+    }
+}
+
 /// The scenario of a bench fleet: the paper's simulation, realtime, with the ring widened so that
 /// N followers have room (about 400 cm² each, twice r_d apart) and start boxes to match.
 pub fn scenario_toml(o: &BenchOptions) -> String {
@@ -274,13 +286,16 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
         progress: o.progress,
     })?;
     let sum = &outcome.summary;
-    let hops: BTreeMap<String, Percentiles> =
-        serde_json::from_value(sum.latency.clone()).unwrap_or_default();
-    let processes: Vec<ProcessFigures> =
-        serde_json::from_value(sum.plant["processes"].clone()).unwrap_or_default();
-    let deadline_misses = sum.plant["deadline_misses"].as_u64().unwrap_or(0);
-    let ticks = sum.plant["ticks"].as_u64().unwrap_or(0);
-    let tick_lateness = serde_json::from_value(sum.plant["tick_lateness"].clone()).ok();
+    let hops: BTreeMap<String, Percentiles> = sum.latency.clone();
+    let processes: Vec<ProcessFigures> = sum
+        .plant
+        .processes
+        .iter()
+        .map(ProcessFigures::from)
+        .collect();
+    let deadline_misses = sum.plant.report.deadline_misses;
+    let ticks = sum.plant.report.ticks;
+    let tick_lateness = sum.plant.report.tick_lateness.clone();
 
     let mut baselines = BTreeMap::new();
     for t in Transport::ALL {

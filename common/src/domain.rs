@@ -124,7 +124,7 @@ pub fn cleanup_dead_nodes(config: &iceoryx2::config::Config) -> (usize, usize) {
     (dead, alive)
 }
 
-#[derive(Debug, Clone, Default, serde::Serialize)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct CleanupReport {
     pub dead_nodes_cleaned: usize,
     pub alive_nodes_seen: usize,

@@ -19,6 +19,7 @@ pub const HOPS: [&str; 5] = [
 ];
 
 #[derive(Debug, Clone, Serialize, Deserialize, Default, PartialEq)]
+#[serde(default)]
 pub struct Percentiles {
     pub count: u64,
     pub p50_us: f64,

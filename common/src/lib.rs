@@ -11,6 +11,7 @@ pub mod messages;
 pub mod mission;
 pub mod placement;
 pub mod process;
+pub mod report;
 pub mod run_folder;
 pub mod scenario;
 pub mod trajectory;

@@ -860,7 +860,8 @@ impl Sim {
         r.simulated_seconds = s.duration;
         r.wall_seconds = wall.as_secs_f64();
         r.speedup = s.duration / wall.as_secs_f64().max(1e-9);
-        r.tick_lateness = (s.clock == ClockMode::Realtime).then(|| Percentiles::of(lateness));
+        r.tick_lateness =
+            (s.clock == ClockMode::Realtime).then(|| common::latency::Percentiles::of(lateness));
         r.min_pairwise = self.safety.min.clone();
         r.min_pairwise_after_settle = self.safety.min_after_settle.clone();
         r.steps_below_safe_distance = self.safety.steps_below;

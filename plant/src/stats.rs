@@ -3,81 +3,10 @@
 //! realtime the tick lateness against absolute deadlines.
 
 use common::messages::status;
-use serde::Serialize;
 
-#[derive(Debug, Clone, Serialize)]
-pub struct BelowSafeDistance {
-    pub a: usize,
-    pub b: usize,
-    pub t_start: f64,
-    pub t_end: f64,
-    pub steps: u64,
-    pub min_distance: f64,
-}
-
-#[derive(Debug, Clone, Serialize, Default)]
-pub struct MinPair {
-    pub distance: f64,
-    pub t: f64,
-    pub a: usize,
-    pub b: usize,
-}
-
-#[derive(Debug, Clone, Serialize, Default)]
-pub struct RobotCounters {
-    pub u_saturated_ticks: u64,
-    pub v_saturated_ticks: u64,
-    pub braking_ticks: u64,
-    pub waiting_ticks: u64,
-}
-
-#[derive(Debug, Clone, Serialize, Default)]
-pub struct CommandCounters {
-    pub accepted: u64,
-    pub held: u64,
-    pub stale: u64,
-    pub rejected_non_finite: u64,
-    pub rejected_wrong_robot: u64,
-    /// From a process the station did not launch for that robot.
-    pub rejected_foreign: u64,
-    pub lockstep_timeouts: u64,
-}
-
-/// A robot's process or watchdog state changed at `t` (the state it has from then on).
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct StatusChange {
-    pub robot: usize,
-    pub t: f64,
-    pub braking: bool,
-    pub waiting: bool,
-    pub process_down: bool,
-}
-
-pub use common::latency::Percentiles;
-
-#[derive(Debug, Clone, Serialize, Default)]
-pub struct PlantReport {
-    pub clock: String,
-    pub ticks: u64,
-    pub simulated_seconds: f64,
-    pub wall_seconds: f64,
-    /// Simulated seconds per wall second over the tick loop.
-    pub speedup: f64,
-    pub deadline_misses: u64,
-    pub tick_lateness: Option<Percentiles>,
-    pub frames_published: u64,
-    pub min_pairwise: Option<MinPair>,
-    pub min_pairwise_after_settle: Option<MinPair>,
-    pub steps_below_safe_distance: u64,
-    pub below_safe_distance: Vec<BelowSafeDistance>,
-    pub robots: Vec<RobotCounters>,
-    pub commands: CommandCounters,
-    pub status_changes: Vec<StatusChange>,
-    /// Lockstep with a recording: ticks at which the plant waited for the recorder, and waits
-    /// that gave up after `clock.lockstep_timeout` (the recording may then miss messages).
-    pub recorder_waits: u64,
-    pub recorder_timeouts: u64,
-}
+pub use common::report::{
+    BelowSafeDistance, CommandCounters, MinPair, PlantReport, RobotCounters, StatusChange,
+};
 
 /// Tracks every follower pair below r_d, tick by tick.
 pub struct Safety {

@@ -15,14 +15,14 @@ use common::messages::*;
 use common::process::RunError;
 use common::scenario::{ClockMode, Scenario};
 use iceoryx2::port::subscriber::Subscriber;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
 /// What the recorder drained, and what it knows it missed.
-#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct ReceivedCounts {
     pub plant_state: u64,
     pub poses: u64,
@@ -30,6 +30,26 @@ pub struct ReceivedCounts {
     pub leader_state: u64,
     pub commands: u64,
     pub fleet: u64,
+}
+
+/// `summary.json` → `recording`: the file, what it holds and what it knows it misses. The message
+/// count includes the `/summary` message written last.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct RecordingReport {
+    pub path: String,
+    pub messages: u64,
+    pub dropped: DroppedTotals,
+    pub received: ReceivedCounts,
+    /// Lockstep: ticks at which the plant waited for the recorder, and waits that gave up.
+    pub recorder_waits: u64,
+    pub recorder_timeouts: u64,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct DroppedTotals {
+    pub total: u64,
+    pub plant_state: u64,
+    pub poses: u64,
 }
 
 /// Samples known to be missing from the recording.

@@ -9,6 +9,7 @@ pub mod supervisor;
 
 use common::ipc;
 use common::process::{files, RunError};
+use common::report::{PlantReport, PlantSummary};
 use common::scenario::{Overrides, Scenario};
 use fleet::{Domain, Fleet};
 use std::path::{Path, PathBuf};
@@ -94,15 +95,14 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     let traj = common::trajectory::Trajectory::load(&run_dir.join(files::TRAJECTORY))
         .map_err(|e| RunError::Other(e.to_string()))?;
     let report_path = run_dir.join(files::PLANT_REPORT);
-    let mut plant: serde_json::Value = serde_json::from_str(
+    let report: PlantReport = serde_json::from_str(
         &std::fs::read_to_string(&report_path)
             .map_err(RunError::io(format!("reading {}", report_path.display())))?,
     )
     .map_err(|e| RunError::Other(format!("{}: {e}", report_path.display())))?;
-    let frames = plant["frames_published"].as_u64().unwrap_or(0);
-    let usage = collect_usage(&fleet, frames);
+    let processes = collect_usage(&fleet, report.frames_published);
     drop(fleet);
-    plant["processes"] = serde_json::to_value(&usage).unwrap_or_default();
+    let plant = PlantSummary { report, processes };
     let latency = common::latency::merge(&run_dir);
     let mut sum = summary::summarise(
         &s,
@@ -111,8 +111,8 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         &outcome.faults,
         &run_dir.display().to_string(),
     );
-    sum.cleanup = serde_json::to_value(&cleanup).unwrap_or_default();
-    sum.latency = serde_json::to_value(&latency).unwrap_or_default();
+    sum.cleanup = cleanup;
+    sum.latency = latency;
     let writer = match recorded {
         Some((report, writer)) => {
             sum.recording = Some(recording_events(&s, &sum, &report, &writer)?);
@@ -123,8 +123,9 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     let json = serde_json::to_string_pretty(&sum).map_err(|e| RunError::Other(e.to_string()))?;
     std::fs::write(run_dir.join(files::SUMMARY), &json)
         .map_err(RunError::io("writing summary.json"))?;
-    let mut table =
-        summary::table(&sum, &s) + &usage_table(&usage) + &hand_off_table(&usage, &s, &claim.plan);
+    let mut table = summary::table(&sum, &s)
+        + &usage_table(&sum.plant.processes)
+        + &hand_off_table(&sum.plant.processes, &s, &claim.plan);
     if let Some(writer) = writer {
         table += &finish_recording(&s, &run_dir, &sum, json.into_bytes(), writer)?;
     }
@@ -149,7 +150,7 @@ fn recording_events(
     sum: &summary::Summary,
     report: &record::capture::RecorderReport,
     writer: &record::file::Writer,
-) -> Result<serde_json::Value, RunError> {
+) -> Result<record::capture::RecordingReport, RunError> {
     let faults = sum
         .faults
         .iter()
@@ -166,21 +167,23 @@ fn recording_events(
     })?;
     writer.send(record::file::Job::Events {
         topic: record::file::Topic::Latency,
-        messages: vec![(s.duration, sum.latency.clone())],
+        messages: vec![(
+            s.duration,
+            serde_json::to_value(&sum.latency).unwrap_or_default(),
+        )],
     })?;
-    let messages = writer.count()? + 1;
-    Ok(serde_json::json!({
-        "path": writer.path.display().to_string(),
-        "messages": messages,
-        "dropped": {
-            "total": report.dropped.total(),
-            "plant_state": report.dropped.plant_state,
-            "poses": report.dropped.poses,
+    Ok(record::capture::RecordingReport {
+        path: writer.path.display().to_string(),
+        messages: writer.count()? + 1,
+        dropped: record::capture::DroppedTotals {
+            total: report.dropped.total(),
+            plant_state: report.dropped.plant_state,
+            poses: report.dropped.poses,
         },
-        "received": report.received,
-        "recorder_waits": sum.plant.get("recorder_waits").cloned().unwrap_or_default(),
-        "recorder_timeouts": sum.plant.get("recorder_timeouts").cloned().unwrap_or_default(),
-    }))
+        received: report.received.clone(),
+        recorder_waits: sum.plant.report.recorder_waits,
+        recorder_timeouts: sum.plant.report.recorder_timeouts,
+    })
 }
 
 /// Writes `/summary` and the attachments, closes the file, and returns its line of the table.
@@ -211,8 +214,8 @@ fn finish_recording(
     )?;
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     let rec = sum.recording.clone().unwrap_or_default();
-    let dropped = rec["dropped"]["total"].as_u64().unwrap_or(0);
-    let waits = rec["recorder_waits"].as_u64().unwrap_or(0);
+    let dropped = rec.dropped.total;
+    let waits = rec.recorder_waits;
     Ok(format!(
         "recording  {}: {messages} messages, {:.1} MiB, {dropped} dropped{}\n",
         path.file_name()
@@ -226,23 +229,7 @@ fn finish_recording(
     ))
 }
 
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct ProcessUsage {
-    pub name: String,
-    pub pid: Option<u32>,
-    pub cpu_percent: f64,
-    pub cpu_seconds: f64,
-    pub peak_rss_kib: u64,
-    /// The CPUs it was allowed to run on (its affinity, read back after it started).
-    pub cpus: String,
-    /// The CPU it last ran on, read when the run ended.
-    pub last_cpu: Option<usize>,
-    /// Times it slept and was woken, and times the scheduler took the CPU from it (getrusage).
-    pub voluntary_switches: u64,
-    pub involuntary_switches: u64,
-    /// Wake-ups (voluntary switches) per camera frame published.
-    pub wakeups_per_frame: f64,
-}
+pub use common::report::ProcessUsage;
 
 fn usage_table(u: &[ProcessUsage]) -> String {
     let cpu: f64 = u.iter().map(|p| p.cpu_percent).sum();

@@ -1,10 +1,10 @@
 //! The run's summary: what a reviewer checks against the paper (docs/outputs.md, "Reading the summary").
 
 use common::control::V2;
+use common::report::PlantSummary;
 use common::scenario::Scenario;
 use common::trajectory::Trajectory;
 use serde::Serialize;
-use serde_json::Value;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct LeaderSummary {
@@ -93,14 +93,14 @@ pub struct Summary {
     /// Every fault: when it was injected, detected, and when the robot rejoined, with ring
     /// occupancy and minimum distance among the living followers during the outage and after.
     pub faults: Vec<FaultSummary>,
-    /// From the plant, which sees every tick.
-    pub plant: Value,
+    /// From the plant, which sees every tick, and what every process cost.
+    pub plant: PlantSummary,
     /// Per hop: count, p50/p90/p99/p99.9/max in µs, from every process's histograms.
-    pub latency: Value,
-    pub cleanup: Value,
+    pub latency: std::collections::BTreeMap<String, common::latency::Percentiles>,
+    pub cleanup: common::domain::CleanupReport,
     /// `--record`: `{path, bytes, messages, dropped, received}` of `recording.mcap`.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub recording: Option<Value>,
+    pub recording: Option<record::capture::RecordingReport>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -166,22 +166,14 @@ fn robot_of(target: &str) -> Option<usize> {
 pub fn fault_summaries(
     s: &Scenario,
     traj: &Trajectory,
-    plant: &Value,
+    plant: &PlantSummary,
     faults: &[crate::supervisor::FaultRecord],
 ) -> Vec<FaultSummary> {
-    let changes: Vec<(usize, f64, bool, bool, bool)> = plant["status_changes"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter_map(|c| {
-            Some((
-                c["robot"].as_u64()? as usize,
-                c["t"].as_f64()?,
-                c["braking"].as_bool()?,
-                c["waiting"].as_bool()?,
-                c["process_down"].as_bool()?,
-            ))
-        })
+    let changes: Vec<(usize, f64, bool, bool, bool)> = plant
+        .report
+        .status_changes
+        .iter()
+        .map(|c| (c.robot, c.t, c.braking, c.waiting, c.process_down))
         .collect();
     let end = s.duration;
     // Times are compared to within half a tick: they come from different processes and files.
@@ -413,7 +405,7 @@ fn direction(signed: f64) -> String {
 pub fn summarise(
     s: &Scenario,
     traj: &Trajectory,
-    plant: Value,
+    plant: PlantSummary,
     faults: &[crate::supervisor::FaultRecord],
     run_dir: &str,
 ) -> Summary {
@@ -523,21 +515,18 @@ pub fn summarise(
         assumption_4: speed_ordering(s, traj),
         faults: fault_summaries(s, traj, &plant, faults),
         plant,
-        latency: Value::Null,
-        cleanup: Value::Null,
+        latency: Default::default(),
+        cleanup: Default::default(),
         recording: None,
     }
 }
 
 /// The table printed at the end of `ringleader run`.
 pub fn table(sum: &Summary, s: &Scenario) -> String {
-    let p = &sum.plant;
-    let g = |k: &str| p.get(k).cloned().unwrap_or(Value::Null);
-    let min = |k: &str| {
-        p.get(k)
-            .and_then(|m| m.get("distance"))
-            .and_then(Value::as_f64)
-            .map_or("-".to_string(), |d| format!("{d:.2} cm"))
+    let p = &sum.plant.report;
+    let min = |m: &Option<common::report::MinPair>| {
+        m.as_ref()
+            .map_or("-".to_string(), |m| format!("{:.2} cm", m.distance))
     };
     let mut out = String::new();
     let l = &sum.leader;
@@ -608,23 +597,21 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
         "ring [{}, {}] cm; min follower distance {} (after settling {}), r_d = {} cm; {} steps below r_d\n",
         s.ring.r_inner,
         s.ring.r_outer,
-        min("min_pairwise"),
-        min("min_pairwise_after_settle"),
+        min(&p.min_pairwise),
+        min(&p.min_pairwise_after_settle),
         s.barrier.safe_distance,
-        g("steps_below_safe_distance")
+        p.steps_below_safe_distance
     );
     // Every breach of r_d, named: the transient the barrier cannot always prevent.
-    for e in p["below_safe_distance"].as_array().into_iter().flatten() {
-        let num = |k: &str| e[k].as_f64().unwrap_or(f64::NAN);
-        let robot = |k: &str| common::ipc::robot_name(e[k].as_u64().unwrap_or(0) as usize);
+    for e in &p.below_safe_distance {
         out += &format!(
             "below r_d  {} and {} from {:.3} s to {:.3} s, closest {:.2} cm ({:.2} cm inside r_d)\n",
-            robot("a"),
-            robot("b"),
-            num("t_start"),
-            num("t_end"),
-            num("min_distance"),
-            s.barrier.safe_distance - num("min_distance")
+            common::ipc::robot_name(e.a),
+            common::ipc::robot_name(e.b),
+            e.t_start,
+            e.t_end,
+            e.min_distance,
+            s.barrier.safe_distance - e.min_distance
         );
     }
     for fs in &sum.faults {
@@ -646,33 +633,24 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
             ))
         );
     }
-    if let Some(m) = sum.latency.as_object().filter(|m| !m.is_empty()) {
+    if !sum.latency.is_empty() {
         let parts: Vec<String> = common::latency::HOPS
             .iter()
             .filter_map(|h| {
-                let p = m.get(*h)?;
-                Some(format!(
-                    "{h} p50 {:.0} / p99 {:.0} µs",
-                    p["p50_us"].as_f64().unwrap_or(0.0),
-                    p["p99_us"].as_f64().unwrap_or(0.0)
-                ))
+                let p = sum.latency.get(*h)?;
+                Some(format!("{h} p50 {:.0} / p99 {:.0} µs", p.p50_us, p.p99_us))
             })
             .collect();
         out += &format!("latency    {}\n", parts.join(", "));
     }
-    let speed = g("speedup").as_f64().unwrap_or(0.0);
     out += &format!(
         "timing     wall {:.2} s, {:.2}× real time, {} deadline misses",
-        g("wall_seconds").as_f64().unwrap_or(0.0),
-        speed,
-        g("deadline_misses")
+        p.wall_seconds, p.speedup, p.deadline_misses
     );
-    if let Some(lat) = p.get("tick_lateness").filter(|v| !v.is_null()) {
+    if let Some(lat) = &p.tick_lateness {
         out += &format!(
             ", tick lateness p50 {:.0} µs p99 {:.0} µs max {:.0} µs",
-            lat["p50_us"].as_f64().unwrap_or(0.0),
-            lat["p99_us"].as_f64().unwrap_or(0.0),
-            lat["max_us"].as_f64().unwrap_or(0.0)
+            lat.p50_us, lat.p99_us, lat.max_us
         );
     }
     out.push('\n');
@@ -687,7 +665,12 @@ mod tests {
     use common::messages::status::PROCESS_DOWN;
     use common::scenario::Overrides;
     use common::trajectory::Row;
-    use serde_json::json;
+    use serde_json::{json, Value};
+
+    /// A plant report from the JSON the plant would write (absent fields: their defaults).
+    fn plant_of(v: Value) -> PlantSummary {
+        serde_json::from_value(v).expect("a plant report")
+    }
     use std::path::Path;
 
     fn scenario(extra: &str) -> Scenario {
@@ -734,7 +717,7 @@ mod tests {
                 .map(|k| step(k as f64, [100.0, 0.0], &[(rho1[k], 0.0), (rho2[k], 1.0)]))
                 .collect(),
         };
-        let sum = summarise(&scenario(""), &traj, json!({}), &[], "run");
+        let sum = summarise(&scenario(""), &traj, plant_of(json!({})), &[], "run");
         let (f1, f2) = (&sum.followers[0], &sum.followers[1]);
         assert!(close(f1.inside_ring_fraction, 0.8), "{f1:?}");
         assert!(close(f1.inside_ring_fraction_after_settle, 1.0), "{f1:?}");
@@ -765,7 +748,7 @@ mod tests {
                 .map(|k| step(k as f64, [0.0, 0.0], &[(80.0, 0.0), (5.0, 0.0)]))
                 .collect(),
         };
-        let sum = summarise(&scenario(""), &never, json!({}), &[], "run");
+        let sum = summarise(&scenario(""), &never, plant_of(json!({})), &[], "run");
         assert_eq!(sum.followers[0].entered_ring_at, None);
         assert_eq!(sum.followers[1].stays_inside_from, None);
         assert_eq!(sum.followers[0].inside_ring_fraction, 0.0);
@@ -788,7 +771,7 @@ mod tests {
                 })
                 .collect(),
         };
-        let sum = summarise(&scenario(""), &traj, json!({}), &[], "run");
+        let sum = summarise(&scenario(""), &traj, plant_of(json!({})), &[], "run");
         let tau = std::f64::consts::TAU;
         let (f1, f2) = (&sum.followers[0], &sum.followers[1]);
         assert!(close(f1.laps_after_settle, -29.0 * 0.5 / tau), "{f1:?}");
@@ -807,7 +790,7 @@ mod tests {
                 })
                 .collect(),
         };
-        let sum = summarise(&scenario(""), &swing, json!({}), &[], "run");
+        let sum = summarise(&scenario(""), &swing, plant_of(json!({})), &[], "run");
         assert!(
             sum.followers[0].laps_after_settle.abs() < 0.2,
             "{:?}",
@@ -846,7 +829,7 @@ mod tests {
                 vec![row(7.0, 0, at(100.0, -half_pi), [0.0, 5.0], 0)],
             ],
         };
-        let sum = summarise(&s, &traj, json!({}), &[], "run");
+        let sum = summarise(&s, &traj, plant_of(json!({})), &[], "run");
         let l = &sum.leader;
         assert!(close(l.curve_distance_max, 1.0), "{l:?}");
         assert!(
@@ -866,7 +849,7 @@ mod tests {
         let parked = Trajectory {
             steps: vec![vec![row(6.0, 0, at(100.0, 1.0), [0.0, 0.0], 0)]; 3],
         };
-        let l = summarise(&still, &parked, json!({}), &[], "run").leader;
+        let l = summarise(&still, &parked, plant_of(json!({})), &[], "run").leader;
         assert_eq!((l.speed_target, l.speed_error_max_percent), (0.0, None));
         assert_eq!(l.circulation, "none");
     }
@@ -888,7 +871,7 @@ mod tests {
                 vec![row(6.0, 0, at(2.2, -0.4), [0.0; 2], 0)],
             ],
         };
-        let l = summarise(&s, &traj, json!({}), &[], "run").leader;
+        let l = summarise(&s, &traj, plant_of(json!({})), &[], "run").leader;
         assert!(close(l.curve_distance_max, 0.4), "{l:?}");
         assert!(
             close(l.curve_distance_rms, ((0.09 + 0.16) / 2.0f64).sqrt()),
@@ -910,7 +893,7 @@ mod tests {
                 .map(|(k, r)| vec![row(k as f64, 0, [*r, 0.0], [0.0; 2], 0)])
                 .collect(),
         };
-        let l = summarise(&s, &traj, json!({}), &[], "run").leader;
+        let l = summarise(&s, &traj, plant_of(json!({})), &[], "run").leader;
         assert_eq!(l.reached_curve_at, Some(3.0));
         assert!(close(l.overshoot.expect("overshoot"), 4.0), "{l:?}");
         assert_eq!(l.overshoot_at, Some(4.0));
@@ -918,7 +901,7 @@ mod tests {
             close(l.overshoot_percent.expect("%"), 400.0 / 90.0),
             "{l:?}"
         );
-        let sum = summarise(&s, &traj, json!({}), &[], "run");
+        let sum = summarise(&s, &traj, plant_of(json!({})), &[], "run");
         assert!(
             table(&sum, &s).contains("\n           reaches the curve at 3.0 s, overshoots it by 4.00 cm at 4.0 s (4.4% of its start's distance)\n"),
             "{}",
@@ -932,7 +915,7 @@ mod tests {
                 .map(|(k, r)| vec![row(k as f64, 0, [0.0, *r], [0.0; 2], 0)])
                 .collect(),
         };
-        let l = summarise(&s, &inwards, json!({}), &[], "run").leader;
+        let l = summarise(&s, &inwards, plant_of(json!({})), &[], "run").leader;
         assert_eq!((l.reached_curve_at, l.overshoot_at), (Some(2.0), Some(2.0)));
         assert!(close(l.overshoot.expect("overshoot"), 3.0), "{l:?}");
         assert!(close(l.overshoot_percent.expect("%"), 6.0), "{l:?}");
@@ -941,7 +924,7 @@ mod tests {
             steps: vec![vec![row(0.0, 0, [10.0, 0.0], [0.0; 2], 0)]; 3],
         };
         assert_eq!(
-            summarise(&s, &short, json!({}), &[], "run")
+            summarise(&s, &short, plant_of(json!({})), &[], "run")
                 .leader
                 .overshoot,
             None
@@ -952,7 +935,7 @@ mod tests {
                 vec![row(1.0, 0, [0.0, 100.5], [0.0; 2], 0)],
             ],
         };
-        let l = summarise(&s, &on, json!({}), &[], "run").leader;
+        let l = summarise(&s, &on, plant_of(json!({})), &[], "run").leader;
         assert_eq!((l.reached_curve_at, l.overshoot), (Some(1.0), None));
     }
 
@@ -985,7 +968,7 @@ mod tests {
                 })
                 .collect(),
         };
-        let a4 = summarise(&scenario(""), &traj, json!({}), &[], "run").assumption_4;
+        let a4 = summarise(&scenario(""), &traj, plant_of(json!({})), &[], "run").assumption_4;
         assert!(close(a4.holds_fraction, 0.7), "{a4:?}");
         assert!(close(a4.holds_fraction_after_settle, 0.6), "{a4:?}");
         assert_eq!(a4.failures_after_settle, 2);
@@ -1054,7 +1037,7 @@ mod tests {
             fault("follower-2", "kill", 3.0),
             fault("follower-2", "restart", 6.0),
         ];
-        let fs = fault_summaries(&s, &traj, &plant, &faults);
+        let fs = fault_summaries(&s, &traj, &plant_of(plant.clone()), &faults);
         assert_eq!(fs.len(), 2);
         let (kill, restart) = (&fs[0], &fs[1]);
         assert_eq!(kill.braking_at, Some(3.2));
@@ -1077,7 +1060,7 @@ mod tests {
         assert!(close(after.living_in_ring_fraction, 1.0));
         assert_eq!(after.living_min_pairwise, Some(10.0));
         // A kill that is never revived: no rejoin, the window runs to the end.
-        let fs = fault_summaries(&s, &traj, &plant, &faults[..1]);
+        let fs = fault_summaries(&s, &traj, &plant_of(plant.clone()), &faults[..1]);
         assert_eq!(fs[0].rejoined_at, None);
         assert_eq!(fs[0].during.as_ref().map(|w| w.to), Some(100.0));
     }
@@ -1106,7 +1089,7 @@ mod tests {
             fault("leader", "stop", 2.0),
             fault("leader", "continue", 4.0),
         ];
-        let fs = fault_summaries(&s, &traj, &plant, &faults);
+        let fs = fault_summaries(&s, &traj, &plant_of(plant.clone()), &faults);
         assert_eq!(
             (fs[0].braking_at, fs[0].rejoined_at),
             (Some(2.2), Some(4.0))
@@ -1138,7 +1121,7 @@ mod tests {
             fault("tracker", "kill", 1.0),
             fault("tracker", "restart", 3.0),
         ];
-        let fs = fault_summaries(&s, &traj, &json!({"status_changes": []}), &faults);
+        let fs = fault_summaries(&s, &traj, &plant_of(json!({"status_changes": []})), &faults);
         assert_eq!((fs[0].braking_at, fs[0].rejoined_at), (None, Some(3.0)));
         assert_eq!((fs[1].braking_at, fs[1].rejoined_at), (None, Some(3.0)));
         assert_eq!(
@@ -1174,7 +1157,7 @@ mod tests {
             fault("follower-1", "restart", 3.0),
             fault("follower-1", "kill", 5.0),
         ];
-        let fs = fault_summaries(&s, &traj, &plant, &faults);
+        let fs = fault_summaries(&s, &traj, &plant_of(plant.clone()), &faults);
         let got: Vec<(Option<f64>, Option<f64>)> =
             fs.iter().map(|f| (f.braking_at, f.rejoined_at)).collect();
         assert_eq!(
@@ -1203,9 +1186,9 @@ mod tests {
         };
         let clear = json!({"status_changes": [change(2, 0.0, false, false)]});
         let faults = [fault("follower-2", "restart", 6.0)];
-        let fs = fault_summaries(&s, &traj, &clear, &faults);
+        let fs = fault_summaries(&s, &traj, &plant_of(clear.clone()), &faults);
         assert_eq!(fs[0].rejoined_at, Some(6.0));
-        let none = fault_summaries(&s, &traj, &json!({}), &faults);
+        let none = fault_summaries(&s, &traj, &plant_of(json!({})), &faults);
         assert_eq!(none[0].rejoined_at, None);
         assert!(none[0].after.is_none());
     }
@@ -1225,7 +1208,7 @@ mod tests {
         faults: &[FaultRecord],
         traj: &Trajectory,
     ) -> Vec<(Option<f64>, Option<f64>)> {
-        fault_summaries(&scenario(""), traj, &plant, faults)
+        fault_summaries(&scenario(""), traj, &plant_of(plant), faults)
             .iter()
             .map(|f| (f.braking_at, f.rejoined_at))
             .collect()
@@ -1377,7 +1360,7 @@ mod tests {
         let fs = fault_summaries(
             &scenario(""),
             &traj,
-            &json!({}),
+            &plant_of(json!({})),
             &[fault("follower-1", "kill", 99.5)],
         );
         assert!(fs[0].during.is_none(), "{:?}", fs[0].during);
@@ -1396,7 +1379,7 @@ mod tests {
                 {"a": 1, "b": 2, "t_start": 1.5, "t_end": 1.6, "steps": 100, "min_distance": 9.25}
             ],
         });
-        let sum = summarise(&s, &traj, plant, &[], "run");
+        let sum = summarise(&s, &traj, plant_of(plant), &[], "run");
         let table = table(&sum, &s);
         assert!(
             table.contains("below r_d  follower-1 and follower-2 from 1.500 s to 1.600 s, closest 9.25 cm (0.75 cm inside r_d)"),
@@ -1446,8 +1429,16 @@ mod tests {
                 {"robot": 2, "t": 1.2, "braking": true, "waiting": false, "process_down": false},
             ],
         });
-        let mut sum = summarise(&s, &traj, plant, &[fault("follower-2", "kill", 1.0)], "run");
-        sum.latency = json!({"plant_to_tracker": {"p50_us": 8.0, "p99_us": 57.0}});
+        let mut sum = summarise(
+            &s,
+            &traj,
+            plant_of(plant),
+            &[fault("follower-2", "kill", 1.0)],
+            "run",
+        );
+        sum.latency =
+            serde_json::from_value(json!({"plant_to_tracker": {"p50_us": 8.0, "p99_us": 57.0}}))
+                .expect("latency");
         let table = table(&sum, &s);
         let lines: Vec<&str> = table.lines().collect();
         assert_eq!(

@@ -1,7 +1,9 @@
 //! The reports one process writes and another reads, typed on both sides: a renamed field is a
 //! compile error, not a silent 0 or NaN somewhere else.
 
+use crate::id::ProcessId;
 use crate::latency::Percentiles;
+use crate::scenario::FaultAction;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -106,4 +108,88 @@ pub struct PlantSummary {
     pub report: PlantReport,
     #[serde(default)]
     pub processes: Vec<ProcessUsage>,
+}
+
+/// What happened to a process: a fault the station applied, or an exit it only saw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FaultKind {
+    Kill,
+    Stop,
+    Continue,
+    Restart,
+    /// The process ended without the station asking (an `unplanned` fault).
+    Exit,
+}
+
+impl FaultKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FaultKind::Kill => "kill",
+            FaultKind::Stop => "stop",
+            FaultKind::Continue => "continue",
+            FaultKind::Restart => "restart",
+            FaultKind::Exit => "exit",
+        }
+    }
+
+    /// Whether it ends an outage of its target.
+    pub fn revives(self) -> bool {
+        matches!(self, FaultKind::Continue | FaultKind::Restart)
+    }
+}
+
+impl From<FaultAction> for FaultKind {
+    fn from(a: FaultAction) -> Self {
+        match a {
+            FaultAction::Kill => FaultKind::Kill,
+            FaultAction::Stop => FaultKind::Stop,
+            FaultAction::Continue => FaultKind::Continue,
+            FaultAction::Restart => FaultKind::Restart,
+        }
+    }
+}
+
+impl std::fmt::Display for FaultKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Who asked for a fault.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FaultOrigin {
+    /// The scenario's `[[faults]]`.
+    Scenario,
+    /// `ringleader kill …` from another terminal.
+    Hand,
+    /// Nobody: the process died by itself or was killed outside ringleader.
+    Unplanned,
+}
+
+impl std::fmt::Display for FaultOrigin {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            FaultOrigin::Scenario => "scenario",
+            FaultOrigin::Hand => "hand",
+            FaultOrigin::Unplanned => "unplanned",
+        })
+    }
+}
+
+/// One fault, as the station applied or observed it (`summary.json` → `faults[]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultRecord {
+    pub target: ProcessId,
+    pub action: FaultKind,
+    pub origin: FaultOrigin,
+    /// Scheduled time, for scenario faults.
+    pub scheduled_at: Option<f64>,
+    /// Simulated time at which it took effect (lockstep: the exact tick).
+    pub injected_at: f64,
+    /// Simulated time at which the station knew of it (= injected_at for its own faults).
+    pub detected_at: f64,
+    /// Wall milliseconds the station took to apply it (restart: until the new process was ready).
+    pub apply_ms: f64,
 }

@@ -252,16 +252,22 @@ pub struct FaultEvent {
 /// The faults of `summary.json` → `faults[]` (`injected_at`, `target`, `action`); entries
 /// missing a field are skipped rather than failing the figure.
 pub fn faults_of_summary(summary: &serde_json::Value) -> Vec<FaultEvent> {
+    /// The fields of `common::report::FaultRecord` the figures read, with its types.
+    #[derive(serde::Deserialize)]
+    struct Entry {
+        injected_at: f64,
+        target: common::id::ProcessId,
+        action: common::report::FaultKind,
+    }
     summary["faults"]
         .as_array()
         .into_iter()
         .flatten()
-        .filter_map(|f| {
-            Some(FaultEvent {
-                t: f["injected_at"].as_f64()?,
-                target: f["target"].as_str()?.to_string(),
-                action: f["action"].as_str()?.to_string(),
-            })
+        .filter_map(|f| serde_json::from_value::<Entry>(f.clone()).ok())
+        .map(|e| FaultEvent {
+            t: e.injected_at,
+            target: e.target.to_string(),
+            action: e.action.to_string(),
         })
         .collect()
 }

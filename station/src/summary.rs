@@ -156,13 +156,6 @@ fn window(s: &Scenario, traj: &Trajectory, from: f64, to: f64) -> Option<Window>
     })
 }
 
-fn robot_of(target: &str) -> Option<usize> {
-    target
-        .parse::<common::id::ProcessId>()
-        .ok()
-        .and_then(|p| p.robot_id())
-}
-
 pub fn fault_summaries(
     s: &Scenario,
     traj: &Trajectory,
@@ -182,7 +175,7 @@ pub fn fault_summaries(
         .iter()
         .enumerate()
         .map(|(k, f)| {
-            let robot = robot_of(&f.target);
+            let robot = f.target.robot_id();
             // The index of the next fault on fault k's target.
             let same_after = |k: usize| {
                 faults[k + 1..]
@@ -192,7 +185,7 @@ pub fn fault_summaries(
             };
             let next_same = same_after(k);
             let horizon = next_same.map_or(end, |g| faults[g].injected_at);
-            let revives = matches!(f.action.as_str(), "restart" | "continue");
+            let revives = f.action.revives();
             // The robot's (braking, waiting, down) state just before time t.
             let state_before = |r: usize, t: f64| {
                 changes
@@ -217,7 +210,7 @@ pub fn fault_summaries(
             let revive = if revives {
                 Some(k)
             } else {
-                next_same.filter(|&g| matches!(faults[g].action.as_str(), "restart" | "continue"))
+                next_same.filter(|&g| faults[g].action.revives())
             };
             let rejoined_at = revive.and_then(|gi| {
                 let g = &faults[gi];
@@ -661,7 +654,7 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
 mod tests {
     //! Made-up trajectories whose answers are known by hand.
     use super::*;
-    use crate::supervisor::FaultRecord;
+    use crate::supervisor::{FaultOrigin, FaultRecord};
     use common::messages::status::PROCESS_DOWN;
     use common::scenario::Overrides;
     use common::trajectory::Row;
@@ -996,9 +989,9 @@ mod tests {
 
     fn fault(target: &str, action: &str, at: f64) -> FaultRecord {
         FaultRecord {
-            target: target.into(),
-            action: action.into(),
-            origin: "scenario".into(),
+            target: target.parse().expect("a process name"),
+            action: serde_json::from_value(json!(action)).expect("an action"),
+            origin: FaultOrigin::Scenario,
             scheduled_at: Some(at),
             injected_at: at,
             detected_at: at,

@@ -17,27 +17,10 @@ use common::wake::{self, source, Ringer, WakeCtx, Waker};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use serde::Serialize;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// One fault, as the station applied or observed it.
-#[derive(Debug, Clone, Serialize)]
-pub struct FaultRecord {
-    pub target: String,
-    pub action: String,
-    /// `scenario`, `hand` (ringleader kill …) or `unplanned` (the process died by itself or was
-    /// killed outside ringleader).
-    pub origin: String,
-    /// Scheduled time, for scenario faults.
-    pub scheduled_at: Option<f64>,
-    /// Simulated time at which it took effect (lockstep: the exact tick).
-    pub injected_at: f64,
-    /// Simulated time at which the station knew of it (= injected_at for its own faults).
-    pub detected_at: f64,
-    /// Wall milliseconds the station took to apply it (restart: until the new process was ready).
-    pub apply_ms: f64,
-}
+pub use common::report::{FaultKind, FaultOrigin, FaultRecord};
 
 pub struct Outcome {
     pub faults: Vec<FaultRecord>,
@@ -215,7 +198,7 @@ impl State<'_, '_, '_> {
         ports: &Ports,
         member: usize,
         action: FaultAction,
-        origin: &str,
+        origin: FaultOrigin,
         scheduled_at: Option<f64>,
     ) -> Result<(), RunError> {
         let started = Instant::now();
@@ -254,11 +237,11 @@ impl State<'_, '_, '_> {
             }
         }
         let apply_ms = started.elapsed().as_secs_f64() * 1e3;
-        tracing::warn!(process = %name, ?action, t = self.sim_t, origin, "fault applied");
+        tracing::warn!(process = %name, ?action, t = self.sim_t, %origin, "fault applied");
         self.faults.push(FaultRecord {
-            target: name,
-            action: action_name(action).to_string(),
-            origin: origin.to_string(),
+            target: member_id(&name)?,
+            action: action.into(),
+            origin,
             scheduled_at,
             injected_at: self.sim_t,
             detected_at: self.sim_t,
@@ -284,7 +267,7 @@ impl State<'_, '_, '_> {
             }
             self.next_scheduled += 1;
             if let Some(m) = self.fleet.by_name(&f.target) {
-                self.apply(ports, m, f.action, "scenario", Some(f.at))?;
+                self.apply(ports, m, f.action, FaultOrigin::Scenario, Some(f.at))?;
                 any = true;
             }
         }
@@ -299,7 +282,7 @@ impl State<'_, '_, '_> {
             let action = action_of(r.action);
             let result = match (member, action) {
                 (Some(m), Some(a)) => {
-                    self.apply(ports, m, a, "hand", None)?;
+                    self.apply(ports, m, a, FaultOrigin::Hand, None)?;
                     APPLIED
                 }
                 _ => REFUSED,
@@ -336,9 +319,9 @@ impl State<'_, '_, '_> {
             cleanup_dead_nodes(self.config);
             self.set_liveness(i, liveness::DOWN);
             self.faults.push(FaultRecord {
-                target: name,
-                action: "exit".into(),
-                origin: "unplanned".into(),
+                target: member_id(&name)?,
+                action: FaultKind::Exit,
+                origin: FaultOrigin::Unplanned,
                 scheduled_at: None,
                 injected_at: self.sim_t,
                 detected_at: self.sim_t,
@@ -353,13 +336,10 @@ impl State<'_, '_, '_> {
     }
 }
 
-fn action_name(a: FaultAction) -> &'static str {
-    match a {
-        FaultAction::Kill => "kill",
-        FaultAction::Stop => "stop",
-        FaultAction::Continue => "continue",
-        FaultAction::Restart => "restart",
-    }
+/// The identity of a member the station named itself: a name it cannot parse is a bug.
+fn member_id(name: &str) -> Result<ProcessId, RunError> {
+    name.parse()
+        .map_err(|e| RunError::Other(format!("member of the fleet: {e}")))
 }
 
 pub fn action_of(code: u32) -> Option<FaultAction> {

@@ -34,6 +34,27 @@ pub struct Frame {
     pub neighbours: Vec<Vec<[f64; 2]>>,
 }
 
+impl Frame {
+    /// Follower `i`'s range-sensor view of this frame, stamped `stamp`: the nearest
+    /// `MAX_NEIGHBOURS` offsets in its message, and how many more did not fit.
+    pub fn view_of(&self, i: usize, stamp: u64) -> Neighbours {
+        let rel = self.neighbours.get(i).map_or(&[][..], Vec::as_slice);
+        let mut msg = Neighbours {
+            frame: self.number,
+            stamp_ns: stamp,
+            robot: i as u32,
+            count: rel.len().min(MAX_NEIGHBOURS) as u32,
+            overflow: rel.len().saturating_sub(MAX_NEIGHBOURS) as u32,
+            valid: 1,
+            ..Default::default()
+        };
+        for (slot, d) in msg.rel.iter_mut().zip(rel.iter()) {
+            *slot = *d;
+        }
+        msg
+    }
+}
+
 /// Words of a robot's noise stream reserved for one frame. A frame draws three numbers (the
 /// dropout and two Gaussians, about 6 words; the Gaussian sampler rejects rarely), so one
 /// frame's draws never reach into the next frame's words.
@@ -350,19 +371,7 @@ fn publish_frame(
     // The view first: a follower woken for its frame finds the view of the same frame waiting.
     for (k, view) in ports.views.iter().enumerate() {
         let i = k + 1;
-        let rel = &frame.neighbours[i];
-        let mut msg = Neighbours {
-            frame: frame.number,
-            stamp_ns: stamp,
-            robot: i as u32,
-            count: rel.len().min(MAX_NEIGHBOURS) as u32,
-            overflow: rel.len().saturating_sub(MAX_NEIGHBOURS) as u32,
-            valid: 1,
-            ..Default::default()
-        };
-        for (slot, d) in msg.rel.iter_mut().zip(rel.iter()) {
-            *slot = *d;
-        }
+        let msg = frame.view_of(i, stamp);
         if msg.overflow > 0 && !*overflow_warned {
             tracing::warn!(
                 robot = i,
@@ -660,5 +669,33 @@ mod tests {
             again.robots.iter().all(|m| !m.seen && m.v == [0.0, 0.0]),
             "{again:?}"
         );
+    }
+
+    #[test]
+    fn a_view_carries_its_frame_stamp_robot_and_every_neighbour_that_fits() {
+        let near: Vec<[f64; 2]> = (0..MAX_NEIGHBOURS + 2)
+            .map(|k| [k as f64, -(k as f64)])
+            .collect();
+        let frame = Frame {
+            number: 42,
+            t_capture: 0.42,
+            robots: vec![],
+            neighbours: vec![vec![], vec![[1.5, -2.5], [3.0, 4.0]], near.clone()],
+        };
+        let v = frame.view_of(1, 777);
+        assert_eq!(
+            (v.frame, v.stamp_ns, v.robot, v.count, v.overflow, v.valid),
+            (42, 777, 1, 2, 0, 1)
+        );
+        assert_eq!(&v.rel[..2], &[[1.5, -2.5], [3.0, 4.0]]);
+        assert!(v.rel[2..].iter().all(|r| *r == [0.0, 0.0]));
+        let full = frame.view_of(2, 9);
+        assert_eq!(
+            (full.robot, full.count, full.overflow),
+            (2, MAX_NEIGHBOURS as u32, 2)
+        );
+        assert_eq!(&full.rel[..], &near[..MAX_NEIGHBOURS]);
+        let alone = frame.view_of(3, 9);
+        assert_eq!((alone.count, alone.overflow, alone.valid), (0, 0, 1));
     }
 }

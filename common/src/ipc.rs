@@ -343,54 +343,19 @@ impl RunServices {
                 names::FLEET,
                 lim.event_one_to_many(),
             )?),
-            Box::new(open_pubsub::<LeaderState>(
-                node,
-                lim,
-                names::LEADER_STATE,
-                lim.broadcast(),
-            )?),
+            Box::new(crate::services::leader_state().open(node, lim)?),
             Box::new(open_event(
                 node,
                 lim,
                 names::LEADER_STATE,
                 lim.event_one_to_many(),
             )?),
-            Box::new(open_pubsub::<Mission>(
-                node,
-                lim,
-                names::MISSION,
-                lim.mission(),
-            )?),
-            Box::new(open_pubsub::<TrackerAck>(
-                node,
-                lim,
-                names::TRACKER_ACK,
-                lim.per_robot(),
-            )?),
-            Box::new(open_pubsub::<PauseAt>(
-                node,
-                lim,
-                names::PAUSE,
-                lim.per_robot(),
-            )?),
-            Box::new(open_pubsub::<PauseAt>(
-                node,
-                lim,
-                names::RESUME,
-                lim.per_robot(),
-            )?),
-            Box::new(open_pubsub::<ControlRequest>(
-                node,
-                lim,
-                names::CONTROL,
-                lim.control(),
-            )?),
-            Box::new(open_pubsub::<ControlReply>(
-                node,
-                lim,
-                names::CONTROL_REPLY,
-                lim.control_reply(),
-            )?),
+            Box::new(crate::services::mission().open(node, lim)?),
+            Box::new(crate::services::tracker_ack().open(node, lim)?),
+            Box::new(crate::services::pause().open(node, lim)?),
+            Box::new(crate::services::resume().open(node, lim)?),
+            Box::new(crate::services::control().open(node, lim)?),
+            Box::new(crate::services::control_reply().open(node, lim)?),
             Box::new(open_event(
                 node,
                 lim,
@@ -399,34 +364,16 @@ impl RunServices {
             )?),
         ];
         for i in 0..n {
-            held.push(Box::new(open_pubsub::<Pose>(
-                node,
-                lim,
-                &names::pose(i),
-                lim.per_robot(),
-            )?));
-            held.push(Box::new(open_pubsub::<Command>(
-                node,
-                lim,
-                &names::cmd(i),
-                lim.per_robot(),
-            )?));
+            held.push(Box::new(crate::services::pose(i).open(node, lim)?));
+            held.push(Box::new(crate::services::cmd(i).open(node, lim)?));
             if i > 0 {
-                held.push(Box::new(open_pubsub::<Neighbours>(
-                    node,
-                    lim,
-                    &names::neighbours(i),
-                    lim.per_robot(),
-                )?));
+                held.push(Box::new(crate::services::neighbours(i).open(node, lim)?));
             }
         }
         if recorder {
-            held.push(Box::new(open_pubsub::<RecorderProgress>(
-                node,
-                lim,
-                names::RECORDER_PROGRESS,
-                lim.per_robot(),
-            )?));
+            held.push(Box::new(
+                crate::services::recorder_progress().open(node, lim)?,
+            ));
             for name in [names::RECORDER_PROGRESS, names::RECORDER_WAIT] {
                 held.push(Box::new(open_event(
                     node,

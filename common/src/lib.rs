@@ -14,5 +14,6 @@ pub mod process;
 pub mod report;
 pub mod run_folder;
 pub mod scenario;
+pub mod services;
 pub mod trajectory;
 pub mod wake;

@@ -204,10 +204,10 @@ impl Ports {
     fn open(rc: &RunContext, node: &Node<Svc>, id: usize) -> Result<Self, RunError> {
         let lim = rc.limits;
         Ok(Ports {
-            pose: ipc::subscriber(node, &lim, &names::pose(id), lim.per_robot())?,
-            view: ipc::subscriber(node, &lim, &names::neighbours(id), lim.per_robot())?,
-            leader: ipc::subscriber(node, &lim, names::LEADER_STATE, lim.broadcast())?,
-            cmd: ipc::publisher(node, &lim, &names::cmd(id), lim.per_robot())?,
+            pose: common::services::pose(id).subscriber(node, &lim)?,
+            view: common::services::neighbours(id).subscriber(node, &lim)?,
+            leader: common::services::leader_state().subscriber(node, &lim)?,
+            cmd: common::services::cmd(id).publisher(node, &lim)?,
             plant: Ringer::open(&rc.wake, node, "plant")?,
         })
     }

@@ -4,7 +4,7 @@
 
 use common::control::{leader_control, CurveSpec, LeaderGains};
 use common::doorbell::Rang;
-use common::ipc::{self, names, Outbox};
+use common::ipc::{self, names};
 use common::messages::*;
 use common::process::{RunContext, RunError};
 use common::wake::{self, source, Ringer};
@@ -53,17 +53,11 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
     let lim = rc.limits;
     let n = rc.scenario.robot_count();
     let node = ipc::create_node(&rc.config, "leader")?;
-    let mission = ipc::subscriber::<Mission>(&node, &lim, names::MISSION, lim.mission())?;
-    let pose = ipc::subscriber::<Pose>(&node, &lim, &names::pose(0), lim.per_robot())?;
+    let mission = common::services::mission().subscriber(&node, &lim)?;
+    let pose = common::services::pose(0).subscriber(&node, &lim)?;
     // The broadcast's event wakes observers (external clients); followers are rung.
-    let broadcast = Outbox::<LeaderState>::open(
-        &node,
-        &lim,
-        names::LEADER_STATE,
-        lim.broadcast(),
-        lim.event_one_to_many(),
-    )?;
-    let cmd = ipc::publisher::<Command>(&node, &lim, &names::cmd(0), lim.per_robot())?;
+    let broadcast = common::services::leader_state().outbox(&node, &lim)?;
+    let cmd = common::services::cmd(0).publisher(&node, &lim)?;
     let plant = Ringer::open(&rc.wake, &node, "plant")?;
     let followers = (1..n)
         .map(|i| Ringer::open(&rc.wake, &node, &ipc::robot_name(i)))

@@ -46,7 +46,7 @@ impl Ports {
         let n = rc.scenario.robot_count();
         let state_svc = ipc::open_plant_state(node, &lim)?;
         let cmd_services = (0..n)
-            .map(|i| ipc::open_pubsub::<Command>(node, &lim, &names::cmd(i), lim.per_robot()))
+            .map(|i| common::services::cmd(i).open(node, &lim))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Ports {
             state: ctx(
@@ -57,7 +57,7 @@ impl Ports {
                 || "publisher on plant/state".to_string(),
             )?,
             state_event: ipc::notifier(node, &lim, names::PLANT_STATE, lim.event_one_to_one())?,
-            ack: ipc::subscriber(node, &lim, names::TRACKER_ACK, lim.per_robot())?,
+            ack: common::services::tracker_ack().subscriber(node, &lim)?,
             cmds: cmd_services
                 .iter()
                 .map(|f| {
@@ -67,8 +67,8 @@ impl Ports {
                 })
                 .collect::<Result<_, _>>()?,
             cmd_services,
-            pause: ipc::publisher(node, &lim, names::PAUSE, lim.per_robot())?,
-            resume: ipc::subscriber(node, &lim, names::RESUME, lim.per_robot())?,
+            pause: common::services::pause().publisher(node, &lim)?,
+            resume: common::services::resume().subscriber(node, &lim)?,
             tracker: Ringer::open(&rc.wake, node, "tracker")?,
             station: Ringer::open(&rc.wake, node, wake::STATION)?,
         })
@@ -635,7 +635,7 @@ impl RecorderGate {
         timeout: Duration,
     ) -> Result<Self, RunError> {
         Ok(Self {
-            progress: ipc::subscriber(node, lim, names::RECORDER_PROGRESS, lim.per_robot())?,
+            progress: common::services::recorder_progress().subscriber(node, lim)?,
             progress_event: ipc::listener(
                 node,
                 lim,

@@ -126,26 +126,20 @@ impl Ports {
             })?,
             state_event: ipc::listener(node, &lim, names::PLANT_STATE, lim.event_one_to_one())?,
             poses: (0..n)
-                .map(|i| ipc::subscriber(node, &lim, &names::pose(i), lim.per_robot()))
+                .map(|i| common::services::pose(i).subscriber(node, &lim))
                 .collect::<Result<_, _>>()?,
             neighbours: (1..n)
-                .map(|i| ipc::subscriber(node, &lim, &names::neighbours(i), lim.per_robot()))
+                .map(|i| common::services::neighbours(i).subscriber(node, &lim))
                 .collect::<Result<_, _>>()?,
-            leader: ipc::subscriber(node, &lim, names::LEADER_STATE, lim.broadcast())?,
+            leader: common::services::leader_state().subscriber(node, &lim)?,
             commands: (0..n)
-                .map(|i| ipc::subscriber(node, &lim, &names::cmd(i), lim.per_robot()))
+                .map(|i| common::services::cmd(i).subscriber(node, &lim))
                 .collect::<Result<_, _>>()?,
             fleet: ipc::ctx(fleet_svc.subscriber_builder().create(), || {
                 "recorder: subscriber on station/fleet".into()
             })?,
             fleet_event: ipc::fleet_listener(node, &lim)?,
-            progress: Outbox::open(
-                node,
-                &lim,
-                names::RECORDER_PROGRESS,
-                lim.per_robot(),
-                lim.event_one_to_one(),
-            )?,
+            progress: common::services::recorder_progress().outbox(node, &lim)?,
             plant_waits: ipc::listener(node, &lim, names::RECORDER_WAIT, lim.event_one_to_one())?,
         })
     }

@@ -194,23 +194,9 @@ fn publish_all(
         state_event: ipc::notifier(&node, &lim, names::PLANT_STATE, lim.event_one_to_one())?,
         state_service,
         poses: (0..n)
-            .map(|i| {
-                Outbox::open(
-                    &node,
-                    &lim,
-                    &names::pose(i),
-                    lim.per_robot(),
-                    lim.event_one_to_one(),
-                )
-            })
+            .map(|i| common::services::pose(i).outbox(&node, &lim))
             .collect::<Result<_, _>>()?,
-        leader: Outbox::open(
-            &node,
-            &lim,
-            names::LEADER_STATE,
-            lim.broadcast(),
-            lim.event_one_to_many(),
-        )?,
+        leader: common::services::leader_state().outbox(&node, &lim)?,
     };
     let mut report = ReplayReport {
         run_dir: run_dir.to_path_buf(),

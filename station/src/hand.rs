@@ -4,7 +4,7 @@
 //! the plant's next tick) and answers when it has taken effect.
 
 use common::id::ProcessId;
-use common::ipc::{self, names, Inbox, Limits};
+use common::ipc::{self, Limits};
 use common::messages::*;
 use common::process::{files, RunError};
 use common::scenario::{fault_target_index, FaultAction, Overrides, Scenario};
@@ -56,14 +56,8 @@ pub fn request(
     let config = ipc::load_config(run_dir)?;
     let lim = Limits::new(s.robot_count());
     let node = ipc::create_node(&config, &format!("ctl-{}", std::process::id()))?;
-    let reply = Inbox::<ControlReply>::open(
-        &node,
-        &lim,
-        names::CONTROL_REPLY,
-        lim.control_reply(),
-        lim.event_one_to_many(),
-    )?;
-    let control = ipc::publisher::<ControlRequest>(&node, &lim, names::CONTROL, lim.control())?;
+    let reply = common::services::control_reply().inbox(&node, &lim)?;
+    let control = common::services::control().publisher(&node, &lim)?;
     let wake = common::wake::WakeCtx::new(&config, lim, s.wait);
     let station = common::wake::Ringer::open(&wake, &node, common::wake::STATION)?;
     let id = ((std::process::id() as u64) << 32) | (monotonic_ns() & 0xffff_ffff);

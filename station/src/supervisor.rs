@@ -50,7 +50,7 @@ impl Ports {
         let state_svc = ipc::open_plant_state(node, &lim)?;
         let fleet_svc = ipc::open_fleet(node, &lim)?;
         Ok(Ports {
-            mission: ipc::publisher(node, &lim, names::MISSION, lim.mission())?,
+            mission: common::services::mission().publisher(node, &lim)?,
             state: ipc::ctx(state_svc.subscriber_builder().create(), || {
                 "subscriber on plant/state".into()
             })?,
@@ -62,16 +62,10 @@ impl Ports {
                 || "publisher on station/fleet".into(),
             )?,
             fleet_event: ipc::notifier(node, &lim, names::FLEET, lim.event_one_to_many())?,
-            pause: ipc::subscriber(node, &lim, names::PAUSE, lim.per_robot())?,
-            resume: ipc::publisher(node, &lim, names::RESUME, lim.per_robot())?,
-            control: ipc::subscriber(node, &lim, names::CONTROL, lim.control())?,
-            reply: Outbox::open(
-                node,
-                &lim,
-                names::CONTROL_REPLY,
-                lim.control_reply(),
-                lim.event_one_to_many(),
-            )?,
+            pause: common::services::pause().subscriber(node, &lim)?,
+            resume: common::services::resume().publisher(node, &lim)?,
+            control: common::services::control().subscriber(node, &lim)?,
+            reply: common::services::control_reply().outbox(node, &lim)?,
             bells: member_names(s.follower_count())
                 .iter()
                 .map(|m| Ringer::open(wake, node, m))

@@ -4,7 +4,7 @@
 //! every robot its pose and every follower its view of the followers within R_d.
 
 use common::doorbell::Rang;
-use common::ipc::{self, ctx, names, Svc};
+use common::ipc::{self, ctx, Svc};
 use common::messages::*;
 use common::process::{RunContext, RunError};
 use common::scenario::{CameraSchedule, ClockMode, Scenario, VelocityMode};
@@ -217,14 +217,12 @@ impl Ports {
                 "subscriber on plant/state".into()
             })?,
             poses: (0..n)
-                .map(|i| ipc::publisher::<Pose>(node, &lim, &names::pose(i), lim.per_robot()))
+                .map(|i| common::services::pose(i).publisher(node, &lim))
                 .collect::<Result<_, _>>()?,
             views: (1..n)
-                .map(|i| {
-                    ipc::publisher::<Neighbours>(node, &lim, &names::neighbours(i), lim.per_robot())
-                })
+                .map(|i| common::services::neighbours(i).publisher(node, &lim))
                 .collect::<Result<_, _>>()?,
-            ack: ipc::publisher(node, &lim, names::TRACKER_ACK, lim.per_robot())?,
+            ack: common::services::tracker_ack().publisher(node, &lim)?,
             plant: ring("plant")?,
             leader: ring("leader")?,
             followers: (0..n)

@@ -3,7 +3,7 @@
 //! safe-command-path tests. Exit status 3 when iceoryx2 refuses it a publisher, 0 when it could
 //! publish (it then sends a plausible command, a non-finite one and one naming another robot).
 
-use common::ipc::{self, names, Limits};
+use common::ipc::{self, Limits};
 use common::messages::Command;
 use common::process::RunContext;
 use std::path::PathBuf;
@@ -29,7 +29,7 @@ fn main() {
         eprintln!("intruder: {e}");
         std::process::exit(2)
     });
-    match ipc::publisher::<Command>(&node, &lim, &names::cmd(robot), lim.per_robot()) {
+    match common::services::cmd(robot).publisher(&node, &lim) {
         Err(e) => {
             println!("refused: {e}");
             std::process::exit(3);

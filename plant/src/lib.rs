@@ -300,16 +300,21 @@ impl Plant<'_, '_, '_> {
     /// Reads every robot's command service.
     fn receive_all(&mut self, sim: &mut Sim) -> Result<(), RunError> {
         for i in 0..self.ports.cmds.len() {
-            receive_commands(
-                self.ports,
-                sim,
-                &mut self.auth,
-                &self.fleet,
-                (i, None),
-                |_| {},
-            )?;
+            self.receive_from(sim, i)?;
         }
         Ok(())
+    }
+
+    /// Reads robot `i`'s command service.
+    fn receive_from(&mut self, sim: &mut Sim, i: usize) -> Result<(), RunError> {
+        receive_commands(
+            self.ports,
+            sim,
+            &mut self.auth,
+            &self.fleet,
+            (i, None),
+            |_| {},
+        )
     }
 
     /// Realtime: sleeps until the tick's absolute CLOCK_MONOTONIC deadline, taking each command
@@ -326,14 +331,7 @@ impl Plant<'_, '_, '_> {
             let all = due || self.rang.urgent || self.rang.has(common::doorbell::OVERFLOW);
             for i in 0..self.ports.cmds.len() {
                 if self.rang.take(source::robot(i)) || all {
-                    receive_commands(
-                        self.ports,
-                        sim,
-                        &mut self.auth,
-                        &self.fleet,
-                        (i, None),
-                        |_| {},
-                    )?;
+                    self.receive_from(sim, i)?;
                 }
             }
             self.forget_rings();

@@ -250,7 +250,7 @@ wait = "{wait}"
 /// `OUT/bench.json`. Every process of all of them runs on the CPUs of one placement.
 pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
     o.check()?;
-    prepare_out(&o.out)?;
+    common::run_folder::prepare_run_dir(&o.out)?;
     let placement = common::placement::Placement {
         cpus: o
             .cpus
@@ -397,14 +397,7 @@ fn run_timer(
     plan: &common::placement::Plan,
 ) -> Result<peer::TimerReport, RunError> {
     let dir = o.out.join("baselines").join("timer");
-    std::fs::create_dir_all(&dir).map_err(RunError::io(format!("creating {}", dir.display())))?;
-    let dir = dir
-        .canonicalize()
-        .map_err(RunError::io(format!("resolving {}", dir.display())))?;
-    let domain = Domain::fresh();
-    ipc::write_config_file(&dir, &domain.prefix, &domain.root)
-        .map_err(RunError::io("writing config/iceoryx2.toml"))?;
-    let config = ipc::load_config(&dir)?;
+    let (dir, domain, config) = baseline_domain(&dir)?;
     let spec = PeerSpec {
         transport: Transport::Iceoryx2,
         pattern: Pattern::PlantState,
@@ -421,29 +414,23 @@ fn run_timer(
         cpus: plan.cpus_of("plant"),
     };
     let result = run_specs(o, &[spec], &dir, "timer", o.duration);
-    let cleanup = domain.remove_all(&config);
-    if cleanup.shm_files_left > 0 || cleanup.root_left {
-        tracing::warn!(?cleanup, "iceoryx2 files of the timer loop are left");
-    }
+    domain.remove_checked(&config, "the timer loop");
     result?;
     let text = std::fs::read_to_string(peer::timer_file(&dir))
         .map_err(RunError::io("reading the timer loop's report"))?;
     serde_json::from_str(&text).map_err(|e| RunError::Other(format!("timer.json: {e}")))
 }
 
-fn prepare_out(dir: &Path) -> Result<(), RunError> {
-    if dir.exists()
-        && std::fs::read_dir(dir)
-            .map_err(RunError::io(format!("reading {}", dir.display())))?
-            .next()
-            .is_some()
-    {
-        return Err(RunError::Other(format!(
-            "{} already holds files; choose another --out",
-            dir.display()
-        )));
-    }
-    std::fs::create_dir_all(dir).map_err(RunError::io(format!("creating {}", dir.display())))
+/// The folder of one baseline process group (created, absolute) and a fresh domain in it.
+fn baseline_domain(
+    dir: &Path,
+) -> Result<(std::path::PathBuf, Domain, iceoryx2::config::Config), RunError> {
+    std::fs::create_dir_all(dir).map_err(RunError::io(format!("creating {}", dir.display())))?;
+    let dir = dir
+        .canonicalize()
+        .map_err(RunError::io(format!("resolving {}", dir.display())))?;
+    let (domain, config) = Domain::install(&dir)?;
+    Ok((dir, domain, config))
 }
 
 fn ratio(a: f64, b: f64) -> f64 {
@@ -528,20 +515,10 @@ fn run_pattern(
     p: Pattern,
     dir: &Path,
 ) -> Result<(), RunError> {
-    std::fs::create_dir_all(dir).map_err(RunError::io(format!("creating {}", dir.display())))?;
-    let dir = dir
-        .canonicalize()
-        .map_err(RunError::io(format!("resolving {}", dir.display())))?;
-    let domain = Domain::fresh();
-    ipc::write_config_file(&dir, &domain.prefix, &domain.root)
-        .map_err(RunError::io("writing config/iceoryx2.toml"))?;
-    let config = ipc::load_config(&dir)?;
+    let (dir, domain, config) = baseline_domain(dir)?;
     let result = run_peers(o, plan, t, p, &dir);
     // Every peer is reaped once run_peers returns (its Fleet is dropped).
-    let cleanup = domain.remove_all(&config);
-    if cleanup.shm_files_left > 0 || cleanup.root_left {
-        tracing::warn!(?cleanup, "iceoryx2 files of a baseline are left");
-    }
+    domain.remove_checked(&config, "a baseline");
     result
 }
 

@@ -22,7 +22,7 @@ pub fn sweep(o: &BenchOptions, sizes: &[usize]) -> Result<SweepReport, RunError>
         }
         .check()?;
     }
-    super::prepare_out(&o.out)?;
+    common::run_folder::prepare_run_dir(&o.out)?;
     let mut runs = vec![];
     for &n in sizes {
         let one = BenchOptions {

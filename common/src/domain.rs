@@ -14,6 +14,25 @@ pub struct Domain {
 }
 
 impl Domain {
+    /// A fresh domain for the run folder `dir`: its iceoryx2 config written to
+    /// `dir/config/iceoryx2.toml` (where every process of the run reads it) and read back.
+    pub fn install(dir: &Path) -> Result<(Domain, iceoryx2::config::Config), RunError> {
+        let domain = Domain::fresh();
+        ipc::write_config_file(dir, &domain.prefix, &domain.root)
+            .map_err(RunError::io("writing config/iceoryx2.toml"))?;
+        let config = ipc::load_config(dir)?;
+        Ok((domain, config))
+    }
+
+    /// As `remove_all`, and warns when something of the domain (`what`: "the run", …) is left.
+    pub fn remove_checked(&self, config: &iceoryx2::config::Config, what: &str) -> CleanupReport {
+        let cleanup = self.remove_all(config);
+        if cleanup.shm_files_left > 0 || cleanup.root_left {
+            tracing::warn!(?cleanup, "iceoryx2 files of {what} are left");
+        }
+        cleanup
+    }
+
     /// A fresh prefix and root, unique per run, short enough for unix socket paths.
     pub fn fresh() -> Self {
         let nanos = std::time::SystemTime::now()

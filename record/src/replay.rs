@@ -160,15 +160,9 @@ pub fn replay(opts: &ReplayOptions) -> Result<ReplayReport, RunError> {
         resolved,
     )
     .map_err(RunError::io("writing the resolved scenario"))?;
-    let domain = Domain::fresh();
-    ipc::write_config_file(&run_dir, &domain.prefix, &domain.root)
-        .map_err(RunError::io("writing config/iceoryx2.toml"))?;
-    let config = ipc::load_config(&run_dir)?;
+    let (domain, config) = Domain::install(&run_dir)?;
     let result = publish_all(opts, &s, &buf, &config, &run_dir);
-    let cleanup = domain.remove_all(&config);
-    if cleanup.shm_files_left > 0 || cleanup.root_left {
-        tracing::warn!(?cleanup, "iceoryx2 files of the replay are left");
-    }
+    domain.remove_checked(&config, "the replay");
     result
 }
 

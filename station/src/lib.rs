@@ -52,10 +52,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         .map_err(RunError::io("writing the resolved scenario"))?;
     std::fs::write(run_dir.join(files::FLEET_SCENARIO), s.to_fleet_toml())
         .map_err(RunError::io("writing the fleet's scenario"))?;
-    let domain = Domain::fresh();
-    ipc::write_config_file(&run_dir, &domain.prefix, &domain.root)
-        .map_err(RunError::io("writing config/iceoryx2.toml"))?;
-    let config = ipc::load_config(&run_dir)?;
+    let (domain, config) = Domain::install(&run_dir)?;
     // The recorder subscribes before the plant's first tick, so it misses nothing.
     let mut recorder = None;
     let mut start_recorder = || -> Result<(), RunError> {
@@ -76,10 +73,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     let recorded = recorder.map(record::capture::Recorder::stop);
     // Every child is gone once `supervise` returns (its Fleet is dropped); only now may the
     // run's shared memory be removed.
-    let cleanup = domain.remove_all(&config);
-    if cleanup.shm_files_left > 0 || cleanup.root_left {
-        tracing::warn!(?cleanup, "iceoryx2 files of the run are left");
-    }
+    let cleanup = domain.remove_checked(&config, "the run");
     let (fleet, outcome) = match result {
         Ok(x) => x,
         Err(e) => {

@@ -353,7 +353,7 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
         tick_lateness,
         fleet_run_dir: outcome.run_dir.display().to_string(),
     };
-    let json = serde_json::to_string_pretty(&report).map_err(|e| RunError::Other(e.to_string()))?;
+    let json = serde_json::to_string_pretty(&report).map_err(RunError::json("bench.json"))?;
     std::fs::write(o.out.join("bench.json"), json).map_err(RunError::io("writing bench.json"))?;
     drop(claim);
     Ok(report)
@@ -418,7 +418,7 @@ fn run_timer(
     result?;
     let text = std::fs::read_to_string(peer::timer_file(&dir))
         .map_err(RunError::io("reading the timer loop's report"))?;
-    serde_json::from_str(&text).map_err(|e| RunError::Other(format!("timer.json: {e}")))
+    serde_json::from_str(&text).map_err(RunError::json("timer.json"))
 }
 
 /// The folder of one baseline process group (created, absolute) and a fresh domain in it.
@@ -551,7 +551,7 @@ fn run_peers(
         cpus: plan.cpus_of(&p.stands_for(role, index)),
     };
     let what = format!("baseline {} {}", t.as_str(), p.hop());
-    let mut fleet = Fleet::new(dir)?;
+    let mut fleet = Fleet::<String>::new(dir)?;
     let receivers = p.receivers(n);
     for i in 0..receivers {
         add_peer(&mut fleet, &spec(Role::Receiver, i, 0, vec![]))?;
@@ -591,10 +591,10 @@ fn run_peers(
 }
 
 /// Starts `ringleader bench-peer` for a spec.
-fn add_peer(fleet: &mut Fleet, s: &PeerSpec) -> Result<usize, RunError> {
-    let json = serde_json::to_string(s).map_err(|e| RunError::Other(e.to_string()))?;
+fn add_peer(fleet: &mut Fleet<String>, s: &PeerSpec) -> Result<usize, RunError> {
+    let json = serde_json::to_string(s).map_err(RunError::json("the bench scenario"))?;
     fleet.add(
-        &s.name(),
+        s.name(),
         "ringleader",
         vec!["bench-peer".into(), "--spec".into(), json],
     );
@@ -612,7 +612,7 @@ fn run_specs(
     seconds: f64,
 ) -> Result<(), RunError> {
     let _ = o;
-    let mut fleet = Fleet::new(dir)?;
+    let mut fleet = Fleet::<String>::new(dir)?;
     for s in specs {
         add_peer(&mut fleet, s)?;
     }
@@ -620,7 +620,12 @@ fn run_specs(
 }
 
 /// Reaps the peers as they finish; each must end successfully within `limit_s`.
-fn wait_for_peers(fleet: &mut Fleet, dir: &Path, what: &str, limit_s: f64) -> Result<(), RunError> {
+fn wait_for_peers(
+    fleet: &mut Fleet<String>,
+    dir: &Path,
+    what: &str,
+    limit_s: f64,
+) -> Result<(), RunError> {
     station::write_pids(dir, fleet);
     let limit = Duration::from_secs_f64(limit_s);
     let begun = Instant::now();
@@ -641,9 +646,9 @@ fn wait_for_peers(fleet: &mut Fleet, dir: &Path, what: &str, limit_s: f64) -> Re
         if !m.exit.is_some_and(|s| s.success()) {
             return Err(RunError::ChildFailed(format!(
                 "{what}: {} ended with {}; see {}",
-                m.name,
+                m.id,
                 station::describe(m.exit),
-                dir.join("logs").join(format!("{}.log", m.name)).display()
+                dir.join("logs").join(format!("{}.log", m.id)).display()
             )));
         }
     }

@@ -155,7 +155,7 @@ pub struct PeerSpec {
 
 impl PeerSpec {
     pub fn wait_strategy(&self) -> Result<WaitStrategy, RunError> {
-        let w: WaitStrategy = self.wait.parse().map_err(RunError::Other)?;
+        let w: WaitStrategy = self.wait.parse().map_err(RunError::Usage)?;
         Ok(w.with_spin(self.spin_us).unwrap_or(w))
     }
 
@@ -244,8 +244,7 @@ pub fn run(spec: &PeerSpec) -> Result<(), RunError> {
     match (spec.transport, spec.role) {
         (_, Role::Timer) => {
             let report = timer_loop(spec)?;
-            let json =
-                serde_json::to_string(&report).map_err(|e| RunError::Other(e.to_string()))?;
+            let json = serde_json::to_string(&report).map_err(RunError::json("a peer report"))?;
             std::fs::write(timer_file(&spec.dir), json).map_err(RunError::io("writing timer.json"))
         }
         (Transport::Iceoryx2, Role::Sender) => iceoryx2_sender(spec),
@@ -467,7 +466,10 @@ pub fn timer_loop(spec: &PeerSpec) -> Result<TimerReport, RunError> {
     let period = 1_000_000_000 / spec.rate_hz.max(1) as u64;
     let fifo = common::process::realtime_priority();
     let mut lateness = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
-        .map_err(|e| RunError::Other(format!("histogram: {e}")))?;
+        .map_err(|source| RunError::Histogram {
+            what: "a latency histogram",
+            source,
+        })?;
     let mut misses = 0;
     wake::with_waker(&wake, &node, "timer", |waker| {
         let mut rang = common::doorbell::Rang::default();
@@ -556,7 +558,7 @@ fn socket_sender(spec: &PeerSpec) -> Result<(), RunError> {
                 .iter()
                 .map(|t| {
                     t.parse::<std::net::SocketAddr>()
-                        .map_err(|e| RunError::Other(format!("UDP address {t}: {e}")))
+                        .map_err(|e| RunError::Usage(format!("UDP address {t}: {e}")))
                 })
                 .collect::<Result<Vec<_>, _>>()?;
             paced(spec, |frame| {
@@ -673,7 +675,7 @@ fn socket_receiver(spec: &PeerSpec, wait: WaitStrategy) -> Result<(), RunError> 
                 }
             }
             Some(n) => {
-                return Err(RunError::Other(format!(
+                return Err(RunError::Protocol(format!(
                     "a datagram of {n} bytes, expected {size}"
                 )))
             }

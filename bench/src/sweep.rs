@@ -2,7 +2,7 @@
 //! what changes with N as a table, `sweep.json` and `sweep.png`.
 
 use super::{bench, BenchOptions, BenchReport};
-use common::process::RunError;
+use common::process::{RunError, StageError};
 use serde::Serialize;
 
 #[derive(Debug, Clone, Serialize)]
@@ -13,7 +13,7 @@ pub struct SweepReport {
 
 pub fn sweep(o: &BenchOptions, sizes: &[usize]) -> Result<SweepReport, RunError> {
     if sizes.is_empty() {
-        return Err(RunError::Other("--sizes names no fleet size".into()));
+        return Err(RunError::Usage("--sizes names no fleet size".into()));
     }
     for &n in sizes {
         BenchOptions {
@@ -36,8 +36,7 @@ pub fn sweep(o: &BenchOptions, sizes: &[usize]) -> Result<SweepReport, RunError>
             sizes: runs.iter().map(|r| r.config.followers).collect(),
             runs: runs.clone(),
         };
-        let json =
-            serde_json::to_string_pretty(&report).map_err(|e| RunError::Other(e.to_string()))?;
+        let json = serde_json::to_string_pretty(&report).map_err(RunError::json("sweep.json"))?;
         std::fs::write(o.out.join("sweep.json"), json)
             .map_err(RunError::io("writing sweep.json"))?;
     }
@@ -90,8 +89,13 @@ type Getter = Box<dyn Fn(&BenchReport) -> f64>;
 /// `sweep.png`: latency, deadline misses, CPU and memory against the number of followers.
 pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
     use plotters::prelude::*;
-    figures::register_fonts().map_err(|e| RunError::Other(e.to_string()))?;
-    let err = |e: String| RunError::Other(format!("drawing {}: {e}", path.display()));
+    figures::register_fonts().map_err(|e| RunError::Stage(StageError::new(e)))?;
+    let err = |message: String| {
+        RunError::Stage(StageError::new(figures::FigureError::Draw {
+            figure: path.display().to_string(),
+            message,
+        }))
+    };
     let root = BitMapBackend::new(path, (1500, 1000)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let root = root

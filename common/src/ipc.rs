@@ -19,18 +19,33 @@ pub type Svc = ipc::Service;
 
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
-    #[error("{what}: {message}")]
-    Setup { what: String, message: String },
+    /// iceoryx2 (or the OS under it) refused a set-up step; its own error is the source.
+    #[error("{what}")]
+    Setup {
+        what: String,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
 }
 
-/// Wraps an iceoryx2 error with what was being done.
-pub fn ctx<T, E: core::fmt::Debug>(
+impl IpcError {
+    /// The last OS error, for the set-up steps ringleader makes itself (timerfd).
+    fn os(what: &str) -> Self {
+        IpcError::Setup {
+            what: what.into(),
+            source: Box::new(std::io::Error::last_os_error()),
+        }
+    }
+}
+
+/// Wraps an iceoryx2 error with what was being done, keeping it as the source.
+pub fn ctx<T, E: std::error::Error + Send + Sync + 'static>(
     r: Result<T, E>,
     what: impl FnOnce() -> String,
 ) -> Result<T, IpcError> {
     r.map_err(|e| IpcError::Setup {
         what: what(),
-        message: format!("{e:?}"),
+        source: Box::new(e),
     })
 }
 
@@ -839,12 +854,8 @@ impl DeadlineTimer {
                 libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
             )
         };
-        let fd = iceoryx2_bb_posix::file_descriptor::FileDescriptor::new(raw).ok_or_else(|| {
-            IpcError::Setup {
-                what: "creating a timerfd".into(),
-                message: std::io::Error::last_os_error().to_string(),
-            }
-        })?;
+        let fd = iceoryx2_bb_posix::file_descriptor::FileDescriptor::new(raw)
+            .ok_or_else(|| IpcError::os("creating a timerfd"))?;
         Ok(Self { fd })
     }
 
@@ -877,10 +888,7 @@ impl DeadlineTimer {
             )
         };
         if rc != 0 {
-            return Err(IpcError::Setup {
-                what: "arming the timerfd".into(),
-                message: std::io::Error::last_os_error().to_string(),
-            });
+            return Err(IpcError::os("arming the timerfd"));
         }
         Ok(())
     }

@@ -35,11 +35,43 @@ pub enum RunError {
         #[source]
         source: std::io::Error,
     },
+    #[error(transparent)]
+    Trajectory(#[from] crate::trajectory::TrajectoryError),
+    /// A report or a file of the run that could not be written or read back as JSON.
+    #[error("{what}")]
+    Json {
+        what: String,
+        #[source]
+        source: serde_json::Error,
+    },
+    /// A latency histogram that could not be made (its bounds are ringleader's own).
+    #[error("{what}")]
+    Histogram {
+        what: &'static str,
+        #[source]
+        source: hdrhistogram::CreationError,
+    },
+    /// An argument that names what this run does not have: a follower, a fleet size, an empty
+    /// run folder. The scenario's own checks are `Scenario`.
+    #[error("{0}")]
+    Usage(String),
+    /// A robot's state stopped being finite: the plant stops rather than publish it.
+    #[error(
+        "robot {robot}'s state diverged at t = {t} s (not finite); stiff gains need plant.u_max and plant.v_max"
+    )]
+    Diverged { robot: usize, t: f64 },
+    /// A fault by hand that the station refused.
+    #[error("the station refused to {action} {target}")]
+    Refused { action: String, target: String },
+    /// A peer broke the protocol of a link (a datagram of the wrong size, a reply out of turn).
+    #[error("{0}")]
+    Protocol(String),
+    /// A stage's own typed error (recording, figures, benchmark), with its exit code.
+    #[error(transparent)]
+    Stage(StageError),
     /// SIGINT or SIGTERM: the run was stopped on request, and cleaned up.
     #[error("interrupted {0}")]
     Interrupted(&'static str),
-    #[error("{0}")]
-    Other(String),
 }
 
 impl RunError {
@@ -48,16 +80,62 @@ impl RunError {
         move |source| RunError::Io { what, source }
     }
 
+    pub fn json(what: impl Into<String>) -> impl FnOnce(serde_json::Error) -> RunError {
+        let what = what.into();
+        move |source| RunError::Json { what, source }
+    }
+
     pub fn exit_code(&self) -> i32 {
         match self {
             RunError::Scenario(_) => exit_code::CONFIG_INVALID,
             RunError::Ipc(_) => exit_code::IPC_SETUP_FAILED,
             RunError::PeerLost(_) => exit_code::PEER_LOST,
             RunError::ChildFailed(_) => exit_code::CHILD_FAILED,
-            RunError::Io { .. } | RunError::Interrupted(_) | RunError::Other(_) => {
-                exit_code::FAILURE
-            }
+            RunError::Stage(e) => e.exit_code,
+            RunError::Io { .. }
+            | RunError::Trajectory(_)
+            | RunError::Json { .. }
+            | RunError::Histogram { .. }
+            | RunError::Usage(_)
+            | RunError::Diverged { .. }
+            | RunError::Refused { .. }
+            | RunError::Protocol(_)
+            | RunError::Interrupted(_) => exit_code::FAILURE,
         }
+    }
+}
+
+/// The typed error of a crate above `common` (say `record::RecordError`), carried through a
+/// `RunError` with its exit code and its chain of sources intact.
+#[derive(Debug)]
+pub struct StageError {
+    exit_code: i32,
+    error: Box<dyn std::error::Error + Send + Sync>,
+}
+
+impl StageError {
+    pub fn new<E: Failure + Send + Sync + 'static>(error: E) -> Self {
+        StageError {
+            exit_code: error.exit_code(),
+            error: Box::new(error),
+        }
+    }
+
+    /// The stage's error itself, for a caller that handles one kind.
+    pub fn downcast_ref<E: std::error::Error + 'static>(&self) -> Option<&E> {
+        self.error.downcast_ref()
+    }
+}
+
+impl std::fmt::Display for StageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.error.fmt(f)
+    }
+}
+
+impl std::error::Error for StageError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.error.source()
     }
 }
 

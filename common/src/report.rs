@@ -193,3 +193,157 @@ pub struct FaultRecord {
     /// Wall milliseconds the station took to apply it (restart: until the new process was ready).
     pub apply_ms: f64,
 }
+
+// summary.json (docs/outputs.md, "Reading the summary"): written by the station, read by the
+// figures, the bench and the tests.
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LeaderSummary {
+    /// Distance to the curve after `settle_after`, cm.
+    pub curve_distance_rms: f64,
+    pub curve_distance_max: f64,
+    /// |v| after settling, cm/s, against ω_ℓ/b_ℓ (Proposition 2).
+    pub speed_mean: f64,
+    pub speed_min: f64,
+    pub speed_max: f64,
+    pub speed_target: f64,
+    /// Worst |speed − target| after settling, % of the target; none for a target of 0 (ω_ℓ = 0).
+    pub speed_error_max_percent: Option<f64>,
+    /// Sense of the net angular progress around the curve's centre after settling.
+    pub circulation: String,
+    /// Turns around the curve's centre after settling, from the unwrapped angle of q − c
+    /// (negative: clockwise). Logged steps must be less than half a turn apart.
+    pub laps_after_settle: f64,
+    /// First logged time the leader is on the curve or past it, seen from its start, s.
+    pub reached_curve_at: Option<f64>,
+    /// Fig. 5: the farthest the leader goes past the curve after reaching it, before it comes
+    /// back to its start's side (or the run ends), cm, when, and as % of the start's distance
+    /// to the curve. None when it starts on the curve or never reaches it.
+    pub overshoot: Option<f64>,
+    pub overshoot_at: Option<f64>,
+    pub overshoot_percent: Option<f64>,
+}
+
+/// Proposition 4's condition, Assumption 4: the leader slower than every follower, |v_ℓ| < |v_i|,
+/// measured at the logged steps among the followers whose process runs.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct SpeedOrdering {
+    pub holds_fraction: f64,
+    pub holds_fraction_after_settle: f64,
+    pub failures_after_settle: usize,
+    pub first_failure: Option<SpeedFailure>,
+    pub first_failure_after_settle: Option<SpeedFailure>,
+    pub leader_speed_max_after_settle: f64,
+    pub follower_speed_min_after_settle: f64,
+}
+
+/// A logged step at which a follower was not faster than the leader.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct SpeedFailure {
+    pub t: f64,
+    pub robot: usize,
+    pub leader_speed: f64,
+    pub follower_speed: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FollowerSummary {
+    pub robot: usize,
+    pub name: String,
+    /// Fraction of logged steps with r_inner ≤ ρ ≤ r_outer, over the whole run and after settling.
+    pub inside_ring_fraction: f64,
+    pub inside_ring_fraction_after_settle: f64,
+    /// First logged time inside the ring, s.
+    pub entered_ring_at: Option<f64>,
+    /// From this time on it never left the ring, s.
+    pub stays_inside_from: Option<f64>,
+    /// ρ = |q_i − q_ℓ| after settling, cm.
+    pub rho_min: f64,
+    pub rho_max: f64,
+    pub rho_mean: f64,
+    /// Sense of the net angular progress around the leader after settling.
+    pub circulation: String,
+    /// Proposition 5: turns around the leader after settling, from the unwrapped angle of
+    /// q_i − q_ℓ (negative: clockwise). Logged steps must be less than half a turn apart.
+    pub laps_after_settle: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub clock: String,
+    pub seed: u64,
+    pub duration: f64,
+    pub settle_after: f64,
+    pub followers_count: usize,
+    pub run_dir: String,
+    pub leader: LeaderSummary,
+    pub followers: Vec<FollowerSummary>,
+    /// Proposition 4's condition, measured.
+    pub assumption_4: SpeedOrdering,
+    /// Every fault: when it was injected, detected, and when the robot rejoined, with ring
+    /// occupancy and minimum distance among the living followers during the outage and after.
+    pub faults: Vec<FaultSummary>,
+    /// From the plant, which sees every tick, and what every process cost.
+    pub plant: PlantSummary,
+    /// Per hop: count, p50/p90/p99/p99.9/max in µs, from every process's histograms.
+    pub latency: std::collections::BTreeMap<String, Percentiles>,
+    pub cleanup: crate::domain::CleanupReport,
+    /// `--record`: `{path, bytes, messages, dropped, received}` of `recording.mcap`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<RecordingReport>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Window {
+    pub from: f64,
+    pub to: f64,
+    /// Fraction of (living follower, logged step) pairs inside [r_inner, r_outer].
+    pub living_in_ring_fraction: f64,
+    /// Closest two living followers came at a logged step, cm.
+    pub living_min_pairwise: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FaultSummary {
+    #[serde(flatten)]
+    pub record: FaultRecord,
+    /// When the plant's watchdog started braking the robot (its commands had stopped).
+    pub braking_at: Option<f64>,
+    /// When the robot was back: commanded again (leader, tracker) or back inside the ring
+    /// (followers), after the restart or continue that ended this outage.
+    pub rejoined_at: Option<f64>,
+    pub during: Option<Window>,
+    pub after: Option<Window>,
+}
+
+/// What the recorder drained, and what it knows it missed.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct ReceivedCounts {
+    pub plant_state: u64,
+    pub poses: u64,
+    pub neighbours: u64,
+    pub leader_state: u64,
+    pub commands: u64,
+    pub fleet: u64,
+}
+
+/// `summary.json` → `recording`: the file, what it holds and what it knows it misses. The message
+/// count includes the `/summary` message written last.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct RecordingReport {
+    pub path: String,
+    pub messages: u64,
+    pub dropped: DroppedTotals,
+    pub received: ReceivedCounts,
+    /// Lockstep: ticks at which the plant waited for the recorder, and waits that gave up.
+    pub recorder_waits: u64,
+    pub recorder_timeouts: u64,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct DroppedTotals {
+    pub total: u64,
+    pub plant_state: u64,
+    pub poses: u64,
+}

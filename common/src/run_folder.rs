@@ -36,7 +36,7 @@ pub fn prepare_run_dir(dir: &Path) -> Result<(), RunError> {
             .next()
             .is_some();
         if busy {
-            return Err(RunError::Other(format!(
+            return Err(RunError::Usage(format!(
                 "run folder {} already holds files; choose another --out",
                 dir.display()
             )));

@@ -423,7 +423,7 @@ pub struct RawFault {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Fault {
     pub at: f64,
-    pub target: String,
+    pub target: ProcessId,
     pub action: FaultAction,
 }
 
@@ -1135,7 +1135,8 @@ impl RawFault {
             ));
         }
         let action = self.action.resolve(&format!("{field}.action"))?;
-        if fault_target_index(&self.target, n).is_none() {
+        let target = self.target.parse::<ProcessId>().ok();
+        let Some(target) = target.filter(|t| fault_target_index(*t, n).is_some()) else {
             return Err(invalid(
                 format!("{field}.target"),
                 format!(
@@ -1143,10 +1144,10 @@ impl RawFault {
                     self.target
                 ),
             ));
-        }
+        };
         Ok(Fault {
             at: self.at,
-            target: self.target.clone(),
+            target,
             action,
         })
     }
@@ -1396,7 +1397,7 @@ impl Scenario {
                 .iter()
                 .map(|f| RawFault {
                     at: f.at,
-                    target: f.target.clone(),
+                    target: f.target.to_string(),
                     action: RawWord::Known(f.action),
                 })
                 .collect(),
@@ -1439,8 +1440,8 @@ impl Scenario {
 /// The index of a fault target in a fleet of `n` followers: its robot id (0 for `leader`, i for
 /// `follower-<i>`, 1 ≤ i ≤ n), or n + 1 for the tracker. The plant is not a fault target: without
 /// it there is no world to fault.
-pub fn fault_target_index(target: &str, n: usize) -> Option<usize> {
-    match target.parse().ok()? {
+pub fn fault_target_index(target: ProcessId, n: usize) -> Option<usize> {
+    match target {
         ProcessId::Tracker => Some(n + 1),
         ProcessId::Plant => None,
         p => p.robot_id().filter(|_| p.in_fleet(n)),
@@ -1819,20 +1820,24 @@ mod tests {
         assert_eq!(perfect.frame_published_at(17), Some(17));
     }
 
+    fn target_index(target: &str, n: usize) -> Option<usize> {
+        fault_target_index(target.parse().ok()?, n)
+    }
+
     #[test]
     fn fault_targets_are_recognised() {
-        assert_eq!(fault_target_index("leader", 3), Some(0));
-        assert_eq!(fault_target_index("follower-3", 3), Some(3));
-        assert_eq!(fault_target_index("tracker", 3), Some(4));
-        assert_eq!(fault_target_index("follower-4", 3), None);
-        assert_eq!(fault_target_index("follower-0", 3), None);
-        assert_eq!(fault_target_index("follower-+1", 3), None);
+        assert_eq!(target_index("leader", 3), Some(0));
+        assert_eq!(target_index("follower-3", 3), Some(3));
+        assert_eq!(target_index("tracker", 3), Some(4));
+        assert_eq!(target_index("follower-4", 3), None);
+        assert_eq!(target_index("follower-0", 3), None);
+        assert_eq!(target_index("follower-+1", 3), None);
         assert_eq!(
-            fault_target_index("follower-01", 3),
+            target_index("follower-01", 3),
             None,
             "one spelling per process"
         );
-        assert_eq!(fault_target_index("plant", 3), None);
+        assert_eq!(target_index("plant", 3), None);
     }
 
     #[test]

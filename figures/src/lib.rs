@@ -131,7 +131,7 @@ impl RunData {
                     .iter()
                     .map(|f| data::FaultEvent {
                         t: f.at,
-                        target: f.target.clone(),
+                        target: f.target.to_string(),
                         action: format!("{:?}", f.action).to_lowercase(),
                     })
                     .collect()

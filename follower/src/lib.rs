@@ -223,7 +223,7 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
     let rc = RunContext::open(run_dir)?;
     let s = &rc.scenario;
     if id == 0 || id > s.follower_count() {
-        return Err(RunError::Other(format!(
+        return Err(RunError::Usage(format!(
             "--id {id} is not a follower of this fleet (1 … {})",
             s.follower_count()
         )));

@@ -185,7 +185,10 @@ impl Plant<'_, '_, '_> {
         let total = s.total_ticks();
         let period_ns = 1e9 * s.dt() / s.speed;
         let mut lateness = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
-            .map_err(|e| RunError::Other(format!("histogram: {e}")))?;
+            .map_err(|source| RunError::Histogram {
+                what: "the lateness histogram",
+                source,
+            })?;
         // Scheduled faults happen at exact ticks: the plant pauses there for the station.
         let fault_ticks: std::collections::BTreeSet<u64> =
             s.faults.iter().map(|f| s.ticks(f.at)).collect();
@@ -246,9 +249,7 @@ impl Plant<'_, '_, '_> {
                 !(r.q.x.is_finite() && r.q.y.is_finite() && r.v.x.is_finite() && r.v.y.is_finite())
             }) {
                 sim.write_outputs(self.rc, t0.elapsed(), &lateness)?;
-                return Err(RunError::Other(format!(
-                    "robot {i}'s state diverged at t = {t} s (not finite); stiff gains need plant.u_max and plant.v_max"
-                )));
+                return Err(RunError::Diverged { robot: i, t });
             }
             tick += 1;
         }
@@ -866,8 +867,7 @@ impl Sim {
         r.below_safe_distance = std::mem::take(&mut self.safety.events);
         r.commands = self.gate.counters.clone();
         let _ = self.hops.write(&rc.run_dir, "plant");
-        let json = serde_json::to_string_pretty(&r)
-            .map_err(|e| RunError::Other(format!("plant report: {e}")))?;
+        let json = serde_json::to_string_pretty(&r).map_err(RunError::json("the plant report"))?;
         std::fs::write(rc.run_dir.join(files::PLANT_REPORT), json)
             .map_err(RunError::io("writing plant-report.json"))?;
         Ok(())

@@ -10,47 +10,18 @@
 //! robot's pose frames while the tracker kept running), and the summary reports them.
 
 use crate::file::{Job, Received, Writer};
+use crate::RecordError;
 use common::ipc::{self, names, Outbox, Svc};
 use common::messages::*;
 use common::process::RunError;
+pub use common::report::{DroppedTotals, ReceivedCounts, RecordingReport};
 use common::scenario::{ClockMode, Scenario};
 use iceoryx2::port::subscriber::Subscriber;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
-
-/// What the recorder drained, and what it knows it missed.
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
-pub struct ReceivedCounts {
-    pub plant_state: u64,
-    pub poses: u64,
-    pub neighbours: u64,
-    pub leader_state: u64,
-    pub commands: u64,
-    pub fleet: u64,
-}
-
-/// `summary.json` → `recording`: the file, what it holds and what it knows it misses. The message
-/// count includes the `/summary` message written last.
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
-pub struct RecordingReport {
-    pub path: String,
-    pub messages: u64,
-    pub dropped: DroppedTotals,
-    pub received: ReceivedCounts,
-    /// Lockstep: ticks at which the plant waited for the recorder, and waits that gave up.
-    pub recorder_waits: u64,
-    pub recorder_timeouts: u64,
-}
-
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
-pub struct DroppedTotals {
-    pub total: u64,
-    pub plant_state: u64,
-    pub poses: u64,
-}
 
 /// Samples known to be missing from the recording.
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
@@ -255,9 +226,7 @@ pub fn start(s: &Scenario, run_dir: &Path) -> Result<Recorder, RunError> {
             let _ = thread.join();
             Err(e)
         }
-        Err(_) => Err(RunError::Other(
-            "the recorder thread ended before it was ready".into(),
-        )),
+        Err(_) => Err(RecordError::RecorderNotReady.into()),
     }
 }
 
@@ -268,7 +237,7 @@ impl Recorder {
         let report = self
             .thread
             .join()
-            .map_err(|_| RunError::Other("the recorder thread panicked".into()))??;
+            .map_err(|_| RunError::from(RecordError::RecorderPanicked))??;
         Ok((report, self.writer))
     }
 }
@@ -286,9 +255,9 @@ fn record(
     let (_node, ports) = match opened {
         Ok(x) => x,
         Err(e) => {
-            let message = e.to_string();
+            // The starter reports `e` and discards what this thread returns.
             let _ = ready.send(Err(e));
-            return Err(RunError::Other(message));
+            return Err(RecordError::RecorderNotReady.into());
         }
     };
     let waitset = ipc::new_waitset()?;
@@ -337,7 +306,7 @@ fn record(
             let batch = std::mem::take(&mut pass.batch);
             // Blocks while the writer is QUEUE batches behind: then so does the lockstep plant.
             if jobs.send(Job::Samples(batch)).is_err() {
-                return Err(RunError::Other("recording: the MCAP writer stopped".into()));
+                return Err(RecordError::WriterStopped.into());
             }
         }
         if pass.newest_tick != published {

@@ -10,6 +10,7 @@
 //! The encoding runs on its own thread, fed through a bounded channel by the recorder thread that
 //! drains iceoryx2, so compressing a chunk never stalls the draining.
 
+use crate::RecordError;
 use common::control::CurveSpec;
 use common::ipc;
 use common::messages::*;
@@ -770,7 +771,13 @@ struct McapOut {
 }
 
 fn mcap_err(what: &str) -> impl FnOnce(mcap::McapError) -> RunError + '_ {
-    move |e| RunError::Other(format!("recording: {what}: {e}"))
+    move |source| {
+        RecordError::Mcap {
+            what: what.into(),
+            source,
+        }
+        .into()
+    }
 }
 
 impl McapOut {
@@ -998,14 +1005,13 @@ impl Writer {
     pub fn count(&self) -> Result<u64, RunError> {
         let (tx, rx) = mpsc::sync_channel(1);
         self.send(Job::Count(tx))?;
-        rx.recv()
-            .map_err(|_| RunError::Other("recording: the MCAP writer stopped".into()))
+        rx.recv().map_err(|_| RecordError::WriterStopped.into())
     }
 
     pub fn send(&self, job: Job) -> Result<(), RunError> {
         self.jobs
             .send(job)
-            .map_err(|_| RunError::Other("recording: the MCAP writer stopped".into()))
+            .map_err(|_| RecordError::WriterStopped.into())
     }
 
     /// Closes the file; returns the number of messages in it.
@@ -1022,7 +1028,7 @@ impl Writer {
         let result = self
             .thread
             .join()
-            .map_err(|_| RunError::Other("recording: the MCAP writer panicked".into()))?;
+            .map_err(|_| RunError::from(RecordError::WriterPanicked))?;
         sent.and(result)
     }
 }

@@ -5,6 +5,7 @@
 //! `scenario.resolved.toml` as a run's does.
 
 use crate::file;
+use crate::RecordError;
 use common::domain::Domain;
 use common::ipc::{self, names, Outbox, Svc};
 use common::messages::*;
@@ -36,7 +37,11 @@ pub struct ReplayReport {
 }
 
 fn bad(path: &Path, what: impl std::fmt::Display) -> RunError {
-    RunError::Other(format!("{}: {what}", path.display()))
+    RecordError::Unreadable {
+        path: path.to_path_buf(),
+        what: what.to_string(),
+    }
+    .into()
 }
 
 /// The resolved scenario a recording carries as an attachment.

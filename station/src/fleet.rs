@@ -3,15 +3,21 @@
 //! afterwards, whatever happened.
 
 pub use common::domain::{cleanup_dead_nodes, CleanupReport, Domain};
+use common::id::ProcessId;
 use common::process::{files, RunError};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+/// How a member is named: its log file, its line in `pids.json` and in errors. A run's members
+/// are its processes (`ProcessId`); the benchmark's peers are named by role (`String`).
+pub trait MemberId: Clone + PartialEq + std::fmt::Display {}
+impl<T: Clone + PartialEq + std::fmt::Display> MemberId for T {}
+
 /// One process of the fleet.
-pub struct Member {
-    pub name: String,
+pub struct Member<K = ProcessId> {
+    pub id: K,
     pub binary: String,
     pub args: Vec<String>,
     pub child: Option<Child>,
@@ -102,7 +108,7 @@ fn reap(pid: u32, block: bool) -> Option<(ExitStatus, libc::rusage)> {
     }
 }
 
-impl Member {
+impl<K> Member<K> {
     pub fn alive(&self) -> bool {
         self.child.is_some() && self.exit.is_none()
     }
@@ -133,8 +139,8 @@ pub enum Policy {
 }
 
 /// The children of a run. Dropping it stops and reaps every one of them.
-pub struct Fleet {
-    pub members: Vec<Member>,
+pub struct Fleet<K: MemberId = ProcessId> {
+    pub members: Vec<Member<K>>,
     bin_dir: PathBuf,
     log_dir: PathBuf,
     /// Where each member runs (`[placement]`); None: wherever the kernel puts it.
@@ -150,10 +156,13 @@ pub fn bin_dir() -> Result<PathBuf, RunError> {
     let exe = std::env::current_exe().map_err(RunError::io("locating the ringleader binary"))?;
     exe.parent()
         .map(Path::to_path_buf)
-        .ok_or_else(|| RunError::Other("the ringleader binary has no folder".into()))
+        .ok_or_else(|| RunError::Io {
+            what: format!("the ringleader binary {} has no folder", exe.display()),
+            source: std::io::ErrorKind::NotFound.into(),
+        })
 }
 
-impl Fleet {
+impl<K: MemberId> Fleet<K> {
     pub fn new(run_dir: &Path) -> Result<Self, RunError> {
         let log_dir = run_dir.join(files::LOGS);
         std::fs::create_dir_all(&log_dir)
@@ -174,9 +183,9 @@ impl Fleet {
         self.policy = policy;
     }
 
-    pub fn add(&mut self, name: &str, binary: &str, args: Vec<String>) {
+    pub fn add(&mut self, id: K, binary: &str, args: Vec<String>) {
         self.members.push(Member {
-            name: name.to_string(),
+            id,
             binary: binary.to_string(),
             args,
             child: None,
@@ -200,7 +209,7 @@ impl Fleet {
                 exe.display()
             )));
         }
-        let log_path = self.log_dir.join(format!("{}.log", m.name));
+        let log_path = self.log_dir.join(format!("{}.log", m.id));
         let log = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -209,7 +218,10 @@ impl Fleet {
         let log2 = log
             .try_clone()
             .map_err(RunError::io("duplicating a log file"))?;
-        let cpus = self.plan.as_ref().and_then(|p| p.cpus_of(&m.name));
+        let cpus = self
+            .plan
+            .as_ref()
+            .and_then(|p| p.cpus_of(&m.id.to_string()));
         let set = cpus.as_deref().map(common::placement::cpu_set);
         let policy = self.policy;
         let mut cmd = Command::new(&exe);
@@ -247,7 +259,7 @@ impl Fleet {
         if let (Some(want), false) = (&cpus, self.affinity_warned) {
             if *want != m.cpus {
                 tracing::warn!(
-                    process = %m.name,
+                    process = %m.id,
                     asked = %common::placement::format_cpu_list(want),
                     got = %common::placement::format_cpu_list(&m.cpus),
                     "the CPU affinity could not be set (a restricted cgroup?); the run goes on where the kernel puts its processes"
@@ -391,12 +403,12 @@ impl Fleet {
         }
     }
 
-    pub fn by_name(&self, name: &str) -> Option<usize> {
-        self.members.iter().position(|m| m.name == name)
+    pub fn by_id(&self, id: K) -> Option<usize> {
+        self.members.iter().position(|m| m.id == id)
     }
 }
 
-impl Drop for Fleet {
+impl<K: MemberId> Drop for Fleet<K> {
     fn drop(&mut self) {
         if self.members.iter().any(Member::alive) {
             self.stop_all(Duration::from_secs(2));

@@ -39,7 +39,8 @@ pub fn request(
             run_dir.display()
         )));
     }
-    if fault_target_index(target, s.follower_count()).is_none() {
+    let known = target.parse().ok();
+    if known.is_none_or(|t| fault_target_index(t, s.follower_count()).is_none()) {
         return Err(RunError::Scenario(common::scenario::ScenarioError::Invalid {
             field: "TARGET".into(),
             message: format!(
@@ -50,7 +51,7 @@ pub fn request(
     }
     let mut name = [0u8; 32];
     if target.len() > name.len() {
-        return Err(RunError::Other(format!("target name {target} is too long")));
+        return Err(RunError::Usage(format!("target name {target} is too long")));
     }
     name[..target.len()].copy_from_slice(target.as_bytes());
     let config = ipc::load_config(run_dir)?;
@@ -87,10 +88,10 @@ pub fn request(
         })?;
         if let Some(r) = got {
             if r.result != 0 {
-                return Err(RunError::Other(format!(
-                    "the station refused to {action_name} {target}",
-                    action_name = action
-                )));
+                return Err(RunError::Refused {
+                    action: action.to_string(),
+                    target: target.to_string(),
+                });
             }
             return Ok(r);
         }
@@ -117,7 +118,7 @@ pub fn status(run_dir: &Path) -> Result<String, RunError> {
         format!("reading {}/pids.json", run_dir.display()),
     ))?;
     let pids: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| RunError::Other(format!("pids.json: {e}")))?;
+        serde_json::from_str(&text).map_err(RunError::json("pids.json"))?;
     let config = ipc::load_config(run_dir)?;
 
     let mut nodes: std::collections::HashMap<u32, &'static str> = Default::default();

@@ -86,14 +86,13 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     };
     let recorded = recorded.transpose()?;
 
-    let traj = common::trajectory::Trajectory::load(&run_dir.join(files::TRAJECTORY))
-        .map_err(|e| RunError::Other(e.to_string()))?;
+    let traj = common::trajectory::Trajectory::load(&run_dir.join(files::TRAJECTORY))?;
     let report_path = run_dir.join(files::PLANT_REPORT);
     let report: PlantReport = serde_json::from_str(
         &std::fs::read_to_string(&report_path)
             .map_err(RunError::io(format!("reading {}", report_path.display())))?,
     )
-    .map_err(|e| RunError::Other(format!("{}: {e}", report_path.display())))?;
+    .map_err(RunError::json(report_path.display().to_string()))?;
     let processes = collect_usage(&fleet, report.frames_published);
     drop(fleet);
     let plant = PlantSummary { report, processes };
@@ -114,7 +113,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         }
         None => None,
     };
-    let json = serde_json::to_string_pretty(&sum).map_err(|e| RunError::Other(e.to_string()))?;
+    let json = serde_json::to_string_pretty(&sum).map_err(RunError::json("the summary"))?;
     std::fs::write(run_dir.join(files::SUMMARY), &json)
         .map_err(RunError::io("writing summary.json"))?;
     let mut table = summary::table(&sum, &s)
@@ -297,7 +296,7 @@ fn collect_usage(fleet: &Fleet, frames: u64) -> Vec<ProcessUsage> {
         .map(|m| {
             let voluntary = m.usage.map_or(0, |u| u.voluntary_switches);
             ProcessUsage {
-                name: m.name.clone(),
+                name: m.id.to_string(),
                 pid: m.pid,
                 cpu_percent: m.usage.map_or(0.0, |u| u.cpu_percent),
                 cpu_seconds: m.usage.map_or(0.0, |u| u.cpu_seconds),
@@ -322,11 +321,11 @@ pub fn describe(st: Option<std::process::ExitStatus>) -> String {
 }
 
 /// `RUN_DIR/pids.json`, so that `ringleader clean` can find what a killed station left.
-pub fn write_pids(run_dir: &Path, fleet: &Fleet) {
+pub fn write_pids<K: fleet::MemberId>(run_dir: &Path, fleet: &Fleet<K>) {
     let list: Vec<serde_json::Value> = fleet
         .members
         .iter()
-        .map(|m| serde_json::json!({"name": m.name, "pid": m.pid}))
+        .map(|m| serde_json::json!({"name": m.id.to_string(), "pid": m.pid}))
         .collect();
     let _ = std::fs::write(
         run_dir.join("pids.json"),

@@ -66,9 +66,9 @@ impl Ports {
             resume: common::services::resume().publisher(node, &lim)?,
             control: common::services::control().subscriber(node, &lim)?,
             reply: common::services::control_reply().outbox(node, &lim)?,
-            bells: member_names(s.follower_count())
+            bells: member_ids(s.follower_count())
                 .iter()
-                .map(|m| Ringer::open(wake, node, m))
+                .map(|m| Ringer::open(wake, node, &m.to_string()))
                 .collect::<Result<_, _>>()?,
         })
     }
@@ -125,11 +125,10 @@ struct State<'a, 'w, 'x> {
 }
 
 /// The process names of a fleet, in member order: plant, tracker, leader, follower-1 ….
-pub fn member_names(followers: usize) -> Vec<String> {
+pub fn member_ids(followers: usize) -> Vec<ProcessId> {
     [ProcessId::Plant, ProcessId::Tracker]
         .into_iter()
         .chain((0..=followers).map(ProcessId::robot))
-        .map(|p| p.to_string())
         .collect()
 }
 
@@ -196,7 +195,7 @@ impl State<'_, '_, '_> {
         scheduled_at: Option<f64>,
     ) -> Result<(), RunError> {
         let started = Instant::now();
-        let name = self.fleet.members[member].name.clone();
+        let id = self.fleet.members[member].id;
         match action {
             FaultAction::Kill => {
                 self.fleet.kill_and_reap(member);
@@ -231,9 +230,9 @@ impl State<'_, '_, '_> {
             }
         }
         let apply_ms = started.elapsed().as_secs_f64() * 1e3;
-        tracing::warn!(process = %name, ?action, t = self.sim_t, %origin, "fault applied");
+        tracing::warn!(process = %id, ?action, t = self.sim_t, %origin, "fault applied");
         self.faults.push(FaultRecord {
-            target: member_id(&name)?,
+            target: id,
             action: action.into(),
             origin,
             scheduled_at,
@@ -260,7 +259,7 @@ impl State<'_, '_, '_> {
                 break;
             }
             self.next_scheduled += 1;
-            if let Some(m) = self.fleet.by_name(&f.target) {
+            if let Some(m) = self.fleet.by_id(f.target) {
                 self.apply(ports, m, f.action, FaultOrigin::Scenario, Some(f.at))?;
                 any = true;
             }
@@ -271,8 +270,7 @@ impl State<'_, '_, '_> {
     fn apply_hand(&mut self, ports: &Ports) -> Result<bool, RunError> {
         let requests = std::mem::take(&mut self.hand);
         for r in &requests {
-            let target = target_of(r);
-            let member = self.fleet.by_name(&target);
+            let member = target_of(r).and_then(|t| self.fleet.by_id(t));
             let action = action_of(r.action);
             let result = match (member, action) {
                 (Some(m), Some(a)) => {
@@ -308,12 +306,12 @@ impl State<'_, '_, '_> {
             if m.exit.is_some_and(|e| e.success()) && self.sim_t >= last_tick {
                 continue;
             }
-            let name = m.name.clone();
-            tracing::warn!(process = %name, t = self.sim_t, "process exited ({}); treated as a fault", crate::describe(m.exit));
+            let id = m.id;
+            tracing::warn!(process = %id, t = self.sim_t, "process exited ({}); treated as a fault", crate::describe(m.exit));
             cleanup_dead_nodes(self.config);
             self.set_liveness(i, liveness::DOWN);
             self.faults.push(FaultRecord {
-                target: member_id(&name)?,
+                target: id,
                 action: FaultKind::Exit,
                 origin: FaultOrigin::Unplanned,
                 scheduled_at: None,
@@ -330,12 +328,6 @@ impl State<'_, '_, '_> {
     }
 }
 
-/// The identity of a member the station named itself: a name it cannot parse is a bug.
-fn member_id(name: &str) -> Result<ProcessId, RunError> {
-    name.parse()
-        .map_err(|e| RunError::Other(format!("member of the fleet: {e}")))
-}
-
 pub fn action_of(code: u32) -> Option<FaultAction> {
     match code {
         control_action::KILL => Some(FaultAction::Kill),
@@ -346,13 +338,19 @@ pub fn action_of(code: u32) -> Option<FaultAction> {
     }
 }
 
-pub fn target_of(r: &ControlRequest) -> String {
+/// The process a hand-made request names, as its client wrote it (NUL-padded).
+pub fn target_text(r: &ControlRequest) -> String {
     let end = r
         .target
         .iter()
         .position(|b| *b == 0)
         .unwrap_or(r.target.len());
     String::from_utf8_lossy(&r.target[..end]).to_string()
+}
+
+/// The process a hand-made request names, when it names one.
+pub fn target_of(r: &ControlRequest) -> Option<ProcessId> {
+    target_text(r).parse().ok()
 }
 
 /// Waits for one member's ready announcement (its ready id is its member index).
@@ -371,13 +369,13 @@ fn wait_ready(
         if fleet.poll_one(member) {
             return Err(RunError::ChildFailed(format!(
                 "{} exited while restarting",
-                fleet.members[member].name
+                fleet.members[member].id
             )));
         }
         if Instant::now() > deadline || ipc::termination_requested() {
             return Err(RunError::ChildFailed(format!(
                 "{} was not ready within 30 s of its restart",
-                fleet.members[member].name
+                fleet.members[member].id
             )));
         }
         waker.wait(1, Some(monotonic_ns() + 100_000_000), rang)?;
@@ -410,8 +408,8 @@ pub fn supervise(
             ClockMode::Realtime => Policy::Normal,
         },
     );
-    for (name, binary, args) in member_commands(s, run_dir) {
-        fleet.add(&name, &binary, args);
+    for (id, binary, args) in member_commands(s, run_dir) {
+        fleet.add(id, &binary, args);
     }
     ipc::install_child_handler();
     wake::with_waker(&wake, &node, wake::STATION, |waker| {
@@ -441,21 +439,21 @@ pub fn supervise(
 }
 
 /// Binary and arguments of every member, in member order.
-fn member_commands(s: &Scenario, run_dir: &Path) -> Vec<(String, String, Vec<String>)> {
+fn member_commands(s: &Scenario, run_dir: &Path) -> Vec<(ProcessId, String, Vec<String>)> {
     let run_arg = run_dir.display().to_string();
-    member_names(s.follower_count())
+    member_ids(s.follower_count())
         .into_iter()
-        .map(|name| {
+        .map(|id| {
             let mut args = vec!["--run".to_string(), run_arg.clone()];
-            let binary = match name.parse() {
-                Ok(ProcessId::Follower(i)) => {
+            let binary = match id {
+                ProcessId::Follower(i) => {
                     args.push("--id".into());
                     args.push(i.to_string());
                     "follower".to_string()
                 }
-                _ => name.clone(),
+                other => other.to_string(),
             };
-            (name, binary, args)
+            (id, binary, args)
         })
         .collect()
 }
@@ -482,16 +480,16 @@ impl State<'_, '_, '_> {
                 let m = &self.fleet.members[i];
                 return Err(RunError::ChildFailed(format!(
                     "{} exited while starting ({}); see {}/logs/{}.log",
-                    m.name,
+                    m.id,
                     crate::describe(m.exit),
                     self.run_dir.display(),
-                    m.name
+                    m.id
                 )));
             }
             if Instant::now() > deadline {
-                let names: Vec<&str> = missing
+                let names: Vec<String> = missing
                     .iter()
-                    .map(|i| self.fleet.members[*i].name.as_str())
+                    .map(|i| self.fleet.members[*i].id.to_string())
                     .collect();
                 return Err(RunError::ChildFailed(format!(
                     "not ready in time: {}",
@@ -573,10 +571,11 @@ impl State<'_, '_, '_> {
         ipc::drain(&ports.control, names::CONTROL, |r| requests.push(r))?;
         let fresh = !requests.is_empty();
         for r in requests {
-            let valid = fault_target_index(&target_of(&r), self.s.follower_count()).is_some()
+            let valid = target_of(&r)
+                .is_some_and(|t| fault_target_index(t, self.s.follower_count()).is_some())
                 && action_of(r.action).is_some();
             if !valid {
-                tracing::warn!(target = %target_of(&r), action = r.action, "hand fault refused");
+                tracing::warn!(target = %target_text(&r), action = r.action, "hand fault refused");
                 ports.answer(&r, self.sim_t, REFUSED)?;
                 continue;
             }

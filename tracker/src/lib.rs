@@ -89,8 +89,12 @@ impl Camera {
             .collect();
         Ok(Camera {
             streams,
-            noise: Normal::new(0.0, s.tracker.noise_std)
-                .map_err(|e| RunError::Other(format!("tracker.noise_std: {e}")))?,
+            noise: Normal::new(0.0, s.tracker.noise_std).map_err(|e| {
+                common::scenario::ScenarioError::Invalid {
+                    field: "tracker.noise_std".into(),
+                    message: e.to_string(),
+                }
+            })?,
             dropout: s.tracker.dropout,
             perfect: s.tracker.noise_std == 0.0 && s.tracker.dropout == 0.0,
             velocity: s.tracker.velocity,

@@ -150,15 +150,20 @@ impl Failure for RunError {
     }
 }
 
-/// Prints the whole error chain, as `{:#}` does for anyhow.
-pub fn report(program: &str, err: &dyn std::error::Error) {
-    let mut msg = format!("{program}: error: {err}");
+/// The error and every cause under it, joined by ": ", as `{:#}` prints it for anyhow.
+pub fn chain(err: &dyn std::error::Error) -> String {
+    let mut msg = err.to_string();
     let mut src = err.source();
     while let Some(s) = src {
         msg.push_str(&format!(": {s}"));
         src = s.source();
     }
-    eprintln!("{msg}");
+    msg
+}
+
+/// Prints the whole error chain.
+pub fn report(program: &str, err: &dyn std::error::Error) {
+    eprintln!("{program}: error: {}", chain(err));
 }
 
 /// Logs to stderr, filtered by RUST_LOG (default `info`). iceoryx2 logs through `tracing` too,
@@ -235,6 +240,8 @@ pub mod files {
     pub const TRAJECTORY: &str = "trajectory.csv";
     pub const PLANT_REPORT: &str = "plant-report.json";
     pub const SUMMARY: &str = "summary.json";
+    /// The station's and every child's pid (`crate::report::Pids`).
+    pub const PIDS: &str = "pids.json";
     pub const LOGS: &str = "logs";
 }
 

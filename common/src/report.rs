@@ -4,21 +4,32 @@
 use crate::id::ProcessId;
 use crate::latency::Percentiles;
 use crate::scenario::FaultAction;
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
+
+/// JSON has no NaN: serde_json writes a non-finite number as `null` (a diverged run's distances,
+/// say), and the readers take `null` back as NaN rather than refuse the whole report.
+fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BelowSafeDistance {
     pub a: usize,
     pub b: usize,
+    #[serde(deserialize_with = "nan_if_null")]
     pub t_start: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub t_end: f64,
     pub steps: u64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub min_distance: f64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, Default)]
 pub struct MinPair {
+    #[serde(deserialize_with = "nan_if_null")]
     pub distance: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub t: f64,
     pub a: usize,
     pub b: usize,
@@ -48,6 +59,7 @@ pub struct CommandCounters {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct StatusChange {
     pub robot: usize,
+    #[serde(deserialize_with = "nan_if_null")]
     pub t: f64,
     pub braking: bool,
     pub waiting: bool,
@@ -61,9 +73,12 @@ pub struct StatusChange {
 pub struct PlantReport {
     pub clock: String,
     pub ticks: u64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub simulated_seconds: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub wall_seconds: f64,
     /// Simulated seconds per wall second over the tick loop.
+    #[serde(deserialize_with = "nan_if_null")]
     pub speedup: f64,
     pub deadline_misses: u64,
     pub tick_lateness: Option<Percentiles>,
@@ -87,7 +102,9 @@ pub struct PlantReport {
 pub struct ProcessUsage {
     pub name: String,
     pub pid: Option<u32>,
+    #[serde(deserialize_with = "nan_if_null")]
     pub cpu_percent: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub cpu_seconds: f64,
     pub peak_rss_kib: u64,
     /// The CPUs it was allowed to run on (its affinity, read back after it started).
@@ -98,6 +115,7 @@ pub struct ProcessUsage {
     pub voluntary_switches: u64,
     pub involuntary_switches: u64,
     /// Wake-ups (voluntary switches) per camera frame published.
+    #[serde(deserialize_with = "nan_if_null")]
     pub wakeups_per_frame: f64,
 }
 
@@ -187,10 +205,13 @@ pub struct FaultRecord {
     /// Scheduled time, for scenario faults.
     pub scheduled_at: Option<f64>,
     /// Simulated time at which it took effect (lockstep: the exact tick).
+    #[serde(deserialize_with = "nan_if_null")]
     pub injected_at: f64,
     /// Simulated time at which the station knew of it (= injected_at for its own faults).
+    #[serde(deserialize_with = "nan_if_null")]
     pub detected_at: f64,
     /// Wall milliseconds the station took to apply it (restart: until the new process was ready).
+    #[serde(deserialize_with = "nan_if_null")]
     pub apply_ms: f64,
 }
 
@@ -200,12 +221,18 @@ pub struct FaultRecord {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct LeaderSummary {
     /// Distance to the curve after `settle_after`, cm.
+    #[serde(deserialize_with = "nan_if_null")]
     pub curve_distance_rms: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub curve_distance_max: f64,
     /// |v| after settling, cm/s, against ω_ℓ/b_ℓ (Proposition 2).
+    #[serde(deserialize_with = "nan_if_null")]
     pub speed_mean: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub speed_min: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub speed_max: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub speed_target: f64,
     /// Worst |speed − target| after settling, % of the target; none for a target of 0 (ω_ℓ = 0).
     pub speed_error_max_percent: Option<f64>,
@@ -213,6 +240,7 @@ pub struct LeaderSummary {
     pub circulation: String,
     /// Turns around the curve's centre after settling, from the unwrapped angle of q − c
     /// (negative: clockwise). Logged steps must be less than half a turn apart.
+    #[serde(deserialize_with = "nan_if_null")]
     pub laps_after_settle: f64,
     /// First logged time the leader is on the curve or past it, seen from its start, s.
     pub reached_curve_at: Option<f64>,
@@ -228,21 +256,28 @@ pub struct LeaderSummary {
 /// measured at the logged steps among the followers whose process runs.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct SpeedOrdering {
+    #[serde(deserialize_with = "nan_if_null")]
     pub holds_fraction: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub holds_fraction_after_settle: f64,
     pub failures_after_settle: usize,
     pub first_failure: Option<SpeedFailure>,
     pub first_failure_after_settle: Option<SpeedFailure>,
+    #[serde(deserialize_with = "nan_if_null")]
     pub leader_speed_max_after_settle: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub follower_speed_min_after_settle: f64,
 }
 
 /// A logged step at which a follower was not faster than the leader.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct SpeedFailure {
+    #[serde(deserialize_with = "nan_if_null")]
     pub t: f64,
     pub robot: usize,
+    #[serde(deserialize_with = "nan_if_null")]
     pub leader_speed: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub follower_speed: f64,
 }
 
@@ -251,20 +286,26 @@ pub struct FollowerSummary {
     pub robot: usize,
     pub name: String,
     /// Fraction of logged steps with r_inner ≤ ρ ≤ r_outer, over the whole run and after settling.
+    #[serde(deserialize_with = "nan_if_null")]
     pub inside_ring_fraction: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub inside_ring_fraction_after_settle: f64,
     /// First logged time inside the ring, s.
     pub entered_ring_at: Option<f64>,
     /// From this time on it never left the ring, s.
     pub stays_inside_from: Option<f64>,
     /// ρ = |q_i − q_ℓ| after settling, cm.
+    #[serde(deserialize_with = "nan_if_null")]
     pub rho_min: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub rho_max: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub rho_mean: f64,
     /// Sense of the net angular progress around the leader after settling.
     pub circulation: String,
     /// Proposition 5: turns around the leader after settling, from the unwrapped angle of
     /// q_i − q_ℓ (negative: clockwise). Logged steps must be less than half a turn apart.
+    #[serde(deserialize_with = "nan_if_null")]
     pub laps_after_settle: f64,
 }
 
@@ -273,7 +314,9 @@ pub struct Summary {
     pub scenario: String,
     pub clock: String,
     pub seed: u64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub duration: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub settle_after: f64,
     pub followers_count: usize,
     pub run_dir: String,
@@ -296,9 +339,12 @@ pub struct Summary {
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Window {
+    #[serde(deserialize_with = "nan_if_null")]
     pub from: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub to: f64,
     /// Fraction of (living follower, logged step) pairs inside [r_inner, r_outer].
+    #[serde(deserialize_with = "nan_if_null")]
     pub living_in_ring_fraction: f64,
     /// Closest two living followers came at a logged step, cm.
     pub living_min_pairwise: Option<f64>,
@@ -346,4 +392,56 @@ pub struct DroppedTotals {
     pub total: u64,
     pub plant_state: u64,
     pub poses: u64,
+}
+
+/// `pids.json`: who runs a run, for `ringleader status`, `kill`, … and `clean`. Rewritten at each
+/// start and restart.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct Pids {
+    pub station: u32,
+    pub processes: Vec<PidEntry>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct PidEntry {
+    /// A process of the run (`plant`, `follower-3`, …), or a benchmark peer (`sender-0`).
+    pub name: String,
+    /// None until it was started.
+    pub pid: Option<u32>,
+}
+
+impl Pids {
+    /// The pids of `run_dir`, or None when there are none (yet) or they do not parse.
+    pub fn read(run_dir: &std::path::Path) -> Result<Pids, crate::process::RunError> {
+        let path = run_dir.join(crate::process::files::PIDS);
+        let text = std::fs::read_to_string(&path).map_err(crate::process::RunError::io(
+            format!("reading {}", path.display()),
+        ))?;
+        serde_json::from_str(&text)
+            .map_err(crate::process::RunError::json(path.display().to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_non_finite_number_written_as_null_reads_back_as_nan() {
+        let w = Window {
+            from: 1.0,
+            to: f64::INFINITY,
+            living_in_ring_fraction: f64::NAN,
+            living_min_pairwise: None,
+        };
+        let json = serde_json::to_string(&w).unwrap();
+        assert!(json.contains("\"to\":null"), "{json}");
+        let back: Window = serde_json::from_str(&json).unwrap();
+        assert_eq!(back.from, 1.0);
+        assert!(back.to.is_nan() && back.living_in_ring_fraction.is_nan());
+        assert!(serde_json::from_str::<Window>(
+            r#"{"from":"x","to":1,"living_in_ring_fraction":0,"living_min_pairwise":null}"#
+        )
+        .is_err());
+    }
 }

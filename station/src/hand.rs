@@ -7,7 +7,9 @@ use common::id::ProcessId;
 use common::ipc::{self, Limits};
 use common::messages::*;
 use common::process::{files, RunError};
+use common::report::Pids;
 use common::scenario::{fault_target_index, FaultAction, Overrides, Scenario};
+use std::collections::HashMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -21,9 +23,7 @@ fn run_scenario(run_dir: &Path) -> Result<Scenario, RunError> {
 /// The pid of the run's station when it is still running. Clients open no iceoryx2 node of a
 /// finished run: the node would create the domain's files again after the run removed them.
 fn live_station(run_dir: &Path) -> Option<i32> {
-    let text = std::fs::read_to_string(run_dir.join("pids.json")).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    let pid = i32::try_from(v["station"].as_u64()?).ok()?;
+    let pid = i32::try_from(Pids::read(run_dir).ok()?.station).ok()?;
     (proc_state(pid) != "gone" && proc_state(pid) != "zombie").then_some(pid)
 }
 
@@ -39,6 +39,37 @@ pub fn request(
             run_dir.display()
         )));
     }
+    let name = target_name(&s, target)?;
+    let config = ipc::load_config(run_dir)?;
+    let lim = Limits::new(s.robot_count());
+    let node = ipc::create_node(&config, &format!("ctl-{}", std::process::id()))?;
+    let reply = common::services::control_reply().inbox(&node, &lim)?;
+    let control = common::services::control().publisher(&node, &lim)?;
+    let wake = common::wake::WakeCtx::new(&config, lim, s.wait);
+    let station = common::wake::Ringer::open(&wake, &node, common::wake::STATION)?;
+    let id = ((std::process::id() as u64) << 32) | (monotonic_ns() & 0xffff_ffff);
+    ipc::ctx(
+        control.send_copy(ControlRequest {
+            id,
+            target: name,
+            action: control_action_of(action),
+            _pad: 0,
+        }),
+        || "sending station/control".into(),
+    )?;
+    station.ring_urgent(common::wake::source::CONTROL)?;
+    let r = await_reply(&reply, id, run_dir)?;
+    if r.result != 0 {
+        return Err(RunError::Refused {
+            action: action.to_string(),
+            target: target.to_string(),
+        });
+    }
+    Ok(r)
+}
+
+/// `target` as the request carries it, NUL-padded, once it names a process of this fleet.
+fn target_name(s: &Scenario, target: &str) -> Result<[u8; 32], RunError> {
     let known = target.parse().ok();
     if known.is_none_or(|t| fault_target_index(t, s.follower_count()).is_none()) {
         return Err(RunError::Scenario(common::scenario::ScenarioError::Invalid {
@@ -54,30 +85,25 @@ pub fn request(
         return Err(RunError::Usage(format!("target name {target} is too long")));
     }
     name[..target.len()].copy_from_slice(target.as_bytes());
-    let config = ipc::load_config(run_dir)?;
-    let lim = Limits::new(s.robot_count());
-    let node = ipc::create_node(&config, &format!("ctl-{}", std::process::id()))?;
-    let reply = common::services::control_reply().inbox(&node, &lim)?;
-    let control = common::services::control().publisher(&node, &lim)?;
-    let wake = common::wake::WakeCtx::new(&config, lim, s.wait);
-    let station = common::wake::Ringer::open(&wake, &node, common::wake::STATION)?;
-    let id = ((std::process::id() as u64) << 32) | (monotonic_ns() & 0xffff_ffff);
-    let action = match action {
+    Ok(name)
+}
+
+fn control_action_of(action: FaultAction) -> u32 {
+    match action {
         FaultAction::Kill => control_action::KILL,
         FaultAction::Stop => control_action::STOP,
         FaultAction::Continue => control_action::CONTINUE,
         FaultAction::Restart => control_action::RESTART,
-    };
-    ipc::ctx(
-        control.send_copy(ControlRequest {
-            id,
-            target: name,
-            action,
-            _pad: 0,
-        }),
-        || "sending station/control".into(),
-    )?;
-    station.ring_urgent(common::wake::source::CONTROL)?;
+    }
+}
+
+/// The station's answer to request `id`; the station answers once the fault took effect, which
+/// a restart of a large fleet can take seconds to.
+fn await_reply(
+    reply: &common::ipc::Inbox<ControlReply>,
+    id: u64,
+    run_dir: &Path,
+) -> Result<ControlReply, RunError> {
     let deadline = Instant::now() + Duration::from_secs(40);
     loop {
         let mut got = None;
@@ -87,12 +113,6 @@ pub fn request(
             }
         })?;
         if let Some(r) = got {
-            if r.result != 0 {
-                return Err(RunError::Refused {
-                    action: action.to_string(),
-                    target: target.to_string(),
-                });
-            }
             return Ok(r);
         }
         if Instant::now() > deadline {
@@ -114,63 +134,20 @@ pub fn request(
 /// status in `plant/state`.
 pub fn status(run_dir: &Path) -> Result<String, RunError> {
     let s = run_scenario(run_dir)?;
-    let text = std::fs::read_to_string(run_dir.join("pids.json")).map_err(RunError::io(
-        format!("reading {}/pids.json", run_dir.display()),
-    ))?;
-    let pids: serde_json::Value =
-        serde_json::from_str(&text).map_err(RunError::json("pids.json"))?;
+    let pids = Pids::read(run_dir)?;
     let config = ipc::load_config(run_dir)?;
-
-    let mut nodes: std::collections::HashMap<u32, &'static str> = Default::default();
     let live = live_station(run_dir).is_some();
-    let _ = live.then(|| {
-        iceoryx2::prelude::Node::<ipc::Svc>::list(&config, |st| {
-            use iceoryx2::node::NodeView;
-            let pid_of = |d: &Option<iceoryx2::node::NodeDetails>| {
-                d.as_ref().map(|d| d.process_id().value() as u32)
-            };
-            match &st {
-                iceoryx2::prelude::NodeState::Alive(v) => {
-                    if let Some(pid) = pid_of(v.details()) {
-                        nodes.insert(pid, "alive");
-                    }
-                }
-                iceoryx2::prelude::NodeState::Dead(v) => {
-                    if let Some(pid) = pid_of(v.details()) {
-                        nodes.insert(pid, "dead");
-                    }
-                }
-                _ => {}
-            }
-            iceoryx2::prelude::CallbackProgression::Continue
-        })
-    });
-
-    // The robots' last status, if the plant is still publishing.
-    let mut robot_status: Option<(f64, Vec<u32>)> = None;
-    let lim = Limits::new(s.robot_count());
-    let node = live
-        .then(|| ipc::create_node(&config, &format!("status-{}", std::process::id())).ok())
-        .flatten();
-    if let Some(node) = node {
-        if let Ok(svc) = ipc::open_plant_state(&node, &lim) {
-            if let Ok(sub) = svc.subscriber_builder().create() {
-                let deadline = Instant::now() + Duration::from_millis(500);
-                while robot_status.is_none() && Instant::now() < deadline {
-                    if let Ok(Some(sample)) = sub.receive() {
-                        robot_status = Some((
-                            sample.user_header().t,
-                            sample.payload().iter().map(|r| r.status).collect(),
-                        ));
-                    } else {
-                        std::thread::sleep(Duration::from_millis(20));
-                    }
-                }
-            }
-        }
-    }
-
-    let station = pids["station"].as_u64().unwrap_or(0) as i32;
+    let nodes = if live {
+        node_states(&config)
+    } else {
+        Default::default()
+    };
+    let robot_status = if live {
+        last_robot_status(&config, &Limits::new(s.robot_count()))
+    } else {
+        None
+    };
+    let station = pids.station as i32;
     let mut out = format!(
         "run {} — station pid {} {}\n",
         run_dir.display(),
@@ -184,11 +161,10 @@ pub fn status(run_dir: &Path) -> Result<String, RunError> {
         "{:<12} {:>8}  {:<10} {:<8} {:<6} {:<4} {}\n",
         "process", "pid", "kernel", "node", "cpus", "on", "robot"
     );
-    for p in pids["processes"].as_array().into_iter().flatten() {
-        let name = p["name"].as_str().unwrap_or("?");
-        let pid = p["pid"].as_u64().unwrap_or(0) as u32;
+    for p in &pids.processes {
+        let pid = p.pid.unwrap_or(0);
         let robot = match (
-            name.parse::<ProcessId>().map(ProcessId::robot_id),
+            p.name.parse::<ProcessId>().map(ProcessId::robot_id),
             &robot_status,
         ) {
             (Ok(Some(i)), Some((_, st))) => describe_status(st.get(i).copied()),
@@ -197,7 +173,7 @@ pub fn status(run_dir: &Path) -> Result<String, RunError> {
         let (cpus, on) = where_it_runs(pid);
         out += &format!(
             "{:<12} {:>8}  {:<10} {:<8} {:<6} {:<4} {}\n",
-            name,
+            p.name,
             pid,
             proc_state(pid as i32),
             nodes.get(&pid).copied().unwrap_or("-"),
@@ -207,6 +183,47 @@ pub fn status(run_dir: &Path) -> Result<String, RunError> {
         );
     }
     Ok(out)
+}
+
+/// What iceoryx2 says of each node of the run, by pid: "alive" or "dead".
+fn node_states(config: &iceoryx2::config::Config) -> HashMap<u32, &'static str> {
+    let mut nodes = HashMap::new();
+    let _ = iceoryx2::prelude::Node::<ipc::Svc>::list(config, |st| {
+        use iceoryx2::node::NodeView;
+        let pid_of = |d: &Option<iceoryx2::node::NodeDetails>| {
+            d.as_ref().map(|d| d.process_id().value() as u32)
+        };
+        let (pid, state) = match &st {
+            iceoryx2::prelude::NodeState::Alive(v) => (pid_of(v.details()), "alive"),
+            iceoryx2::prelude::NodeState::Dead(v) => (pid_of(v.details()), "dead"),
+            _ => (None, ""),
+        };
+        if let Some(pid) = pid {
+            nodes.insert(pid, state);
+        }
+        iceoryx2::prelude::CallbackProgression::Continue
+    });
+    nodes
+}
+
+/// The robots' last status and its simulated time, if the plant is still publishing.
+fn last_robot_status(config: &iceoryx2::config::Config, lim: &Limits) -> Option<(f64, Vec<u32>)> {
+    let node = ipc::create_node(config, &format!("status-{}", std::process::id())).ok()?;
+    let svc = ipc::open_plant_state(&node, lim).ok()?;
+    let sub = svc.subscriber_builder().create().ok()?;
+    // A plant publishes at least every tick: half a second without a sample means it is paused
+    // or gone, and status answers without it.
+    let deadline = Instant::now() + Duration::from_millis(500);
+    while Instant::now() < deadline {
+        if let Ok(Some(sample)) = sub.receive() {
+            return Some((
+                sample.user_header().t,
+                sample.payload().iter().map(|r| r.status).collect(),
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
 }
 
 /// The CPUs `pid` may run on and the one it last ran on, or dashes when it is gone.

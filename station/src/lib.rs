@@ -34,24 +34,7 @@ pub struct RunOutcome {
 }
 
 pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
-    let fd_limit = common::process::raise_fd_limit();
-    let s = Scenario::load(&opts.scenario, &opts.overrides)?;
-    let need = common::process::fds_needed(s.robot_count());
-    if fd_limit < need {
-        tracing::warn!(
-            "the open-files limit is {fd_limit}, and a fleet of {} robots needs about {need} in the tracker; raise it (ulimit -n {need}) if a process fails to open its ports",
-            s.robot_count()
-        );
-    }
-    let run_dir = opts.out.clone().unwrap_or_else(|| default_run_dir(&s.name));
-    prepare_run_dir(&run_dir)?;
-    let run_dir = run_dir
-        .canonicalize()
-        .map_err(RunError::io(format!("resolving {}", run_dir.display())))?;
-    std::fs::write(run_dir.join(files::RESOLVED_SCENARIO), s.to_resolved_toml())
-        .map_err(RunError::io("writing the resolved scenario"))?;
-    std::fs::write(run_dir.join(files::FLEET_SCENARIO), s.to_fleet_toml())
-        .map_err(RunError::io("writing the fleet's scenario"))?;
+    let (s, run_dir) = open_run(opts)?;
     let (domain, config) = Domain::install(&run_dir)?;
     // The recorder subscribes before the plant's first tick, so it misses nothing.
     let mut recorder = None;
@@ -85,27 +68,9 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         }
     };
     let recorded = recorded.transpose()?;
-
-    let traj = common::trajectory::Trajectory::load(&run_dir.join(files::TRAJECTORY))?;
-    let report_path = run_dir.join(files::PLANT_REPORT);
-    let report: PlantReport = serde_json::from_str(
-        &std::fs::read_to_string(&report_path)
-            .map_err(RunError::io(format!("reading {}", report_path.display())))?,
-    )
-    .map_err(RunError::json(report_path.display().to_string()))?;
-    let processes = collect_usage(&fleet, report.frames_published);
+    let mut sum = summary_of(&s, &run_dir, &fleet, &outcome.faults)?;
     drop(fleet);
-    let plant = PlantSummary { report, processes };
-    let latency = common::latency::merge(&run_dir);
-    let mut sum = summary::summarise(
-        &s,
-        &traj,
-        plant,
-        &outcome.faults,
-        &run_dir.display().to_string(),
-    );
     sum.cleanup = cleanup;
-    sum.latency = latency;
     let writer = match recorded {
         Some((report, writer)) => {
             sum.recording = Some(recording_events(&s, &sum, &report, &writer)?);
@@ -125,8 +90,9 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     // The figures come last and only from the files just written; if they fail the run and its
     // outputs stand, and the outcome says why.
     let figures = figures::draw_all(&run_dir).map_err(|e| {
-        tracing::warn!("figures not drawn: {e}");
-        e.to_string()
+        let why = common::process::chain(&e);
+        tracing::warn!("figures not drawn: {why}");
+        why
     });
     Ok(RunOutcome {
         run_dir,
@@ -134,6 +100,51 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         table,
         figures,
     })
+}
+
+/// Loads the scenario and prepares its run folder, with the scenario as resolved and the fleet's
+/// copy written in it.
+fn open_run(opts: &RunOptions) -> Result<(Scenario, PathBuf), RunError> {
+    let fd_limit = common::process::raise_fd_limit();
+    let s = Scenario::load(&opts.scenario, &opts.overrides)?;
+    let need = common::process::fds_needed(s.robot_count());
+    if fd_limit < need {
+        tracing::warn!(
+            "the open-files limit is {fd_limit}, and a fleet of {} robots needs about {need} in the tracker; raise it (ulimit -n {need}) if a process fails to open its ports",
+            s.robot_count()
+        );
+    }
+    let run_dir = opts.out.clone().unwrap_or_else(|| default_run_dir(&s.name));
+    prepare_run_dir(&run_dir)?;
+    let run_dir = run_dir
+        .canonicalize()
+        .map_err(RunError::io(format!("resolving {}", run_dir.display())))?;
+    std::fs::write(run_dir.join(files::RESOLVED_SCENARIO), s.to_resolved_toml())
+        .map_err(RunError::io("writing the resolved scenario"))?;
+    std::fs::write(run_dir.join(files::FLEET_SCENARIO), s.to_fleet_toml())
+        .map_err(RunError::io("writing the fleet's scenario"))?;
+    Ok((s, run_dir))
+}
+
+/// The summary of a finished run, from the files its processes wrote and what each cost.
+fn summary_of(
+    s: &Scenario,
+    run_dir: &Path,
+    fleet: &Fleet,
+    faults: &[common::report::FaultRecord],
+) -> Result<summary::Summary, RunError> {
+    let traj = common::trajectory::Trajectory::load(&run_dir.join(files::TRAJECTORY))?;
+    let report_path = run_dir.join(files::PLANT_REPORT);
+    let report: PlantReport = serde_json::from_str(
+        &std::fs::read_to_string(&report_path)
+            .map_err(RunError::io(format!("reading {}", report_path.display())))?,
+    )
+    .map_err(RunError::json(report_path.display().to_string()))?;
+    let processes = collect_usage(fleet, report.frames_published);
+    let plant = PlantSummary { report, processes };
+    let mut sum = summary::summarise(s, &traj, plant, faults, &run_dir.display().to_string());
+    sum.latency = common::latency::merge(run_dir);
+    Ok(sum)
 }
 
 /// Writes the faults and the latency into the recording and returns `summary.json` →
@@ -322,18 +333,21 @@ pub fn describe(st: Option<std::process::ExitStatus>) -> String {
 
 /// `RUN_DIR/pids.json`, so that `ringleader clean` can find what a killed station left.
 pub fn write_pids<K: fleet::MemberId>(run_dir: &Path, fleet: &Fleet<K>) {
-    let list: Vec<serde_json::Value> = fleet
-        .members
-        .iter()
-        .map(|m| serde_json::json!({"name": m.id.to_string(), "pid": m.pid}))
-        .collect();
-    let _ = std::fs::write(
-        run_dir.join("pids.json"),
-        serde_json::to_string_pretty(
-            &serde_json::json!({"station": std::process::id(), "processes": list}),
-        )
-        .unwrap_or_default(),
-    );
+    let pids = common::report::Pids {
+        station: std::process::id(),
+        processes: fleet
+            .members
+            .iter()
+            .map(|m| common::report::PidEntry {
+                name: m.id.to_string(),
+                pid: m.pid,
+            })
+            .collect(),
+    };
+    // Best effort: without the file only `status` and `clean` of this run lose their list.
+    if let Ok(json) = serde_json::to_string_pretty(&pids) {
+        let _ = std::fs::write(run_dir.join(files::PIDS), json);
+    }
 }
 
 pub(crate) fn progress_bar(s: &Scenario, show: bool) -> indicatif::ProgressBar {
@@ -354,15 +368,15 @@ pub(crate) fn progress_bar(s: &Scenario, show: bool) -> indicatif::ProgressBar {
 pub fn clean(run_dir: &Path) -> Result<fleet::CleanupReport, RunError> {
     let domain = Domain::of_run(run_dir)?;
     let config = ipc::load_config(run_dir)?;
-    if let Ok(text) = std::fs::read_to_string(run_dir.join("pids.json")) {
-        if let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) {
-            for p in v["processes"].as_array().into_iter().flatten() {
-                if let Some(pid) = p["pid"].as_u64() {
-                    if process_belongs_to_run(pid as i32, run_dir) {
-                        // SAFETY: kill has no memory effects.
-                        unsafe { libc::kill(pid as i32, libc::SIGKILL) };
-                    }
-                }
+    // A run killed before its first start has no pids: then only its files are left.
+    if let Ok(pids) = common::report::Pids::read(run_dir) {
+        for pid in pids.processes.iter().filter_map(|p| p.pid) {
+            let Ok(pid) = i32::try_from(pid) else {
+                continue;
+            };
+            if process_belongs_to_run(pid, run_dir) {
+                // SAFETY: kill has no memory effects.
+                unsafe { libc::kill(pid, libc::SIGKILL) };
             }
         }
     }

@@ -1,7 +1,7 @@
 //! The run's summary: what a reviewer checks against the paper (docs/outputs.md, "Reading the summary").
 
 use common::control::V2;
-use common::report::PlantSummary;
+use common::report::{FaultRecord, PlantSummary};
 pub use common::report::{
     FaultSummary, FollowerSummary, LeaderSummary, SpeedFailure, SpeedOrdering, Summary, Window,
 };
@@ -38,100 +38,144 @@ fn window(s: &Scenario, traj: &Trajectory, from: f64, to: f64) -> Option<Window>
     })
 }
 
+/// A robot's watchdog state at a logged change: (robot, t, braking, waiting, process down).
+type Change = (usize, f64, bool, bool, bool);
+
+/// The faults of a run against the plant's status changes and the trajectory: when each was
+/// noticed and when its robot was back.
+struct Outages<'a> {
+    s: &'a Scenario,
+    traj: &'a Trajectory,
+    faults: &'a [FaultRecord],
+    changes: Vec<Change>,
+    /// Times are compared to within half a tick: they come from different processes and files.
+    eps: f64,
+}
+
+impl Outages<'_> {
+    /// The index of the next fault on fault k's target.
+    fn same_after(&self, k: usize) -> Option<usize> {
+        self.faults[k + 1..]
+            .iter()
+            .position(|g| g.target == self.faults[k].target)
+            .map(|p| k + 1 + p)
+    }
+
+    /// The robot's (braking, waiting, down) state just before time t.
+    fn state_before(&self, r: usize, t: f64) -> (bool, bool, bool) {
+        self.changes
+            .iter()
+            .rfind(|c| c.0 == r && c.1 < t - self.eps)
+            .map_or((false, true, false), |c| (c.2, c.3, c.4))
+    }
+
+    /// The changes of robot r from `from` to `to`, within half a tick at both ends.
+    fn changes_of(&self, r: usize, from: f64, to: f64) -> impl Iterator<Item = &Change> {
+        let eps = self.eps;
+        self.changes
+            .iter()
+            .filter(move |c| c.0 == r && c.1 >= from - eps && c.1 <= to + eps)
+    }
+
+    /// The watchdog noticed: a change into braking, within fault k's own horizon.
+    fn braking_at(&self, k: usize) -> Option<f64> {
+        let f = &self.faults[k];
+        let horizon = self
+            .same_after(k)
+            .map_or(self.s.duration, |g| self.faults[g].injected_at);
+        let r = f.target.robot_id().filter(|_| !f.action.revives())?;
+        let mut braking = self.state_before(r, f.injected_at).0;
+        self.changes_of(r, f.injected_at, horizon)
+            .find(|c| {
+                let into = c.2 && !braking;
+                braking = c.2;
+                into
+            })
+            .map(|c| c.1)
+    }
+
+    /// When fault k's robot was back, after the fault that ends this outage: this one if it
+    /// revives, else the next on the target.
+    fn rejoined_at(&self, k: usize) -> Option<f64> {
+        let revive = if self.faults[k].action.revives() {
+            Some(k)
+        } else {
+            self.same_after(k)
+                .filter(|&g| self.faults[g].action.revives())
+        }?;
+        let g = &self.faults[revive];
+        let robot = g.target.robot_id();
+        let commanding = match robot {
+            Some(r) => self.commanded_again(r, revive)?,
+            None => g.injected_at,
+        };
+        match robot {
+            Some(r) if r > 0 => self.back_in_ring(r, commanding),
+            _ => Some(commanding),
+        }
+    }
+
+    /// The first time robot r was commanded again after fault g revived it.
+    fn commanded_again(&self, r: usize, g: usize) -> Option<f64> {
+        let revived = self.faults[g].injected_at;
+        let bound = self
+            .same_after(g)
+            .map_or(self.s.duration, |h| self.faults[h].injected_at);
+        self.changes_of(r, revived, bound)
+            .find(|c| !c.2 && !c.3 && !c.4)
+            .map(|c| c.1)
+            .or_else(|| {
+                // No change after the revival: the robot was commanded all along if its state
+                // was clear then.
+                let (b, w, d) = self.state_before(r, revived + 2.0 * self.eps);
+                (!b && !w && !d).then_some(revived)
+            })
+    }
+
+    /// The first logged time from `from` on that follower r is inside the ring.
+    fn back_in_ring(&self, r: usize, from: f64) -> Option<f64> {
+        let ring = self.s.ring.r_inner..=self.s.ring.r_outer;
+        self.traj
+            .steps
+            .iter()
+            .filter(|st| st[0].t >= from - self.eps)
+            .find(|st| {
+                let (l, q) = (&st[0], &st[r]);
+                ring.contains(&((q.q[0] - l.q[0]).powi(2) + (q.q[1] - l.q[1]).powi(2)).sqrt())
+            })
+            .map(|st| st[0].t)
+    }
+}
+
 pub fn fault_summaries(
     s: &Scenario,
     traj: &Trajectory,
     plant: &PlantSummary,
-    faults: &[crate::supervisor::FaultRecord],
+    faults: &[FaultRecord],
 ) -> Vec<FaultSummary> {
-    let changes: Vec<(usize, f64, bool, bool, bool)> = plant
-        .report
-        .status_changes
-        .iter()
-        .map(|c| (c.robot, c.t, c.braking, c.waiting, c.process_down))
-        .collect();
+    let outages = Outages {
+        s,
+        traj,
+        faults,
+        changes: plant
+            .report
+            .status_changes
+            .iter()
+            .map(|c| (c.robot, c.t, c.braking, c.waiting, c.process_down))
+            .collect(),
+        eps: 0.5 * s.dt(),
+    };
     let end = s.duration;
-    // Times are compared to within half a tick: they come from different processes and files.
-    let eps = 0.5 * s.dt();
     faults
         .iter()
         .enumerate()
         .map(|(k, f)| {
-            let robot = f.target.robot_id();
-            // The index of the next fault on fault k's target.
-            let same_after = |k: usize| {
-                faults[k + 1..]
-                    .iter()
-                    .position(|g| g.target == faults[k].target)
-                    .map(|p| k + 1 + p)
-            };
-            let next_same = same_after(k);
-            let horizon = next_same.map_or(end, |g| faults[g].injected_at);
-            let revives = f.action.revives();
-            // The robot's (braking, waiting, down) state just before time t.
-            let state_before = |r: usize, t: f64| {
-                changes
-                    .iter()
-                    .rfind(|c| c.0 == r && c.1 < t - eps)
-                    .map_or((false, true, false), |c| (c.2, c.3, c.4))
-            };
-            // The watchdog noticed: a change into braking, within this fault's own horizon.
-            let braking_at = robot.filter(|_| !revives).and_then(|r| {
-                let mut braking = state_before(r, f.injected_at).0;
-                changes
-                    .iter()
-                    .filter(|c| c.0 == r && c.1 >= f.injected_at - eps && c.1 <= horizon + eps)
-                    .find(|c| {
-                        let into = c.2 && !braking;
-                        braking = c.2;
-                        into
-                    })
-                    .map(|c| c.1)
-            });
-            // The fault that ends this outage: this one if it revives, else the next on the target.
-            let revive = if revives {
-                Some(k)
-            } else {
-                next_same.filter(|&g| faults[g].action.revives())
-            };
-            let rejoined_at = revive.and_then(|gi| {
-                let g = &faults[gi];
-                let bound = same_after(gi).map_or(end, |h| faults[h].injected_at);
-                let commanding = match robot {
-                    Some(r) => changes
-                        .iter()
-                        .filter(|c| c.0 == r && c.1 >= g.injected_at - eps && c.1 <= bound + eps)
-                        .find(|c| !c.2 && !c.3 && !c.4)
-                        .map(|c| c.1)
-                        .or_else(|| {
-                            // No change after the revival: the robot was commanded all along
-                            // if its state was clear then.
-                            let (b, w, d) = state_before(r, g.injected_at + 2.0 * eps);
-                            (!b && !w && !d).then_some(g.injected_at)
-                        })?,
-                    None => g.injected_at,
-                };
-                match robot {
-                    Some(r) if r > 0 => traj
-                        .steps
-                        .iter()
-                        .filter(|st| st[0].t >= commanding - eps)
-                        .find(|st| {
-                            let (l, q) = (&st[0], &st[r]);
-                            let rho =
-                                ((q.q[0] - l.q[0]).powi(2) + (q.q[1] - l.q[1]).powi(2)).sqrt();
-                            (s.ring.r_inner..=s.ring.r_outer).contains(&rho)
-                        })
-                        .map(|st| st[0].t),
-                    _ => Some(commanding),
-                }
-            });
-            let to = rejoined_at.unwrap_or(end);
+            let rejoined_at = outages.rejoined_at(k);
             FaultSummary {
                 record: f.clone(),
-                braking_at,
+                braking_at: outages.braking_at(k),
                 rejoined_at,
-                during: window(s, traj, f.injected_at, to),
+                during: window(s, traj, f.injected_at, rejoined_at.unwrap_or(end)),
                 after: rejoined_at.and_then(|r| window(s, traj, r, end)),
             }
         })
@@ -281,20 +325,46 @@ pub fn summarise(
     s: &Scenario,
     traj: &Trajectory,
     plant: PlantSummary,
-    faults: &[crate::supervisor::FaultRecord],
+    faults: &[FaultRecord],
     run_dir: &str,
 ) -> Summary {
-    let center = s.curve.center();
-    let target = s.leader.omega.abs() / s.leader.b;
     let settled: Vec<&Vec<common::trajectory::Row>> = traj
         .steps
         .iter()
         .filter(|st| st[0].t >= s.settle_after)
         .collect();
+    Summary {
+        scenario: s.name.clone(),
+        clock: s.clock.as_str().to_string(),
+        seed: s.seed,
+        duration: s.duration,
+        settle_after: s.settle_after,
+        followers_count: s.follower_count(),
+        run_dir: run_dir.to_string(),
+        leader: leader_summary(s, traj, &settled),
+        followers: (1..traj.robots())
+            .map(|i| follower_summary(s, traj, &settled, i))
+            .collect(),
+        assumption_4: speed_ordering(s, traj),
+        faults: fault_summaries(s, traj, &plant, faults),
+        plant,
+        latency: Default::default(),
+        cleanup: Default::default(),
+        recording: None,
+    }
+}
 
+/// The leader against its curve and its speed target (Propositions 1 and 2), after settling.
+fn leader_summary(
+    s: &Scenario,
+    traj: &Trajectory,
+    settled: &[&Vec<common::trajectory::Row>],
+) -> LeaderSummary {
+    let center = s.curve.center();
+    let target = s.leader.omega.abs() / s.leader.b;
     let (mut d2, mut dmax, mut smean, mut smin, mut smax) =
         (0.0, 0.0_f64, 0.0, f64::INFINITY, 0.0_f64);
-    for st in &settled {
+    for st in settled {
         let l = &st[0];
         let q = V2::new(l.q[0], l.q[1]);
         let v = V2::new(l.v[0], l.v[1]);
@@ -314,7 +384,7 @@ pub fn summarise(
             .map(|st| V2::new(st[0].q[0], st[0].q[1]) - center),
     );
     let transient = overshoot(s, traj);
-    let leader = LeaderSummary {
+    LeaderSummary {
         curve_distance_rms: (d2 / m).sqrt(),
         curve_distance_max: dmax,
         speed_mean: smean / m,
@@ -329,87 +399,78 @@ pub fn summarise(
         overshoot: transient.overshoot,
         overshoot_at: transient.overshoot_at,
         overshoot_percent: transient.overshoot_percent,
-    };
+    }
+}
 
+/// Follower i against its ring around the leader (Propositions 3 and 5).
+fn follower_summary(
+    s: &Scenario,
+    traj: &Trajectory,
+    settled: &[&Vec<common::trajectory::Row>],
+    i: usize,
+) -> FollowerSummary {
     let (r_in, r_out) = (s.ring.r_inner, s.ring.r_outer);
-    let followers = (1..traj.robots())
-        .map(|i| {
-            let (mut inside, mut inside_settled, mut entered, mut stays) =
-                (0usize, 0usize, None, None);
-            let (mut rmin, mut rmax, mut rsum) = (f64::INFINITY, 0.0_f64, 0.0);
-            for st in &traj.steps {
-                let (l, f) = (&st[0], &st[i]);
-                let d = V2::new(f.q[0] - l.q[0], f.q[1] - l.q[1]);
-                let rho = d.norm();
-                let ok = (r_in..=r_out).contains(&rho);
-                if ok {
-                    inside += 1;
-                    entered.get_or_insert(f.t);
-                    stays.get_or_insert(f.t);
-                } else {
-                    stays = None;
-                }
-                if f.t >= s.settle_after {
-                    inside_settled += ok as usize;
-                    rmin = rmin.min(rho);
-                    rmax = rmax.max(rho);
-                    rsum += rho;
-                }
-            }
-            let turns = laps(
-                settled
-                    .iter()
-                    .map(|st| V2::new(st[i].q[0] - st[0].q[0], st[i].q[1] - st[0].q[1])),
-            );
-            FollowerSummary {
-                robot: i,
-                name: common::ipc::robot_name(i),
-                inside_ring_fraction: inside as f64 / traj.steps.len().max(1) as f64,
-                inside_ring_fraction_after_settle: inside_settled as f64 / m,
-                entered_ring_at: entered,
-                stays_inside_from: stays,
-                rho_min: if rmin.is_finite() { rmin } else { 0.0 },
-                rho_max: rmax,
-                rho_mean: rsum / m,
-                circulation: direction(turns),
-                laps_after_settle: turns,
-            }
-        })
-        .collect();
-
-    Summary {
-        scenario: s.name.clone(),
-        clock: s.clock.as_str().to_string(),
-        seed: s.seed,
-        duration: s.duration,
-        settle_after: s.settle_after,
-        followers_count: s.follower_count(),
-        run_dir: run_dir.to_string(),
-        leader,
-        followers,
-        assumption_4: speed_ordering(s, traj),
-        faults: fault_summaries(s, traj, &plant, faults),
-        plant,
-        latency: Default::default(),
-        cleanup: Default::default(),
-        recording: None,
+    let m = settled.len().max(1) as f64;
+    let (mut inside, mut inside_settled, mut entered, mut stays) = (0usize, 0usize, None, None);
+    let (mut rmin, mut rmax, mut rsum) = (f64::INFINITY, 0.0_f64, 0.0);
+    for st in &traj.steps {
+        let (l, f) = (&st[0], &st[i]);
+        let d = V2::new(f.q[0] - l.q[0], f.q[1] - l.q[1]);
+        let rho = d.norm();
+        let ok = (r_in..=r_out).contains(&rho);
+        if ok {
+            inside += 1;
+            entered.get_or_insert(f.t);
+            stays.get_or_insert(f.t);
+        } else {
+            stays = None;
+        }
+        if f.t >= s.settle_after {
+            inside_settled += ok as usize;
+            rmin = rmin.min(rho);
+            rmax = rmax.max(rho);
+            rsum += rho;
+        }
+    }
+    let turns = laps(
+        settled
+            .iter()
+            .map(|st| V2::new(st[i].q[0] - st[0].q[0], st[i].q[1] - st[0].q[1])),
+    );
+    FollowerSummary {
+        robot: i,
+        name: common::ipc::robot_name(i),
+        inside_ring_fraction: inside as f64 / traj.steps.len().max(1) as f64,
+        inside_ring_fraction_after_settle: inside_settled as f64 / m,
+        entered_ring_at: entered,
+        stays_inside_from: stays,
+        rho_min: if rmin.is_finite() { rmin } else { 0.0 },
+        rho_max: rmax,
+        rho_mean: rsum / m,
+        circulation: direction(turns),
+        laps_after_settle: turns,
     }
 }
 
 /// The table printed at the end of `ringleader run`.
 pub fn table(sum: &Summary, s: &Scenario) -> String {
-    let p = &sum.plant.report;
-    let min = |m: &Option<common::report::MinPair>| {
-        m.as_ref()
-            .map_or("-".to_string(), |m| format!("{:.2} cm", m.distance))
-    };
     let mut out = String::new();
+    leader_lines(&mut out, sum);
+    follower_lines(&mut out, sum);
+    safety_lines(&mut out, sum, s);
+    fault_lines(&mut out, sum);
+    timing_lines(&mut out, sum);
+    out
+}
+
+/// The run's line and the leader's (Propositions 1 and 2, Fig. 5).
+fn leader_lines(out: &mut String, sum: &Summary) {
     let l = &sum.leader;
-    out += &format!(
+    *out += &format!(
         "run {}  ({} clock, {} followers, {} s simulated, settled after {} s)\n",
         sum.scenario, sum.clock, sum.followers_count, sum.duration, sum.settle_after
     );
-    out += &format!(
+    *out += &format!(
         "leader     curve distance rms {:.3} cm, max {:.3} cm; speed {:.3} cm/s (target ω/b = {:.3}, worst {}); {} ({:.2} laps)\n",
         l.curve_distance_rms,
         l.curve_distance_max,
@@ -421,12 +482,16 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
         l.laps_after_settle
     );
     if let (Some(o), Some(at), Some(pc)) = (l.overshoot, l.overshoot_at, l.overshoot_percent) {
-        out += &format!(
+        *out += &format!(
             "           reaches the curve at {:.1} s, overshoots it by {o:.2} cm at {at:.1} s ({pc:.1}% of its start's distance)\n",
             l.reached_curve_at.unwrap_or(at)
         );
     }
-    out += &format!(
+}
+
+/// One row per follower: its ring (Propositions 3 and 5).
+fn follower_lines(out: &mut String, sum: &Summary) {
+    *out += &format!(
         "{:<12} {:>8} {:>8} {:>9} {:>9} {:>8} {:>8} {:>7}  {}\n",
         "follower",
         "in ring",
@@ -440,7 +505,7 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
     );
     for f in &sum.followers {
         let t = |x: Option<f64>| x.map_or("never".to_string(), |v| format!("{v:.1} s"));
-        out += &format!(
+        *out += &format!(
             "{:<12} {:>7.1}% {:>7.1}% {:>9} {:>9} {:>8.2} {:>8.2} {:>7.2}  {}\n",
             f.name,
             100.0 * f.inside_ring_fraction,
@@ -453,8 +518,17 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
             f.circulation
         );
     }
+}
+
+/// Assumption 4, the ring and r_d, and every breach of r_d.
+fn safety_lines(out: &mut String, sum: &Summary, s: &Scenario) {
+    let p = &sum.plant.report;
+    let min = |m: &Option<common::report::MinPair>| {
+        m.as_ref()
+            .map_or("-".to_string(), |m| format!("{:.2} cm", m.distance))
+    };
     let a4 = &sum.assumption_4;
-    out += &format!(
+    *out += &format!(
         "assumption 4 (v_ℓ < v_i) holds at {:.1}% of logged steps after settling (leader ≤ {:.2} cm/s, followers ≥ {:.2} cm/s){}\n",
         100.0 * a4.holds_fraction_after_settle,
         a4.leader_speed_max_after_settle,
@@ -468,7 +542,7 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
             f.leader_speed
         ))
     );
-    out += &format!(
+    *out += &format!(
         "ring [{}, {}] cm; min follower distance {} (after settling {}), r_d = {} cm; {} steps below r_d\n",
         s.ring.r_inner,
         s.ring.r_outer,
@@ -479,7 +553,7 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
     );
     // Every breach of r_d, named: the transient the barrier cannot always prevent.
     for e in &p.below_safe_distance {
-        out += &format!(
+        *out += &format!(
             "below r_d  {} and {} from {:.3} s to {:.3} s, closest {:.2} cm ({:.2} cm inside r_d)\n",
             common::ipc::robot_name(e.a),
             common::ipc::robot_name(e.b),
@@ -489,10 +563,13 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
             s.barrier.safe_distance - e.min_distance
         );
     }
+}
+
+fn fault_lines(out: &mut String, sum: &Summary) {
     for fs in &sum.faults {
         let t = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2} s"));
         let r = &fs.record;
-        out += &format!(
+        *out += &format!(
             "fault      {} {} ({}) at {:.2} s; watchdog brakes {}; rejoined {}{}\n",
             r.target,
             r.action,
@@ -508,6 +585,11 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
             ))
         );
     }
+}
+
+/// The hops' latency, and what the run cost in wall time.
+fn timing_lines(out: &mut String, sum: &Summary) {
+    let p = &sum.plant.report;
     if !sum.latency.is_empty() {
         let parts: Vec<String> = common::latency::HOPS
             .iter()
@@ -516,20 +598,19 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
                 Some(format!("{h} p50 {:.0} / p99 {:.0} µs", p.p50_us, p.p99_us))
             })
             .collect();
-        out += &format!("latency    {}\n", parts.join(", "));
+        *out += &format!("latency    {}\n", parts.join(", "));
     }
-    out += &format!(
+    *out += &format!(
         "timing     wall {:.2} s, {:.2}× real time, {} deadline misses",
         p.wall_seconds, p.speedup, p.deadline_misses
     );
     if let Some(lat) = &p.tick_lateness {
-        out += &format!(
+        *out += &format!(
             ", tick lateness p50 {:.0} µs p99 {:.0} µs max {:.0} µs",
             lat.p50_us, lat.p99_us, lat.max_us
         );
     }
     out.push('\n');
-    out
 }
 
 #[cfg(test)]

@@ -199,6 +199,10 @@ pub fn spawn_run(scenario: &Path, run_dir: &Path, args: &[&str]) -> std::process
 pub fn summary(run_dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(run_dir.join("summary.json")).expect("summary.json exists");
     let sum: serde_json::Value = serde_json::from_str(&text).expect("summary.json is JSON");
+    // The readers in the workspace (figures, bench) read it through the type: it must read back.
+    if let Err(e) = serde_json::from_str::<common::report::Summary>(&text) {
+        panic!("summary.json does not read back as common::report::Summary: {e}");
+    }
     // Every test's run also checks this: the processes that end with the run, reaped before the
     // plant, are not faults (a race the station once lost at random).
     let end = sum["duration"].as_f64().unwrap_or(f64::INFINITY);

@@ -31,7 +31,7 @@ fn main() {
     });
     match common::services::cmd(robot).publisher(&node, &lim) {
         Err(e) => {
-            println!("refused: {e}");
+            println!("refused: {}", common::process::chain(&e));
             std::process::exit(3);
         }
         Ok(p) => {

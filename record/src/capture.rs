@@ -125,9 +125,50 @@ struct Pass {
     /// gap counters (a restarted or resumed tracker does not publish the frames it missed).
     tracker: Option<(u32, u32)>,
     newest_tick: Option<u64>,
+    /// The newest tick published on `recorder/progress`.
+    published: Option<u64>,
 }
 
 impl Pass {
+    fn new(s: &Scenario) -> Self {
+        Pass {
+            batch: vec![],
+            report: RecorderReport::default(),
+            state_ticks: GapCounter::default(),
+            pose_frames: vec![GapCounter::default(); s.robot_count()],
+            tracker: None,
+            newest_tick: None,
+            published: None,
+        }
+    }
+
+    /// Hands the batch drained to the writer, then tells the plant how far the recording is
+    /// (and, when it waits, that it may go on).
+    fn hand_over(
+        &mut self,
+        p: &Ports,
+        jobs: &mpsc::SyncSender<Job>,
+        plant_waits: bool,
+    ) -> Result<(), RunError> {
+        if !self.batch.is_empty() {
+            let batch = std::mem::take(&mut self.batch);
+            // Blocks while the writer is QUEUE batches behind: then so does the lockstep plant.
+            if jobs.send(Job::Samples(batch)).is_err() {
+                return Err(RecordError::WriterStopped.into());
+            }
+        }
+        if self.newest_tick != self.published {
+            if let Some(tick) = self.newest_tick {
+                p.progress.publish_quiet(RecorderProgress { tick })?;
+                self.published = Some(tick);
+            }
+        }
+        if plant_waits {
+            p.progress.notify()?;
+        }
+        Ok(())
+    }
+
     /// Drains every subscriber: `plant/state` first, so that every message of a tick before the
     /// newest state read is drained too (in lockstep, all of tick k is out before state k + 1).
     fn drain(&mut self, p: &Ports) -> Result<(), RunError> {
@@ -242,6 +283,19 @@ impl Recorder {
     }
 }
 
+/// `r`, or its error sent to the starter, which reports it and discards what the recorder thread
+/// returns.
+fn set_up<T, E: Into<RunError>>(
+    r: Result<T, E>,
+    ready: &mpsc::SyncSender<Result<(), RunError>>,
+) -> Result<T, RunError> {
+    r.map_err(|e| {
+        let _ = ready.send(Err(e.into()));
+        RecordError::RecorderNotReady.into()
+    })
+}
+
+/// The recorder thread: sets up, says it is ready, then drains and hands over until `stop`.
 fn record(
     config: &iceoryx2::config::Config,
     s: &Scenario,
@@ -249,41 +303,33 @@ fn record(
     stop: &AtomicBool,
     ready: mpsc::SyncSender<Result<(), RunError>>,
 ) -> Result<RecorderReport, RunError> {
-    let opened = ipc::create_node(config, "recorder")
-        .map_err(RunError::from)
-        .and_then(|node| Ports::open(&node, s).map(|p| (node, p)));
-    let (_node, ports) = match opened {
-        Ok(x) => x,
-        Err(e) => {
-            // The starter reports `e` and discards what this thread returns.
-            let _ = ready.send(Err(e));
-            return Err(RecordError::RecorderNotReady.into());
-        }
-    };
-    let waitset = ipc::new_waitset()?;
+    let (_node, ports) = set_up(
+        ipc::create_node(config, "recorder")
+            .map_err(RunError::from)
+            .and_then(|node| Ports::open(&node, s).map(|p| (node, p))),
+        &ready,
+    )?;
+    let waitset = set_up(ipc::new_waitset(), &ready)?;
     // Lockstep: the plant nudges the recorder on recorder/wait every few ticks, which costs the
     // machine far fewer wake-ups than one per plant/state. Realtime: every state wakes it.
     let state_guard = match s.clock {
-        ClockMode::Realtime => Some(ipc::attach(
-            &waitset,
-            &ports.state_event,
-            "recorder: plant/state",
+        ClockMode::Realtime => Some(set_up(
+            ipc::attach(&waitset, &ports.state_event, "recorder: plant/state"),
+            &ready,
         )?),
         ClockMode::Lockstep => None,
     };
-    let wait_guard = ipc::attach(&waitset, &ports.plant_waits, "recorder: recorder/wait")?;
-    let fleet_guard = ipc::attach(&waitset, &ports.fleet_event, "recorder: station/fleet")?;
+    let wait_guard = set_up(
+        ipc::attach(&waitset, &ports.plant_waits, "recorder: recorder/wait"),
+        &ready,
+    )?;
+    let fleet_guard = set_up(
+        ipc::attach(&waitset, &ports.fleet_event, "recorder: station/fleet"),
+        &ready,
+    )?;
     let _ = ready.send(Ok(()));
 
-    let mut pass = Pass {
-        batch: vec![],
-        report: RecorderReport::default(),
-        state_ticks: GapCounter::default(),
-        pose_frames: vec![GapCounter::default(); s.robot_count()],
-        tracker: None,
-        newest_tick: None,
-    };
-    let mut published: Option<u64> = None;
+    let mut pass = Pass::new(s);
     loop {
         let stopping = stop.load(Ordering::SeqCst);
         let mut plant_waits = false;
@@ -302,22 +348,7 @@ fn record(
             }
         })?;
         pass.drain(&ports)?;
-        if !pass.batch.is_empty() {
-            let batch = std::mem::take(&mut pass.batch);
-            // Blocks while the writer is QUEUE batches behind: then so does the lockstep plant.
-            if jobs.send(Job::Samples(batch)).is_err() {
-                return Err(RecordError::WriterStopped.into());
-            }
-        }
-        if pass.newest_tick != published {
-            if let Some(tick) = pass.newest_tick {
-                ports.progress.publish_quiet(RecorderProgress { tick })?;
-                published = Some(tick);
-            }
-        }
-        if plant_waits {
-            ports.progress.notify()?;
-        }
+        pass.hand_over(&ports, &jobs, plant_waits)?;
         if stopping {
             return Ok(pass.report);
         }

@@ -1,9 +1,13 @@
 //! Recording a run and playing it back: the capture of every topic of a live run (`capture`),
-//! their MCAP encoding, schemas and writer thread (`file`), and the replay of a recording onto
-//! iceoryx2 (`replay`).
+//! the messages and the schemas derived from them (`messages`, `foxglove`), the MCAP writer
+//! thread (`file`), the replay of a recording onto iceoryx2 (`replay`), and the check of a
+//! recording against its schemas (`check`).
 
 pub mod capture;
+pub mod check;
 pub mod file;
+pub mod foxglove;
+pub mod messages;
 pub mod replay;
 
 use common::process::{exit_code, Failure, RunError, StageError};
@@ -19,6 +23,12 @@ pub enum RecordError {
         source: mcap::McapError,
     },
     /// The writer thread is gone (it failed earlier and said why in the log).
+    #[error("recording: encoding a {topic} message")]
+    Encode {
+        topic: String,
+        #[source]
+        source: serde_json::Error,
+    },
     #[error("recording: the MCAP writer stopped")]
     WriterStopped,
     #[error("recording: the MCAP writer panicked")]
@@ -30,6 +40,21 @@ pub enum RecordError {
     /// A recording that cannot be played back; `what` names the part.
     #[error("{}: {what}", path.display())]
     Unreadable { path: PathBuf, what: String },
+    /// A message that does not decode as its topic's type; `field` is where in it (empty: the
+    /// message as a whole; `robots[1]` for the object a field is missing from).
+    #[error(
+        "{}: the {topic} message at log time {log_time} ns does not decode{}",
+        path.display(),
+        if field.is_empty() { String::new() } else { format!(" at `{field}`") }
+    )]
+    Message {
+        path: PathBuf,
+        topic: String,
+        log_time: u64,
+        field: String,
+        #[source]
+        source: serde_json::Error,
+    },
 }
 
 impl Failure for RecordError {

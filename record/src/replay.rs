@@ -4,7 +4,8 @@
 //! clients can watch a run again. The run folder gets `config/iceoryx2.toml` and
 //! `scenario.resolved.toml` as a run's does.
 
-use crate::file;
+use crate::file::Topic;
+use crate::messages::{LeaderStateJson, PlantStateJson, PoseJson};
 use crate::RecordError;
 use common::domain::Domain;
 use common::ipc::{self, names, Outbox, Svc};
@@ -13,7 +14,8 @@ use common::process::RunError;
 use common::scenario::{Overrides, Scenario};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::PortFactory;
-use serde_json::Value;
+use serde::de::DeserializeOwned;
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -63,63 +65,61 @@ fn scenario_of(path: &Path, buf: &[u8]) -> Result<(Scenario, String), RunError> 
     ))
 }
 
-fn num(v: &Value, k: &str) -> f64 {
-    v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN)
-}
-fn int(v: &Value, k: &str) -> u64 {
-    v.get(k).and_then(Value::as_u64).unwrap_or(0)
-}
-fn flag(v: &Value, k: &str) -> u32 {
-    v.get(k).and_then(Value::as_bool).unwrap_or(false) as u32
-}
-
-/// A `/plant/state` message back as the wire types; None when it is malformed.
-pub fn plant_state_of(v: &Value) -> Option<(PlantStateHeader, Vec<RobotState>)> {
-    let robots: Vec<RobotState> = v
-        .get("robots")?
-        .as_array()?
-        .iter()
-        .map(|r| RobotState {
-            q: [num(r, "x"), num(r, "y")],
-            v: [num(r, "vx"), num(r, "vy")],
-            u: [num(r, "ux"), num(r, "uy")],
-            status: int(r, "status") as u32,
-            robot: int(r, "robot") as u32,
+/// A message decoded as `T`, or the error naming its topic, log time and the field that does
+/// not decode.
+fn decode<T: DeserializeOwned>(path: &Path, message: &mcap::Message) -> Result<T, RunError> {
+    let mut de = serde_json::Deserializer::from_slice(&message.data);
+    serde_path_to_error::deserialize(&mut de)
+        .map_err(|e| {
+            let field = e.path().to_string();
+            // serde_path_to_error writes "." for the root and "?" where it lost track.
+            let field = if field == "." || field == "?" {
+                String::new()
+            } else {
+                field
+            };
+            (field, e.into_inner())
         })
-        .collect();
-    let header = PlantStateHeader {
-        tick: v.get("tick")?.as_u64()?,
-        t: v.get("t")?.as_f64()?,
-        stamp_ns: monotonic_ns(),
-        robots: robots.len() as u32,
-        finished: flag(v, "finished"),
-    };
-    Some((header, robots))
+        .and_then(|v| de.end().map(|()| v).map_err(|e| (String::new(), e)))
+        .map_err(|(field, source)| {
+            RecordError::Message {
+                path: path.to_path_buf(),
+                topic: message.channel.topic.clone(),
+                log_time: message.log_time,
+                field,
+                source,
+            }
+            .into()
+        })
 }
 
-pub fn pose_of(v: &Value) -> Option<Pose> {
-    Some(Pose {
-        frame: v.get("frame")?.as_u64()?,
-        t_capture: num(v, "t_capture"),
-        stamp_ns: monotonic_ns(),
-        q: [num(v, "x"), num(v, "y")],
-        v: [num(v, "vx"), num(v, "vy")],
-        robot: v.get("robot")?.as_u64()? as u32,
-        valid: flag(v, "valid"),
-    })
+/// What the replay republishes, back as the wire types.
+enum Replayed {
+    State(PlantStateHeader, Vec<RobotState>),
+    Pose(Pose),
+    Leader(LeaderState),
 }
 
-pub fn leader_state_of(v: &Value) -> Option<LeaderState> {
-    Some(LeaderState {
-        frame: v.get("frame")?.as_u64()?,
-        t_capture: num(v, "t_capture"),
-        stamp_ns: monotonic_ns(),
-        heartbeat: int(v, "heartbeat"),
-        q: [num(v, "x"), num(v, "y")],
-        v: [num(v, "vx"), num(v, "vy")],
-        valid: flag(v, "valid"),
-        _pad: 0,
-    })
+impl Replayed {
+    /// The message on `topic`, stamped now (None: a topic the replay does not republish).
+    fn decode(
+        path: &Path,
+        topic: Topic,
+        message: &mcap::Message,
+    ) -> Result<Option<Self>, RunError> {
+        let now = monotonic_ns();
+        Ok(Some(match topic {
+            Topic::PlantState => {
+                let (h, robots) = decode::<PlantStateJson>(path, message)?.to_wire(now);
+                Replayed::State(h, robots)
+            }
+            Topic::Pose(_) => Replayed::Pose(decode::<PoseJson>(path, message)?.to_wire(now)),
+            Topic::LeaderState => {
+                Replayed::Leader(decode::<LeaderStateJson>(path, message)?.to_wire(now))
+            }
+            _ => return Ok(None),
+        }))
+    }
 }
 
 struct Ports {
@@ -128,6 +128,72 @@ struct Ports {
     state_service: ipc::StateFactory,
     poses: Vec<Outbox<Pose>>,
     leader: Outbox<LeaderState>,
+}
+
+impl Ports {
+    fn open(node: &iceoryx2::node::Node<Svc>, s: &Scenario) -> Result<Self, RunError> {
+        let lim = ipc::Limits::new(s.robot_count());
+        let n = s.robot_count();
+        let state_service = ipc::open_plant_state(node, &lim)?;
+        Ok(Ports {
+            state: ipc::ctx(
+                state_service
+                    .publisher_builder()
+                    .initial_max_slice_len(n)
+                    .create(),
+                || "replay: publisher on plant/state".into(),
+            )?,
+            state_event: ipc::notifier(node, &lim, names::PLANT_STATE, lim.event_one_to_one())?,
+            state_service,
+            poses: (0..n)
+                .map(|i| common::services::pose(i).outbox(node, &lim))
+                .collect::<Result<_, _>>()?,
+            leader: common::services::leader_state().outbox(node, &lim)?,
+        })
+    }
+
+    /// Waits for a first subscriber on `plant/state`; false when a signal ended the wait.
+    fn wait_for_subscriber(&self, run_dir: &Path) -> bool {
+        tracing::info!(
+            config = %ipc::config_file(run_dir).display(),
+            "waiting for a subscriber on plant/state"
+        );
+        while self.state_service.dynamic_config().number_of_subscribers() == 0 {
+            if !sleep_until(Instant::now() + Duration::from_millis(50)) {
+                return false;
+            }
+        }
+        true
+    }
+
+    fn publish(&self, m: Replayed, report: &mut ReplayReport) -> Result<(), RunError> {
+        match m {
+            Replayed::State(header, robots) => {
+                let mut sample = ipc::ctx(self.state.loan_slice_uninit(robots.len()), || {
+                    "replay: loan plant/state".into()
+                })?;
+                *sample.user_header_mut() = header;
+                let sample = sample.write_from_fn(|i| robots[i]);
+                ipc::ctx(sample.send(), || "replay: send plant/state".into())?;
+                ipc::ctx(self.state_event.notify(), || {
+                    "replay: notify plant/state".into()
+                })?;
+                report.plant_states += 1;
+            }
+            Replayed::Leader(l) => {
+                self.leader.send(l)?;
+                report.leader_states += 1;
+            }
+            Replayed::Pose(p) => {
+                // A robot outside the recorded fleet has no topic to go to.
+                if let Some(outbox) = self.poses.get(p.robot as usize) {
+                    outbox.send(p)?;
+                    report.poses += 1;
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Sleeps until `deadline` in slices, so that SIGINT/SIGTERM end the wait. False on a signal.
@@ -178,99 +244,73 @@ fn publish_all(
     config: &iceoryx2::config::Config,
     run_dir: &Path,
 ) -> Result<ReplayReport, RunError> {
-    let lim = ipc::Limits::new(s.robot_count());
-    let n = s.robot_count();
     let node = ipc::create_node(config, "replay")?;
-    let state_service = ipc::open_plant_state(&node, &lim)?;
-    let ports = Ports {
-        state: ipc::ctx(
-            state_service
-                .publisher_builder()
-                .initial_max_slice_len(n)
-                .create(),
-            || "replay: publisher on plant/state".into(),
-        )?,
-        state_event: ipc::notifier(&node, &lim, names::PLANT_STATE, lim.event_one_to_one())?,
-        state_service,
-        poses: (0..n)
-            .map(|i| common::services::pose(i).outbox(&node, &lim))
-            .collect::<Result<_, _>>()?,
-        leader: common::services::leader_state().outbox(&node, &lim)?,
-    };
+    let ports = Ports::open(&node, s)?;
     let mut report = ReplayReport {
         run_dir: run_dir.to_path_buf(),
         ..Default::default()
     };
-    if !opts.no_wait {
-        tracing::info!(
-            config = %ipc::config_file(run_dir).display(),
-            "waiting for a subscriber on plant/state"
-        );
-        while ports.state_service.dynamic_config().number_of_subscribers() == 0 {
-            if !sleep_until(Instant::now() + Duration::from_millis(50)) {
-                report.interrupted = true;
-                return Ok(report);
-            }
-        }
+    if !opts.no_wait && !ports.wait_for_subscriber(run_dir) {
+        report.interrupted = true;
+        return Ok(report);
     }
+    play(opts, s, buf, &ports, &mut report)?;
+    Ok(report)
+}
 
-    let stream = mcap::MessageStream::new(buf)
-        .map_err(|e| bad(&opts.recording, format!("not a readable MCAP file: {e}")))?;
+/// Publishes the recording's messages, each when its log time is due at `opts.speed`.
+fn play(
+    opts: &ReplayOptions,
+    s: &Scenario,
+    buf: &[u8],
+    ports: &Ports,
+    report: &mut ReplayReport,
+) -> Result<(), RunError> {
     let started = Instant::now();
     let mut first: Option<u64> = None;
-    let plant_state = file::Topic::PlantState.name();
-    let leader_state = file::Topic::LeaderState.name();
-    for message in stream {
-        let message = message.map_err(|e| bad(&opts.recording, e))?;
-        let topic = message.channel.topic.as_str();
-        let is_pose = topic.starts_with("/robot/") && topic.ends_with("/pose");
-        if topic != plant_state && topic != leader_state && !is_pose {
-            continue;
-        }
-        let Ok(v) = serde_json::from_slice::<Value>(&message.data) else {
-            continue;
-        };
-        let t0 = *first.get_or_insert(message.log_time);
-        let due =
-            Duration::from_secs_f64(message.log_time.saturating_sub(t0) as f64 / 1e9 / opts.speed);
+    for message in replayed(&opts.recording, s.robot_count(), buf)? {
+        let (log_time, message) = message?;
+        let t0 = *first.get_or_insert(log_time);
+        let due = Duration::from_secs_f64(log_time.saturating_sub(t0) as f64 / 1e9 / opts.speed);
         if !sleep_until(started + due) {
             report.interrupted = true;
             break;
         }
-        report.simulated_seconds = message.log_time as f64 / 1e9;
-        if topic == plant_state {
-            let Some((header, robots)) = plant_state_of(&v) else {
-                continue;
-            };
-            let sample = ipc::ctx(ports.state.loan_slice_uninit(robots.len()), || {
-                "replay: loan plant/state".into()
-            })?;
-            let mut sample = sample;
-            *sample.user_header_mut() = header;
-            let sample = sample.write_from_fn(|i| robots[i]);
-            ipc::ctx(sample.send(), || "replay: send plant/state".into())?;
-            ipc::ctx(ports.state_event.notify(), || {
-                "replay: notify plant/state".into()
-            })?;
-            report.plant_states += 1;
-        } else if topic == leader_state {
-            if let Some(l) = leader_state_of(&v) {
-                ports.leader.send(l)?;
-                report.leader_states += 1;
-            }
-        } else if let Some(p) = pose_of(&v) {
-            if let Some(outbox) = ports.poses.get(p.robot as usize) {
-                outbox.send(p)?;
-                report.poses += 1;
-            }
-        }
+        report.simulated_seconds = log_time as f64 / 1e9;
+        ports.publish(message, report)?;
     }
-    Ok(report)
+    Ok(())
+}
+
+/// The messages of the recording `buf` (read from `path`, of a fleet of `robots`) that the replay
+/// republishes, decoded, in the file's order, with their log times.
+fn replayed<'a>(
+    path: &'a Path,
+    robots: usize,
+    buf: &'a [u8],
+) -> Result<impl Iterator<Item = Result<(u64, Replayed), RunError>> + 'a, RunError> {
+    let topics: HashMap<String, Topic> = Topic::all(robots)
+        .into_iter()
+        .map(|t| (t.name(), t))
+        .collect();
+    let stream = mcap::MessageStream::new(buf)
+        .map_err(|e| bad(path, format!("not a readable MCAP file: {e}")))?;
+    Ok(stream.filter_map(move |message| {
+        let message = match message {
+            Ok(m) => m,
+            Err(e) => return Some(Err(bad(path, e))),
+        };
+        let topic = *topics.get(&message.channel.topic)?;
+        Replayed::decode(path, topic, &message)
+            .map(|r| r.map(|r| (message.log_time, r)))
+            .transpose()
+    }))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::collections::BTreeMap;
 
     #[test]
     fn recorded_messages_decode_back_to_the_wire_types() {
@@ -288,9 +328,13 @@ mod tests {
             status: status::U_SATURATED,
             robot: 0,
         };
-        let v: Value = serde_json::from_slice(&file::plant_state_json(&h, &[r])).expect("JSON");
-        let (h2, robots) = plant_state_of(&v).expect("decodes");
-        assert_eq!((h2.tick, h2.t, h2.finished, h2.robots), (12, 0.012, 1, 1));
+        let json = serde_json::to_vec(&PlantStateJson::of(&h, &[r])).expect("JSON");
+        let back: PlantStateJson = serde_json::from_slice(&json).expect("decodes");
+        let (h2, robots) = back.to_wire(9);
+        assert_eq!(
+            (h2.tick, h2.t, h2.finished, h2.robots, h2.stamp_ns),
+            (12, 0.012, 1, 1, 9)
+        );
         assert_eq!(robots, vec![r]);
         let p = Pose {
             frame: 3,
@@ -301,12 +345,103 @@ mod tests {
             robot: 2,
             valid: 1,
         };
-        let back =
-            pose_of(&serde_json::from_slice(&file::pose_json(&p)).expect("JSON")).expect("decodes");
-        assert_eq!(
-            (back.frame, back.q, back.v, back.robot, back.valid),
-            (3, p.q, p.v, 2, 1)
+        let json = serde_json::to_vec(&PoseJson::from(&p)).expect("JSON");
+        let back = serde_json::from_slice::<PoseJson>(&json)
+            .expect("decodes")
+            .to_wire(1);
+        assert_eq!(back, p);
+    }
+
+    /// A recording of `/plant/state` and `/robot/1/pose` with these messages, at log times 1, 2 …
+    fn recording_of(messages: &[(&str, &str)]) -> Vec<u8> {
+        let mut w = mcap::Writer::new(std::io::Cursor::new(Vec::new())).expect("writer");
+        let mut channels = BTreeMap::new();
+        for topic in ["/plant/state", "/robot/1/pose", "/scene"] {
+            let schema = w.add_schema("x", "jsonschema", b"{}").expect("schema");
+            let id = w
+                .add_channel(schema, topic, "json", &BTreeMap::new())
+                .expect("channel");
+            channels.insert(topic, id);
+        }
+        for (k, (topic, data)) in messages.iter().enumerate() {
+            let header = mcap::records::MessageHeader {
+                channel_id: channels[topic],
+                sequence: k as u32,
+                log_time: k as u64 + 1,
+                publish_time: 0,
+            };
+            w.write_to_known_channel(&header, data.as_bytes())
+                .expect("message");
+        }
+        w.finish().expect("finish");
+        w.into_inner().into_inner()
+    }
+
+    fn replay_of(buf: &[u8]) -> Result<Vec<u64>, RunError> {
+        replayed(Path::new("broken.mcap"), 2, buf)?
+            .map(|m| m.map(|(log_time, _)| log_time))
+            .collect()
+    }
+
+    const STATE: &str = r#"{"tick":0,"t":0.0,"stamp_ns":1,"finished":false,"robots":[
+        {"robot":0,"x":1.0,"y":2.0,"vx":0.0,"vy":0.0,"ux":0.0,"uy":0.0,"status":0},
+        {"robot":1,"x":1.0,"y":2.0,"vx":0.0,"vy":0.0,"ux":0.0,"uy":0.0,"status":0}]}"#;
+    const POSE: &str = r#"{"frame":0,"t_capture":0.0,"stamp_ns":1,"robot":1,"valid":true,
+        "x":1.0,"y":2.0,"vx":0.0,"vy":0.0}"#;
+
+    #[test]
+    fn a_whole_recording_replays_and_other_topics_are_passed_over() {
+        let buf = recording_of(&[
+            ("/plant/state", STATE),
+            ("/scene", "not read"),
+            ("/robot/1/pose", POSE),
+        ]);
+        assert_eq!(replay_of(&buf).expect("replays"), [1, 3]);
+    }
+
+    /// The error for a recording whose second message is `broken`, as the chain prints it.
+    fn error_for(topic: &str, broken: &str) -> String {
+        let buf = recording_of(&[("/plant/state", STATE), (topic, broken)]);
+        let e = replay_of(&buf).expect_err("a broken message");
+        let mut text = e.to_string();
+        let mut source = std::error::Error::source(&e);
+        while let Some(s) = source {
+            text += &format!(": {s}");
+            source = s.source();
+        }
+        text
+    }
+
+    #[test]
+    fn a_broken_message_is_an_error_naming_its_topic_log_time_and_field() {
+        // The first robot keeps vx; the second loses it.
+        let missing = {
+            let (a, b) = STATE.split_at(STATE.find(r#""vx""#).expect("vx") + 1);
+            format!("{a}{}", b.replacen(r#""vx":0.0,"#, "", 1))
+        };
+        let e = error_for("/plant/state", &missing);
+        assert!(
+            e.contains("broken.mcap")
+                && e.contains("/plant/state")
+                && e.contains("log time 2 ns")
+                && e.contains("robots[1]")
+                && e.contains("missing field `vx`"),
+            "{e}"
         );
-        assert!(plant_state_of(&serde_json::json!({"tick": 1})).is_none());
+        let wrong = POSE.replace(r#""x":1.0"#, r#""x":"one""#);
+        let e = error_for("/robot/1/pose", &wrong);
+        assert!(e.contains("/robot/1/pose") && e.contains("at `x`:"), "{e}");
+        // A number that was not finite is written as null: no NaN comes back.
+        let null = POSE.replace(r#""vy":0.0"#, r#""vy":null"#);
+        let e = error_for("/robot/1/pose", &null);
+        assert!(e.contains("at `vy`:"), "{e}");
+        let e = error_for("/robot/1/pose", r#"{"frame":0,"#);
+        assert!(
+            e.contains("the /robot/1/pose message at log time 2 ns does not decode: EOF"),
+            "{e}"
+        );
+        let extra = POSE.replace(r#""valid":true"#, r#""valid":true,"z":0"#);
+        let e = error_for("/robot/1/pose", &extra);
+        assert!(e.contains("unknown field `z`"), "{e}");
     }
 }

@@ -97,6 +97,9 @@ pub mod defaults {
     pub const WAIT: WaitStrategy = WaitStrategy::DEFAULT;
 
     pub const PLACEMENT: Placement = Placement::default_for_all();
+
+    /// Without `[[hosts]]`, one host of this name runs the whole fleet and the station.
+    pub const HOST_NAME: &str = "local";
 }
 
 /// A number for every follower, or one per follower.
@@ -283,6 +286,8 @@ pub struct RawScenario {
     pub ipc: Option<RawIpc>,
     pub placement: Option<RawPlacement>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub hosts: Vec<RawHost>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<RawFault>,
 }
 
@@ -420,6 +425,22 @@ pub struct RawFault {
     pub action: RawWord<FaultAction>,
 }
 
+/// One `[[hosts]]` entry: a machine and the processes it runs.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawHost {
+    pub name: String,
+    pub processes: Vec<String>,
+}
+
+/// A machine of the fleet and every process it runs (in `ProcessId` order). The first host
+/// also runs the station and every process no `[[hosts]]` entry lists.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Host {
+    pub name: String,
+    pub processes: Vec<ProcessId>,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Fault {
     pub at: f64,
@@ -491,6 +512,8 @@ pub struct Scenario<C = CurveSpec> {
     pub wait: WaitStrategy,
     /// Where the processes run.
     pub placement: Placement,
+    /// The machines of the fleet, at least one; every process of the fleet is on exactly one.
+    pub hosts: Vec<Host>,
 }
 
 /// Overrides from the command line, applied before validation.
@@ -1164,6 +1187,107 @@ fn resolve_faults(raw: &[RawFault], duration: f64, n: usize) -> Result<Vec<Fault
     Ok(faults)
 }
 
+/// The longest host name: it is a chunk of every Zenoh key of the host and part of its iceoryx2
+/// prefix, which iceoryx2 keeps short.
+pub const MAX_HOST_NAME: usize = 32;
+
+/// `hosts[i].name`: a Zenoh key chunk and part of an iceoryx2 prefix, so no wildcards, slashes,
+/// upper case (prefixes become file names) or anything a shell would quote.
+fn check_host_name(field: &str, name: &str) -> Result<(), ScenarioError> {
+    let allowed = |c: char| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-';
+    if name.is_empty() || name.len() > MAX_HOST_NAME || !name.chars().all(allowed) {
+        return Err(invalid(
+            field,
+            format!(
+                "\"{name}\" must be 1 to {MAX_HOST_NAME} characters of a-z, 0-9 and '-': it becomes part of Zenoh keys and iceoryx2 prefixes"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+impl RawHost {
+    /// `hosts[i]`'s processes, in a fleet of `n` followers; `placed` maps every process already
+    /// listed to the index of its host, and gains this host's.
+    fn resolve(
+        &self,
+        i: usize,
+        n: usize,
+        placed: &mut std::collections::BTreeMap<ProcessId, usize>,
+    ) -> Result<Vec<ProcessId>, ScenarioError> {
+        if self.processes.is_empty() {
+            return Err(invalid(
+                format!("hosts[{i}].processes"),
+                format!(
+                    "of host \"{}\" is empty: a host runs at least one process",
+                    self.name
+                ),
+            ));
+        }
+        let mut processes = Vec::with_capacity(self.processes.len());
+        for (j, word) in self.processes.iter().enumerate() {
+            let field = format!("hosts[{i}].processes[{j}]");
+            let Some(p) = word.parse::<ProcessId>().ok().filter(|p| p.in_fleet(n)) else {
+                return Err(invalid(
+                    field,
+                    format!(
+                        "\"{word}\" is not a process of this fleet (plant, tracker, leader, follower-1 … follower-{n})"
+                    ),
+                ));
+            };
+            if let Some(&other) = placed.get(&p) {
+                let where_ = if other == i {
+                    "twice on this host".to_string()
+                } else {
+                    format!("on hosts[{other}] too: a process runs on one host")
+                };
+                return Err(invalid(field, format!("\"{p}\" is listed {where_}")));
+            }
+            placed.insert(p, i);
+            processes.push(p);
+        }
+        Ok(processes)
+    }
+}
+
+/// `[[hosts]]`, in a fleet of `n` followers: every process on exactly one host, the ones no
+/// entry lists on the first. No entry: one host, `defaults::HOST_NAME`, runs everything.
+fn resolve_hosts(raw: &[RawHost], n: usize) -> Result<Vec<Host>, ScenarioError> {
+    let mut placed = std::collections::BTreeMap::new();
+    let mut hosts: Vec<Host> = Vec::with_capacity(raw.len().max(1));
+    for (i, h) in raw.iter().enumerate() {
+        check_host_name(&format!("hosts[{i}].name"), &h.name)?;
+        if let Some(j) = hosts.iter().position(|o| o.name == h.name) {
+            return Err(invalid(
+                format!("hosts[{i}].name"),
+                format!("\"{}\" is the name of hosts[{j}] already", h.name),
+            ));
+        }
+        let processes = h.resolve(i, n, &mut placed)?;
+        hosts.push(Host {
+            name: h.name.clone(),
+            processes,
+        });
+    }
+    if hosts.is_empty() {
+        hosts.push(Host {
+            name: defaults::HOST_NAME.to_string(),
+            processes: vec![],
+        });
+    }
+    let everyone = [ProcessId::Plant, ProcessId::Tracker]
+        .into_iter()
+        .chain((0..=n).map(ProcessId::robot));
+    hosts[0]
+        .processes
+        .extend(everyone.filter(|p| !placed.contains_key(p)));
+    // One order, whatever the file's, so a resolved file reads back equal.
+    for h in &mut hosts {
+        h.processes.sort();
+    }
+    Ok(hosts)
+}
+
 impl Scenario {
     /// Reads, parses and validates a scenario file.
     pub fn load(path: &Path, overrides: &Overrides) -> Result<Scenario, ScenarioError> {
@@ -1210,6 +1334,7 @@ impl Scenario {
         let wait = raw.ipc.unwrap_or_default().resolve()?;
         let faults = resolve_faults(&raw.faults, duration, followers.len())?;
         let placement = raw.placement.unwrap_or_default().resolve(ov)?;
+        let hosts = resolve_hosts(&raw.hosts, followers.len())?;
         Ok(Scenario {
             name,
             duration,
@@ -1232,6 +1357,7 @@ impl Scenario {
             faults,
             wait,
             placement,
+            hosts,
         })
     }
 
@@ -1259,6 +1385,7 @@ impl Scenario {
             faults: self.faults,
             wait: self.wait,
             placement: self.placement,
+            hosts: self.hosts,
         }
     }
 }
@@ -1309,6 +1436,26 @@ impl<C> Scenario<C> {
 
     pub fn ticks(&self, seconds: f64) -> u64 {
         (seconds * self.plant.rate_hz as f64).round() as u64
+    }
+
+    /// The index in `hosts` of the host that runs `p`, if `p` is a process of this fleet.
+    pub fn host_index_of(&self, p: ProcessId) -> Option<usize> {
+        self.hosts.iter().position(|h| h.processes.contains(&p))
+    }
+
+    /// The host that runs `p`, if `p` is a process of this fleet.
+    pub fn host_of(&self, p: ProcessId) -> Option<&Host> {
+        self.host_index_of(p).map(|i| &self.hosts[i])
+    }
+
+    /// The host of the station: the first.
+    pub fn station_host(&self) -> &Host {
+        &self.hosts[0]
+    }
+
+    /// Whether the whole fleet runs on one machine, as it does without `[[hosts]]`.
+    pub fn is_one_host(&self) -> bool {
+        self.hosts.len() == 1
     }
 
     pub fn camera(&self) -> CameraSchedule {
@@ -1392,6 +1539,7 @@ impl Scenario {
                 cpus: Some(RawCpus::of(&self.placement.cpus)),
                 layout: Some(RawWord::Known(self.placement.layout)),
             }),
+            hosts: self.raw_hosts(),
             faults: self
                 .faults
                 .iter()
@@ -1417,6 +1565,23 @@ impl Scenario {
             radius,
             semi_axes,
         }
+    }
+
+    /// `[[hosts]]` as written back: nothing for the implicit single host, so a scenario without
+    /// the section resolves to the very file it always did.
+    fn raw_hosts(&self) -> Vec<RawHost> {
+        if let [only] = self.hosts.as_slice() {
+            if only.name == defaults::HOST_NAME {
+                return vec![];
+            }
+        }
+        self.hosts
+            .iter()
+            .map(|h| RawHost {
+                name: h.name.clone(),
+                processes: h.processes.iter().map(ProcessId::to_string).collect(),
+            })
+            .collect()
     }
 
     fn raw_followers(&self) -> RawFollowers {
@@ -1964,6 +2129,197 @@ mod tests {
     }
 }
 
+#[cfg(test)]
+mod hosts {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse(text, Path::new("test.toml"), &Overrides::default())
+    }
+
+    fn err(text: &str) -> String {
+        match parse(text) {
+            Ok(_) => panic!("accepted:\n{text}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    const FLEET: &str = "[followers]\ncount = 4\n";
+
+    fn host(name: &str, processes: &[&str]) -> String {
+        let list: Vec<String> = processes.iter().map(|p| format!("\"{p}\"")).collect();
+        format!(
+            "[[hosts]]\nname = \"{name}\"\nprocesses = [{}]\n",
+            list.join(", ")
+        )
+    }
+
+    fn every_process(n: usize) -> Vec<ProcessId> {
+        let mut all = vec![ProcessId::Plant, ProcessId::Tracker, ProcessId::Leader];
+        all.extend((1..=n).map(ProcessId::Follower));
+        all
+    }
+
+    #[test]
+    fn without_hosts_one_host_runs_everything_and_the_files_do_not_change() {
+        let s = parse(FLEET).expect("valid");
+        let local = Host {
+            name: defaults::HOST_NAME.into(),
+            processes: every_process(4),
+        };
+        assert_eq!(s.hosts, vec![local.clone()]);
+        assert!(s.is_one_host());
+        assert_eq!(s.station_host(), &local);
+        for p in every_process(4) {
+            assert_eq!(s.host_index_of(p), Some(0), "{p}");
+        }
+        assert_eq!(s.host_of(ProcessId::Follower(5)), None);
+        assert!(!s.to_resolved_toml().contains("hosts"));
+        assert!(!s.to_fleet_toml().contains("hosts"));
+        // The implicit host spelt out is the same scenario, and writes the same files.
+        let all: Vec<String> = every_process(4).iter().map(|p| p.to_string()).collect();
+        let all: Vec<&str> = all.iter().map(String::as_str).collect();
+        let spelt = parse(&format!("{FLEET}{}", host("local", &all))).expect("valid");
+        assert_eq!(spelt, s);
+        assert_eq!(spelt.to_resolved_toml(), s.to_resolved_toml());
+    }
+
+    #[test]
+    fn hosts_resolve_with_the_unlisted_on_the_first() {
+        let text = format!(
+            "{FLEET}{}{}",
+            host("base", &["plant", "leader"]),
+            host("shelf-a", &["follower-3", "follower-1"])
+        );
+        let s = parse(&text).expect("valid");
+        let base = [ProcessId::Plant, ProcessId::Tracker, ProcessId::Leader];
+        let mut base = base.to_vec();
+        base.extend([ProcessId::Follower(2), ProcessId::Follower(4)]);
+        assert_eq!(s.hosts[0].processes, base);
+        assert_eq!(
+            s.hosts[1].processes,
+            [ProcessId::Follower(1), ProcessId::Follower(3)]
+        );
+        assert_eq!(
+            s.host_of(ProcessId::Follower(3)).map(|h| h.name.as_str()),
+            Some("shelf-a")
+        );
+        assert_eq!(s.host_index_of(ProcessId::Tracker), Some(0));
+        assert_eq!(s.station_host().name, "base");
+        assert!(!s.is_one_host());
+        let back = parse(&s.to_resolved_toml()).expect("resolved file is valid");
+        assert_eq!(back, s);
+        let fleet = FleetScenario::parse_fleet(&s.to_fleet_toml(), Path::new("f")).expect("fleet");
+        assert_eq!(fleet.hosts, s.hosts);
+    }
+
+    #[test]
+    fn a_single_named_host_is_kept() {
+        let s = parse(&format!("{FLEET}{}", host("base", &["plant"]))).expect("valid");
+        assert_eq!(s.hosts.len(), 1);
+        assert_eq!(s.hosts[0].processes, every_process(4));
+        assert!(s.to_resolved_toml().contains("name = \"base\""));
+        assert_eq!(parse(&s.to_resolved_toml()).expect("valid"), s);
+    }
+
+    #[test]
+    fn an_unknown_process_is_refused_by_field() {
+        for word in ["follower-5", "follower-0", "station", "Leader", ""] {
+            let e = err(&format!(
+                "{FLEET}{}{}",
+                host("a", &["plant"]),
+                host("b", &["leader", word])
+            ));
+            assert!(
+                e.starts_with("hosts[1].processes[1] ")
+                    && e.contains("not a process of this fleet"),
+                "{word}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_process_on_two_hosts_is_refused_by_field() {
+        let e = err(&format!(
+            "{FLEET}{}{}",
+            host("a", &["plant", "follower-2"]),
+            host("b", &["leader", "tracker", "follower-2"])
+        ));
+        assert!(
+            e.starts_with("hosts[1].processes[2] ") && e.contains("hosts[0]"),
+            "{e}"
+        );
+        let e = err(&format!("{FLEET}{}", host("a", &["leader", "leader"])));
+        assert!(
+            e.starts_with("hosts[0].processes[1] ") && e.contains("twice"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn an_empty_host_is_refused_by_field() {
+        let e = err(&format!(
+            "{FLEET}{}{}",
+            host("a", &["plant"]),
+            host("b", &[])
+        ));
+        assert!(
+            e.starts_with("hosts[1].processes ") && e.contains("empty"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn duplicate_host_names_are_refused_by_field() {
+        let e = err(&format!(
+            "{FLEET}{}{}{}",
+            host("a", &["plant"]),
+            host("b", &["leader"]),
+            host("a", &["tracker"])
+        ));
+        assert!(
+            e.starts_with("hosts[2].name ") && e.contains("hosts[0]"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn bad_host_names_are_refused_with_what_is_allowed() {
+        let long = "a".repeat(MAX_HOST_NAME + 1);
+        for name in [
+            "",
+            "Base",
+            "shelf_a",
+            "a/b",
+            "a*",
+            "**",
+            "a b",
+            "é",
+            long.as_str(),
+        ] {
+            let e = err(&format!("{FLEET}{}", host(name, &["plant"])));
+            assert!(
+                e.starts_with("hosts[0].name ") && e.contains("a-z, 0-9 and '-'"),
+                "{name:?}: {e}"
+            );
+        }
+        let longest = "a".repeat(MAX_HOST_NAME);
+        for name in ["base", "shelf-a", "0", longest.as_str()] {
+            parse(&format!("{FLEET}{}", host(name, &["plant"]))).expect(name);
+        }
+    }
+
+    #[test]
+    fn unknown_keys_in_a_host_are_refused() {
+        let e = err(&format!(
+            "{FLEET}[[hosts]]\nname = \"a\"\nprocesses = [\"plant\"]\naddress = \"x\"\n"
+        ));
+        assert!(e.contains("address"), "{e}");
+        let e = err(&format!("{FLEET}[[hosts]]\nprocesses = [\"plant\"]\n"));
+        assert!(e.contains("name"), "{e}");
+    }
+}
+
 /// docs/scenario.md's table "Fields and defaults", checked against `defaults`.
 #[cfg(test)]
 mod documented_defaults {
@@ -2044,6 +2400,10 @@ mod documented_defaults {
             ("ipc.spin_us", text(spins)),
             ("placement.cpus", value(RawCpus::of(&PLACEMENT.cpus))),
             ("placement.layout", value(PLACEMENT.layout.as_str())),
+            (
+                "[[hosts]]",
+                text(format!("one host, \"{HOST_NAME}\", runs every process")),
+            ),
             ("[[faults]]", Shown::Absent),
         ]
     }

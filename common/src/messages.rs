@@ -125,7 +125,9 @@ pub struct PlantStateHeader {
 }
 
 /// What the camera saw of one robot, on `robot/<id>/pose`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable,
+)]
 #[repr(C)]
 #[type_name("Pose")]
 pub struct Pose {
@@ -144,7 +146,7 @@ pub const MAX_NEIGHBOURS: usize = 32;
 
 /// A follower's range-sensor view (Assumption 3), on `robot/<id>/neighbours`.
 /// `rel[j] = q_self − q_other` for the first `count` followers within R_d, in robot-id order.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C)]
 #[type_name("Neighbours")]
 pub struct Neighbours {
@@ -174,7 +176,9 @@ impl Default for Neighbours {
 }
 
 /// The leader's broadcast on `leader/state`: its state as it knows it from the camera.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable,
+)]
 #[repr(C)]
 #[type_name("LeaderState")]
 pub struct LeaderState {
@@ -190,7 +194,9 @@ pub struct LeaderState {
 
 /// A controller's answer to a frame, on `robot/<id>/cmd`. The terms are carried beside their sum
 /// so that a recording explains itself.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable,
+)]
 #[repr(C)]
 #[type_name("Command")]
 pub struct Command {

@@ -1,0 +1,241 @@
+//! The two halves of a bridged service: [`Outbound`] forwards what the writer publishes on its
+//! host's iceoryx2 service to Zenoh; [`Inbound`] takes it from Zenoh on a reader's host, checks
+//! it ([`Opener`]) and publishes it on that host's iceoryx2 service, where the reader sees an
+//! ordinary local writer. Each counts what it forwarded and what it refused, by reason.
+
+use crate::wire::{Dropped, Opener, Sealer, Wire};
+use crate::{zctx, BridgeError};
+use common::ipc::{Limits, Svc};
+use common::services::Topic;
+use iceoryx2::node::Node;
+use iceoryx2::port::{
+    publisher::Publisher as IoxPublisher, subscriber::Subscriber as IoxSubscriber,
+};
+use std::time::{Duration, Instant};
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::key_expr::KeyExpr;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::sample::Sample;
+use zenoh::{Session, Wait};
+
+/// What one half of a bridged service did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Counters {
+    pub forwarded: u64,
+    /// Wrong length, another message kind, or a count field past its array.
+    pub dropped_size: u64,
+    /// Another protocol version or magic: another ringleader (or not ringleader) on the key.
+    pub dropped_version: u64,
+    pub dropped_nan: u64,
+    /// A robot id outside the fleet, or not the robot of the key.
+    pub dropped_unknown_robot: u64,
+    /// Not sent by the agent of the host that runs the service's writer.
+    pub dropped_foreign: u64,
+}
+
+impl Counters {
+    pub fn count(&mut self, d: Dropped) {
+        let c = match d {
+            Dropped::Size => &mut self.dropped_size,
+            Dropped::Version => &mut self.dropped_version,
+            Dropped::Nan => &mut self.dropped_nan,
+            Dropped::UnknownRobot => &mut self.dropped_unknown_robot,
+            Dropped::Foreign => &mut self.dropped_foreign,
+        };
+        *c += 1;
+    }
+
+    pub fn dropped(&self) -> u64 {
+        self.dropped_size
+            + self.dropped_version
+            + self.dropped_nan
+            + self.dropped_unknown_robot
+            + self.dropped_foreign
+    }
+}
+
+/// iceoryx2 → Zenoh for one service of the host's writer.
+pub struct Outbound<T: Wire + Copy + 'static> {
+    name: String,
+    subscriber: IoxSubscriber<Svc, T, ()>,
+    publisher: Publisher<'static>,
+    sealer: Sealer,
+    counters: Counters,
+}
+
+impl<T: Wire + Copy + 'static> Outbound<T> {
+    /// Reads `topic` on `node` and publishes it on `key`, sealed by `sealer`.
+    pub fn open(
+        node: &Node<Svc>,
+        limits: &Limits,
+        topic: &Topic<T>,
+        session: &Session,
+        key: KeyExpr<'static>,
+        sealer: Sealer,
+    ) -> Result<Self, BridgeError> {
+        let subscriber = topic.subscriber(node, limits)?;
+        let publisher = declare_publisher(session, key)?;
+        Ok(Outbound {
+            name: topic.name.clone(),
+            subscriber,
+            publisher,
+            sealer,
+            counters: Counters::default(),
+        })
+    }
+
+    /// Forwards every sample the iceoryx2 subscriber holds, oldest first; returns how many.
+    pub fn pump(&mut self) -> Result<usize, BridgeError> {
+        let mut sent = 0;
+        loop {
+            let sample = common::ipc::ctx(self.subscriber.receive(), || {
+                format!("receiving on {}", self.name)
+            })?;
+            let Some(sample) = sample else {
+                return Ok(sent);
+            };
+            let bytes = self.sealer.seal(sample.payload());
+            zctx(self.publisher.put(bytes).wait(), || {
+                format!("putting on {}", self.publisher.key_expr())
+            })?;
+            self.counters.forwarded += 1;
+            sent += 1;
+        }
+    }
+
+    /// Whether a subscriber on another session matches within `timeout`: a put before that
+    /// reaches no one.
+    pub fn wait_matched(&self, timeout: Duration) -> Result<bool, BridgeError> {
+        wait_matched(&self.publisher, timeout)
+    }
+
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+}
+
+/// Zenoh → iceoryx2 for one service whose writer runs on another host.
+pub struct Inbound<T: Wire + Copy + 'static> {
+    name: String,
+    subscriber: Subscriber<FifoChannelHandler<Sample>>,
+    publisher: IoxPublisher<Svc, T, ()>,
+    opener: Opener,
+    counters: Counters,
+}
+
+impl<T: Wire + Copy + 'static> Inbound<T> {
+    /// Receives `key`, accepts what `opener` accepts, and publishes it on `topic` on `node`.
+    pub fn open(
+        node: &Node<Svc>,
+        limits: &Limits,
+        topic: &Topic<T>,
+        session: &Session,
+        key: KeyExpr<'static>,
+        opener: Opener,
+    ) -> Result<Self, BridgeError> {
+        let publisher = topic.publisher(node, limits)?;
+        let subscriber = zctx(session.declare_subscriber(key.clone()).wait(), || {
+            format!("subscribing to {key}")
+        })?;
+        Ok(Inbound {
+            name: topic.name.clone(),
+            subscriber,
+            publisher,
+            opener,
+            counters: Counters::default(),
+        })
+    }
+
+    /// Waits up to `timeout` for a sample, then handles it and every sample already queued
+    /// behind it; returns how many were delivered. Refused samples are counted, not returned.
+    pub fn pump(&mut self, timeout: Duration) -> Result<usize, BridgeError> {
+        let first = zctx(self.subscriber.recv_timeout(timeout), || {
+            format!("receiving {}", self.subscriber.key_expr())
+        })?;
+        let Some(first) = first else {
+            return Ok(0);
+        };
+        let mut delivered = self.deliver(&first)?;
+        while let Some(s) = zctx(self.subscriber.try_recv(), || {
+            format!("receiving {}", self.subscriber.key_expr())
+        })? {
+            delivered += self.deliver(&s)?;
+        }
+        Ok(delivered)
+    }
+
+    /// Pumps until `n` samples were delivered in all or `timeout` has passed; returns how many.
+    pub fn pump_until(&mut self, n: usize, timeout: Duration) -> Result<usize, BridgeError> {
+        let deadline = Instant::now() + timeout;
+        let mut delivered = 0;
+        while delivered < n {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                break;
+            }
+            delivered += self.pump(left)?;
+        }
+        Ok(delivered)
+    }
+
+    fn deliver(&mut self, sample: &Sample) -> Result<usize, BridgeError> {
+        let bytes = sample.payload().to_bytes();
+        match self.opener.open::<T>(&bytes) {
+            Ok(msg) => {
+                common::ipc::ctx(self.publisher.send_copy(msg), || {
+                    format!("sending on {}", self.name)
+                })?;
+                self.counters.forwarded += 1;
+                Ok(1)
+            }
+            Err(e) => {
+                tracing::debug!(key = %sample.key_expr(), error = %e, "bridged sample dropped");
+                self.counters.count(e.dropped());
+                Ok(0)
+            }
+        }
+    }
+
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+}
+
+pub(crate) fn declare_publisher(
+    session: &Session,
+    key: KeyExpr<'static>,
+) -> Result<Publisher<'static>, BridgeError> {
+    // Express: a hot-path message goes out at once rather than waiting to fill a batch.
+    zctx(
+        session.declare_publisher(key.clone()).express(true).wait(),
+        || format!("declaring a publisher on {key}"),
+    )
+}
+
+/// Whether `publisher` has a matching subscriber within `timeout`, woken by Zenoh's matching
+/// listener rather than by polling.
+pub fn wait_matched(publisher: &Publisher<'_>, timeout: Duration) -> Result<bool, BridgeError> {
+    let key = publisher.key_expr().to_string();
+    let listener = zctx(publisher.matching_listener().wait(), || {
+        format!("matching listener on {key}")
+    })?;
+    // Read after the listener exists, so a match in between is not missed.
+    let now = zctx(publisher.matching_status().wait(), || {
+        format!("matching status of {key}")
+    })?;
+    if now.matching() {
+        return Ok(true);
+    }
+    let deadline = Instant::now() + timeout;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let status = zctx(listener.recv_timeout(left), || {
+            format!("matching status of {key}")
+        })?;
+        match status {
+            Some(s) if s.matching() => return Ok(true),
+            Some(_) if !left.is_zero() => continue,
+            _ => return Ok(false),
+        }
+    }
+}

@@ -1,0 +1,147 @@
+//! Which bridged services cross between which hosts, from the scenario's `[[hosts]]`: a
+//! service crosses when one of its readers runs on another host than its single writer. Only
+//! the writer's host may send it, which is what the receiving side checks.
+
+use common::id::ProcessId;
+use common::scenario::Scenario;
+
+/// A hot-path service the bridge can carry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Service {
+    /// `robot/<id>/pose`: tracker → robot.
+    Pose(usize),
+    /// `robot/<id>/neighbours`: tracker → follower.
+    Neighbours(usize),
+    /// `robot/<id>/cmd`: robot → plant.
+    Cmd(usize),
+    /// `leader/state`: leader → followers.
+    LeaderState,
+}
+
+impl Service {
+    /// Its iceoryx2 name, as `common::services` opens it.
+    pub fn name(self) -> String {
+        use common::services;
+        match self {
+            Service::Pose(r) => services::pose(r).name,
+            Service::Neighbours(r) => services::neighbours(r).name,
+            Service::Cmd(r) => services::cmd(r).name,
+            Service::LeaderState => services::leader_state().name,
+        }
+    }
+
+    /// The robot whose service it is.
+    pub fn robot(self) -> Option<usize> {
+        match self {
+            Service::Pose(r) | Service::Neighbours(r) | Service::Cmd(r) => Some(r),
+            Service::LeaderState => None,
+        }
+    }
+
+    /// Its one writer, and its readers, in a fleet of `n` followers.
+    pub fn ends(self, n: usize) -> (ProcessId, Vec<ProcessId>) {
+        match self {
+            Service::Pose(r) | Service::Neighbours(r) => {
+                (ProcessId::Tracker, vec![ProcessId::robot(r)])
+            }
+            Service::Cmd(r) => (ProcessId::robot(r), vec![ProcessId::Plant]),
+            Service::LeaderState => (
+                ProcessId::Leader,
+                (1..=n).map(ProcessId::Follower).collect(),
+            ),
+        }
+    }
+}
+
+/// A service that crosses hosts: sent by host `from` (indices into `[[hosts]]`), received by
+/// each host of `to`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Crossing {
+    pub service: Service,
+    pub from: usize,
+    pub to: Vec<usize>,
+}
+
+/// Every bridged service of the fleet, crossing or not.
+pub fn services(n: usize) -> Vec<Service> {
+    let mut all = vec![Service::LeaderState];
+    for r in 0..=n {
+        all.push(Service::Pose(r));
+        if r > 0 {
+            all.push(Service::Neighbours(r));
+        }
+        all.push(Service::Cmd(r));
+    }
+    all
+}
+
+/// The services that cross hosts in `s`; none on one host.
+pub fn crossings<C>(s: &Scenario<C>) -> Vec<Crossing> {
+    let n = s.follower_count();
+    let host = |p: ProcessId| s.host_index_of(p);
+    services(n)
+        .into_iter()
+        .filter_map(|service| {
+            let (writer, readers) = service.ends(n);
+            let from = host(writer)?;
+            let mut to: Vec<usize> = readers.into_iter().filter_map(host).collect();
+            to.sort_unstable();
+            to.dedup();
+            to.retain(|&h| h != from);
+            (!to.is_empty()).then_some(Crossing { service, from, to })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use common::scenario::Overrides;
+    use std::path::Path;
+
+    fn scenario(text: &str) -> Scenario {
+        Scenario::parse(text, Path::new("t.toml"), &Overrides::default()).expect("valid")
+    }
+
+    #[test]
+    fn one_host_has_no_crossings() {
+        assert!(crossings(&scenario("[followers]\ncount = 3\n")).is_empty());
+    }
+
+    #[test]
+    fn the_services_of_remote_robots_cross_and_nothing_else() {
+        let s = scenario(
+            "[followers]\ncount = 3\n[[hosts]]\nname = \"base\"\nprocesses = [\"plant\"]\n[[hosts]]\nname = \"shelf\"\nprocesses = [\"follower-2\", \"follower-3\"]\n",
+        );
+        let c = crossings(&s);
+        let of = |service| c.iter().find(|x| x.service == service).cloned();
+        for r in [2, 3] {
+            let down = Some(Crossing {
+                service: Service::Pose(r),
+                from: 0,
+                to: vec![1],
+            });
+            assert_eq!(of(Service::Pose(r)), down);
+            let view = Some(Crossing {
+                service: Service::Neighbours(r),
+                from: 0,
+                to: vec![1],
+            });
+            assert_eq!(of(Service::Neighbours(r)), view);
+            let up = Some(Crossing {
+                service: Service::Cmd(r),
+                from: 1,
+                to: vec![0],
+            });
+            assert_eq!(of(Service::Cmd(r)), up);
+        }
+        let leader = Some(Crossing {
+            service: Service::LeaderState,
+            from: 0,
+            to: vec![1],
+        });
+        assert_eq!(of(Service::LeaderState), leader);
+        assert_eq!(c.len(), 7, "{c:?}");
+        assert_eq!(Service::Cmd(3).name(), "robot/3/cmd");
+    }
+}

@@ -1,0 +1,608 @@
+//! The encoding of a bridged message: a 32-byte [`Header`], then the message's own `#[repr(C)]`
+//! bytes (docs/wire-types.md), read back through `bytemuck` (the messages are `Pod`: plain
+//! numbers, no padding, every bit pattern a value), then checked. Nothing is serialised: the
+//! bytes on Zenoh are the bytes in shared memory.
+//!
+//! The header says which protocol, which message and which host sent it, and carries an origin
+//! tag: HMAC-SHA3-256 (truncated to 128 bits) under the sending host's key, over the header, the
+//! Zenoh key and the message. A receiver accepts a service only from the one host that runs its
+//! writer, so a session that is not that host's agent cannot deliver, say, a robot's commands:
+//! it does not hold that host's key. Zenoh's own source info cannot prove this: it is whatever the
+//! sender chose to attach (docs/hosts.md, "The command-origin check").
+
+use bytemuck::{Pod, Zeroable};
+use common::messages::{all_finite, Command, LeaderState, Neighbours, Pose, MAX_NEIGHBOURS};
+use hmac::{Hmac, Mac};
+use iceoryx2::prelude::ZeroCopySend;
+use sha3::Sha3_256;
+
+/// `RLZB` read as a little-endian u32: a peer of the other byte order reads it reversed, so a
+/// byte-order mismatch is a clear error instead of garbage numbers.
+pub const MAGIC: u32 = u32::from_le_bytes(*b"RLZB");
+
+/// The bridge protocol's version: bump it with any change of the header, of a bridged message's
+/// layout or of the tag.
+pub const VERSION: u16 = 1;
+
+pub const TAG_LEN: usize = 16;
+
+/// What precedes every bridged message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Pod, Zeroable)]
+#[repr(C)]
+pub struct Header {
+    pub magic: u32,
+    pub version: u16,
+    /// The sender's index in the scenario's `[[hosts]]`.
+    pub host: u16,
+    /// `Wire::KIND` of the message that follows.
+    pub kind: u16,
+    pub _pad: u16,
+    /// `size_of` the message that follows.
+    pub len: u32,
+    pub tag: [u8; TAG_LEN],
+}
+
+pub const HEADER_LEN: usize = core::mem::size_of::<Header>();
+
+/// A message that may cross hosts.
+pub trait Wire: Pod + ZeroCopySend + core::fmt::Debug {
+    /// Names the message in the header, so that a message of one type never reads as another.
+    const KIND: u16;
+    const NAME: &'static str;
+
+    /// Every float of the message is finite.
+    fn finite(&self) -> bool;
+
+    /// The robot the message is of or for, for the messages that say.
+    fn robot(&self) -> Option<u32>;
+
+    /// Any further check of the message's own fields.
+    fn check_fields(&self) -> Result<(), DecodeError> {
+        Ok(())
+    }
+}
+
+impl Wire for Pose {
+    const KIND: u16 = 1;
+    const NAME: &'static str = "Pose";
+    fn finite(&self) -> bool {
+        self.t_capture.is_finite() && all_finite(&[self.q, self.v])
+    }
+    fn robot(&self) -> Option<u32> {
+        Some(self.robot)
+    }
+}
+
+impl Wire for Neighbours {
+    const KIND: u16 = 2;
+    const NAME: &'static str = "Neighbours";
+    fn finite(&self) -> bool {
+        all_finite(&self.rel)
+    }
+    fn robot(&self) -> Option<u32> {
+        Some(self.robot)
+    }
+    fn check_fields(&self) -> Result<(), DecodeError> {
+        if self.count as usize > MAX_NEIGHBOURS {
+            return Err(DecodeError::Count { count: self.count });
+        }
+        Ok(())
+    }
+}
+
+impl Wire for LeaderState {
+    const KIND: u16 = 3;
+    const NAME: &'static str = "LeaderState";
+    fn finite(&self) -> bool {
+        self.t_capture.is_finite() && all_finite(&[self.q, self.v])
+    }
+    fn robot(&self) -> Option<u32> {
+        None
+    }
+}
+
+impl Wire for Command {
+    const KIND: u16 = 4;
+    const NAME: &'static str = "Command";
+    fn finite(&self) -> bool {
+        all_finite(&[
+            self.u,
+            self.tracking,
+            self.damping,
+            self.avoidance,
+            self.circulation,
+            self.centripetal,
+        ])
+    }
+    fn robot(&self) -> Option<u32> {
+        Some(self.robot)
+    }
+}
+
+/// Why a message from the network was not delivered.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("{got} bytes, expected {want} (header and {name})")]
+    Size {
+        got: usize,
+        want: usize,
+        name: &'static str,
+    },
+    #[error("message kind {got} where kind {want} ({name}) was expected")]
+    Kind {
+        got: u16,
+        want: u16,
+        name: &'static str,
+    },
+    #[error("neighbour count {count} is more than the {MAX_NEIGHBOURS} a view holds")]
+    Count { count: u32 },
+    #[error("magic {got:#010x}, expected {MAGIC:#010x}: not a ringleader bridge message, or another byte order")]
+    Magic { got: u32 },
+    #[error("bridge protocol version {got}, this ringleader speaks {VERSION}: both hosts need the same ringleader version")]
+    Version { got: u16 },
+    #[error("sent as host {claimed}; only host {expected} writes this service")]
+    ForeignHost { claimed: u16, expected: u16 },
+    #[error("the origin tag does not verify under host {expected}'s key")]
+    Tag { expected: u16 },
+    #[error("a {name} with a NaN or infinite number")]
+    NonFinite { name: &'static str },
+    #[error("robot {robot} is not a robot of this fleet ({robots} robots)")]
+    UnknownRobot { robot: u32, robots: usize },
+    #[error("robot {robot} on the service of robot {expected}")]
+    WrongRobot { robot: u32, expected: usize },
+}
+
+/// Which counter a refused message adds to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dropped {
+    Size,
+    Version,
+    Nan,
+    UnknownRobot,
+    Foreign,
+}
+
+impl DecodeError {
+    pub fn dropped(&self) -> Dropped {
+        match self {
+            DecodeError::Size { .. } | DecodeError::Kind { .. } | DecodeError::Count { .. } => {
+                Dropped::Size
+            }
+            DecodeError::Magic { .. } | DecodeError::Version { .. } => Dropped::Version,
+            DecodeError::ForeignHost { .. } | DecodeError::Tag { .. } => Dropped::Foreign,
+            DecodeError::NonFinite { .. } => Dropped::Nan,
+            DecodeError::UnknownRobot { .. } | DecodeError::WrongRobot { .. } => {
+                Dropped::UnknownRobot
+            }
+        }
+    }
+}
+
+/// A host's secret for origin tags. Whoever holds it can speak as the host, so the agent of a
+/// host holds its own key and the keys of the hosts whose services it receives, nothing more.
+#[derive(Clone, PartialEq, Eq)]
+pub struct HostKey([u8; 32]);
+
+impl HostKey {
+    pub fn from_bytes(bytes: [u8; 32]) -> Self {
+        HostKey(bytes)
+    }
+
+    /// A fresh random key (the OS-seeded CSPRNG of `rand`).
+    pub fn generate() -> Self {
+        HostKey(rand::random())
+    }
+
+    fn mac(&self, header: &Header, key_expr: &str, body: &[u8]) -> Hmac<Sha3_256> {
+        // A key of any length is valid for HMAC: `new_from_slice` cannot fail on 32 bytes.
+        let mut mac = match Hmac::<Sha3_256>::new_from_slice(&self.0) {
+            Ok(m) => m,
+            Err(_) => unreachable!("HMAC takes keys of any length"),
+        };
+        let unsigned = Header {
+            tag: [0; TAG_LEN],
+            ..*header
+        };
+        mac.update(bytemuck::bytes_of(&unsigned));
+        mac.update(&(key_expr.len() as u32).to_le_bytes());
+        mac.update(key_expr.as_bytes());
+        mac.update(body);
+        mac
+    }
+}
+
+impl core::fmt::Debug for HostKey {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("HostKey(..)")
+    }
+}
+
+/// Encodes the messages a host sends on one key.
+#[derive(Debug, Clone)]
+pub struct Sealer {
+    host: u16,
+    key: HostKey,
+    key_expr: String,
+}
+
+impl Sealer {
+    /// Messages of host `host` (its index in `[[hosts]]`), tagged with its key, on `key_expr`.
+    pub fn new(host: u16, key: HostKey, key_expr: &str) -> Self {
+        Sealer {
+            host,
+            key,
+            key_expr: key_expr.to_string(),
+        }
+    }
+
+    pub fn seal<T: Wire>(&self, msg: &T) -> Vec<u8> {
+        self.seal_as(msg, Header::of::<T>(self.host))
+    }
+
+    /// `seal` with a header of the caller's: tests forge other versions and hosts with it.
+    pub fn seal_as<T: Wire>(&self, msg: &T, mut header: Header) -> Vec<u8> {
+        let body = bytemuck::bytes_of(msg);
+        let tag = self
+            .key
+            .mac(&header, &self.key_expr, body)
+            .finalize()
+            .into_bytes();
+        header.tag.copy_from_slice(&tag[..TAG_LEN]);
+        let mut out = Vec::with_capacity(HEADER_LEN + body.len());
+        out.extend_from_slice(bytemuck::bytes_of(&header));
+        out.extend_from_slice(body);
+        out
+    }
+}
+
+impl Header {
+    /// The untagged header of a `T` from host `host`.
+    pub fn of<T: Wire>(host: u16) -> Header {
+        Header {
+            magic: MAGIC,
+            version: VERSION,
+            host,
+            kind: T::KIND,
+            _pad: 0,
+            len: core::mem::size_of::<T>() as u32,
+            tag: [0; TAG_LEN],
+        }
+    }
+}
+
+/// Decodes and checks the messages of one key, which only host `origin` may write.
+#[derive(Debug, Clone)]
+pub struct Opener {
+    origin: u16,
+    key: HostKey,
+    key_expr: String,
+    robots: usize,
+    /// The robot the key is of (`robot/<id>/…`), if any.
+    robot: Option<usize>,
+}
+
+impl Opener {
+    /// Accepts on `key_expr` only what host `origin` tagged with `key`, of a fleet of `robots`
+    /// robots, and of robot `robot` when the key names one.
+    pub fn new(
+        origin: u16,
+        key: HostKey,
+        key_expr: &str,
+        robots: usize,
+        robot: Option<usize>,
+    ) -> Self {
+        Opener {
+            origin,
+            key,
+            key_expr: key_expr.to_string(),
+            robots,
+            robot,
+        }
+    }
+
+    /// The message in `bytes`, or why it must not be delivered. Checks run from the outside in:
+    /// framing and version first (a peer of another version is told as such, whatever its tag
+    /// scheme), then the origin, then the content.
+    pub fn open<T: Wire>(&self, bytes: &[u8]) -> Result<T, DecodeError> {
+        let header = self.header::<T>(bytes)?;
+        let body = &bytes[HEADER_LEN..];
+        if header.host != self.origin {
+            return Err(DecodeError::ForeignHost {
+                claimed: header.host,
+                expected: self.origin,
+            });
+        }
+        let mac = self.key.mac(&header, &self.key_expr, body);
+        if mac.verify_truncated_left(&header.tag).is_err() {
+            return Err(DecodeError::Tag {
+                expected: self.origin,
+            });
+        }
+        let msg: T = bytemuck::pod_read_unaligned(body);
+        self.check(&msg)?;
+        Ok(msg)
+    }
+
+    fn header<T: Wire>(&self, bytes: &[u8]) -> Result<Header, DecodeError> {
+        let want = HEADER_LEN + core::mem::size_of::<T>();
+        let size = DecodeError::Size {
+            got: bytes.len(),
+            want,
+            name: T::NAME,
+        };
+        let Some(head) = bytes.get(..HEADER_LEN) else {
+            return Err(size);
+        };
+        let header: Header = bytemuck::pod_read_unaligned(head);
+        if header.magic != MAGIC {
+            return Err(DecodeError::Magic { got: header.magic });
+        }
+        if header.version != VERSION {
+            return Err(DecodeError::Version {
+                got: header.version,
+            });
+        }
+        if header.kind != T::KIND {
+            return Err(DecodeError::Kind {
+                got: header.kind,
+                want: T::KIND,
+                name: T::NAME,
+            });
+        }
+        if bytes.len() != want || header.len as usize != core::mem::size_of::<T>() {
+            return Err(size);
+        }
+        Ok(header)
+    }
+
+    fn check<T: Wire>(&self, msg: &T) -> Result<(), DecodeError> {
+        if !msg.finite() {
+            return Err(DecodeError::NonFinite { name: T::NAME });
+        }
+        if let Some(robot) = msg.robot() {
+            if robot as usize >= self.robots {
+                return Err(DecodeError::UnknownRobot {
+                    robot,
+                    robots: self.robots,
+                });
+            }
+            if let Some(expected) = self.robot.filter(|&r| r != robot as usize) {
+                return Err(DecodeError::WrongRobot { robot, expected });
+            }
+        }
+        msg.check_fields()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const KEY: &str = "ringleader/run/robot/3/cmd";
+
+    fn cmd(robot: u32) -> Command {
+        Command {
+            frame: 7,
+            seq: 8,
+            stamp_ns: 9,
+            u: [1.5, -2.0],
+            robot,
+            valid: 1,
+            ..Command::default()
+        }
+    }
+
+    fn pair() -> (Sealer, Opener) {
+        let key = HostKey::from_bytes([7; 32]);
+        (
+            Sealer::new(2, key.clone(), KEY),
+            Opener::new(2, key, KEY, 5, Some(3)),
+        )
+    }
+
+    #[test]
+    fn the_header_has_no_padding_and_a_fixed_size() {
+        assert_eq!(HEADER_LEN, 32);
+        assert_eq!(core::mem::offset_of!(Header, tag), 16);
+    }
+
+    #[test]
+    fn a_sealed_message_opens_equal() {
+        let (s, o) = pair();
+        let bytes = s.seal(&cmd(3));
+        assert_eq!(bytes.len(), HEADER_LEN + 136);
+        assert_eq!(o.open::<Command>(&bytes), Ok(cmd(3)));
+        // Unaligned, as a network buffer may be.
+        let mut shifted = vec![0u8];
+        shifted.extend_from_slice(&bytes);
+        assert_eq!(o.open::<Command>(&shifted[1..]), Ok(cmd(3)));
+    }
+
+    #[test]
+    fn every_kind_of_bad_message_is_its_own_error() {
+        let (s, o) = pair();
+        let good = s.seal(&cmd(3));
+        let size = |e: &DecodeError| matches!(e, DecodeError::Size { .. });
+        let open = |b: &[u8]| o.open::<Command>(b).expect_err("refused");
+        assert!(size(&open(&good[..good.len() - 1])));
+        assert!(size(&open(&good[..10])));
+        assert!(size(&open(&[good.as_slice(), &[0]].concat())));
+        assert!(matches!(open(&[]), DecodeError::Size { got: 0, .. }));
+        // A Pose on a command key.
+        let pose = s.seal(&Pose::default());
+        assert!(matches!(
+            open(&pose),
+            DecodeError::Kind {
+                got: 1,
+                want: 4,
+                ..
+            }
+        ));
+        let mut other = Header::of::<Command>(2);
+        other.version = VERSION + 1;
+        assert_eq!(
+            open(&s.seal_as(&cmd(3), other)),
+            DecodeError::Version { got: 2 }
+        );
+        let swapped = Header {
+            magic: MAGIC.swap_bytes(),
+            ..Header::of::<Command>(2)
+        };
+        assert!(matches!(
+            open(&s.seal_as(&cmd(3), swapped)),
+            DecodeError::Magic { .. }
+        ));
+        let nan = Command {
+            damping: [0.0, f64::NAN],
+            ..cmd(3)
+        };
+        assert!(matches!(open(&s.seal(&nan)), DecodeError::NonFinite { .. }));
+        let inf = Command {
+            u: [f64::INFINITY, 0.0],
+            ..cmd(3)
+        };
+        assert!(matches!(open(&s.seal(&inf)), DecodeError::NonFinite { .. }));
+        assert_eq!(
+            open(&s.seal(&cmd(5))),
+            DecodeError::UnknownRobot {
+                robot: 5,
+                robots: 5
+            }
+        );
+        assert_eq!(
+            open(&s.seal(&cmd(4))),
+            DecodeError::WrongRobot {
+                robot: 4,
+                expected: 3
+            }
+        );
+    }
+
+    #[test]
+    fn only_the_origin_host_with_its_key_is_accepted() {
+        let (_, o) = pair();
+        // Another host, honest about who it is.
+        let other = Sealer::new(1, HostKey::from_bytes([1; 32]), KEY);
+        assert_eq!(
+            o.open::<Command>(&other.seal(&cmd(3))),
+            Err(DecodeError::ForeignHost {
+                claimed: 1,
+                expected: 2
+            })
+        );
+        // Another host claiming to be host 2, without host 2's key.
+        let liar = Sealer::new(2, HostKey::from_bytes([1; 32]), KEY);
+        assert_eq!(
+            o.open::<Command>(&liar.seal(&cmd(3))),
+            Err(DecodeError::Tag { expected: 2 })
+        );
+        // Host 2's message replayed onto another key (another run, another robot).
+        let (s, _) = pair();
+        let elsewhere = Opener::new(
+            2,
+            HostKey::from_bytes([7; 32]),
+            "ringleader/other/robot/3/cmd",
+            5,
+            Some(3),
+        );
+        assert_eq!(
+            elsewhere.open::<Command>(&s.seal(&cmd(3))),
+            Err(DecodeError::Tag { expected: 2 })
+        );
+        // A flipped bit anywhere in the message.
+        let mut bytes = s.seal(&cmd(3));
+        bytes[HEADER_LEN + 30] ^= 1;
+        assert_eq!(
+            o.open::<Command>(&bytes),
+            Err(DecodeError::Tag { expected: 2 })
+        );
+    }
+
+    #[test]
+    fn neighbour_views_and_leader_states_are_checked_too() {
+        let key = HostKey::from_bytes([3; 32]);
+        let s = Sealer::new(0, key.clone(), "k");
+        let o = Opener::new(0, key, "k", 4, Some(2));
+        let view = Neighbours {
+            robot: 2,
+            count: 1,
+            ..Neighbours::default()
+        };
+        assert_eq!(o.open::<Neighbours>(&s.seal(&view)), Ok(view));
+        let mut bad = view;
+        bad.rel[31][1] = f64::NAN;
+        assert!(matches!(
+            o.open::<Neighbours>(&s.seal(&bad)),
+            Err(DecodeError::NonFinite { .. })
+        ));
+        let many = Neighbours { count: 33, ..view };
+        assert_eq!(
+            o.open::<Neighbours>(&s.seal(&many)),
+            Err(DecodeError::Count { count: 33 })
+        );
+        let o = Opener::new(0, HostKey::from_bytes([3; 32]), "k", 4, None);
+        let leader = LeaderState {
+            q: [1.0, 2.0],
+            valid: 1,
+            ..LeaderState::default()
+        };
+        assert_eq!(o.open::<LeaderState>(&s.seal(&leader)), Ok(leader));
+        let bad = LeaderState {
+            t_capture: f64::NEG_INFINITY,
+            ..leader
+        };
+        assert!(o.open::<LeaderState>(&s.seal(&bad)).is_err());
+    }
+
+    #[test]
+    fn each_error_adds_to_its_counter() {
+        use Dropped::*;
+        let cases = [
+            (
+                DecodeError::Size {
+                    got: 0,
+                    want: 1,
+                    name: "x",
+                },
+                Size,
+            ),
+            (
+                DecodeError::Kind {
+                    got: 0,
+                    want: 1,
+                    name: "x",
+                },
+                Size,
+            ),
+            (DecodeError::Count { count: 40 }, Size),
+            (DecodeError::Magic { got: 0 }, Version),
+            (DecodeError::Version { got: 0 }, Version),
+            (
+                DecodeError::ForeignHost {
+                    claimed: 0,
+                    expected: 1,
+                },
+                Foreign,
+            ),
+            (DecodeError::Tag { expected: 1 }, Foreign),
+            (DecodeError::NonFinite { name: "x" }, Nan),
+            (
+                DecodeError::UnknownRobot {
+                    robot: 9,
+                    robots: 2,
+                },
+                UnknownRobot,
+            ),
+            (
+                DecodeError::WrongRobot {
+                    robot: 1,
+                    expected: 2,
+                },
+                UnknownRobot,
+            ),
+        ];
+        for (e, d) in cases {
+            assert_eq!(e.dropped(), d, "{e}");
+        }
+    }
+}

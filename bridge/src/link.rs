@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::key_expr::KeyExpr;
 use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh::{Session, Wait};
 
@@ -205,11 +206,16 @@ pub(crate) fn declare_publisher(
     session: &Session,
     key: KeyExpr<'static>,
 ) -> Result<Publisher<'static>, BridgeError> {
-    // Express: a hot-path message goes out at once rather than waiting to fill a batch.
-    zctx(
-        session.declare_publisher(key.clone()).express(true).wait(),
-        || format!("declaring a publisher on {key}"),
-    )
+    // Express: a hot-path message goes out at once rather than waiting to fill a batch. Block:
+    // Zenoh's default drops a message its queue cannot take within 1 ms, which a loaded machine
+    // does (measured: 1 to 8% of a 1 kHz stream); a lost command stalls a lockstep frame until
+    // `clock.lockstep_timeout`, so a full queue is waited for and shows as latency instead.
+    let publisher = session
+        .declare_publisher(key.clone())
+        .express(true)
+        .congestion_control(CongestionControl::Block)
+        .wait();
+    zctx(publisher, || format!("declaring a publisher on {key}"))
 }
 
 /// Whether `publisher` has a matching subscriber within `timeout`, woken by Zenoh's matching

@@ -78,7 +78,14 @@ pub fn services(n: usize) -> Vec<Service> {
 /// The services that cross hosts in `s`; none on one host.
 pub fn crossings<C>(s: &Scenario<C>) -> Vec<Crossing> {
     let n = s.follower_count();
-    let host = |p: ProcessId| s.host_index_of(p);
+    // One look-up table: a fleet has up to 4099 processes and three times as many services.
+    let placed: std::collections::HashMap<ProcessId, usize> = s
+        .hosts
+        .iter()
+        .enumerate()
+        .flat_map(|(i, h)| h.processes.iter().map(move |&p| (p, i)))
+        .collect();
+    let host = |p: ProcessId| placed.get(&p).copied();
     services(n)
         .into_iter()
         .filter_map(|service| {

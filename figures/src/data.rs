@@ -2,7 +2,10 @@
 //! code only maps their output to pixels.
 
 use common::control::CurveSpec;
+use common::id::ProcessId;
 use common::messages::status::PROCESS_DOWN;
+use common::report::{FaultKind, Summary};
+use common::scenario::Fault;
 use common::trajectory::Trajectory;
 use hdrhistogram::Histogram;
 
@@ -245,29 +248,31 @@ pub struct FaultMarker {
 #[derive(Debug, Clone, PartialEq)]
 pub struct FaultEvent {
     pub t: f64,
-    pub target: String,
-    pub action: String,
+    pub target: ProcessId,
+    pub action: FaultKind,
 }
 
-/// The faults of `summary.json` → `faults[]` (`injected_at`, `target`, `action`); entries
-/// missing a field are skipped rather than failing the figure.
-pub fn faults_of_summary(summary: &serde_json::Value) -> Vec<FaultEvent> {
-    /// The fields of `common::report::FaultRecord` the figures read, with its types.
-    #[derive(serde::Deserialize)]
-    struct Entry {
-        injected_at: f64,
-        target: common::id::ProcessId,
-        action: common::report::FaultKind,
-    }
-    summary["faults"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter_map(|f| serde_json::from_value::<Entry>(f.clone()).ok())
-        .map(|e| FaultEvent {
-            t: e.injected_at,
-            target: e.target.to_string(),
-            action: e.action.to_string(),
+/// The faults of `summary.json` → `faults[]`, at the time each took effect.
+pub fn faults_of_summary(summary: &Summary) -> Vec<FaultEvent> {
+    summary
+        .faults
+        .iter()
+        .map(|f| FaultEvent {
+            t: f.record.injected_at,
+            target: f.record.target,
+            action: f.record.action,
+        })
+        .collect()
+}
+
+/// The scenario's scheduled faults, for a run without a summary.
+pub fn faults_of_schedule(faults: &[Fault]) -> Vec<FaultEvent> {
+    faults
+        .iter()
+        .map(|f| FaultEvent {
+            t: f.at,
+            target: f.target,
+            action: f.action.into(),
         })
         .collect()
 }
@@ -279,7 +284,7 @@ pub fn fault_markers(events: &[FaultEvent], merge_within: f64) -> Vec<FaultMarke
     let mut sorted: Vec<&FaultEvent> = events.iter().collect();
     sorted.sort_by(|a, b| a.t.total_cmp(&b.t));
     // (time of the group's first fault, [(target, [action, …]), …])
-    type Group = (f64, Vec<(String, Vec<String>)>);
+    type Group = (f64, Vec<(ProcessId, Vec<FaultKind>)>);
     let mut groups: Vec<Group> = vec![];
     for e in sorted {
         let group = match groups.last_mut() {
@@ -293,8 +298,8 @@ pub fn fault_markers(events: &[FaultEvent], merge_within: f64) -> Vec<FaultMarke
             }
         };
         match group.1.iter_mut().find(|(target, _)| *target == e.target) {
-            Some((_, actions)) => actions.push(e.action.clone()),
-            None => group.1.push((e.target.clone(), vec![e.action.clone()])),
+            Some((_, actions)) => actions.push(e.action),
+            None => group.1.push((e.target, vec![e.action])),
         }
     }
     groups
@@ -303,7 +308,10 @@ pub fn fault_markers(events: &[FaultEvent], merge_within: f64) -> Vec<FaultMarke
             t,
             label: targets
                 .iter()
-                .map(|(target, actions)| format!("{target} {}", actions.join(", ")))
+                .map(|(target, actions)| {
+                    let actions: Vec<&str> = actions.iter().map(|a| a.as_str()).collect();
+                    format!("{target} {}", actions.join(", "))
+                })
                 .collect::<Vec<_>>()
                 .join("; "),
         })
@@ -340,7 +348,7 @@ pub fn log_bins(h: &Histogram<u64>, per_decade: u32) -> Vec<Bin> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use common::trajectory::Row;
 
@@ -510,17 +518,79 @@ mod tests {
         assert!(snapshot_steps(&[]).is_empty());
     }
 
+    fn fault(target: &str, action: FaultKind, t: f64) -> common::report::FaultSummary {
+        common::report::FaultSummary {
+            record: common::report::FaultRecord {
+                target: target.parse().expect("a process name"),
+                action,
+                origin: common::report::FaultOrigin::Scenario,
+                scheduled_at: Some(t),
+                injected_at: t,
+                detected_at: t,
+                apply_ms: 1.0,
+            },
+            braking_at: None,
+            rejoined_at: None,
+            during: None,
+            after: None,
+        }
+    }
+
+    /// A run's summary with nothing in it but `faults`.
+    pub(crate) fn summary(faults: Vec<common::report::FaultSummary>) -> Summary {
+        use common::report::*;
+        Summary {
+            scenario: "test".into(),
+            clock: "lockstep".into(),
+            seed: 1,
+            duration: 60.0,
+            settle_after: 30.0,
+            followers_count: 8,
+            run_dir: String::new(),
+            leader: LeaderSummary {
+                curve_distance_rms: 0.0,
+                curve_distance_max: 0.0,
+                speed_mean: 0.0,
+                speed_min: 0.0,
+                speed_max: 0.0,
+                speed_target: 0.0,
+                speed_error_max_percent: None,
+                circulation: "none".into(),
+                laps_after_settle: 0.0,
+                reached_curve_at: None,
+                overshoot: None,
+                overshoot_at: None,
+                overshoot_percent: None,
+            },
+            followers: vec![],
+            assumption_4: SpeedOrdering {
+                holds_fraction: 1.0,
+                holds_fraction_after_settle: 1.0,
+                failures_after_settle: 0,
+                first_failure: None,
+                first_failure_after_settle: None,
+                leader_speed_max_after_settle: 0.0,
+                follower_speed_min_after_settle: 0.0,
+            },
+            faults,
+            plant: PlantSummary::default(),
+            latency: Default::default(),
+            cleanup: Default::default(),
+            recording: None,
+        }
+    }
+
     #[test]
     fn fault_markers_come_from_the_summary_and_merge_close_faults() {
-        let summary = serde_json::json!({"faults": [
-            {"target": "follower-3", "action": "kill", "injected_at": 30.0},
-            {"target": "follower-7", "action": "kill", "injected_at": 55.0},
-            {"target": "follower-7", "action": "restart", "injected_at": 55.1},
-            {"target": "leader", "action": "stop", "injected_at": 55.2},
-            {"target": "broken"},
-        ]});
+        let summary = summary(vec![
+            fault("follower-3", FaultKind::Kill, 30.0),
+            fault("follower-7", FaultKind::Kill, 55.0),
+            fault("follower-7", FaultKind::Restart, 55.1),
+            fault("leader", FaultKind::Stop, 55.2),
+        ]);
         let events = faults_of_summary(&summary);
-        assert_eq!(events.len(), 4, "the entry without a time is skipped");
+        assert_eq!(events.len(), 4);
+        assert_eq!(events[1].target, ProcessId::Follower(7));
         let m = fault_markers(&events, 0.5);
         assert_eq!(
             m,
@@ -535,7 +605,24 @@ mod tests {
                 },
             ]
         );
-        assert!(faults_of_summary(&serde_json::json!({})).is_empty());
+        assert!(faults_of_summary(&self::summary(vec![])).is_empty());
+    }
+
+    #[test]
+    fn scheduled_faults_stand_in_for_a_missing_summary() {
+        let schedule = [Fault {
+            at: 12.5,
+            target: ProcessId::Leader,
+            action: common::scenario::FaultAction::Continue,
+        }];
+        assert_eq!(
+            faults_of_schedule(&schedule),
+            vec![FaultEvent {
+                t: 12.5,
+                target: ProcessId::Leader,
+                action: FaultKind::Continue,
+            }]
+        );
     }
 
     #[test]

@@ -5,13 +5,16 @@
 use super::data::{self, Sample};
 use super::{FigureError, RunData};
 use common::latency::HOPS;
+use common::trajectory::Row;
+use hdrhistogram::Histogram;
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::{Path, PathBuf};
 
-type DrawResult<T, DB> = Result<T, DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+pub(crate) type DrawResult<T, DB> =
+    Result<T, DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 type Area<DB> = DrawingArea<DB, Shift>;
 /// A legend row: its width so far and its entries as (index, x offset).
 type LegendRow = (i32, Vec<(usize, i32)>);
@@ -636,6 +639,27 @@ fn fleet_snapshots<DB: DrawingBackend>(
         .map(|st| st.first().map_or(0.0, |r| r.t))
         .collect();
     let shots = data::snapshot_steps(&times);
+    let (area, _) = with_legend(&area, &snapshot_entries(d))?;
+    let cols = if shots.len() <= 4 { 2 } else { 3 };
+    let rows = shots.len().div_ceil(cols).max(1);
+    let panels = area.split_evenly((rows, cols));
+    let curve = data::curve_points(&s.curve, 360);
+    let view = Snapshots {
+        steps,
+        extent: snapshot_extent(&curve, steps, &shots, r_out),
+        curve,
+        times,
+        leader_path: leader_points(d),
+        trail_s,
+        ring: (r_in, r_out),
+    };
+    for (panel, &k) in panels.iter().zip(&shots) {
+        view.panel(panel, k)?;
+    }
+    Ok(())
+}
+
+fn snapshot_entries(d: &RunData) -> Vec<Entry> {
     let n = d.trajectory.robots().saturating_sub(1);
     let mut entries = vec![
         entry(Mark::Dot(LEADER.to_rgba()), "leader (its path so far)"),
@@ -647,18 +671,22 @@ fn fleet_snapshots<DB: DrawingBackend>(
             .into_iter()
             .map(|(i, label)| entry(Mark::Dot(follower_color(i).to_rgba()), label)),
     );
+    let steps = &d.trajectory.steps;
     if steps.iter().flatten().any(|r| r.status & PROCESS_DOWN != 0) {
         entries.push(entry(Mark::Dot(DOWN.to_rgba()), "process down"));
     }
-    let (area, _) = with_legend(&area, &entries)?;
-    let cols = if shots.len() <= 4 { 2 } else { 3 };
-    let rows = shots.len().div_ceil(cols).max(1);
-    let panels = area.split_evenly((rows, cols));
+    entries
+}
 
-    // One range for every panel: the curve and wherever any robot or ring went in them.
-    let curve = data::curve_points(&s.curve, 360);
-    let mut extent: Vec<(f64, f64)> = curve.clone();
-    for &k in &shots {
+/// One range for every panel: the curve and wherever any robot or ring went in them.
+fn snapshot_extent(
+    curve: &[(f64, f64)],
+    steps: &[Vec<Row>],
+    shots: &[usize],
+    r_out: f64,
+) -> Vec<(f64, f64)> {
+    let mut extent: Vec<(f64, f64)> = curve.to_vec();
+    for &k in shots {
         for r in &steps[k] {
             extent.push((r.q[0], r.q[1]));
         }
@@ -669,35 +697,53 @@ fn fleet_snapshots<DB: DrawingBackend>(
             ]);
         }
     }
-    let frame = Frame {
+    extent
+}
+
+/// What every snapshot panel is drawn from.
+struct Snapshots<'a> {
+    steps: &'a [Vec<Row>],
+    /// The time of each logged step.
+    times: Vec<f64>,
+    curve: Vec<(f64, f64)>,
+    /// Points every panel's range must hold.
+    extent: Vec<(f64, f64)>,
+    leader_path: Vec<(f64, f64)>,
+    trail_s: f64,
+    /// r₂ and r₁.
+    ring: (f64, f64),
+}
+
+impl Snapshots<'_> {
+    const FRAME: Frame = Frame {
         margin: (4, 4, 6, 14),
         x_labels: 46,
         y_labels: 72,
     };
-    let leader_path = leader_points(d);
-    for (panel, &k) in panels.iter().zip(&shots) {
-        let t = times[k];
-        let panel = panel.titled(&format!("t = {t:.1} s"), font(DESC_PX))?;
-        let (x, y) = bbox(extent.iter().copied(), 0.04);
-        let (x, y) = data::equal_aspect(x, y, frame.plot_px(&panel));
-        let mut chart = frame.build(&panel, x, y)?;
+
+    /// The fleet at logged step `k`, over the curve, the leader's path so far and the ring
+    /// around the leader.
+    fn panel<DB: DrawingBackend>(&self, area: &Area<DB>, k: usize) -> DrawResult<(), DB> {
+        let panel = area.titled(&format!("t = {:.1} s", self.times[k]), font(DESC_PX))?;
+        let (x, y) = bbox(self.extent.iter().copied(), 0.04);
+        let (x, y) = data::equal_aspect(x, y, Self::FRAME.plot_px(&panel));
+        let mut chart = Self::FRAME.build(&panel, x, y)?;
         mesh(&mut chart, "x [cm]", "y [cm]", TICK_PX - 3, 5)?;
         chart.draw_series(DashedLineSeries::new(
-            curve.clone(),
+            self.curve.clone(),
             8,
             7,
             CURVE.mix(0.45).stroke_width(1),
         ))?;
+        let path = &self.leader_path;
         chart.draw_series(std::iter::once(PathElement::new(
-            decimate_xy(
-                &leader_path[..=k.min(leader_path.len().saturating_sub(1))],
-                1500,
-            ),
+            decimate_xy(&path[..=k.min(path.len().saturating_sub(1))], 1500),
             LEADER.mix(0.8).stroke_width(2),
         )))?;
-        let st = &steps[k];
-        let Some(leader) = st.first() else { continue };
-        for r in [r_in, r_out] {
+        let Some(leader) = self.steps[k].first() else {
+            return Ok(());
+        };
+        for r in [self.ring.0, self.ring.1] {
             chart.draw_series(DashedLineSeries::new(
                 data::circle_points(leader.q, (r, r), 120),
                 9,
@@ -705,10 +751,27 @@ fn fleet_snapshots<DB: DrawingBackend>(
                 RING.stroke_width(2),
             ))?;
         }
-        // Trails first, so the robots are drawn over every trail.
-        let from = times.partition_point(|&tt| tt < t - trail_s);
+        self.followers(&mut chart, k)?;
+        chart.draw_series(std::iter::once(Circle::new(
+            (leader.q[0], leader.q[1]),
+            8,
+            LEADER.filled(),
+        )))?;
+        Ok(())
+    }
+
+    /// Each follower's trail, then every follower over all the trails; grey while down.
+    fn followers<DB: DrawingBackend>(
+        &self,
+        chart: &mut Chart<'_, DB>,
+        k: usize,
+    ) -> DrawResult<(), DB> {
+        let st = &self.steps[k];
+        let from = self
+            .times
+            .partition_point(|&tt| tt < self.times[k] - self.trail_s);
         for i in 1..st.len() {
-            let trail: Vec<(f64, f64)> = steps[from..=k]
+            let trail: Vec<(f64, f64)> = self.steps[from..=k]
                 .iter()
                 .filter_map(|s| s.get(i))
                 .map(|r| (r.q[0], r.q[1]))
@@ -732,13 +795,8 @@ fn fleet_snapshots<DB: DrawingBackend>(
                 BLACK.mix(0.6).stroke_width(1),
             )))?;
         }
-        chart.draw_series(std::iter::once(Circle::new(
-            (leader.q[0], leader.q[1]),
-            8,
-            LEADER.filled(),
-        )))?;
+        Ok(())
     }
-    Ok(())
 }
 
 use common::messages::status::PROCESS_DOWN;
@@ -821,32 +879,59 @@ fn pairwise_distance<DB: DrawingBackend>(
     // a little above it so that r_d keeps a legible share of the height.
     let top = 2.2 * s.ring.r_outer;
     let y = (0.0, top.max(3.0 * big_r_d));
-    let clipped = pairs.iter().flat_map(|p| &p.1).any(|p| p.value > y.1);
-    let below = min.iter().filter(|p| p.1 < r_d).count();
-    let closest = min.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
-    let series: Vec<Vec<Sample>> = pairs.iter().map(|p| p.1.clone()).collect();
     let area = titled(
         root,
         "Distances between every pair of followers (cf. paper Fig. 8 / Fig. 12)",
-        &format!(
-            "{}: {} pairs; r_d = {r_d:.0} cm (safe distance), R_d = {big_r_d:.0} cm (sensing \
-             range); closest {}; {below} logged steps below r_d{}",
-            s.name,
-            pairs.len(),
-            if closest.is_finite() {
-                format!("{closest:.2} cm")
-            } else {
-                "-".into()
-            },
-            if clipped {
-                format!("; cut at {:.0} cm", y.1)
-            } else {
-                String::new()
-            }
-        ),
+        &pairwise_subtitle(d, &pairs, &min, y.1),
     )?;
     let few = pairs.len() <= 6;
-    let pair_color = |k: usize| follower_color(k + 1);
+    let (area, _) = with_legend(&area, &pairwise_entries(d, &pairs, few))?;
+    let x = x_time(d);
+    let mut chart = Frame::TIME.build(&area, x, y)?;
+    mesh(&mut chart, "t [s]", "‖qᵢ − qⱼ‖ [cm]", TICK_PX, 12)?;
+    let buckets = Frame::TIME.plot_px(&area).0 as usize;
+    let min_pts = data::min_max_decimate(&min, buckets);
+    pair_lines(&mut chart, &pairs, &min_pts, few, y, buckets)?;
+    chart.draw_series(DashedLineSeries::new(
+        vec![(x.0, big_r_d), (x.1, big_r_d)],
+        5,
+        5,
+        FAULT.mix(0.6).stroke_width(1),
+    ))?;
+    bound(&mut chart, r_d, x, "r_d", RING, 3)?;
+    fault_markers(&mut chart, &markers_of(d), x, y)?;
+    Ok(())
+}
+
+type Pairs = [((usize, usize), Vec<Sample>)];
+
+/// The scenario, the bounds, the closest approach and the steps below r_d.
+fn pairwise_subtitle(d: &RunData, pairs: &Pairs, min: &[(f64, f64)], y_top: f64) -> String {
+    let s = &d.scenario;
+    let (r_d, big_r_d) = (s.barrier.safe_distance, s.barrier.sensing_range);
+    let clipped = pairs.iter().flat_map(|p| &p.1).any(|p| p.value > y_top);
+    let below = min.iter().filter(|p| p.1 < r_d).count();
+    let closest = min.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+    format!(
+        "{}: {} pairs; r_d = {r_d:.0} cm (safe distance), R_d = {big_r_d:.0} cm (sensing \
+         range); closest {}; {below} logged steps below r_d{}",
+        s.name,
+        pairs.len(),
+        if closest.is_finite() {
+            format!("{closest:.2} cm")
+        } else {
+            "-".into()
+        },
+        if clipped {
+            format!("; cut at {y_top:.0} cm")
+        } else {
+            String::new()
+        }
+    )
+}
+
+/// With `few` pairs one entry per pair, else one for all of them.
+fn pairwise_entries(d: &RunData, pairs: &Pairs, few: bool) -> Vec<Entry> {
     let mut entries: Vec<Entry> = if few {
         pairs
             .iter()
@@ -869,23 +954,33 @@ fn pairwise_distance<DB: DrawingBackend>(
     } else {
         entry(Mark::Line(BLACK.to_rgba(), 2), "minimum over pairs")
     });
-    if any_down(&series) {
+    if pairs.iter().flat_map(|p| &p.1).any(|s| s.down) {
         let w = if few { 2 } else { 1 };
         entries.push(entry(Mark::Line(DOWN.to_rgba(), w), "a process down"));
     }
     entries.push(entry(Mark::Dashed(RING.to_rgba(), 3), "r_d"));
     entries.push(entry(Mark::Dashed(FAULT.mix(0.6), 1), "R_d"));
     entries.extend(fault_entry(d));
-    let (area, _) = with_legend(&area, &entries)?;
-    let x = x_time(d);
-    let mut chart = Frame::TIME.build(&area, x, y)?;
-    mesh(&mut chart, "t [s]", "‖qᵢ − qⱼ‖ [cm]", TICK_PX, 12)?;
-    let buckets = Frame::TIME.plot_px(&area).0 as usize;
+    entries
+}
+
+fn pair_color(k: usize) -> RGBColor {
+    follower_color(k + 1)
+}
+
+/// Every pair's line and the minimum over them.
+fn pair_lines<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    pairs: &Pairs,
+    min_pts: &[(f64, f64)],
+    few: bool,
+    y: (f64, f64),
+    buckets: usize,
+) -> DrawResult<(), DB> {
     // With few pairs the minimum is one of them: drawn first and wide, it shows which
     // without hiding that pair's colour.
-    let min_pts = data::min_max_decimate(&min, buckets);
     if few {
-        clipped_line(&mut chart, &min_pts, y, BLACK.mix(0.3).stroke_width(7))?;
+        clipped_line(chart, min_pts, y, BLACK.mix(0.3).stroke_width(7))?;
     }
     for (k, (_, series)) in pairs.iter().enumerate() {
         let style = if few {
@@ -898,19 +993,11 @@ fn pairwise_distance<DB: DrawingBackend>(
                 DOWN.mix(0.6).stroke_width(1),
             )
         };
-        status_lines(&mut chart, series, style, y, buckets)?;
+        status_lines(chart, series, style, y, buckets)?;
     }
     if !few {
-        clipped_line(&mut chart, &min_pts, y, BLACK.stroke_width(2))?;
+        clipped_line(chart, min_pts, y, BLACK.stroke_width(2))?;
     }
-    chart.draw_series(DashedLineSeries::new(
-        vec![(x.0, big_r_d), (x.1, big_r_d)],
-        5,
-        5,
-        FAULT.mix(0.6).stroke_width(1),
-    ))?;
-    bound(&mut chart, r_d, x, "r_d", RING, 3)?;
-    fault_markers(&mut chart, &markers_of(d), x, y)?;
     Ok(())
 }
 
@@ -952,108 +1039,126 @@ fn latency<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, d: &RunData) -> Dr
     ];
     let (area, _) = with_legend(&area, &entries)?;
     let panels = area.split_evenly((2, 3));
-    // One µs axis for every hop, whole decades around everything recorded, so panels compare.
+    let x = latency_range(d);
+    for (panel, hop) in panels.iter().zip(HOPS) {
+        hop_panel(panel, hop, d.latency.get(hop).filter(|h| !h.is_empty()), x)?;
+    }
+    // The sixth panel: the summary's numbers, as in `summary.json` → `latency`.
+    if let Some(panel) = panels.get(HOPS.len()) {
+        let panel = panel.titled("percentiles [µs]", font(DESC_PX))?;
+        latency_table(&panel, d)?;
+    }
+    Ok(())
+}
+
+/// One µs axis for every hop, whole decades around everything recorded, so panels compare.
+fn latency_range(d: &RunData) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
     for h in d.latency.values().filter(|h| !h.is_empty()) {
         lo = lo.min((h.min().max(1) as f64 / 1000.0).max(0.1));
         hi = hi.max(h.max() as f64 / 1000.0);
     }
-    let x = if lo.is_finite() && hi > 0.0 {
+    if lo.is_finite() && hi > 0.0 {
         (
             10f64.powf(lo.log10().floor()),
             10f64.powf(hi.log10().ceil().max(lo.log10().floor() + 1.0)),
         )
     } else {
         (1.0, 1000.0)
-    };
-    let frame = Frame {
-        margin: (6, 10, 10, 24),
-        x_labels: 56,
-        y_labels: 80,
-    };
-    for (panel, hop) in panels.iter().zip(HOPS) {
-        let h = d.latency.get(hop).filter(|h| !h.is_empty());
-        let count = h.map_or(0, |h| h.len());
-        let panel = panel.titled(&format!("{} (n = {count})", hop_title(hop)), font(DESC_PX))?;
-        let Some(h) = h else {
-            panel.draw(&Text::new(
-                "no messages recorded",
-                (40, 60),
-                font(DESC_PX).color(&FAULT),
-            ))?;
-            continue;
-        };
-        let bins = data::log_bins(h, 10);
-        let total = h.len().max(1) as f64;
-        let peak = bins.iter().map(|b| b.count).max().unwrap_or(1) as f64 / total * 100.0;
-        let y = (0.0, (peak * 1.15).max(1.0));
-        let (t, b, l, r) = frame.margin;
-        let mut chart = ChartBuilder::on(&panel)
-            .margin_top(t)
-            .margin_bottom(b)
-            .margin_left(l)
-            .margin_right(r)
-            .x_label_area_size(frame.x_labels)
-            .y_label_area_size(frame.y_labels)
-            .build_cartesian_2d((x.0..x.1).log_scale(), y.0..y.1)?;
-        chart
-            .configure_mesh()
-            .x_desc("latency [µs]")
-            .y_desc("messages [%]")
-            .axis_desc_style(font(DESC_PX - 2))
-            .label_style(font(TICK_PX - 2))
-            .bold_line_style(GRID.stroke_width(1))
-            .light_line_style(WHITE.mix(0.0))
-            .x_label_formatter(&tick_pow10)
-            .y_label_formatter(&tick)
-            .y_labels(6)
-            .draw()?;
-        chart.draw_series(bins.iter().map(|b| {
-            Rectangle::new(
-                [
-                    (b.lo_us.max(x.0), 0.0),
-                    (b.hi_us.min(x.1), b.count as f64 / total * 100.0),
-                ],
-                BAR.mix(0.85).filled(),
-            )
-        }))?;
-        let q = common::latency::Percentiles::of(h);
-        for (v, c) in [(q.p50_us, P50), (q.p99_us, P99)] {
-            let v = v.clamp(x.0, x.1);
-            chart.draw_series(DashedLineSeries::new(
-                vec![(v, y.0), (v, y.1)],
-                8,
-                5,
-                c.stroke_width(3),
-            ))?;
-        }
-        let note = [
-            format!("p50 {}", fmt_us(q.p50_us)),
-            format!("p99 {}", fmt_us(q.p99_us)),
-            format!("max {}", fmt_us(q.max_us)),
-        ];
-        // In the right-hand corner unless the bulk of the messages sits there.
-        let right = q.p50_us.log10() < (x.0.log10() + x.1.log10()) / 2.0;
-        let (ax, hp, dx) = if right {
-            (x.1, HPos::Right, -8)
-        } else {
-            (x.0, HPos::Left, 8)
-        };
-        for (k, line) in note.iter().enumerate() {
-            chart.draw_series(std::iter::once(
-                EmptyElement::at((ax, y.1))
-                    + Text::new(
-                        line.clone(),
-                        (dx, 6 + k as i32 * (LEGEND_PX as i32 + 3)),
-                        font(LEGEND_PX).pos(Pos::new(hp, VPos::Top)),
-                    ),
-            ))?;
-        }
     }
-    // The sixth panel: the summary's numbers, as in `summary.json` → `latency`.
-    if let Some(panel) = panels.get(HOPS.len()) {
-        let panel = panel.titled("percentiles [µs]", font(DESC_PX))?;
-        latency_table(&panel, d)?;
+}
+
+/// One hop's histogram in log bins over `x` µs, with p50 and p99, or a note that it has none.
+fn hop_panel<DB: DrawingBackend>(
+    panel: &Area<DB>,
+    hop: &str,
+    h: Option<&Histogram<u64>>,
+    x: (f64, f64),
+) -> DrawResult<(), DB> {
+    let count = h.map_or(0, |h| h.len());
+    let panel = panel.titled(&format!("{} (n = {count})", hop_title(hop)), font(DESC_PX))?;
+    let Some(h) = h else {
+        return panel.draw(&Text::new(
+            "no messages recorded",
+            (40, 60),
+            font(DESC_PX).color(&FAULT),
+        ));
+    };
+    let bins = data::log_bins(h, 10);
+    let total = h.len().max(1) as f64;
+    let peak = bins.iter().map(|b| b.count).max().unwrap_or(1) as f64 / total * 100.0;
+    let y = (0.0, (peak * 1.15).max(1.0));
+    let mut chart = ChartBuilder::on(&panel)
+        .margin_top(6)
+        .margin_bottom(10)
+        .margin_left(10)
+        .margin_right(24)
+        .x_label_area_size(56)
+        .y_label_area_size(80)
+        .build_cartesian_2d((x.0..x.1).log_scale(), y.0..y.1)?;
+    chart
+        .configure_mesh()
+        .x_desc("latency [µs]")
+        .y_desc("messages [%]")
+        .axis_desc_style(font(DESC_PX - 2))
+        .label_style(font(TICK_PX - 2))
+        .bold_line_style(GRID.stroke_width(1))
+        .light_line_style(WHITE.mix(0.0))
+        .x_label_formatter(&tick_pow10)
+        .y_label_formatter(&tick)
+        .y_labels(6)
+        .draw()?;
+    chart.draw_series(bins.iter().map(|b| {
+        Rectangle::new(
+            [
+                (b.lo_us.max(x.0), 0.0),
+                (b.hi_us.min(x.1), b.count as f64 / total * 100.0),
+            ],
+            BAR.mix(0.85).filled(),
+        )
+    }))?;
+    let q = common::latency::Percentiles::of(h);
+    for (v, c) in [(q.p50_us, P50), (q.p99_us, P99)] {
+        let v = v.clamp(x.0, x.1);
+        chart.draw_series(DashedLineSeries::new(
+            vec![(v, y.0), (v, y.1)],
+            8,
+            5,
+            c.stroke_width(3),
+        ))?;
+    }
+    percentile_note(&mut chart, &q, x, y)
+}
+
+type LogChart<'a, DB> = ChartContext<'a, DB, Cartesian2d<LogCoord<f64>, RangedCoordf64>>;
+
+/// p50, p99 and max in a top corner: the right one unless the bulk of the messages sits there.
+fn percentile_note<DB: DrawingBackend>(
+    chart: &mut LogChart<'_, DB>,
+    q: &common::latency::Percentiles,
+    x: (f64, f64),
+    y: (f64, f64),
+) -> DrawResult<(), DB> {
+    let note = [
+        format!("p50 {}", fmt_us(q.p50_us)),
+        format!("p99 {}", fmt_us(q.p99_us)),
+        format!("max {}", fmt_us(q.max_us)),
+    ];
+    let right = q.p50_us.log10() < (x.0.log10() + x.1.log10()) / 2.0;
+    let (ax, hp, dx) = if right {
+        (x.1, HPos::Right, -8)
+    } else {
+        (x.0, HPos::Left, 8)
+    };
+    for (k, line) in note.iter().enumerate() {
+        chart.draw_series(std::iter::once(
+            EmptyElement::at((ax, y.1))
+                + Text::new(
+                    line.clone(),
+                    (dx, 6 + k as i32 * (LEGEND_PX as i32 + 3)),
+                    font(LEGEND_PX).pos(Pos::new(hp, VPos::Top)),
+                ),
+        ))?;
     }
     Ok(())
 }

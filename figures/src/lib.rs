@@ -14,8 +14,10 @@
 
 pub mod data;
 mod draw;
+pub mod sweep;
 
 use common::process::{exit_code, files};
+use common::report::Summary;
 use common::scenario::{Overrides, Scenario};
 use common::trajectory::Trajectory;
 use hdrhistogram::Histogram;
@@ -46,6 +48,13 @@ pub enum FigureError {
     },
     #[error("{path}: {message}")]
     Bad { path: String, message: String },
+    /// `summary.json` there, but not a run's summary.
+    #[error("{path} is not a ringleader run's summary")]
+    Summary {
+        path: String,
+        #[source]
+        source: serde_json::Error,
+    },
     #[error(transparent)]
     Trajectory(#[from] common::trajectory::TrajectoryError),
     #[error("{path} has no logged step to draw")]
@@ -68,6 +77,7 @@ impl common::process::Failure for FigureError {
             FigureError::Missing { .. }
             | FigureError::Empty { .. }
             | FigureError::Bad { .. }
+            | FigureError::Summary { .. }
             | FigureError::Trajectory(_) => exit_code::CONFIG_INVALID,
             _ => exit_code::FAILURE,
         }
@@ -111,32 +121,7 @@ impl RunData {
                 path: traj_path.display().to_string(),
             });
         }
-        let summary_path = run_dir.join(files::SUMMARY);
-        let faults = match std::fs::read_to_string(&summary_path) {
-            Ok(text) => {
-                let v: serde_json::Value =
-                    serde_json::from_str(&text).map_err(|e| FigureError::Bad {
-                        path: summary_path.display().to_string(),
-                        message: e.to_string(),
-                    })?;
-                data::faults_of_summary(&v)
-            }
-            Err(_) => {
-                tracing::warn!(
-                    "{} not found: fault markers at the scenario's scheduled times",
-                    summary_path.display()
-                );
-                scenario
-                    .faults
-                    .iter()
-                    .map(|f| data::FaultEvent {
-                        t: f.at,
-                        target: f.target.to_string(),
-                        action: format!("{:?}", f.action).to_lowercase(),
-                    })
-                    .collect()
-            }
-        };
+        let faults = faults(run_dir, &scenario)?;
         Ok(RunData {
             latency: common::latency::merged_histograms(run_dir),
             scenario,
@@ -144,6 +129,33 @@ impl RunData {
             faults,
         })
     }
+}
+
+/// The faults of `summary.json`; without one (the run's station was killed before it wrote it)
+/// those of the scenario's schedule, at their scheduled times.
+fn faults(run_dir: &Path, scenario: &Scenario) -> Result<Vec<data::FaultEvent>, FigureError> {
+    let path = run_dir.join(files::SUMMARY);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            tracing::warn!(
+                "{} not found: fault markers at the scenario's scheduled times",
+                path.display()
+            );
+            return Ok(data::faults_of_schedule(&scenario.faults));
+        }
+        Err(source) => {
+            return Err(FigureError::Read {
+                path: path.display().to_string(),
+                source,
+            })
+        }
+    };
+    let summary: Summary = serde_json::from_str(&text).map_err(|source| FigureError::Summary {
+        path: path.display().to_string(),
+        source,
+    })?;
+    Ok(data::faults_of_summary(&summary))
 }
 
 /// Registers the embedded font once per process; plotters' ab_glyph text looks fonts up by name.
@@ -182,4 +194,42 @@ pub fn draw_all(run_dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
         written.extend(draw::render(&data, name, &out)?);
     }
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario() -> Scenario {
+        Scenario::parse(
+            "duration = 20.0\n[[faults]]\nat = 3.0\ntarget = \"follower-2\"\naction = \"kill\"\n",
+            Path::new("t.toml"),
+            &Overrides::default(),
+        )
+        .expect("scenario")
+    }
+
+    #[test]
+    fn the_faults_come_from_the_summary_or_else_the_schedule() {
+        let dir = std::env::temp_dir().join(format!("rl-figures-faults-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("mkdir");
+        let path = dir.join(files::SUMMARY);
+        let _ = std::fs::remove_file(&path);
+
+        // No summary (the station was killed): the schedule's faults.
+        let f = faults(&dir, &scenario()).expect("from the schedule");
+        assert_eq!((f.len(), f[0].t), (1, 3.0));
+
+        // The summary's: none here, although the scenario scheduled one.
+        let sum = serde_json::to_string(&data::tests::summary(vec![])).expect("json");
+        std::fs::write(&path, sum).expect("write");
+        assert!(faults(&dir, &scenario()).expect("summary").is_empty());
+
+        // A summary that is not one is named, not passed over.
+        std::fs::write(&path, r#"{"faults": []}"#).expect("write");
+        let e = faults(&dir, &scenario()).expect_err("not a summary");
+        assert!(matches!(e, FigureError::Summary { .. }), "{e:?}");
+        assert!(e.to_string().contains("summary.json"), "{e}");
+        std::fs::remove_dir_all(&dir).expect("clean up");
+    }
 }

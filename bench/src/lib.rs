@@ -3,7 +3,12 @@
 //! the report can say what the runtime adds and what shared memory buys.
 
 pub mod peer;
+pub mod report;
 pub mod sweep;
+
+pub use report::{
+    Baseline, BenchConfig, BenchReport, DoraComparison, ProcessFigures, SweepReport, TimerReport,
+};
 
 use common::ipc::{self, WaitStrategy};
 use common::latency::{self, Percentiles, HOPS};
@@ -11,7 +16,6 @@ use common::messages::monotonic_ns;
 use common::placement::Layout;
 use common::process::RunError;
 use peer::{Pattern, PeerSpec, Role, Transport};
-use serde::Serialize;
 use station::fleet::{Domain, Fleet};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -73,97 +77,11 @@ fn invalid_flag(message: String) -> common::scenario::ScenarioError {
     }
 }
 
-/// `bench.json`.
-#[derive(Debug, Clone, Serialize)]
-pub struct BenchReport {
-    pub config: BenchConfig,
-    /// The fleet's hops, as in every run's summary.
-    pub hops: BTreeMap<String, Percentiles>,
-    /// A two-process hand-off with the fleet's wake mechanism and placement, in this run.
-    pub floor: Percentiles,
-    /// Every hop over the floor: `<hop>_p50` and `<hop>_p99`.
-    pub over_floor: BTreeMap<String, f64>,
-    /// The bare timer loop at the plant's rate, on the plant's CPU, for as long as the fleet.
-    pub timer: peer::TimerReport,
-    /// The fleet's deadline misses over the timer loop's (NaN when the loop missed none).
-    pub deadline_misses_over_timer: f64,
-    /// leader_to_follower p50 against dora-rs's (a reference figure, see `DORA_*`).
-    pub dora: DoraComparison,
-    /// Per transport: both fan-outs together, then each alone.
-    pub baselines: BTreeMap<String, Baseline>,
-    /// Ratios of p50 and p99, measured side by side in this invocation.
-    pub ratios: BTreeMap<String, f64>,
-    pub processes: Vec<ProcessFigures>,
-    pub deadline_misses: u64,
-    pub ticks: u64,
-    pub tick_lateness: Option<Percentiles>,
-    pub fleet_run_dir: String,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct BenchConfig {
-    pub followers: usize,
-    pub duration_s: f64,
-    pub baseline_duration_s: f64,
-    pub plant_hz: u32,
-    pub camera_hz: u32,
-    pub wait: String,
-    pub spin_us: Option<u32>,
-    /// The placement every process of the bench ran with.
-    pub layout: String,
-    pub cpus: String,
-}
-
 /// dora-rs 1.0.0-rc.4, a 40 B message one way between two nodes, measured on this project's
 /// machine type (2 vCPUs) by the hot-path issue: p50 left free on both vCPUs, and with both
 /// nodes on one vCPU. A reference, not measured by this benchmark.
 pub const DORA_P50_FREE_US: f64 = 119.0;
 pub const DORA_P50_ONE_VCPU_US: f64 = 32.6;
-
-#[derive(Debug, Clone, Serialize)]
-pub struct DoraComparison {
-    pub leader_to_follower_p50_us: f64,
-    pub dora_p50_free_us: f64,
-    pub dora_p50_one_vcpu_us: f64,
-    /// How many times below dora's figures the fleet's hop is.
-    pub times_below_free: f64,
-    pub times_below_one_vcpu: f64,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct Baseline {
-    /// The two fan-outs of the fleet's small messages together (1 → N and N → 1).
-    #[serde(flatten)]
-    pub all: Percentiles,
-    pub one_to_many: Percentiles,
-    pub many_to_one: Percentiles,
-    /// `plant/state`-sized messages (N + 1 robots), one to one at the plant's rate.
-    pub plant_state: Percentiles,
-    pub plant_state_bytes: usize,
-}
-
-#[derive(Debug, Clone, Serialize, serde::Deserialize)]
-pub struct ProcessFigures {
-    pub name: String,
-    pub cpu_percent: f64,
-    pub peak_rss_kib: u64,
-    #[serde(default)]
-    pub cpus: String,
-    #[serde(default)]
-    pub wakeups_per_frame: f64,
-}
-
-impl From<&station::ProcessUsage> for ProcessFigures {
-    fn from(u: &station::ProcessUsage) -> Self {
-        ProcessFigures {
-            name: u.name.clone(),
-            cpu_percent: u.cpu_percent,
-            peak_rss_kib: u.peak_rss_kib,
-            cpus: u.cpus.clone(),
-            wakeups_per_frame: u.wakeups_per_frame,
-        }
-    }
-}
 
 /// The scenario of a bench fleet: the paper's simulation, realtime, with the ring widened so that
 /// N followers have room (about 400 cm² each, twice r_d apart) and start boxes to match.
@@ -259,8 +177,35 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
         layout: o.layout,
         cpus_field: "--cpus",
     };
+    // Held until the report is written, so that no other run takes these CPUs meanwhile.
     let claim = station::placement::plan(&placement, &format!("bench-{}", std::process::id()))?;
     let plan = claim.plan.clone();
+    let fleet = run_fleet(o, &plan)?;
+    let baselines = run_baselines(o, &plan)?;
+    interrupted()?;
+    if o.progress {
+        eprintln!("bench: the floor (a hand-off 1→1) and the bare timer loop");
+    }
+    let floor = run_floor(o, &plan)?;
+    let timer = run_timer(o, &plan)?;
+    let report = assemble(o, &plan, fleet, baselines, floor, timer);
+    report::write(&report, &o.out.join("bench.json"))?;
+    drop(claim);
+    Ok(report)
+}
+
+/// What the bench takes from its fleet run's summary.
+struct FleetFigures {
+    hops: BTreeMap<String, Percentiles>,
+    processes: Vec<ProcessFigures>,
+    deadline_misses: u64,
+    ticks: u64,
+    tick_lateness: Option<Percentiles>,
+    run_dir: String,
+}
+
+/// The realtime fleet, run as `ringleader run` does into `OUT/fleet/`.
+fn run_fleet(o: &BenchOptions, plan: &common::placement::Plan) -> Result<FleetFigures, RunError> {
     let scenario = o.out.join("bench-scenario.toml");
     std::fs::write(&scenario, scenario_toml(o))
         .map_err(RunError::io(format!("writing {}", scenario.display())))?;
@@ -272,11 +217,11 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
             o.plant_hz,
             o.camera_hz,
             o.wait.as_str(),
-            describe_plan(&plan)
+            describe_plan(plan)
         );
     }
     let outcome = station::run(&station::RunOptions {
-        scenario: scenario.clone(),
+        scenario,
         out: Some(o.out.join("fleet")),
         overrides: common::scenario::Overrides {
             cpus: (!plan.cpus.is_empty()).then(|| plan.cpus.clone()),
@@ -286,17 +231,26 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
         progress: o.progress,
     })?;
     let sum = &outcome.summary;
-    let hops: BTreeMap<String, Percentiles> = sum.latency.clone();
-    let processes: Vec<ProcessFigures> = sum
-        .plant
-        .processes
-        .iter()
-        .map(ProcessFigures::from)
-        .collect();
-    let deadline_misses = sum.plant.report.deadline_misses;
-    let ticks = sum.plant.report.ticks;
-    let tick_lateness = sum.plant.report.tick_lateness.clone();
+    Ok(FleetFigures {
+        hops: sum.latency.clone(),
+        processes: sum
+            .plant
+            .processes
+            .iter()
+            .map(ProcessFigures::from)
+            .collect(),
+        deadline_misses: sum.plant.report.deadline_misses,
+        ticks: sum.plant.report.ticks,
+        tick_lateness: sum.plant.report.tick_lateness.clone(),
+        run_dir: outcome.run_dir.display().to_string(),
+    })
+}
 
+/// Every transport's baseline, one after the other.
+fn run_baselines(
+    o: &BenchOptions,
+    plan: &common::placement::Plan,
+) -> Result<BTreeMap<String, Baseline>, RunError> {
     let mut baselines = BTreeMap::new();
     for t in Transport::ALL {
         interrupted()?;
@@ -308,20 +262,25 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
                 n = o.followers
             );
         }
-        baselines.insert(t.as_str().to_string(), baseline(o, &plan, t)?);
+        baselines.insert(t.as_str().to_string(), baseline(o, plan, t)?);
     }
-    interrupted()?;
-    if o.progress {
-        eprintln!("bench: the floor (a hand-off 1→1) and the bare timer loop");
-    }
-    let floor = run_floor(o, &plan)?;
-    let timer = run_timer(o, &plan)?;
-    let ratios = ratios(&hops, &baselines);
-    let over_floor = over_floor(&hops, &floor);
+    Ok(baselines)
+}
+
+/// `bench.json` from what was measured, with the ratios between them.
+fn assemble(
+    o: &BenchOptions,
+    plan: &common::placement::Plan,
+    fleet: FleetFigures,
+    baselines: BTreeMap<String, Baseline>,
+    floor: Percentiles,
+    timer: TimerReport,
+) -> BenchReport {
+    let hops = fleet.hops;
     let l2f = hops
         .get("leader_to_follower")
         .map_or(f64::NAN, |h| h.p50_us);
-    let report = BenchReport {
+    BenchReport {
         config: BenchConfig {
             followers: o.followers,
             duration_s: o.duration,
@@ -333,10 +292,14 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
             layout: plan.layout.as_str().to_string(),
             cpus: common::placement::format_cpu_list(&plan.cpus),
         },
+        ratios: ratios(&hops, &baselines),
+        over_floor: over_floor(&hops, &floor),
         hops,
         floor,
-        over_floor,
-        deadline_misses_over_timer: ratio(deadline_misses as f64, timer.deadline_misses as f64),
+        deadline_misses_over_timer: ratio(
+            fleet.deadline_misses as f64,
+            timer.deadline_misses as f64,
+        ),
         timer,
         dora: DoraComparison {
             leader_to_follower_p50_us: l2f,
@@ -346,17 +309,12 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
             times_below_one_vcpu: ratio(DORA_P50_ONE_VCPU_US, l2f),
         },
         baselines,
-        ratios,
-        processes,
-        deadline_misses,
-        ticks,
-        tick_lateness,
-        fleet_run_dir: outcome.run_dir.display().to_string(),
-    };
-    let json = serde_json::to_string_pretty(&report).map_err(RunError::json("bench.json"))?;
-    std::fs::write(o.out.join("bench.json"), json).map_err(RunError::io("writing bench.json"))?;
-    drop(claim);
-    Ok(report)
+        processes: fleet.processes,
+        deadline_misses: fleet.deadline_misses,
+        ticks: fleet.ticks,
+        tick_lateness: fleet.tick_lateness,
+        fleet_run_dir: fleet.run_dir,
+    }
 }
 
 fn describe_plan(plan: &common::placement::Plan) -> String {
@@ -392,10 +350,7 @@ fn run_floor(o: &BenchOptions, plan: &common::placement::Plan) -> Result<Percent
 }
 
 /// The bare timer loop, in a process of its own, for as long as the fleet ran.
-fn run_timer(
-    o: &BenchOptions,
-    plan: &common::placement::Plan,
-) -> Result<peer::TimerReport, RunError> {
+fn run_timer(o: &BenchOptions, plan: &common::placement::Plan) -> Result<TimerReport, RunError> {
     let dir = o.out.join("baselines").join("timer");
     let (dir, domain, config) = baseline_domain(&dir)?;
     let spec = PeerSpec {
@@ -416,9 +371,7 @@ fn run_timer(
     let result = run_specs(o, &[spec], &dir, "timer", o.duration);
     domain.remove_checked(&config, "the timer loop");
     result?;
-    let text = std::fs::read_to_string(peer::timer_file(&dir))
-        .map_err(RunError::io("reading the timer loop's report"))?;
-    serde_json::from_str(&text).map_err(RunError::json("timer.json"))
+    TimerReport::load(&peer::timer_file(&dir))
 }
 
 /// The folder of one baseline process group (created, absolute) and a fresh domain in it.
@@ -681,10 +634,23 @@ fn below_or_above(times_below: f64) -> String {
 
 /// The table `ringleader bench` prints.
 pub fn table(r: &BenchReport) -> String {
+    [
+        table_hops(r),
+        table_dora(r),
+        table_baselines(r),
+        table_ratios(r),
+        table_deadlines(r),
+        table_processes(r),
+    ]
+    .concat()
+}
+
+/// The configuration, then every hop with its ratio to the floor, then the floor.
+fn table_hops(r: &BenchReport) -> String {
     let c = &r.config;
-    let n = c.followers;
     let mut s = format!(
-        "bench  {n} followers, realtime {} s, plant {} Hz, camera {} Hz, wait {}{}, placement {}{}\n",
+        "bench  {} followers, realtime {} s, plant {} Hz, camera {} Hz, wait {}{}, placement {}{}\n",
+        c.followers,
         c.duration_s,
         c.plant_hz,
         c.camera_hz,
@@ -719,16 +685,25 @@ pub fn table(r: &BenchReport) -> String {
             s.push('\n');
         }
     }
-    s += &row("floor: a hand-off 1→1", &r.floor);
-    s += &format!(
+    s + &row("floor: a hand-off 1→1", &r.floor)
+}
+
+fn table_dora(r: &BenchReport) -> String {
+    format!(
         "dora-rs    leader_to_follower p50 {:.1} µs against dora-rs's {:.0} µs left free ({}) and {:.1} µs on one vCPU ({}); dora's are the hot-path issue's figures for a 40 B message on this machine type, not measured here\n",
         r.dora.leader_to_follower_p50_us,
         r.dora.dora_p50_free_us,
         below_or_above(r.dora.times_below_free),
         r.dora.dora_p50_one_vcpu_us,
         below_or_above(r.dora.times_below_one_vcpu),
-    );
-    s += &format!(
+    )
+}
+
+/// Each transport's fan-outs, then each one's plant/state-sized messages.
+fn table_baselines(r: &BenchReport) -> String {
+    let c = &r.config;
+    let n = c.followers;
+    let mut s = format!(
         "baselines, same payloads (72 B broadcast, 136 B command at {} Hz; plant/state at {} Hz), same wait, {} s each:\n",
         c.camera_hz, c.plant_hz, c.baseline_duration_s
     );
@@ -742,8 +717,13 @@ pub fn table(r: &BenchReport) -> String {
             &b.plant_state,
         );
     }
+    s
+}
+
+fn table_ratios(r: &BenchReport) -> String {
+    let n = r.config.followers;
     let get = |k: &str| r.ratios.get(k).copied().unwrap_or(f64::NAN);
-    s += &format!(
+    let mut s = format!(
         "ratios     leader_to_follower / iceoryx2 1→{n}: p50 {:.2}×, p99 {:.2}×; robot_to_plant / iceoryx2 {n}→1: p50 {:.2}×, p99 {:.2}×\n",
         get("leader_to_follower_p50_over_iceoryx2_one_to_many_p50"),
         get("leader_to_follower_p99_over_iceoryx2_one_to_many_p99"),
@@ -761,7 +741,12 @@ pub fn table(r: &BenchReport) -> String {
             get(&format!("{other}_over_iceoryx2_plant_state_p99")),
         );
     }
-    s += &format!(
+    s
+}
+
+/// The fleet's missed plant ticks, then the bare timer loop's beside them.
+fn table_deadlines(r: &BenchReport) -> String {
+    let mut s = format!(
         "deadlines  {} of {} plant ticks missed (later than one period){}\n",
         r.deadline_misses,
         r.ticks,
@@ -783,20 +768,20 @@ pub fn table(r: &BenchReport) -> String {
         r.timer.tick_lateness.max_us,
         r.deadline_misses_over_timer
     );
-    s += &format!(
+    s
+}
+
+/// One row per process, except the followers: one row for all of them, with their range.
+fn table_processes(r: &BenchReport) -> String {
+    let mut s = format!(
         "{:<26} {:>8} {:>12} {:>8} {:>9}\n",
         "process", "CPU %", "peak RSS MiB", "CPUs", "wake/frm"
     );
-    let followers: Vec<&ProcessFigures> = r
+    let (followers, others): (Vec<&ProcessFigures>, Vec<&ProcessFigures>) = r
         .processes
         .iter()
-        .filter(|p| p.name.starts_with("follower-"))
-        .collect();
-    for p in r
-        .processes
-        .iter()
-        .filter(|p| !p.name.starts_with("follower-"))
-    {
+        .partition(|p| p.name.starts_with("follower-"));
+    for p in others {
         s += &format!(
             "{:<26} {:>8.1} {:>12.1} {:>8} {:>9.2}\n",
             p.name,

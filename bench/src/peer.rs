@@ -12,6 +12,8 @@ use common::process::RunError;
 use common::wake::{self, source, Ringer, WakeCtx};
 use iceoryx2::prelude::Node;
 use serde::{Deserialize, Serialize};
+
+pub use crate::report::TimerReport;
 use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -242,11 +244,7 @@ pub fn run(spec: &PeerSpec) -> Result<(), RunError> {
     std::fs::create_dir_all(spec.dir.join("ready"))
         .map_err(RunError::io("creating the ready folder"))?;
     match (spec.transport, spec.role) {
-        (_, Role::Timer) => {
-            let report = timer_loop(spec)?;
-            let json = serde_json::to_string(&report).map_err(RunError::json("a peer report"))?;
-            std::fs::write(timer_file(&spec.dir), json).map_err(RunError::io("writing timer.json"))
-        }
+        (_, Role::Timer) => crate::report::write(&timer_loop(spec)?, &timer_file(&spec.dir)),
         (Transport::Iceoryx2, Role::Sender) => iceoryx2_sender(spec),
         (Transport::Iceoryx2, Role::Receiver) => iceoryx2_receiver(spec),
         (_, Role::Sender) => socket_sender(spec),
@@ -302,7 +300,6 @@ fn wake_ctx(spec: &PeerSpec) -> Result<(Node<ipc::Svc>, WakeCtx), RunError> {
 /// Publishes, then rings each receiver, as the fleet's processes do.
 fn iceoryx2_sender(spec: &PeerSpec) -> Result<(), RunError> {
     let (node, wake) = wake_ctx(spec)?;
-    let lim = wake.limits;
     let receivers: Vec<Ringer> = (0..spec.pattern.receivers(spec.peers))
         .map(|i| Ringer::open(&wake, &node, &receiver_bell(i)))
         .collect::<Result<_, _>>()?;
@@ -313,75 +310,93 @@ fn iceoryx2_sender(spec: &PeerSpec) -> Result<(), RunError> {
         Ok(())
     };
     match spec.pattern {
-        Pattern::OneToMany | Pattern::Floor => {
-            let out =
-                ipc::publisher::<LeaderState>(&node, &lim, service_one_to_many(), lim.broadcast())?;
-            paced(spec, |frame| {
-                ipc::ctx(
-                    out.send_copy(LeaderState {
-                        frame,
-                        stamp_ns: monotonic_ns(),
-                        valid: 1,
-                        ..Default::default()
-                    }),
-                    || "sending the broadcast".to_string(),
-                )?;
-                ring_all()
-            })
-        }
-        Pattern::ManyToOne => {
-            let out = ipc::publisher::<Command>(
-                &node,
-                &lim,
-                &service_many_to_one(spec.index),
-                lim.per_robot(),
-            )?;
-            paced(spec, |frame| {
-                ipc::ctx(
-                    out.send_copy(Command {
-                        frame,
-                        seq: frame,
-                        stamp_ns: monotonic_ns(),
-                        robot: spec.index as u32,
-                        valid: 1,
-                        ..Default::default()
-                    }),
-                    || "sending a command".to_string(),
-                )?;
-                ring_all()
-            })
-        }
-        Pattern::PlantState => {
-            let robots = spec.peers + 1;
-            let svc = ipc::open_plant_state(&node, &lim)?;
-            let publisher = ipc::ctx(
-                svc.publisher_builder()
-                    .initial_max_slice_len(robots)
-                    .create(),
-                || "publisher on plant/state".to_string(),
-            )?;
-            paced(spec, |tick| {
-                // As the plant does: loan, write in place, stamp, send, ring.
-                let mut sample = ipc::ctx(publisher.loan_slice_uninit(robots), || {
-                    "loan plant/state".to_string()
-                })?;
-                *sample.user_header_mut() = PlantStateHeader {
-                    tick,
-                    t: tick as f64 / spec.rate_hz.max(1) as f64,
-                    stamp_ns: monotonic_ns(),
-                    robots: robots as u32,
-                    finished: 0,
-                };
-                let sample = sample.write_from_fn(|i| RobotState {
-                    q: [i as f64, tick as f64],
-                    robot: i as u32,
-                    ..Default::default()
-                });
-                ipc::ctx(sample.send(), || "send plant/state".to_string())?;
-                ring_all()
-            })
-        }
+        Pattern::OneToMany | Pattern::Floor => send_broadcasts(spec, &node, &wake.limits, ring_all),
+        Pattern::ManyToOne => send_commands(spec, &node, &wake.limits, ring_all),
+        Pattern::PlantState => send_plant_states(spec, &node, &wake.limits, ring_all),
     }
+}
+
+/// The leader's broadcast: a `LeaderState` per frame.
+fn send_broadcasts(
+    spec: &PeerSpec,
+    node: &Node<ipc::Svc>,
+    lim: &Limits,
+    ring_all: impl Fn() -> Result<(), RunError>,
+) -> Result<(), RunError> {
+    let out = ipc::publisher::<LeaderState>(node, lim, service_one_to_many(), lim.broadcast())?;
+    paced(spec, |frame| {
+        ipc::ctx(
+            out.send_copy(LeaderState {
+                frame,
+                stamp_ns: monotonic_ns(),
+                valid: 1,
+                ..Default::default()
+            }),
+            || "sending the broadcast".to_string(),
+        )?;
+        ring_all()
+    })
+}
+
+/// One robot's commands to the plant: a `Command` per frame on its own service.
+fn send_commands(
+    spec: &PeerSpec,
+    node: &Node<ipc::Svc>,
+    lim: &Limits,
+    ring_all: impl Fn() -> Result<(), RunError>,
+) -> Result<(), RunError> {
+    let out =
+        ipc::publisher::<Command>(node, lim, &service_many_to_one(spec.index), lim.per_robot())?;
+    paced(spec, |frame| {
+        ipc::ctx(
+            out.send_copy(Command {
+                frame,
+                seq: frame,
+                stamp_ns: monotonic_ns(),
+                robot: spec.index as u32,
+                valid: 1,
+                ..Default::default()
+            }),
+            || "sending a command".to_string(),
+        )?;
+        ring_all()
+    })
+}
+
+/// `plant/state` as the plant publishes it: loaned, written in place, stamped, sent, rung.
+fn send_plant_states(
+    spec: &PeerSpec,
+    node: &Node<ipc::Svc>,
+    lim: &Limits,
+    ring_all: impl Fn() -> Result<(), RunError>,
+) -> Result<(), RunError> {
+    let robots = spec.peers + 1;
+    let svc = ipc::open_plant_state(node, lim)?;
+    let publisher = ipc::ctx(
+        svc.publisher_builder()
+            .initial_max_slice_len(robots)
+            .create(),
+        || "publisher on plant/state".to_string(),
+    )?;
+    paced(spec, |tick| {
+        let mut sample = ipc::ctx(publisher.loan_slice_uninit(robots), || {
+            "loan plant/state".to_string()
+        })?;
+        *sample.user_header_mut() = PlantStateHeader {
+            tick,
+            t: tick as f64 / spec.rate_hz.max(1) as f64,
+            stamp_ns: monotonic_ns(),
+            robots: robots as u32,
+            finished: 0,
+        };
+        let sample = sample.write_from_fn(|i| RobotState {
+            q: [i as f64, tick as f64],
+            robot: i as u32,
+            ..Default::default()
+        });
+        ipc::ctx(sample.send(), || "send plant/state".to_string())?;
+        ring_all()
+    })
 }
 
 /// Sleeps on its doorbell (or the WaitSet path), woken by every message, and drains.
@@ -496,16 +511,6 @@ pub fn timer_loop(spec: &PeerSpec) -> Result<TimerReport, RunError> {
         tick_lateness: common::latency::Percentiles::of(&lateness),
         sched_fifo: fifo,
     })
-}
-
-/// What the bare timer loop measured.
-#[derive(Debug, Clone, Serialize, Deserialize, Default)]
-pub struct TimerReport {
-    pub ticks: u64,
-    pub deadline_misses: u64,
-    pub tick_lateness: common::latency::Percentiles,
-    /// It ran SCHED_FIFO, as the realtime plant does where permitted.
-    pub sched_fifo: bool,
 }
 
 enum Socket {

@@ -1,15 +1,10 @@
 //! `ringleader bench --sweep`: the whole benchmark at each fleet size, one after the other, and
 //! what changes with N as a table, `sweep.json` and `sweep.png`.
 
-use super::{bench, BenchOptions, BenchReport};
+use super::{bench, report, BenchOptions, BenchReport};
 use common::process::{RunError, StageError};
-use serde::Serialize;
 
-#[derive(Debug, Clone, Serialize)]
-pub struct SweepReport {
-    pub sizes: Vec<usize>,
-    pub runs: Vec<BenchReport>,
-}
+pub use crate::report::SweepReport;
 
 pub fn sweep(o: &BenchOptions, sizes: &[usize]) -> Result<SweepReport, RunError> {
     if sizes.is_empty() {
@@ -36,9 +31,7 @@ pub fn sweep(o: &BenchOptions, sizes: &[usize]) -> Result<SweepReport, RunError>
             sizes: runs.iter().map(|r| r.config.followers).collect(),
             runs: runs.clone(),
         };
-        let json = serde_json::to_string_pretty(&report).map_err(RunError::json("sweep.json"))?;
-        std::fs::write(o.out.join("sweep.json"), json)
-            .map_err(RunError::io("writing sweep.json"))?;
+        report::write(&report, &o.out.join("sweep.json"))?;
     }
     let report = SweepReport {
         sizes: sizes.to_vec(),
@@ -84,234 +77,40 @@ pub fn table(r: &SweepReport) -> String {
     s
 }
 
-type Getter = Box<dyn Fn(&BenchReport) -> f64>;
-
 /// `sweep.png`: latency, deadline misses, CPU and memory against the number of followers.
 pub fn plot(r: &SweepReport, path: &std::path::Path) -> Result<(), RunError> {
-    use plotters::prelude::*;
-    figures::register_fonts().map_err(|e| RunError::Stage(StageError::new(e)))?;
-    let err = |message: String| {
-        RunError::Stage(StageError::new(figures::FigureError::Draw {
-            figure: path.display().to_string(),
-            message,
-        }))
-    };
-    let root = BitMapBackend::new(path, (1500, 1000)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-    let root = root
-        .titled(
-            &format!(
-                "ringleader bench --sweep: realtime, plant {} Hz, camera {} Hz, wait {}",
-                r.runs.first().map_or(0, |x| x.config.plant_hz),
-                r.runs.first().map_or(0, |x| x.config.camera_hz),
-                r.runs.first().map_or("?", |x| x.config.wait.as_str()),
-            ),
-            ("sans-serif", 28),
-        )
-        .map_err(|e| err(e.to_string()))?;
-    let panels = root.split_evenly((2, 2));
-    // The sizes evenly spaced and labelled by N: 1, 8, 32, 100 read better than a log axis.
-    let sizes: Vec<usize> = r.runs.iter().map(|x| x.config.followers).collect();
-    let x_range = -0.3..(sizes.len() as f64 - 0.7);
-    let x_label = |v: &f64| {
-        let k = v.round();
-        if (v - k).abs() < 1e-6 && k >= 0.0 {
-            sizes
-                .get(k as usize)
-                .map(|n| n.to_string())
-                .unwrap_or_default()
-        } else {
-            String::new()
-        }
-    };
-    let at = |k: usize| k as f64;
-    let font = |px: u32| ("sans-serif", px);
-    let colours = [
-        RGBColor(31, 119, 180),
-        RGBColor(255, 127, 14),
-        RGBColor(44, 160, 44),
-        RGBColor(214, 39, 40),
-        RGBColor(148, 103, 189),
-    ];
+    figures::sweep::draw(&figure(r), path).map_err(|e| RunError::Stage(StageError::new(e)))
+}
 
-    // Latency against N, both axes logarithmic.
-    let hop = |name: &'static str, p99: bool| -> Getter {
-        Box::new(move |x: &BenchReport| {
-            x.hops
-                .get(name)
-                .map_or(f64::NAN, |h| if p99 { h.p99_us } else { h.p50_us })
-        })
-    };
-    let series: Vec<(String, Getter, bool)> = vec![
-        (
-            "leader_to_follower p99".into(),
-            hop("leader_to_follower", true),
-            false,
-        ),
-        (
-            "sensor_to_actuation p99".into(),
-            hop("sensor_to_actuation", true),
-            false,
-        ),
-        (
-            "leader_to_follower p50".into(),
-            hop("leader_to_follower", false),
-            false,
-        ),
-        (
-            "bare iceoryx2 1→N p99".into(),
-            Box::new(|x: &BenchReport| {
-                x.baselines
-                    .get("iceoryx2")
-                    .map_or(f64::NAN, |b| b.one_to_many.p99_us)
-            }),
-            true,
-        ),
-        (
-            "unix socket 1→N p99".into(),
-            Box::new(|x: &BenchReport| {
-                x.baselines
-                    .get("unix_socket")
-                    .map_or(f64::NAN, |b| b.one_to_many.p99_us)
-            }),
-            true,
-        ),
-    ];
-    let all: Vec<f64> = series
-        .iter()
-        .flat_map(|(_, g, _)| r.runs.iter().map(g))
-        .filter(|v| v.is_finite() && *v > 0.0)
-        .collect();
-    let lo = all.iter().cloned().fold(f64::INFINITY, f64::min).max(1.0);
-    let hi = all.iter().cloned().fold(1.0, f64::max);
-    let (lo, hi) = (
-        10f64.powf(lo.log10().floor()),
-        10f64.powf(hi.log10().ceil().max(lo.log10().floor() + 1.0)),
-    );
-    {
-        let mut chart = ChartBuilder::on(&panels[0])
-            .caption("latency against fleet size", font(24))
-            .margin(16)
-            .x_label_area_size(50)
-            .y_label_area_size(80)
-            .build_cartesian_2d(x_range.clone(), (lo..hi).log_scale())
-            .map_err(|e| err(e.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc("followers N")
-            .x_labels(4 * sizes.len())
-            .x_label_formatter(&x_label)
-            .y_desc("latency [µs]")
-            .label_style(font(18))
-            .axis_desc_style(font(20))
-            .draw()
-            .map_err(|e| err(e.to_string()))?;
-        for (k, (name, get, dashed)) in series.iter().enumerate() {
-            let c = colours[k % colours.len()];
-            let pts: Vec<(f64, f64)> = r
-                .runs
-                .iter()
-                .enumerate()
-                .map(|(k, x)| (at(k), get(x)))
-                .filter(|p| p.1.is_finite() && p.1 > 0.0)
-                .collect();
-            let style = if *dashed {
-                c.stroke_width(2)
-            } else {
-                c.stroke_width(3)
-            };
-            if *dashed {
-                chart
-                    .draw_series(DashedLineSeries::new(pts.clone(), 8, 6, style))
-                    .map_err(|e| err(e.to_string()))?
-                    .label(name.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new([(x, y), (x + 24, y)], c.stroke_width(2))
-                    });
-            } else {
-                chart
-                    .draw_series(LineSeries::new(pts.clone(), style))
-                    .map_err(|e| err(e.to_string()))?
-                    .label(name.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new([(x, y), (x + 24, y)], c.stroke_width(3))
-                    });
-            }
-            chart
-                .draw_series(pts.iter().map(|p| Circle::new(*p, 4, c.filled())))
-                .map_err(|e| err(e.to_string()))?;
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .label_font(font(19))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| err(e.to_string()))?;
+/// What `sweep.png` shows of each size's report.
+pub fn figure(r: &SweepReport) -> figures::sweep::Sweep {
+    let first = r.runs.first().map(|x| &x.config);
+    figures::sweep::Sweep {
+        plant_hz: first.map_or(0, |c| c.plant_hz),
+        camera_hz: first.map_or(0, |c| c.camera_hz),
+        wait: first.map_or("?".into(), |c| c.wait.clone()),
+        sizes: r.runs.iter().map(point).collect(),
     }
+}
 
-    // Deadline misses, CPU and memory, linear in value, logarithmic in N.
-    let scalar_panels: [(&str, &str, Getter); 3] = [
-        (
-            "plant deadline misses",
-            "ticks later than one period",
-            Box::new(|x: &BenchReport| x.deadline_misses as f64),
-        ),
-        (
-            "CPU of the fleet",
-            "CPU [% of one core], summed",
-            Box::new(|x: &BenchReport| x.processes.iter().map(|p| p.cpu_percent).sum()),
-        ),
-        (
-            "memory of the fleet",
-            "peak RSS [MiB], summed",
-            Box::new(|x: &BenchReport| {
-                x.processes.iter().map(|p| p.peak_rss_kib).sum::<u64>() as f64 / 1024.0
-            }),
-        ),
-    ];
-    for (k, (title, ydesc, get)) in scalar_panels.iter().enumerate() {
-        let pts: Vec<(f64, f64)> = r
-            .runs
-            .iter()
-            .enumerate()
-            .map(|(k, x)| (at(k), get(x)))
-            .collect();
-        let top = pts.iter().map(|p| p.1).fold(0.0, f64::max).max(1.0) * 1.2;
-        let mut chart = ChartBuilder::on(&panels[k + 1])
-            .caption(*title, font(24))
-            .margin(16)
-            .x_label_area_size(50)
-            .y_label_area_size(80)
-            .build_cartesian_2d(x_range.clone(), 0.0..top)
-            .map_err(|e| err(e.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc("followers N")
-            .x_labels(4 * sizes.len())
-            .x_label_formatter(&x_label)
-            .y_desc(*ydesc)
-            .label_style(font(18))
-            .axis_desc_style(font(20))
-            .draw()
-            .map_err(|e| err(e.to_string()))?;
-        let c = colours[0];
-        chart
-            .draw_series(LineSeries::new(pts.clone(), c.stroke_width(3)))
-            .map_err(|e| err(e.to_string()))?;
-        chart
-            .draw_series(pts.iter().map(|p| Circle::new(*p, 5, c.filled())))
-            .map_err(|e| err(e.to_string()))?;
-        chart
-            .draw_series(
-                pts.iter()
-                    .map(|p| Text::new(format!("{:.0}", p.1), (p.0, p.1 + top * 0.03), font(17))),
-            )
-            .map_err(|e| err(e.to_string()))?;
+fn point(x: &BenchReport) -> figures::sweep::Size {
+    let hop = |name: &str| x.hops.get(name);
+    let one_to_many_p99 = |t: &str| {
+        x.baselines
+            .get(t)
+            .map_or(f64::NAN, |b| b.one_to_many.p99_us)
+    };
+    figures::sweep::Size {
+        followers: x.config.followers,
+        leader_to_follower_p50_us: hop("leader_to_follower").map_or(f64::NAN, |h| h.p50_us),
+        leader_to_follower_p99_us: hop("leader_to_follower").map_or(f64::NAN, |h| h.p99_us),
+        sensor_to_actuation_p99_us: hop("sensor_to_actuation").map_or(f64::NAN, |h| h.p99_us),
+        iceoryx2_one_to_many_p99_us: one_to_many_p99("iceoryx2"),
+        unix_socket_one_to_many_p99_us: one_to_many_p99("unix_socket"),
+        deadline_misses: x.deadline_misses,
+        cpu_percent: x.processes.iter().map(|p| p.cpu_percent).sum(),
+        peak_rss_mib: x.processes.iter().map(|p| p.peak_rss_kib).sum::<u64>() as f64 / 1024.0,
     }
-    root.present().map_err(|e| err(e.to_string()))?;
-    Ok(())
 }
 
 #[cfg(test)]
@@ -392,27 +191,65 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_sweep_plot_is_a_png() {
-        let runs: Vec<BenchReport> = [1, 8, 32, 100].into_iter().map(report).collect();
-        let r = SweepReport {
-            sizes: vec![1, 8, 32, 100],
-            runs,
-        };
-        let path = std::env::temp_dir().join(format!("rl-sweep-{}.png", std::process::id()));
-        plot(&r, &path).expect("plot");
-        let bytes = std::fs::read(&path).expect("written");
-        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
-        assert!(
-            bytes.len() > 10_000,
-            "an empty picture: {} bytes",
-            bytes.len()
-        );
-        if std::env::var_os("KEEP_SWEEP_PNG").is_none() {
-            let _ = std::fs::remove_file(&path);
+    fn sweep_of(sizes: &[usize]) -> SweepReport {
+        SweepReport {
+            sizes: sizes.to_vec(),
+            runs: sizes.iter().map(|&n| report(n)).collect(),
         }
-        let t = table(&r);
+    }
+
+    #[test]
+    fn the_figure_shows_each_size() {
+        let r = sweep_of(&[1, 8, 32, 100]);
+        let f = figure(&r);
+        assert_eq!(
+            (f.plant_hz, f.camera_hz, f.wait.as_str()),
+            (1000, 50, "event")
+        );
+        let (eight, run) = (&f.sizes[1], &r.runs[1]);
+        assert_eq!(eight.followers, 8);
+        assert_eq!(
+            eight.leader_to_follower_p99_us,
+            run.hops["leader_to_follower"].p99_us
+        );
+        assert_eq!(
+            eight.unix_socket_one_to_many_p99_us,
+            run.baselines["unix_socket"].one_to_many.p99_us
+        );
+        assert_eq!(eight.cpu_percent, 1.5 * 11.0);
+        assert_eq!(eight.peak_rss_mib, 9000.0 * 11.0 / 1024.0);
+        assert_eq!(figure(&sweep_of(&[])).wait, "?");
+    }
+
+    #[test]
+    fn the_table_has_a_row_per_size() {
+        let t = table(&sweep_of(&[1, 8, 32, 100]));
         assert_eq!(t.lines().count(), 6, "{t}");
         assert!(t.contains("100"), "{t}");
+    }
+
+    /// What is written reads back as the type, NaN ratios (JSON null) included.
+    #[test]
+    fn sweep_json_reads_back_typed() {
+        let mut r = sweep_of(&[1, 8]);
+        r.runs[0].deadline_misses_over_timer = f64::NAN;
+        r.runs[0]
+            .ratios
+            .insert("udp_over_iceoryx2_floor_p50".into(), f64::NAN);
+        let path = std::env::temp_dir().join(format!("rl-sweep-{}.json", std::process::id()));
+        report::write(&r, &path).expect("written");
+        let back = SweepReport::load(&path).expect("read back");
+        let _ = std::fs::remove_file(&path);
+        assert_eq!(back.sizes, vec![1, 8]);
+        assert!(back.runs[0].deadline_misses_over_timer.is_nan());
+        assert!(back.runs[0].ratios["udp_over_iceoryx2_floor_p50"].is_nan());
+        assert_eq!(
+            back.runs[1].baselines["iceoryx2"].all,
+            r.runs[1].baselines["iceoryx2"].all
+        );
+        assert_eq!(
+            serde_json::to_value(&back).expect("json"),
+            serde_json::to_value(&r).expect("json")
+        );
     }
 }

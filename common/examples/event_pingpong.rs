@@ -333,107 +333,146 @@ fn reap(mut partner: Partner) -> Res<()> {
     }
 }
 
+/// What ping measured besides the round trips themselves.
+struct Spent {
+    wall: Duration,
+    /// Ping's own usage before the first round trip and after the last.
+    before: Usage,
+    after: Usage,
+    /// What the partner spent over the same round trips: CPU ns, voluntary and involuntary
+    /// context switches, sent back with its answer to END.
+    theirs: [u64; 3],
+}
+
 fn ping_in(args: &Args, domain: &Domain) -> Res<Histogram<u64>> {
     pin(args.pin_ping)?;
     ipc::set_wait_strategy(strategy(args));
     let mut hist = histogram()?;
-    // What the partner spent over the same round trips: CPU ns, voluntary and involuntary
-    // context switches, sent back with its answer to END.
-    let theirs: [u64; 3];
-    let (wall, before, mine) = match args.mode {
-        Mode::Unix => {
-            let (mine, partner_end) =
-                UnixDatagram::pair().map_err(|e| format!("creating a socket pair: {e}"))?;
-            let fd = partner_end.as_raw_fd();
-            // The partner inherits its end across exec.
-            // SAFETY: fcntl on a descriptor we own.
-            unsafe { libc::fcntl(fd, libc::F_SETFD, 0) };
-            let child = spawn_partner(args, domain, Some(fd))?;
-            drop(partner_end);
-            mine.set_read_timeout(Some(SILENCE))
-                .map_err(|e| format!("SO_RCVTIMEO: {e}"))?;
-            let mut out = Msg::default();
-            let mut buf = [0u8; 64];
-            // From the first round trip on, after the partner's set-up.
-            let before = usage(libc::RUSAGE_SELF);
-            let started = Instant::now();
-            for k in 0..args.warmup + args.rounds {
-                gap(args.gap_us);
-                out.seq = k;
-                out.stamp_ns = monotonic_ns();
-                mine.send(as_bytes(&out))
-                    .map_err(|e| format!("send: {e}"))?;
-                let n = mine.recv(&mut buf).map_err(|e| format!("recv: {e}"))?;
-                let back = from_bytes(&buf[..n])?;
-                if back.seq != k {
-                    return Err(format!("echo {} for {k}", back.seq));
-                }
-                if k >= args.warmup {
-                    record(&mut hist, out.stamp_ns)?;
-                }
-            }
-            let wall = started.elapsed();
-            let mine_after = usage(libc::RUSAGE_SELF);
-            out.seq = END;
-            mine.send(as_bytes(&out))
-                .map_err(|e| format!("send: {e}"))?;
-            let n = mine.recv(&mut buf).map_err(|e| format!("recv: {e}"))?;
-            theirs = from_bytes(&buf[..n])?.pad;
-            reap(child)?;
-            (wall, before, mine_after)
-        }
-        mode => {
-            let config =
-                ipc::run_config(&domain.prefix, &domain.root).map_err(|e| e.to_string())?;
-            let node = ipc::create_node(&config, "ping").map_err(|e| e.to_string())?;
-            let lim = Limits::new(1);
-            let out =
-                Outbox::<Msg>::open(&node, &lim, PING, lim.per_robot(), lim.event_one_to_one())
-                    .map_err(|e| e.to_string())?;
-            let inbox =
-                Inbox::<Msg>::open(&node, &lim, PONG, lim.per_robot(), lim.event_one_to_one())
-                    .map_err(|e| e.to_string())?;
-            let waitset = ipc::new_waitset().map_err(|e| e.to_string())?;
-            let _guard = ipc::attach(&waitset, &inbox.listener, PONG).map_err(|e| e.to_string())?;
-            let doorbells = (mode == Mode::Doorbell)
-                .then(|| bells(&domain.prefix, "doorbell-ping", "doorbell-pong"))
-                .transpose()?;
-            let wake = match &doorbells {
-                Some((mine, theirs)) => Wake::Bell { mine, theirs },
-                None => Wake::Set(&waitset),
-            };
-            let child = spawn_partner(args, domain, None)?;
-            // The partner says hello once its ports exist.
-            let hello = receive(mode, args.spin_us as u64, &wake, &inbox)?;
-            if hello.seq != END - 1 {
-                return Err(format!("unexpected hello {}", hello.seq));
-            }
-            let mut m = Msg::default();
-            // From the first round trip on, after the partner's set-up.
-            let before = usage(libc::RUSAGE_SELF);
-            let started = Instant::now();
-            for k in 0..args.warmup + args.rounds {
-                gap(args.gap_us);
-                m.seq = k;
-                m.stamp_ns = monotonic_ns();
-                send(mode, &wake, &out, m)?;
-                let back = receive(mode, args.spin_us as u64, &wake, &inbox)?;
-                if back.seq != k {
-                    return Err(format!("echo {} for {k}", back.seq));
-                }
-                if k >= args.warmup {
-                    record(&mut hist, m.stamp_ns)?;
-                }
-            }
-            let wall = started.elapsed();
-            let mine_after = usage(libc::RUSAGE_SELF);
-            m.seq = END;
-            send(mode, &wake, &out, m)?;
-            theirs = receive(mode, args.spin_us as u64, &wake, &inbox)?.pad;
-            reap(child)?;
-            (wall, before, mine_after)
-        }
+    let spent = match args.mode {
+        Mode::Unix => ping_unix(args, domain, &mut hist)?,
+        mode => ping_iceoryx2(args, domain, mode, &mut hist)?,
     };
+    print_results(args, &hist, &spent);
+    Ok(hist)
+}
+
+/// The round trips over a unix datagram socket pair, whose other end the partner inherits.
+fn ping_unix(args: &Args, domain: &Domain, hist: &mut Histogram<u64>) -> Res<Spent> {
+    let (mine, partner_end) =
+        UnixDatagram::pair().map_err(|e| format!("creating a socket pair: {e}"))?;
+    let fd = partner_end.as_raw_fd();
+    // The partner inherits its end across exec.
+    // SAFETY: fcntl on a descriptor we own.
+    unsafe { libc::fcntl(fd, libc::F_SETFD, 0) };
+    let child = spawn_partner(args, domain, Some(fd))?;
+    drop(partner_end);
+    mine.set_read_timeout(Some(SILENCE))
+        .map_err(|e| format!("SO_RCVTIMEO: {e}"))?;
+    let mut out = Msg::default();
+    let mut buf = [0u8; 64];
+    let mut round_trip = |m: &Msg| -> Res<Msg> {
+        mine.send(as_bytes(m)).map_err(|e| format!("send: {e}"))?;
+        let n = mine.recv(&mut buf).map_err(|e| format!("recv: {e}"))?;
+        from_bytes(&buf[..n])
+    };
+    // From the first round trip on, after the partner's set-up.
+    let before = usage(libc::RUSAGE_SELF);
+    let started = Instant::now();
+    for k in 0..args.warmup + args.rounds {
+        gap(args.gap_us);
+        out.seq = k;
+        out.stamp_ns = monotonic_ns();
+        let back = round_trip(&out)?;
+        if back.seq != k {
+            return Err(format!("echo {} for {k}", back.seq));
+        }
+        if k >= args.warmup {
+            record(hist, out.stamp_ns)?;
+        }
+    }
+    let wall = started.elapsed();
+    let after = usage(libc::RUSAGE_SELF);
+    out.seq = END;
+    let theirs = round_trip(&out)?.pad;
+    reap(child)?;
+    Ok(Spent {
+        wall,
+        before,
+        after,
+        theirs,
+    })
+}
+
+/// The round trips over iceoryx2, woken as `mode` says.
+fn ping_iceoryx2(
+    args: &Args,
+    domain: &Domain,
+    mode: Mode,
+    hist: &mut Histogram<u64>,
+) -> Res<Spent> {
+    let config = ipc::run_config(&domain.prefix, &domain.root).map_err(|e| e.to_string())?;
+    let node = ipc::create_node(&config, "ping").map_err(|e| e.to_string())?;
+    let lim = Limits::new(1);
+    let out = Outbox::<Msg>::open(&node, &lim, PING, lim.per_robot(), lim.event_one_to_one())
+        .map_err(|e| e.to_string())?;
+    let inbox = Inbox::<Msg>::open(&node, &lim, PONG, lim.per_robot(), lim.event_one_to_one())
+        .map_err(|e| e.to_string())?;
+    let waitset = ipc::new_waitset().map_err(|e| e.to_string())?;
+    let _guard = ipc::attach(&waitset, &inbox.listener, PONG).map_err(|e| e.to_string())?;
+    let doorbells = (mode == Mode::Doorbell)
+        .then(|| bells(&domain.prefix, "doorbell-ping", "doorbell-pong"))
+        .transpose()?;
+    let wake = match &doorbells {
+        Some((mine, theirs)) => Wake::Bell { mine, theirs },
+        None => Wake::Set(&waitset),
+    };
+    let child = spawn_partner(args, domain, None)?;
+    let round_trip = |m: Msg| -> Res<Msg> {
+        send(mode, &wake, &out, m)?;
+        receive(mode, args.spin_us as u64, &wake, &inbox)
+    };
+    // The partner says hello once its ports exist.
+    let hello = receive(mode, args.spin_us as u64, &wake, &inbox)?;
+    if hello.seq != END - 1 {
+        return Err(format!("unexpected hello {}", hello.seq));
+    }
+    let mut m = Msg::default();
+    // From the first round trip on, after the partner's set-up.
+    let before = usage(libc::RUSAGE_SELF);
+    let started = Instant::now();
+    for k in 0..args.warmup + args.rounds {
+        gap(args.gap_us);
+        m.seq = k;
+        m.stamp_ns = monotonic_ns();
+        let back = round_trip(m)?;
+        if back.seq != k {
+            return Err(format!("echo {} for {k}", back.seq));
+        }
+        if k >= args.warmup {
+            record(hist, m.stamp_ns)?;
+        }
+    }
+    let wall = started.elapsed();
+    let after = usage(libc::RUSAGE_SELF);
+    m.seq = END;
+    let theirs = round_trip(m)?.pad;
+    reap(child)?;
+    Ok(Spent {
+        wall,
+        before,
+        after,
+        theirs,
+    })
+}
+
+/// The round trips' percentiles and what they cost both sides, as a table or one line.
+fn print_results(args: &Args, hist: &Histogram<u64>, spent: &Spent) {
+    let Spent {
+        wall,
+        before,
+        after: mine,
+        theirs,
+    } = spent;
     let total = (args.warmup + args.rounds) as f64;
     let us = |q: f64| hist.value_at_quantile(q) as f64 / 1000.0;
     let ping_cpu = (mine.cpu_us - before.cpu_us) / total;
@@ -463,34 +502,33 @@ fn ping_in(args: &Args, domain: &Domain) -> Res<Histogram<u64>> {
             theirs[1],
             theirs[2],
         );
-    } else {
-        println!(
-            "{mode}: {} round trips of {} B (after {} warm-up)",
-            args.rounds,
-            core::mem::size_of::<Msg>(),
-            args.warmup
-        );
-        println!(
-            "  round trip µs: p50 {:.1}  p90 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}  mean {:.1}",
-            us(0.5),
-            us(0.9),
-            us(0.99),
-            us(0.999),
-            hist.max() as f64 / 1000.0,
-            hist.mean() / 1000.0
-        );
-        println!(
-            "  per round trip: wall {wall_per:.1} µs, CPU ping {ping_cpu:.1} µs, pong {pong_cpu:.1} µs"
-        );
-        println!(
-            "  context switches: ping {} voluntary / {} involuntary, pong {} / {}",
-            mine.voluntary_cs - before.voluntary_cs,
-            mine.involuntary_cs - before.involuntary_cs,
-            theirs[1],
-            theirs[2]
-        );
+        return;
     }
-    Ok(hist)
+    println!(
+        "{mode}: {} round trips of {} B (after {} warm-up)",
+        args.rounds,
+        core::mem::size_of::<Msg>(),
+        args.warmup
+    );
+    println!(
+        "  round trip µs: p50 {:.1}  p90 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}  mean {:.1}",
+        us(0.5),
+        us(0.9),
+        us(0.99),
+        us(0.999),
+        hist.max() as f64 / 1000.0,
+        hist.mean() / 1000.0
+    );
+    println!(
+        "  per round trip: wall {wall_per:.1} µs, CPU ping {ping_cpu:.1} µs, pong {pong_cpu:.1} µs"
+    );
+    println!(
+        "  context switches: ping {} voluntary / {} involuntary, pong {} / {}",
+        mine.voluntary_cs - before.voluntary_cs,
+        mine.involuntary_cs - before.involuntary_cs,
+        theirs[1],
+        theirs[2]
+    );
 }
 
 fn pong(args: &Args) -> Res<()> {
@@ -601,86 +639,82 @@ fn send(mode: Mode, wake: &Wake, out: &Outbox<Msg>, m: Msg) -> Res<()> {
 fn receive(mode: Mode, spin_us: u64, wake: &Wake, inbox: &Inbox<Msg>) -> Res<Msg> {
     let since = Instant::now();
     loop {
-        if let Wake::Bell { mine, .. } = wake {
-            if let Some(s) = inbox.subscriber.receive().map_err(|e| format!("{e:?}"))? {
-                return Ok(*s.payload());
+        match wake {
+            Wake::Bell { mine, .. } => {
+                if let Some(s) = inbox.subscriber.receive().map_err(|e| format!("{e:?}"))? {
+                    return Ok(*s.payload());
+                }
+                let mut rang = Rang::default();
+                mine.wait(
+                    1,
+                    Some(monotonic_ns() + 1_000_000_000),
+                    Duration::from_micros(spin_us),
+                    &mut rang,
+                )
+                .map_err(|e| e.to_string())?;
             }
-            let mut rang = Rang::default();
-            mine.wait(
-                1,
-                Some(monotonic_ns() + 1_000_000_000),
-                Duration::from_micros(spin_us),
-                &mut rang,
-            )
-            .map_err(|e| e.to_string())?;
-            if since.elapsed() > SILENCE {
-                return Err(format!("nothing on {} for {SILENCE:?}", inbox.name));
-            }
-            continue;
-        }
-        let Wake::Set(waitset) = wake else {
-            unreachable!("the doorbell is handled above")
-        };
-        match mode {
-            Mode::Busy => (),
-            Mode::SpinSub => {
-                let until = Instant::now() + Duration::from_micros(spin_us);
-                let mut ready = false;
-                while Instant::now() < until {
-                    if inbox
-                        .subscriber
-                        .has_samples()
-                        .map_err(|e| format!("{e:?}"))?
-                    {
-                        ready = true;
-                        break;
-                    }
+            Wake::Set(waitset) => {
+                wait_on_set(mode, spin_us, waitset, inbox)?;
+                if let Some(s) = inbox.subscriber.receive().map_err(|e| format!("{e:?}"))? {
+                    return Ok(*s.payload());
+                }
+                if mode == Mode::Busy {
                     std::hint::spin_loop();
                 }
-                if ready {
-                    // The notification came too (or is on its way): consume it, so that the
-                    // next sleep does not return at once.
-                    inbox.clear_events().map_err(|e| e.to_string())?;
-                } else {
-                    let mut woke = false;
-                    if !ipc::wait_once(waitset, Duration::from_secs(1), |_| woke = true)
-                        .map_err(|e| e.to_string())?
-                    {
-                        return Err("terminated".into());
-                    }
-                    if woke {
-                        inbox.clear_events().map_err(|e| e.to_string())?;
-                    }
-                }
             }
-            Mode::Listener => {
-                inbox
-                    .listener
-                    .timed_wait(|_| {}, Duration::from_secs(1))
-                    .map_err(|e| format!("{e:?}"))?;
-            }
-            _ => {
-                let mut woke = false;
-                if !ipc::wait_once(waitset, Duration::from_secs(1), |_| woke = true)
-                    .map_err(|e| e.to_string())?
-                {
-                    return Err("terminated".into());
-                }
-                if woke {
-                    inbox.clear_events().map_err(|e| e.to_string())?;
-                }
-            }
-        }
-        if let Some(s) = inbox.subscriber.receive().map_err(|e| format!("{e:?}"))? {
-            return Ok(*s.payload());
-        }
-        if mode == Mode::Busy {
-            std::hint::spin_loop();
         }
         if since.elapsed() > SILENCE {
             return Err(format!("nothing on {} for {SILENCE:?}", inbox.name));
         }
     }
+}
+
+/// One wait of the iceoryx2 event modes; returns with the wake-up consumed, so that the next
+/// wait does not return at once.
+fn wait_on_set(
+    mode: Mode,
+    spin_us: u64,
+    waitset: &iceoryx2::prelude::WaitSet<ipc::Svc>,
+    inbox: &Inbox<Msg>,
+) -> Res<()> {
+    match mode {
+        Mode::Busy => Ok(()),
+        Mode::SpinSub => {
+            let until = Instant::now() + Duration::from_micros(spin_us);
+            while Instant::now() < until {
+                if inbox
+                    .subscriber
+                    .has_samples()
+                    .map_err(|e| format!("{e:?}"))?
+                {
+                    // The notification came too (or is on its way): consume it.
+                    return inbox.clear_events().map_err(|e| e.to_string());
+                }
+                std::hint::spin_loop();
+            }
+            sleep_on_set(waitset, inbox)
+        }
+        Mode::Listener => inbox
+            .listener
+            .timed_wait(|_| {}, Duration::from_secs(1))
+            .map(|_| ())
+            .map_err(|e| format!("{e:?}")),
+        _ => sleep_on_set(waitset, inbox),
+    }
+}
+
+/// Sleeps on the WaitSet for up to a second, then consumes the wake-up if there was one.
+fn sleep_on_set(waitset: &iceoryx2::prelude::WaitSet<ipc::Svc>, inbox: &Inbox<Msg>) -> Res<()> {
+    let mut woke = false;
+    if !ipc::wait_once(waitset, Duration::from_secs(1), |_| woke = true)
+        .map_err(|e| e.to_string())?
+    {
+        return Err("terminated".into());
+    }
+    if woke {
+        inbox.clear_events().map_err(|e| e.to_string())?;
+    }
+    Ok(())
 }
 
 fn gap(us: u64) {

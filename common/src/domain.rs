@@ -143,7 +143,7 @@ pub fn cleanup_dead_nodes(config: &iceoryx2::config::Config) -> (usize, usize) {
     (dead, alive)
 }
 
-#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct CleanupReport {
     pub dead_nodes_cleaned: usize,
     pub alive_nodes_seen: usize,

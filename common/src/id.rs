@@ -93,6 +93,28 @@ impl<'de> serde::Deserialize<'de> for ProcessId {
     }
 }
 
+/// As serde writes it: a string, one spelling per process.
+impl schemars::JsonSchema for ProcessId {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "ProcessId".into()
+    }
+
+    fn schema_id() -> std::borrow::Cow<'static, str> {
+        "common::id::ProcessId".into()
+    }
+
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({
+            "type": "string",
+            "description": "A process of the fleet: plant, tracker, leader or follower-<i> (i ≥ 1).",
+            "pattern": PATTERN,
+        })
+    }
+}
+
+/// Every spelling `FromStr` takes, and no other.
+pub const PATTERN: &str = "^(plant|tracker|leader|follower-[1-9][0-9]*)$";
+
 #[cfg(test)]
 mod tests {
     use super::*;

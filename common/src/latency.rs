@@ -18,7 +18,7 @@ pub const HOPS: [&str; 5] = [
     "sensor_to_actuation",
 ];
 
-#[derive(Debug, Clone, Serialize, Deserialize, Default, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, Default, PartialEq, schemars::JsonSchema)]
 #[serde(default)]
 pub struct Percentiles {
     pub count: u64,

@@ -4,38 +4,45 @@
 use crate::id::ProcessId;
 use crate::latency::Percentiles;
 use crate::scenario::FaultAction;
+use schemars::JsonSchema;
 use serde::{Deserialize, Deserializer, Serialize};
 
 /// JSON has no NaN: serde_json writes a non-finite number as `null` (a diverged run's distances,
-/// say), and the readers take `null` back as NaN rather than refuse the whole report.
+/// say), and the readers take `null` back as NaN rather than refuse the whole report. Such a
+/// field's schema says so: `#[schemars(with = "Option<f64>")]`, a number or null.
 fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct BelowSafeDistance {
     pub a: usize,
     pub b: usize,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub t_start: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub t_end: f64,
     pub steps: u64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub min_distance: f64,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Serialize, Deserialize, Default, JsonSchema)]
 pub struct MinPair {
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub distance: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub t: f64,
     pub a: usize,
     pub b: usize,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Serialize, Deserialize, Default, JsonSchema)]
 pub struct RobotCounters {
     pub u_saturated_ticks: u64,
     pub v_saturated_ticks: u64,
@@ -43,7 +50,7 @@ pub struct RobotCounters {
     pub waiting_ticks: u64,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Serialize, Deserialize, Default, JsonSchema)]
 pub struct CommandCounters {
     pub accepted: u64,
     pub held: u64,
@@ -56,10 +63,11 @@ pub struct CommandCounters {
 }
 
 /// A robot's process or watchdog state changed at `t` (the state it has from then on).
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct StatusChange {
     pub robot: usize,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub t: f64,
     pub braking: bool,
     pub waiting: bool,
@@ -68,17 +76,20 @@ pub struct StatusChange {
 
 /// `plant-report.json`, and `summary.json` → `plant` with the processes beside it. Fields a
 /// reader does not find take their defaults, so an older file still reads.
-#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(default)]
 pub struct PlantReport {
     pub clock: String,
     pub ticks: u64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub simulated_seconds: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub wall_seconds: f64,
     /// Simulated seconds per wall second over the tick loop.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub speedup: f64,
     pub deadline_misses: u64,
     pub tick_lateness: Option<Percentiles>,
@@ -97,14 +108,16 @@ pub struct PlantReport {
 }
 
 /// What a process of the fleet cost, as the station measured it when it reaped it.
-#[derive(Debug, Clone, Serialize, Deserialize, Default, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, Default, PartialEq, JsonSchema)]
 #[serde(default)]
 pub struct ProcessUsage {
     pub name: String,
     pub pid: Option<u32>,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub cpu_percent: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub cpu_seconds: f64,
     pub peak_rss_kib: u64,
     /// The CPUs it was allowed to run on (its affinity, read back after it started).
@@ -116,11 +129,12 @@ pub struct ProcessUsage {
     pub involuntary_switches: u64,
     /// Wake-ups (voluntary switches) per camera frame published.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub wakeups_per_frame: f64,
 }
 
 /// `summary.json` → `plant`: the plant's report and what every process cost.
-#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Serialize, Deserialize, Default, JsonSchema)]
 pub struct PlantSummary {
     #[serde(flatten)]
     pub report: PlantReport,
@@ -129,7 +143,7 @@ pub struct PlantSummary {
 }
 
 /// What happened to a process: a fault the station applied, or an exit it only saw.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum FaultKind {
     Kill,
@@ -175,7 +189,7 @@ impl std::fmt::Display for FaultKind {
 }
 
 /// Who asked for a fault.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum FaultOrigin {
     /// The scenario's `[[faults]]`.
@@ -197,7 +211,7 @@ impl std::fmt::Display for FaultOrigin {
 }
 
 /// One fault, as the station applied or observed it (`summary.json` → `faults[]`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct FaultRecord {
     pub target: ProcessId,
     pub action: FaultKind,
@@ -206,33 +220,42 @@ pub struct FaultRecord {
     pub scheduled_at: Option<f64>,
     /// Simulated time at which it took effect (lockstep: the exact tick).
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub injected_at: f64,
     /// Simulated time at which the station knew of it (= injected_at for its own faults).
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub detected_at: f64,
     /// Wall milliseconds the station took to apply it (restart: until the new process was ready).
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub apply_ms: f64,
 }
 
 // summary.json (docs/outputs.md, "Reading the summary"): written by the station, read by the
 // figures, the bench and the tests.
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct LeaderSummary {
     /// Distance to the curve after `settle_after`, cm.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub curve_distance_rms: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub curve_distance_max: f64,
     /// |v| after settling, cm/s, against ω_ℓ/b_ℓ (Proposition 2).
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub speed_mean: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub speed_min: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub speed_max: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub speed_target: f64,
     /// Worst |speed − target| after settling, % of the target; none for a target of 0 (ω_ℓ = 0).
     pub speed_error_max_percent: Option<f64>,
@@ -241,6 +264,7 @@ pub struct LeaderSummary {
     /// Turns around the curve's centre after settling, from the unwrapped angle of q − c
     /// (negative: clockwise). Logged steps must be less than half a turn apart.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub laps_after_settle: f64,
     /// First logged time the leader is on the curve or past it, seen from its start, s.
     pub reached_curve_at: Option<f64>,
@@ -254,41 +278,50 @@ pub struct LeaderSummary {
 
 /// Proposition 4's condition, Assumption 4: the leader slower than every follower, |v_ℓ| < |v_i|,
 /// measured at the logged steps among the followers whose process runs.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct SpeedOrdering {
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub holds_fraction: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub holds_fraction_after_settle: f64,
     pub failures_after_settle: usize,
     pub first_failure: Option<SpeedFailure>,
     pub first_failure_after_settle: Option<SpeedFailure>,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub leader_speed_max_after_settle: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub follower_speed_min_after_settle: f64,
 }
 
 /// A logged step at which a follower was not faster than the leader.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct SpeedFailure {
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub t: f64,
     pub robot: usize,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub leader_speed: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub follower_speed: f64,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct FollowerSummary {
     pub robot: usize,
     pub name: String,
     /// Fraction of logged steps with r_inner ≤ ρ ≤ r_outer, over the whole run and after settling.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub inside_ring_fraction: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub inside_ring_fraction_after_settle: f64,
     /// First logged time inside the ring, s.
     pub entered_ring_at: Option<f64>,
@@ -296,27 +329,33 @@ pub struct FollowerSummary {
     pub stays_inside_from: Option<f64>,
     /// ρ = |q_i − q_ℓ| after settling, cm.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub rho_min: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub rho_max: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub rho_mean: f64,
     /// Sense of the net angular progress around the leader after settling.
     pub circulation: String,
     /// Proposition 5: turns around the leader after settling, from the unwrapped angle of
     /// q_i − q_ℓ (negative: clockwise). Logged steps must be less than half a turn apart.
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub laps_after_settle: f64,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct Summary {
     pub scenario: String,
     pub clock: String,
     pub seed: u64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub duration: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub settle_after: f64,
     pub followers_count: usize,
     pub run_dir: String,
@@ -334,23 +373,28 @@ pub struct Summary {
     pub cleanup: crate::domain::CleanupReport,
     /// `--record`: `{path, bytes, messages, dropped, received}` of `recording.mcap`.
     #[serde(skip_serializing_if = "Option::is_none")]
+    // Absent, never null: the schema does not require it, and has no null for it.
+    #[schemars(with = "RecordingReport")]
     pub recording: Option<RecordingReport>,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct Window {
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub from: f64,
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub to: f64,
     /// Fraction of (living follower, logged step) pairs inside [r_inner, r_outer].
     #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
     pub living_in_ring_fraction: f64,
     /// Closest two living followers came at a logged step, cm.
     pub living_min_pairwise: Option<f64>,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct FaultSummary {
     #[serde(flatten)]
     pub record: FaultRecord,
@@ -364,7 +408,7 @@ pub struct FaultSummary {
 }
 
 /// What the recorder drained, and what it knows it missed.
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct ReceivedCounts {
     pub plant_state: u64,
     pub poses: u64,
@@ -376,7 +420,7 @@ pub struct ReceivedCounts {
 
 /// `summary.json` → `recording`: the file, what it holds and what it knows it misses. The message
 /// count includes the `/summary` message written last.
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct RecordingReport {
     pub path: String,
     pub messages: u64,
@@ -387,7 +431,7 @@ pub struct RecordingReport {
     pub recorder_timeouts: u64,
 }
 
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct DroppedTotals {
     pub total: u64,
     pub plant_state: u64,

@@ -143,9 +143,11 @@ impl Topic {
 }
 
 /// Every subschema inline: Foxglove's own JSON schemas have no `$ref`s, and a reader need not
-/// resolve any.
+/// resolve any. For serialisation: the schema says what the writer writes, so a key is required
+/// unless it may be skipped (`skip_serializing_if`), even where the reader would default it.
 fn schema_of<T: schemars::JsonSchema>() -> Value {
     schemars::generate::SchemaSettings::draft2020_12()
+        .for_serialize()
         .with(|s| s.inline_subschemas = true)
         .into_generator()
         .into_root_schema_for::<T>()
@@ -747,5 +749,185 @@ mod tests {
         v["seq"] = "one".into();
         let e = crate::check::conforms(&v, &schema, "").expect_err("a wrong type");
         assert!(e.contains(".seq"), "{e}");
+    }
+
+    /// The keys a schema declares and does not require, all the way down.
+    fn optional_keys(schema: &Value, path: &str, out: &mut Vec<String>) {
+        if let Some(properties) = schema["properties"].as_object() {
+            let required: Vec<&Value> = schema["required"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .collect();
+            for (k, s) in properties {
+                if !required.contains(&&Value::from(k.as_str())) {
+                    out.push(format!("{path}.{k}"));
+                }
+                optional_keys(s, &format!("{path}.{k}"), out);
+            }
+        }
+        optional_keys_in(&schema["additionalProperties"], &format!("{path}.*"), out);
+        optional_keys_in(&schema["items"], &format!("{path}[]"), out);
+        for key in ["oneOf", "anyOf"] {
+            for s in schema[key].as_array().into_iter().flatten() {
+                optional_keys(s, path, out);
+            }
+        }
+    }
+
+    fn optional_keys_in(schema: &Value, path: &str, out: &mut Vec<String>) {
+        if schema.is_object() {
+            optional_keys(schema, path, out);
+        }
+    }
+
+    #[test]
+    fn every_key_is_required_but_the_summary_s_recording() {
+        for t in Topic::all(3) {
+            let mut optional = vec![];
+            optional_keys(&t.schema(), "", &mut optional);
+            let expected: &[&str] = match t {
+                // Written only with `--record`.
+                Topic::Summary => &[".recording"],
+                _ => &[],
+            };
+            assert_eq!(optional, expected, "{t:?}");
+        }
+    }
+
+    #[test]
+    fn the_reports_schemas_are_derived_and_inline() {
+        for t in [Topic::Faults, Topic::Latency, Topic::Summary] {
+            let schema = t.schema();
+            let text = schema.to_string();
+            assert!(
+                !text.contains("$ref") && !text.contains("$defs"),
+                "{t:?}: {text}"
+            );
+            assert!(
+                schema["properties"].is_object() || schema["additionalProperties"].is_object(),
+                "{t:?}: {text}"
+            );
+        }
+        let summary = Topic::Summary.schema();
+        // A doc comment of `common::report` is a description.
+        assert!(summary["properties"]["assumption_4"]["description"]
+            .as_str()
+            .is_some_and(|d| d.contains("Proposition 4")));
+        // NaN is written as null.
+        assert_eq!(
+            summary["properties"]["duration"]["type"],
+            serde_json::json!(["number", "null"])
+        );
+        // Flattened: the plant's report beside its processes.
+        let plant = &summary["properties"]["plant"]["properties"];
+        assert!(plant["ticks"].is_object() && plant["processes"].is_object());
+        let fault = Topic::Faults.schema();
+        assert!(fault["properties"]["injected_at"].is_object());
+        assert_eq!(
+            fault["properties"]["target"]["pattern"],
+            common::id::PATTERN
+        );
+    }
+
+    fn fails_naming(v: &Value, schema: &Value, what: &[&str]) {
+        let e = crate::check::conforms(v, schema, "").expect_err("does not conform");
+        for w in what {
+            assert!(e.contains(w), "{w:?} not in {e}");
+        }
+    }
+
+    #[test]
+    fn a_report_that_is_not_its_schema_is_found_and_named() {
+        let schema = Topic::Summary.schema();
+        let mut summary = a_summary(vec![a_fault()]);
+        let v = serde_json::to_value(&summary).expect("JSON");
+        crate::check::conforms(&v, &schema, "").expect("conforms");
+        // Non-finite numbers are written as null; without a recording there is no key for it.
+        summary.leader.curve_distance_rms = f64::NAN;
+        summary.plant.report.speedup = f64::INFINITY;
+        summary.recording = None;
+        let v = serde_json::to_value(&summary).expect("JSON");
+        assert!(v["leader"]["curve_distance_rms"].is_null() && v.get("recording").is_none());
+        crate::check::conforms(&v, &schema, "").expect("conforms");
+
+        let mut extra = v.clone();
+        extra["plant"]["commands"]["surprise"] = 1.into();
+        fails_naming(
+            &extra,
+            &schema,
+            &[".plant.commands", "\"surprise\"", "not in"],
+        );
+        let mut extra = v.clone();
+        extra["faults"][0]["during_too"] = Value::Null;
+        fails_naming(&extra, &schema, &[".faults[0]", "\"during_too\""]);
+
+        let mut missing = v.clone();
+        missing["assumption_4"]
+            .as_object_mut()
+            .expect("object")
+            .remove("holds_fraction");
+        fails_naming(
+            &missing,
+            &schema,
+            &[".assumption_4", "\"holds_fraction\"", "missing"],
+        );
+        let mut missing = v.clone();
+        missing.as_object_mut().expect("object").remove("cleanup");
+        fails_naming(
+            &missing,
+            &schema,
+            &["the message", "\"cleanup\"", "missing"],
+        );
+
+        let mut wrong = v.clone();
+        wrong["plant"]["ticks"] = "many".into();
+        fails_naming(&wrong, &schema, &[".plant.ticks"]);
+        let mut wrong = v.clone();
+        wrong["latency"]["plant_to_tracker"]["p99_us"] = true.into();
+        fails_naming(&wrong, &schema, &[".latency.plant_to_tracker.p99_us"]);
+        let mut wrong = v.clone();
+        wrong["cleanup"]["shm_files_left"] = (-1).into();
+        fails_naming(&wrong, &schema, &[".cleanup.shm_files_left"]);
+        let mut wrong = v.clone();
+        wrong["recording"] = Value::Null;
+        fails_naming(&wrong, &schema, &[".recording"]);
+
+        let schema = Topic::Faults.schema();
+        let v = serde_json::to_value(a_fault()).expect("JSON");
+        crate::check::conforms(&v, &schema, "").expect("conforms");
+        let mut extra = v.clone();
+        extra["severity"] = 3.into();
+        fails_naming(&extra, &schema, &["the message", "\"severity\""]);
+        let mut missing = v.clone();
+        missing
+            .as_object_mut()
+            .expect("object")
+            .remove("injected_at");
+        fails_naming(&missing, &schema, &["\"injected_at\"", "missing"]);
+        let mut wrong = v.clone();
+        wrong["action"] = "explode".into();
+        fails_naming(&wrong, &schema, &[".action", "explode"]);
+        wrong["action"] = "exit".into();
+        crate::check::conforms(&wrong, &schema, "").expect("exit is an action");
+        wrong["target"] = "follower-01".into();
+        fails_naming(&wrong, &schema, &[".target", "follower-01"]);
+        wrong["target"] = "follower-12".into();
+        wrong["during"] = serde_json::json!({"from": 1.0, "to": null, "living_in_ring_fraction": "all", "living_min_pairwise": null});
+        fails_naming(&wrong, &schema, &[".during.living_in_ring_fraction"]);
+
+        let schema = Topic::Latency.schema();
+        let v = serde_json::json!({"plant_to_tracker": {"count": 1, "p50_us": 1.0, "p90_us": 1.0, "p99_us": 1.0, "p999_us": 1.0, "max_us": 1.0}});
+        crate::check::conforms(&v, &schema, "").expect("conforms");
+        let mut missing = v.clone();
+        missing["plant_to_tracker"]
+            .as_object_mut()
+            .expect("object")
+            .remove("count");
+        fails_naming(
+            &missing,
+            &schema,
+            &[".plant_to_tracker", "\"count\"", "missing"],
+        );
     }
 }

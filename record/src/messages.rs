@@ -10,9 +10,8 @@
 use common::latency::Percentiles;
 use common::messages::*;
 use common::report::{FaultSummary, Summary};
-use schemars::{JsonSchema, Schema, SchemaGenerator};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use std::borrow::Cow;
 use std::collections::BTreeMap;
 
 /// A planar vector.
@@ -380,46 +379,23 @@ impl FleetJson {
     }
 }
 
-// The station's reports are typed in `common::report`, which does not derive `JsonSchema`: their
-// schemas say what they hold, and the recording test checks that the messages decode as those
-// types and lose nothing doing so.
+// The station's reports are typed in `common::report`, which derives their schemas too; the
+// recording test also checks that their messages decode as those types and lose nothing doing so.
 
 /// `/faults`: one fault as in `summary.json` → `faults[]`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 #[serde(transparent)]
+#[schemars(title = "ringleader.Fault")]
 pub struct FaultJson(pub FaultSummary);
 
-/// `/latency`: `summary.json` → `latency`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+/// `/latency`: `summary.json` → `latency`, per hop.
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 #[serde(transparent)]
+#[schemars(title = "ringleader.Latency")]
 pub struct LatencyJson(pub BTreeMap<String, Percentiles>);
 
 /// `/summary`: the whole `summary.json`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 #[serde(transparent)]
+#[schemars(title = "ringleader.Summary")]
 pub struct SummaryJson(pub Summary);
-
-macro_rules! report_schema {
-    ($ty:ty, $title:literal, $description:literal) => {
-        impl JsonSchema for $ty {
-            fn schema_name() -> Cow<'static, str> {
-                $title.into()
-            }
-            fn json_schema(_: &mut SchemaGenerator) -> Schema {
-                schemars::json_schema!({"type": "object", "title": $title, "description": $description})
-            }
-        }
-    };
-}
-
-report_schema!(
-    FaultJson,
-    "ringleader.Fault",
-    "one fault as in summary.json faults[]: target, action, origin, injected_at …"
-);
-report_schema!(
-    LatencyJson,
-    "ringleader.Latency",
-    "per hop {count, p50_us, p90_us, p99_us, p999_us, max_us}, as in summary.json"
-);
-report_schema!(SummaryJson, "ringleader.Summary", "summary.json");

@@ -66,12 +66,23 @@ fn wire_view(rel: &[V2]) -> Neighbours {
     v
 }
 
+/// A follower's state and its leader's, the same for every follower benchmark: (q, v, q_ℓ, v_ℓ).
+const FOLLOWER_STATE: (V2, V2, V2, V2) = (
+    V2::new(70.0, 25.0),
+    V2::new(-3.0, 12.0),
+    V2::new(0.0, 0.0),
+    V2::new(0.0, -4.0),
+);
+
 fn follower(c: &mut Criterion) {
+    follower_law(c);
+    follower_update_from_wire(c);
+    follower_terms(c);
+}
+
+fn follower_law(c: &mut Criterion) {
     assert_eq!(*NEIGHBOUR_COUNTS.last().unwrap_or(&0), MAX_NEIGHBOURS);
-    let q = V2::new(70.0, 25.0);
-    let v = V2::new(-3.0, 12.0);
-    let q_leader = V2::new(0.0, 0.0);
-    let v_leader = V2::new(0.0, -4.0);
+    let (q, v, q_leader, v_leader) = FOLLOWER_STATE;
 
     let mut g = c.benchmark_group("follower_control");
     for &n in &NEIGHBOUR_COUNTS {
@@ -97,7 +108,10 @@ fn follower(c: &mut Criterion) {
         });
     }
     g.finish();
+}
 
+fn follower_update_from_wire(c: &mut Criterion) {
+    let (q, v, q_leader, v_leader) = FOLLOWER_STATE;
     // What the follower process does per frame around the law (follower::Follower::step without
     // the clock read): check the wire view, copy it into a Vec<V2>, then the law.
     let mut g = c.benchmark_group("follower_update_from_wire");
@@ -125,7 +139,10 @@ fn follower(c: &mut Criterion) {
         });
     }
     g.finish();
+}
 
+fn follower_terms(c: &mut Criterion) {
+    let (q, _, q_leader, _) = FOLLOWER_STATE;
     // The terms alone, for the breakdown.
     let mut g = c.benchmark_group("follower_terms");
     let d = q - q_leader;

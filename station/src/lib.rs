@@ -107,6 +107,18 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
 fn open_run(opts: &RunOptions) -> Result<(Scenario, PathBuf), RunError> {
     let fd_limit = common::process::raise_fd_limit();
     let s = Scenario::load(&opts.scenario, &opts.overrides)?;
+    if !s.is_one_host() {
+        // Refused rather than run on this machine as if the hosts were not there: a user who
+        // split the fleet expects it split (docs/hosts.md says what is built so far).
+        return Err(common::scenario::ScenarioError::Invalid {
+            field: "hosts".into(),
+            message: format!(
+                "{} hosts: a fleet across hosts does not run yet (docs/hosts.md); without [[hosts]] it runs on this machine",
+                s.hosts.len()
+            ),
+        }
+        .into());
+    }
     let need = common::process::fds_needed(s.robot_count());
     if fd_limit < need {
         tracing::warn!(

@@ -26,6 +26,18 @@ fn refused(name: &str, scenario: &str, args: &[&str], expect: &[&str]) {
     );
 }
 
+/// `[[hosts]]` is checked, but a run across hosts is not built yet: refused, not run on one
+/// machine as if the hosts were not there.
+#[test]
+fn a_fleet_across_hosts_is_refused_until_it_runs() {
+    refused(
+        "hosts",
+        "[[hosts]]\nname = \"base\"\nprocesses = [\"plant\"]\n[[hosts]]\nname = \"shelf-a\"\nprocesses = [\"follower-1\"]\n",
+        &[],
+        &["hosts", "2 hosts", "docs/hosts.md"],
+    );
+}
+
 #[test]
 fn unknown_key_is_refused_by_name() {
     refused(

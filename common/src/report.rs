@@ -455,7 +455,7 @@ pub struct PidEntry {
 }
 
 impl Pids {
-    /// The pids of `run_dir`, or None when there are none (yet) or they do not parse.
+    /// The pids of `run_dir`; an error names the file when it is missing (a run not started yet) or does not parse.
     pub fn read(run_dir: &std::path::Path) -> Result<Pids, crate::process::RunError> {
         let path = run_dir.join(crate::process::files::PIDS);
         let text = std::fs::read_to_string(&path).map_err(crate::process::RunError::io(

@@ -21,6 +21,10 @@ pub fn config(listen: &[EndPoint], connect: &[EndPoint]) -> Result<zenoh::Config
         ("scouting/gossip/enabled", "false".into()),
         // A listen endpoint that cannot be bound is a set-up error, not a retry loop.
         ("listen/exit_on_failure", "true".into()),
+        // The low-latency transport writes a message on the caller's thread instead of handing
+        // it to a batching task; it needs QoS off, on both ends.
+        ("transport/unicast/lowlatency", "true".into()),
+        ("transport/unicast/qos/enabled", "false".into()),
     ];
     for (key, value) in settings {
         zctx(c.insert_json5(key, &value), || {

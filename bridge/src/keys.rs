@@ -38,6 +38,13 @@ impl RunKeys {
         KeyExpr::try_from(key.clone()).map_err(|source| BridgeError::Key { key, source })
     }
 
+    /// The key of the service named `service` as sent to host `host` alone: a service read on
+    /// several hosts goes to each on its own key, so that the sender knows when each has
+    /// subscribed (`link::wait_matched`).
+    pub fn to_host(&self, host: &str, service: &str) -> Result<KeyExpr<'static>, BridgeError> {
+        self.service(&format!("to/{host}/{service}"))
+    }
+
     /// The key of `topic` in this run.
     pub fn topic<T>(&self, topic: &Topic<T>) -> Result<KeyExpr<'static>, BridgeError> {
         self.service(&topic.name)

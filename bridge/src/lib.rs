@@ -19,7 +19,7 @@ pub mod wire;
 
 pub use config::{config, free_tcp_endpoint};
 pub use keys::RunKeys;
-pub use link::{Counters, Inbound, Outbound};
+pub use link::{Collector, Counters, Delivery, Inbound, Outbound};
 pub use wire::{DecodeError, HostKey, Opener, Sealer, Wire};
 
 /// What can go wrong in the bridge's set-up or in moving a message; a message refused by its
@@ -67,4 +67,22 @@ pub(crate) fn zctx<T>(
         what: what(),
         source,
     })
+}
+
+impl common::process::Failure for BridgeError {
+    fn exit_code(&self) -> i32 {
+        match self {
+            BridgeError::Endpoint { .. } | BridgeError::RunId(_) | BridgeError::Key { .. } => {
+                common::process::exit_code::CONFIG_INVALID
+            }
+            BridgeError::Timeout(_) => common::process::exit_code::PEER_LOST,
+            _ => common::process::exit_code::FAILURE,
+        }
+    }
+}
+
+impl From<BridgeError> for common::process::RunError {
+    fn from(e: BridgeError) -> Self {
+        common::process::RunError::Stage(common::process::StageError::new(e))
+    }
 }

@@ -20,7 +20,7 @@ use zenoh::sample::Sample;
 use zenoh::{Session, Wait};
 
 /// What one half of a bridged service did.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Counters {
     pub forwarded: u64,
     /// Wrong length, another message kind, or a count field past its array.
@@ -32,6 +32,19 @@ pub struct Counters {
     pub dropped_unknown_robot: u64,
     /// Not sent by the agent of the host that runs the service's writer.
     pub dropped_foreign: u64,
+}
+
+impl From<Counters> for common::report::LinkCounters {
+    fn from(c: Counters) -> Self {
+        Self {
+            forwarded: c.forwarded,
+            dropped_size: c.dropped_size,
+            dropped_version: c.dropped_version,
+            dropped_nan: c.dropped_nan,
+            dropped_unknown_robot: c.dropped_unknown_robot,
+            dropped_foreign: c.dropped_foreign,
+        }
+    }
 }
 
 impl Counters {
@@ -55,13 +68,63 @@ impl Counters {
     }
 }
 
-/// iceoryx2 → Zenoh for one service of the host's writer.
-pub struct Outbound<T: Wire + Copy + 'static> {
+/// The iceoryx2 end of a bridged service on its writer's host: what the writer publishes,
+/// sealed for one key.
+pub struct Collector<T: Wire + Copy + 'static> {
     name: String,
     subscriber: IoxSubscriber<Svc, T, ()>,
-    publisher: Publisher<'static>,
     sealer: Sealer,
     counters: Counters,
+}
+
+impl<T: Wire + Copy + 'static> Collector<T> {
+    /// Reads `topic` on `node`, to be sealed by `sealer`.
+    pub fn open(
+        node: &Node<Svc>,
+        limits: &Limits,
+        topic: &Topic<T>,
+        sealer: Sealer,
+    ) -> Result<Self, BridgeError> {
+        Ok(Collector {
+            name: topic.name.clone(),
+            subscriber: topic.subscriber(node, limits)?,
+            sealer,
+            counters: Counters::default(),
+        })
+    }
+
+    /// Appends the oldest sample the subscriber holds, sealed, to `out`; false when none.
+    pub fn next_into(&mut self, out: &mut Vec<u8>) -> Result<bool, BridgeError> {
+        let sample = common::ipc::ctx(self.subscriber.receive(), || {
+            format!("receiving on {}", self.name)
+        })?;
+        let Some(sample) = sample else {
+            return Ok(false);
+        };
+        self.sealer.seal_into(sample.payload(), out);
+        self.counters.forwarded += 1;
+        Ok(true)
+    }
+
+    /// Appends every sample the subscriber holds, oldest first; returns how many.
+    pub fn collect(&mut self, out: &mut Vec<u8>) -> Result<usize, BridgeError> {
+        let mut n = 0;
+        while self.next_into(out)? {
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+}
+
+/// iceoryx2 → Zenoh for one service of the host's writer, a put per message.
+pub struct Outbound<T: Wire + Copy + 'static> {
+    collector: Collector<T>,
+    publisher: Publisher<'static>,
+    buf: Vec<u8>,
 }
 
 impl<T: Wire + Copy + 'static> Outbound<T> {
@@ -74,34 +137,24 @@ impl<T: Wire + Copy + 'static> Outbound<T> {
         key: KeyExpr<'static>,
         sealer: Sealer,
     ) -> Result<Self, BridgeError> {
-        let subscriber = topic.subscriber(node, limits)?;
-        let publisher = declare_publisher(session, key)?;
         Ok(Outbound {
-            name: topic.name.clone(),
-            subscriber,
-            publisher,
-            sealer,
-            counters: Counters::default(),
+            collector: Collector::open(node, limits, topic, sealer)?,
+            publisher: declare_publisher(session, key)?,
+            buf: vec![],
         })
     }
 
     /// Forwards every sample the iceoryx2 subscriber holds, oldest first; returns how many.
     pub fn pump(&mut self) -> Result<usize, BridgeError> {
         let mut sent = 0;
-        loop {
-            let sample = common::ipc::ctx(self.subscriber.receive(), || {
-                format!("receiving on {}", self.name)
-            })?;
-            let Some(sample) = sample else {
-                return Ok(sent);
-            };
-            let bytes = self.sealer.seal(sample.payload());
+        while self.collector.next_into(&mut self.buf)? {
+            let bytes = std::mem::take(&mut self.buf);
             zctx(self.publisher.put(bytes).wait(), || {
                 format!("putting on {}", self.publisher.key_expr())
             })?;
-            self.counters.forwarded += 1;
             sent += 1;
         }
+        Ok(sent)
     }
 
     /// Whether a subscriber on another session matches within `timeout`: a put before that
@@ -111,17 +164,64 @@ impl<T: Wire + Copy + 'static> Outbound<T> {
     }
 
     pub fn counters(&self) -> Counters {
+        self.collector.counters()
+    }
+}
+
+/// The iceoryx2 end of a bridged service on a reader's host: what comes from Zenoh is opened,
+/// checked, and published on the host's service, where the reader sees an ordinary writer.
+pub struct Delivery<T: Wire + Copy + 'static> {
+    name: String,
+    publisher: IoxPublisher<Svc, T, ()>,
+    opener: Opener,
+    counters: Counters,
+}
+
+impl<T: Wire + Copy + 'static> Delivery<T> {
+    /// Publishes on `topic` on `node` what `opener` accepts.
+    pub fn open(
+        node: &Node<Svc>,
+        limits: &Limits,
+        topic: &Topic<T>,
+        opener: Opener,
+    ) -> Result<Self, BridgeError> {
+        Ok(Delivery {
+            name: topic.name.clone(),
+            publisher: topic.publisher(node, limits)?,
+            opener,
+            counters: Counters::default(),
+        })
+    }
+
+    /// Publishes the message in `bytes` if it passes every check, and returns it; counts it
+    /// either way.
+    pub fn deliver(&mut self, bytes: &[u8]) -> Result<Option<T>, BridgeError> {
+        match self.opener.open::<T>(bytes) {
+            Ok(msg) => {
+                common::ipc::ctx(self.publisher.send_copy(msg), || {
+                    format!("sending on {}", self.name)
+                })?;
+                self.counters.forwarded += 1;
+                Ok(Some(msg))
+            }
+            Err(e) => {
+                tracing::debug!(service = %self.name, error = %e, "bridged sample dropped");
+                self.counters.count(e.dropped());
+                Ok(None)
+            }
+        }
+    }
+
+    pub fn counters(&self) -> Counters {
         self.counters
     }
 }
 
-/// Zenoh → iceoryx2 for one service whose writer runs on another host.
+/// Zenoh → iceoryx2 for one service whose writer runs on another host, read by the caller
+/// from Zenoh's queue (tests and benchmarks; the agent reads every key on one channel).
 pub struct Inbound<T: Wire + Copy + 'static> {
-    name: String,
     subscriber: Subscriber<FifoChannelHandler<Sample>>,
-    publisher: IoxPublisher<Svc, T, ()>,
-    opener: Opener,
-    counters: Counters,
+    delivery: Delivery<T>,
 }
 
 impl<T: Wire + Copy + 'static> Inbound<T> {
@@ -134,16 +234,13 @@ impl<T: Wire + Copy + 'static> Inbound<T> {
         key: KeyExpr<'static>,
         opener: Opener,
     ) -> Result<Self, BridgeError> {
-        let publisher = topic.publisher(node, limits)?;
+        let delivery = Delivery::open(node, limits, topic, opener)?;
         let subscriber = zctx(session.declare_subscriber(key.clone()).wait(), || {
             format!("subscribing to {key}")
         })?;
         Ok(Inbound {
-            name: topic.name.clone(),
             subscriber,
-            publisher,
-            opener,
-            counters: Counters::default(),
+            delivery,
         })
     }
 
@@ -181,28 +278,15 @@ impl<T: Wire + Copy + 'static> Inbound<T> {
 
     fn deliver(&mut self, sample: &Sample) -> Result<usize, BridgeError> {
         let bytes = sample.payload().to_bytes();
-        match self.opener.open::<T>(&bytes) {
-            Ok(msg) => {
-                common::ipc::ctx(self.publisher.send_copy(msg), || {
-                    format!("sending on {}", self.name)
-                })?;
-                self.counters.forwarded += 1;
-                Ok(1)
-            }
-            Err(e) => {
-                tracing::debug!(key = %sample.key_expr(), error = %e, "bridged sample dropped");
-                self.counters.count(e.dropped());
-                Ok(0)
-            }
-        }
+        Ok(self.delivery.deliver(&bytes)?.is_some() as usize)
     }
 
     pub fn counters(&self) -> Counters {
-        self.counters
+        self.delivery.counters()
     }
 }
 
-pub(crate) fn declare_publisher(
+pub fn declare_publisher(
     session: &Session,
     key: KeyExpr<'static>,
 ) -> Result<Publisher<'static>, BridgeError> {

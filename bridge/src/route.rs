@@ -6,7 +6,7 @@ use common::id::ProcessId;
 use common::scenario::Scenario;
 
 /// A hot-path service the bridge can carry.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Service {
     /// `robot/<id>/pose`: tracker → robot.
     Pose(usize),

@@ -4,17 +4,19 @@
 //! bytes on Zenoh are the bytes in shared memory.
 //!
 //! The header says which protocol, which message and which host sent it, and carries an origin
-//! tag: HMAC-SHA3-256 (truncated to 128 bits) under the sending host's key, over the header, the
-//! Zenoh key and the message. A receiver accepts a service only from the one host that runs its
+//! tag: HMAC-SHA-256 (truncated to 128 bits) under the sending host's key, over the Zenoh key,
+//! the header and the message. A receiver accepts a service only from the one host that runs its
 //! writer, so a session that is not that host's agent cannot deliver, say, a robot's commands:
 //! it does not hold that host's key. Zenoh's own source info cannot prove this: it is whatever the
 //! sender chose to attach (docs/hosts.md, "The command-origin check").
 
 use bytemuck::{Pod, Zeroable};
-use common::messages::{all_finite, Command, LeaderState, Neighbours, Pose, MAX_NEIGHBOURS};
+use common::messages::{
+    all_finite, Command, LeaderState, Neighbours, Pose, RingNote, MAX_NEIGHBOURS,
+};
 use hmac::{Hmac, Mac};
 use iceoryx2::prelude::ZeroCopySend;
-use sha3::Sha3_256;
+use sha2::Sha256;
 
 /// `RLZB` read as a little-endian u32: a peer of the other byte order reads it reversed, so a
 /// byte-order mismatch is a clear error instead of garbage numbers.
@@ -22,7 +24,7 @@ pub const MAGIC: u32 = u32::from_le_bytes(*b"RLZB");
 
 /// The bridge protocol's version: bump it with any change of the header, of a bridged message's
 /// layout or of the tag.
-pub const VERSION: u16 = 1;
+pub const VERSION: u16 = 2;
 
 pub const TAG_LEN: usize = 16;
 
@@ -119,6 +121,26 @@ impl Wire for Command {
     }
 }
 
+impl Wire for RingNote {
+    const KIND: u16 = 5;
+    const NAME: &'static str = "RingNote";
+    fn finite(&self) -> bool {
+        true
+    }
+    fn robot(&self) -> Option<u32> {
+        None
+    }
+    fn check_fields(&self) -> Result<(), DecodeError> {
+        if self.urgent > 1 || self.source as usize >= common::doorbell::SOURCES {
+            return Err(DecodeError::Ring {
+                id: self.source,
+                urgent: self.urgent,
+            });
+        }
+        Ok(())
+    }
+}
+
 /// Why a message from the network was not delivered.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum DecodeError {
@@ -134,6 +156,8 @@ pub enum DecodeError {
         want: u16,
         name: &'static str,
     },
+    #[error("a ring with source {id} and urgency {urgent}: no doorbell has either")]
+    Ring { id: u32, urgent: u32 },
     #[error("neighbour count {count} is more than the {MAX_NEIGHBOURS} a view holds")]
     Count { count: u32 },
     #[error("magic {got:#010x}, expected {MAGIC:#010x}: not a ringleader bridge message, or another byte order")]
@@ -165,9 +189,10 @@ pub enum Dropped {
 impl DecodeError {
     pub fn dropped(&self) -> Dropped {
         match self {
-            DecodeError::Size { .. } | DecodeError::Kind { .. } | DecodeError::Count { .. } => {
-                Dropped::Size
-            }
+            DecodeError::Size { .. }
+            | DecodeError::Kind { .. }
+            | DecodeError::Count { .. }
+            | DecodeError::Ring { .. } => Dropped::Size,
             DecodeError::Magic { .. } | DecodeError::Version { .. } => Dropped::Version,
             DecodeError::ForeignHost { .. } | DecodeError::Tag { .. } => Dropped::Foreign,
             DecodeError::NonFinite { .. } => Dropped::Nan,
@@ -193,22 +218,31 @@ impl HostKey {
         HostKey(rand::random())
     }
 
-    fn mac(&self, header: &Header, key_expr: &str, body: &[u8]) -> Hmac<Sha3_256> {
+    /// The MAC state after the key and `key_expr`, which every message of one key shares:
+    /// each message then costs only its own bytes (SHA-NI where the CPU has it).
+    fn keyed(&self, key_expr: &str) -> Hmac<Sha256> {
         // A key of any length is valid for HMAC: `new_from_slice` cannot fail on 32 bytes.
-        let mut mac = match Hmac::<Sha3_256>::new_from_slice(&self.0) {
+        let mut mac = match Hmac::<Sha256>::new_from_slice(&self.0) {
             Ok(m) => m,
             Err(_) => unreachable!("HMAC takes keys of any length"),
         };
-        let unsigned = Header {
-            tag: [0; TAG_LEN],
-            ..*header
-        };
-        mac.update(bytemuck::bytes_of(&unsigned));
         mac.update(&(key_expr.len() as u32).to_le_bytes());
         mac.update(key_expr.as_bytes());
-        mac.update(body);
         mac
     }
+}
+
+/// The tag's MAC over one message: `keyed` (key and Zenoh key), then the header with its tag
+/// zeroed, then the message.
+fn mac(keyed: &Hmac<Sha256>, header: &Header, body: &[u8]) -> Hmac<Sha256> {
+    let mut mac = keyed.clone();
+    let unsigned = Header {
+        tag: [0; TAG_LEN],
+        ..*header
+    };
+    mac.update(bytemuck::bytes_of(&unsigned));
+    mac.update(body);
+    mac
 }
 
 impl core::fmt::Debug for HostKey {
@@ -221,8 +255,17 @@ impl core::fmt::Debug for HostKey {
 #[derive(Debug, Clone)]
 pub struct Sealer {
     host: u16,
-    key: HostKey,
-    key_expr: String,
+    keyed: Keyed,
+}
+
+/// A MAC state keyed for one Zenoh key; never printed.
+#[derive(Clone)]
+struct Keyed(Hmac<Sha256>);
+
+impl core::fmt::Debug for Keyed {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("Keyed(..)")
+    }
 }
 
 impl Sealer {
@@ -230,8 +273,7 @@ impl Sealer {
     pub fn new(host: u16, key: HostKey, key_expr: &str) -> Self {
         Sealer {
             host,
-            key,
-            key_expr: key_expr.to_string(),
+            keyed: Keyed(key.keyed(key_expr)),
         }
     }
 
@@ -239,19 +281,25 @@ impl Sealer {
         self.seal_as(msg, Header::of::<T>(self.host))
     }
 
+    /// Appends `msg`, sealed, to `out`: sealed messages one after another make a bundle
+    /// (`next_in_bundle` splits it).
+    pub fn seal_into<T: Wire>(&self, msg: &T, out: &mut Vec<u8>) {
+        self.seal_as_into(msg, Header::of::<T>(self.host), out)
+    }
+
     /// `seal` with a header of the caller's: tests forge other versions and hosts with it.
-    pub fn seal_as<T: Wire>(&self, msg: &T, mut header: Header) -> Vec<u8> {
+    pub fn seal_as<T: Wire>(&self, msg: &T, header: Header) -> Vec<u8> {
+        let mut out = Vec::with_capacity(HEADER_LEN + core::mem::size_of::<T>());
+        self.seal_as_into(msg, header, &mut out);
+        out
+    }
+
+    fn seal_as_into<T: Wire>(&self, msg: &T, mut header: Header, out: &mut Vec<u8>) {
         let body = bytemuck::bytes_of(msg);
-        let tag = self
-            .key
-            .mac(&header, &self.key_expr, body)
-            .finalize()
-            .into_bytes();
+        let tag = mac(&self.keyed.0, &header, body).finalize().into_bytes();
         header.tag.copy_from_slice(&tag[..TAG_LEN]);
-        let mut out = Vec::with_capacity(HEADER_LEN + body.len());
         out.extend_from_slice(bytemuck::bytes_of(&header));
         out.extend_from_slice(body);
-        out
     }
 }
 
@@ -270,12 +318,41 @@ impl Header {
     }
 }
 
+/// The first message of a bundle: its header (magic and version checked) and its length, header
+/// included. What follows it is the next message. An error means the rest cannot be framed.
+pub fn next_in_bundle(bytes: &[u8]) -> Result<(Header, usize), DecodeError> {
+    if bytes.len() < HEADER_LEN {
+        return Err(DecodeError::Size {
+            got: bytes.len(),
+            want: HEADER_LEN,
+            name: "header",
+        });
+    }
+    let header: Header = bytemuck::pod_read_unaligned(&bytes[..HEADER_LEN]);
+    if header.magic != MAGIC {
+        return Err(DecodeError::Magic { got: header.magic });
+    }
+    if header.version != VERSION {
+        return Err(DecodeError::Version {
+            got: header.version,
+        });
+    }
+    let total = HEADER_LEN + header.len as usize;
+    if total > bytes.len() {
+        return Err(DecodeError::Size {
+            got: bytes.len(),
+            want: total,
+            name: "bundled message",
+        });
+    }
+    Ok((header, total))
+}
+
 /// Decodes and checks the messages of one key, which only host `origin` may write.
 #[derive(Debug, Clone)]
 pub struct Opener {
     origin: u16,
-    key: HostKey,
-    key_expr: String,
+    keyed: Keyed,
     robots: usize,
     /// The robot the key is of (`robot/<id>/…`), if any.
     robot: Option<usize>,
@@ -293,8 +370,7 @@ impl Opener {
     ) -> Self {
         Opener {
             origin,
-            key,
-            key_expr: key_expr.to_string(),
+            keyed: Keyed(key.keyed(key_expr)),
             robots,
             robot,
         }
@@ -312,7 +388,7 @@ impl Opener {
                 expected: self.origin,
             });
         }
-        let mac = self.key.mac(&header, &self.key_expr, body);
+        let mac = mac(&self.keyed.0, &header, body);
         if mac.verify_truncated_left(&header.tag).is_err() {
             return Err(DecodeError::Tag {
                 expected: self.origin,
@@ -442,7 +518,7 @@ mod tests {
         other.version = VERSION + 1;
         assert_eq!(
             open(&s.seal_as(&cmd(3), other)),
-            DecodeError::Version { got: 2 }
+            DecodeError::Version { got: VERSION + 1 }
         );
         let swapped = Header {
             magic: MAGIC.swap_bytes(),

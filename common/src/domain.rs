@@ -24,6 +24,46 @@ impl Domain {
         Ok((domain, config))
     }
 
+    /// The domain of host `index` of `[[hosts]]`: the run's own for the first host, one of its
+    /// own (prefix and root) for each other, so that processes of different hosts share no
+    /// shared memory.
+    pub fn of_host(&self, index: usize) -> Domain {
+        if index == 0 {
+            return self.clone();
+        }
+        let id = self.id();
+        Domain {
+            prefix: format!("{}h{index}_", self.prefix.trim_end_matches('_')),
+            root: self
+                .root
+                .parent()
+                .map_or_else(|| self.root.clone(), |p| p.join(format!("{id}h{index}/"))),
+        }
+    }
+
+    /// Writes the config of each host after the first (`ipc::host_config_file`) and returns
+    /// every host's domain and config, the first host's (`install`'s) first.
+    pub fn install_hosts<C>(
+        &self,
+        dir: &Path,
+        s: &crate::scenario::Scenario<C>,
+    ) -> Result<Vec<(Domain, iceoryx2::config::Config)>, RunError> {
+        s.hosts
+            .iter()
+            .enumerate()
+            .map(|(i, h)| {
+                let d = self.of_host(i);
+                let path = ipc::host_config_file(dir, i, &h.name);
+                if i > 0 {
+                    ipc::write_config_at(&path, &d.prefix, &d.root)
+                        .map_err(RunError::io(format!("writing {}", path.display())))?;
+                }
+                let config = ipc::load_config_at(&path)?;
+                Ok((d, config))
+            })
+            .collect()
+    }
+
     /// As `remove_all`, and warns when something of the domain (`what`: "the run", …) is left.
     pub fn remove_checked(&self, config: &iceoryx2::config::Config, what: &str) -> CleanupReport {
         let cleanup = self.remove_all(config);

@@ -34,6 +34,26 @@ impl ProcessId {
         }
     }
 
+    /// Its index among the station's members (and its ready id): plant 0, tracker 1, robot
+    /// `r` at `2 + r`.
+    pub fn member_index(self) -> usize {
+        match self {
+            ProcessId::Plant => 0,
+            ProcessId::Tracker => 1,
+            ProcessId::Leader => 2,
+            ProcessId::Follower(i) => 2 + i,
+        }
+    }
+
+    /// The process of member index `i`.
+    pub fn of_member_index(i: usize) -> ProcessId {
+        match i {
+            0 => ProcessId::Plant,
+            1 => ProcessId::Tracker,
+            r => ProcessId::robot(r - 2),
+        }
+    }
+
     /// Whether this process exists in a fleet of `followers` followers.
     pub fn in_fleet(self, followers: usize) -> bool {
         match self {

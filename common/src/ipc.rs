@@ -63,6 +63,8 @@ pub mod names {
     pub const RECORDER_PROGRESS: &str = "recorder/progress";
     /// Event: the lockstep plant waits for the recorder's progress.
     pub const RECORDER_WAIT: &str = "recorder/wait";
+    /// Rings for processes on other hosts, read by the host's agent.
+    pub const RELAY: &str = "agent/rings";
 
     pub fn pose(robot: usize) -> String {
         format!("robot/{robot}/pose")
@@ -83,6 +85,10 @@ pub fn robot_name(id: usize) -> String {
 /// Ready ids: 0 plant, 1 tracker, 2 + robot id for the robots.
 pub fn ready_id_of_robot(robot: usize) -> usize {
     2 + robot
+}
+/// The ready id of the first host's agent: once it is ready, every other host's agent is too.
+pub fn ready_id_of_agent(robots: usize) -> usize {
+    2 + robots
 }
 pub const READY_PLANT: usize = 0;
 pub const READY_TRACKER: usize = 1;
@@ -136,8 +142,22 @@ pub fn config_file(run_dir: &Path) -> PathBuf {
     run_dir.join("config").join("iceoryx2.toml")
 }
 
+/// The iceoryx2 config of host `index` of `[[hosts]]` (named `name`): the run's own for the
+/// first host (the station's), `config/iceoryx2-<name>.toml` for the others, each a domain of
+/// its own.
+pub fn host_config_file(run_dir: &Path, index: usize, name: &str) -> PathBuf {
+    if index == 0 {
+        config_file(run_dir)
+    } else {
+        run_dir.join("config").join(format!("iceoryx2-{name}.toml"))
+    }
+}
+
 pub fn write_config_file(run_dir: &Path, prefix: &str, root: &Path) -> std::io::Result<()> {
-    let path = config_file(run_dir);
+    write_config_at(&config_file(run_dir), prefix, root)
+}
+
+pub fn write_config_at(path: &Path, prefix: &str, root: &Path) -> std::io::Result<()> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
     }
@@ -154,7 +174,10 @@ pub fn write_config_file(run_dir: &Path, prefix: &str, root: &Path) -> std::io::
 }
 
 pub fn load_config(run_dir: &Path) -> Result<Config, IpcError> {
-    let path = config_file(run_dir);
+    load_config_at(&config_file(run_dir))
+}
+
+pub fn load_config_at(path: &Path) -> Result<Config, IpcError> {
     let text = path.to_string_lossy().to_string();
     let fp = ctx(FilePath::new(text.as_bytes()), || {
         format!("config path {text}")
@@ -220,6 +243,16 @@ impl Limits {
             max_publishers: 1,
             max_subscribers: 2 + OBSERVERS,
             buffer: 64,
+            history: 0,
+        }
+    }
+    /// `agent/rings`: every process of the host may ring one elsewhere; its agent reads. A
+    /// frame rings each remote robot a few times, and the agent drains the buffer at each ring.
+    pub fn relay(&self) -> PubSubSpec {
+        PubSubSpec {
+            max_publishers: self.robots + 4 + OBSERVERS,
+            max_subscribers: 2,
+            buffer: 4 * self.robots + 64,
             history: 0,
         }
     }

@@ -61,6 +61,29 @@ pub struct PauseAt {
     pub epoch: u64,
 }
 
+/// `agent/rings`: a ring for a process on another host. A process rings one of another host
+/// through its own host's agent, which carries the ring there after the data published before
+/// it (docs/hosts.md, "Rings across hosts").
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable,
+)]
+#[repr(C)]
+#[type_name("RingNote")]
+pub struct RingNote {
+    /// Whom to ring: `RingNote::STATION`, or a fleet member's index (plant 0, tracker 1, robot
+    /// `r` at `2 + r`).
+    pub target: u32,
+    /// The doorbell source id the ringer used (`wake::source`).
+    pub source: u32,
+    /// 1 for an urgent ring, 0 for a counted one.
+    pub urgent: u32,
+    pub _pad: u32,
+}
+
+impl RingNote {
+    pub const STATION: u32 = u32::MAX;
+}
+
 /// `PauseAt::tick` of the station's request to pause at the next tick (a fault made by hand).
 pub const HAND_PAUSE: u64 = u64::MAX;
 

@@ -243,6 +243,8 @@ pub mod files {
     /// The station's and every child's pid (`crate::report::Pids`).
     pub const PIDS: &str = "pids.json";
     pub const LOGS: &str = "logs";
+    /// Each host agent's `BridgeReport`, `bridge/<host>.json`.
+    pub const BRIDGE_DIR: &str = "bridge";
 }
 
 /// What a child process of a run needs: the resolved scenario without the curve, and the run's
@@ -256,14 +258,52 @@ pub struct RunContext {
     pub wake: crate::wake::WakeCtx,
 }
 
+/// The processes that a ring from host `host` reaches through its agent: those of the other
+/// hosts, and the station unless it runs here.
+pub fn away<C>(s: &crate::scenario::Scenario<C>, host: usize) -> Vec<String> {
+    let mut out: Vec<String> = s
+        .hosts
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != host)
+        .flat_map(|(_, h)| h.processes.iter().map(|p| p.to_string()))
+        .collect();
+    if host != 0 {
+        out.push(crate::wake::STATION.to_string());
+    }
+    out
+}
+
 impl RunContext {
+    /// The run as the first host (the station's) sees it.
     pub fn open(run_dir: &Path) -> Result<Self, RunError> {
+        Self::open_on(run_dir, 0)
+    }
+
+    /// The run as process `me` sees it: the iceoryx2 domain of the host that runs it.
+    pub fn open_as(run_dir: &Path, me: crate::id::ProcessId) -> Result<Self, RunError> {
         let scenario = FleetScenario::load_fleet(&run_dir.join(files::FLEET_SCENARIO))?;
+        Self::with_scenario(run_dir, scenario.host_index_of(me).unwrap_or(0), scenario)
+    }
+
+    /// The run as host `host` of `[[hosts]]` sees it.
+    pub fn open_on(run_dir: &Path, host: usize) -> Result<Self, RunError> {
+        let scenario = FleetScenario::load_fleet(&run_dir.join(files::FLEET_SCENARIO))?;
+        Self::with_scenario(run_dir, host, scenario)
+    }
+
+    fn with_scenario(
+        run_dir: &Path,
+        host: usize,
+        scenario: FleetScenario,
+    ) -> Result<Self, RunError> {
         let _ = raise_fd_limit();
-        let config = ipc::load_config(run_dir)?;
+        let name = scenario.hosts.get(host).map_or("", |h| h.name.as_str());
+        let config = ipc::load_config_at(&ipc::host_config_file(run_dir, host, name))?;
         let limits = Limits::new(scenario.robot_count());
         ipc::set_wait_strategy(scenario.wait);
-        let wake = crate::wake::WakeCtx::new(&config, limits, scenario.wait);
+        let wake = crate::wake::WakeCtx::new(&config, limits, scenario.wait)
+            .with_away(away(&scenario, host));
         Ok(Self {
             run_dir: run_dir.to_path_buf(),
             scenario,

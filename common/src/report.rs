@@ -489,3 +489,46 @@ mod tests {
         .is_err());
     }
 }
+
+/// What one host's agent carried (`bridge/<host>.json`, and the summary's `hosts`).
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+pub struct BridgeReport {
+    pub host: String,
+    /// Zenoh puts: one bundle per wake-up and peer host, however many messages it holds.
+    pub bundles_sent: u64,
+    pub links: Vec<BridgeLink>,
+}
+
+/// One bridged service between this host and `peer`, one way.
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+pub struct BridgeLink {
+    /// The iceoryx2 service (`robot/3/cmd`, `leader/state`, `agent/rings`).
+    pub service: String,
+    /// `out` (this host's writer to `peer`) or `in` (from `peer`'s writer).
+    pub direction: String,
+    pub peer: String,
+    #[serde(flatten)]
+    pub counters: LinkCounters,
+}
+
+impl BridgeLink {
+    pub fn of(service: String, direction: &str, peer: &str, counters: LinkCounters) -> Self {
+        Self {
+            service,
+            direction: direction.into(),
+            peer: peer.into(),
+            counters,
+        }
+    }
+}
+
+/// Messages forwarded, and those refused by reason (docs/hosts.md, "The checks").
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct LinkCounters {
+    pub forwarded: u64,
+    pub dropped_size: u64,
+    pub dropped_version: u64,
+    pub dropped_nan: u64,
+    pub dropped_unknown_robot: u64,
+    pub dropped_foreign: u64,
+}

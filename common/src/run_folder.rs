@@ -44,3 +44,60 @@ pub fn prepare_run_dir(dir: &Path) -> Result<(), RunError> {
     }
     std::fs::create_dir_all(dir).map_err(RunError::io(format!("creating {}", dir.display())))
 }
+
+/// Where the station keeps host `name`'s key for origin tags (docs/hosts.md): readable by its
+/// owner alone.
+pub fn host_key_file(run_dir: &Path, name: &str) -> PathBuf {
+    run_dir
+        .join("config")
+        .join("keys")
+        .join(format!("{name}.key"))
+}
+
+/// Writes a fresh random key for every host of `names`, mode 0600, as 64 hex digits.
+pub fn write_host_keys<'a>(
+    run_dir: &Path,
+    names: impl IntoIterator<Item = &'a str>,
+) -> Result<(), RunError> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    for name in names {
+        let path = host_key_file(run_dir, name);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir)
+                .map_err(RunError::io(format!("creating {}", dir.display())))?;
+        }
+        let key: [u8; 32] = rand::random();
+        let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
+        std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&path)
+            .and_then(|mut f| f.write_all(hex.as_bytes()))
+            .map_err(RunError::io(format!("writing {}", path.display())))?;
+    }
+    Ok(())
+}
+
+/// Reads host `name`'s key, naming the file when it is missing or not 64 hex digits.
+pub fn read_host_key(run_dir: &Path, name: &str) -> Result<[u8; 32], RunError> {
+    let path = host_key_file(run_dir, name);
+    let text = std::fs::read_to_string(&path)
+        .map_err(RunError::io(format!("reading {}", path.display())))?;
+    let text = text.trim();
+    let bad = || {
+        RunError::Usage(format!(
+            "{} is not a host key (64 hex digits)",
+            path.display()
+        ))
+    };
+    if text.len() != 64 || !text.is_ascii() {
+        return Err(bad());
+    }
+    let mut key = [0u8; 32];
+    for (i, b) in key.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&text[2 * i..2 * i + 2], 16).map_err(|_| bad())?;
+    }
+    Ok(key)
+}

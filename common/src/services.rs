@@ -166,3 +166,8 @@ pub fn recorder_progress() -> Topic<RecorderProgress> {
         Limits::event_one_to_one,
     )
 }
+
+/// `agent/rings`: rings for processes on other hosts, for the host's agent.
+pub fn relay() -> Topic<RingNote> {
+    Topic::new(ipc::names::RELAY, Limits::relay, Limits::event_one_to_one)
+}

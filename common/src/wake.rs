@@ -11,10 +11,14 @@
 
 use crate::doorbell::{self, BellConfig, Doorbell, Rang, Woke};
 use crate::ipc::{self, ctx, IpcError, Limits, Svc, WaitStrategy};
-use crate::messages::monotonic_ns;
+use crate::messages::{monotonic_ns, RingNote};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
+use std::cell::RefCell;
+use std::collections::{HashMap, HashSet};
+use std::rc::{Rc, Weak};
+use std::sync::Arc;
 use std::time::Duration;
 
 /// Event ids that name who rang. Robots and ready announcements are offset by their id.
@@ -37,6 +41,8 @@ pub mod source {
     pub const PAUSE: usize = 7;
     /// A child process changed state (station, from its SIGCHLD handler).
     pub const CHILD: usize = 8;
+    /// A process of the agent's host rang one of another host (agent; `agent/rings` says whom).
+    pub const RELAY: usize = 9;
     const OFFSET: usize = 16;
 
     /// Robot `id`'s command (plant).
@@ -69,6 +75,8 @@ pub struct WakeCtx {
     pub bells: BellConfig,
     pub strategy: WaitStrategy,
     pub limits: Limits,
+    /// Processes that run on other hosts: a ring for one goes through this host's agent.
+    pub away: Arc<HashSet<String>>,
 }
 
 impl WakeCtx {
@@ -78,6 +86,15 @@ impl WakeCtx {
             bells: BellConfig::of(config),
             strategy,
             limits,
+            away: Arc::default(),
+        }
+    }
+
+    /// The same, on a host where `away` run elsewhere (their rings go to the host's agent).
+    pub fn with_away(self, away: impl IntoIterator<Item = String>) -> Self {
+        Self {
+            away: Arc::new(away.into_iter().collect()),
+            ..self
         }
     }
 
@@ -108,11 +125,78 @@ pub enum Ringer {
         notifier: Box<Notifier<Svc>>,
         name: String,
     },
+    /// A process on another host, rung through this host's agent.
+    Relay {
+        port: Rc<RelayPort>,
+        target: u32,
+    },
+}
+
+/// A process's way to its host's agent: one publisher on `agent/rings` and the agent's doorbell,
+/// shared by every `Ringer::Relay` of the node.
+pub struct RelayPort {
+    publisher: iceoryx2::port::publisher::Publisher<Svc, RingNote, ()>,
+    agent: Ringer,
+}
+
+thread_local! {
+    static RELAYS: RefCell<HashMap<String, Weak<RelayPort>>> = RefCell::default();
+}
+
+impl RelayPort {
+    fn of(wake: &WakeCtx, node: &Node<Svc>) -> Result<Rc<Self>, IpcError> {
+        let key = format!("{}{:?}", wake.config.global.prefix, node.id());
+        if let Some(p) = RELAYS.with(|r| r.borrow().get(&key).and_then(Weak::upgrade)) {
+            return Ok(p);
+        }
+        let port = Rc::new(RelayPort {
+            publisher: crate::services::relay().publisher(node, &wake.limits)?,
+            agent: Ringer::open_here(wake, node, AGENT)?,
+        });
+        RELAYS.with(|r| r.borrow_mut().insert(key, Rc::downgrade(&port)));
+        Ok(port)
+    }
+
+    fn ring(&self, target: u32, source: usize, urgent: bool) -> Result<(), IpcError> {
+        let note = RingNote {
+            target,
+            source: source as u32,
+            urgent: urgent as u32,
+            _pad: 0,
+        };
+        ctx(self.publisher.send_copy(note), || {
+            format!("sending on {}", ipc::names::RELAY)
+        })?;
+        self.agent.ring(source::RELAY)
+    }
+}
+
+/// The `RingNote::target` of a process name.
+pub fn relay_target(process: &str) -> Option<u32> {
+    if process == STATION {
+        return Some(RingNote::STATION);
+    }
+    let p: crate::id::ProcessId = process.parse().ok()?;
+    u32::try_from(p.member_index()).ok()
 }
 
 impl Ringer {
-    /// Opens `process`'s doorbell; it need not exist yet.
+    /// Opens `process`'s doorbell; it need not exist yet. A process on another host is rung
+    /// through this host's agent.
     pub fn open(wake: &WakeCtx, node: &Node<Svc>, process: &str) -> Result<Self, IpcError> {
+        if wake.away.contains(process) {
+            let target = relay_target(process).ok_or_else(|| IpcError::Setup {
+                what: format!("ringing {process} on another host: not a process of the fleet"),
+                source: "unknown process".into(),
+            })?;
+            let port = RelayPort::of(wake, node)?;
+            return Ok(Ringer::Relay { port, target });
+        }
+        Self::open_here(wake, node, process)
+    }
+
+    /// Opens the doorbell of `process` on this host.
+    pub fn open_here(wake: &WakeCtx, node: &Node<Svc>, process: &str) -> Result<Self, IpcError> {
         if wake.strategy.uses_doorbell() {
             let name = bell_file_name(process);
             return ctx(doorbell::Bell::open(&wake.bells, &name), || {
@@ -137,6 +221,7 @@ impl Ringer {
                 Ok(())
             }
             Ringer::Event { .. } => self.notify(source),
+            Ringer::Relay { port, target } => port.ring(*target, source, false),
         }
     }
 
@@ -148,6 +233,7 @@ impl Ringer {
                 Ok(())
             }
             Ringer::Event { .. } => self.notify(source),
+            Ringer::Relay { port, target } => port.ring(*target, source, true),
         }
     }
 
@@ -327,3 +413,6 @@ pub fn announce_ready(wake: &WakeCtx, node: &Node<Svc>, ready_id: usize) -> Resu
 
 /// The station's doorbell.
 pub const STATION: &str = "station";
+
+/// The doorbell of a host's agent.
+pub const AGENT: &str = "agent";

@@ -220,7 +220,7 @@ impl Ports {
 }
 
 pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
-    let rc = RunContext::open(run_dir)?;
+    let rc = RunContext::open_as(run_dir, common::id::ProcessId::Follower(id))?;
     let s = &rc.scenario;
     if id == 0 || id > s.follower_count() {
         return Err(RunError::Usage(format!(

@@ -49,7 +49,7 @@ pub fn step(
 }
 
 pub fn run(run_dir: &Path) -> Result<(), RunError> {
-    let rc = RunContext::open(run_dir)?;
+    let rc = RunContext::open_as(run_dir, common::id::ProcessId::Leader)?;
     let lim = rc.limits;
     let n = rc.scenario.robot_count();
     let node = ipc::create_node(&rc.config, "leader")?;

@@ -76,7 +76,7 @@ impl Ports {
 }
 
 pub fn run(run_dir: &Path) -> Result<(), RunError> {
-    let rc = RunContext::open(run_dir)?;
+    let rc = RunContext::open_as(run_dir, common::id::ProcessId::Plant)?;
     let node = ipc::create_node(&rc.config, "plant")?;
     let ports = Ports::open(&rc, &node)?;
     let fleet = ipc::FleetView::open(&node, &rc.limits, rc.scenario.robot_count())?;

@@ -1,6 +1,7 @@
 //! The `ringleader` command: one module per subcommand, each a call into the crate that does
 //! the job (`station`, `bench`, `record`, `figures`).
 
+mod agent;
 mod args;
 mod bench;
 mod hand;
@@ -44,6 +45,9 @@ enum Cmd {
     Status(hand::RunDirArgs),
     /// Draw the paper's figures of a finished run again, into RUN_DIR/figures/ (PNG and SVG).
     Plot(plot::PlotArgs),
+    /// A host's agent: bridges the services that cross hosts over Zenoh (started by `run` for
+    /// a scenario with [[hosts]]).
+    Agent(agent::AgentArgs),
     /// Stop what a run left behind (e.g. after the station was SIGKILLed) and remove its
     /// iceoryx2 files.
     Clean(hand::RunDirArgs),
@@ -76,6 +80,7 @@ fn main() {
         Cmd::Status(a) => exit(ok(hand::status(a))),
         Cmd::Plot(a) => exit(ok(plot::exec(a))),
         Cmd::Clean(a) => exit(ok(hand::clean(a))),
+        Cmd::Agent(a) => exit(ok(agent::exec(a))),
     };
     std::process::exit(code);
 }

@@ -3,6 +3,7 @@
 
 pub mod fleet;
 pub mod hand;
+pub mod hosts;
 pub mod placement;
 pub mod summary;
 pub mod supervisor;
@@ -36,6 +37,7 @@ pub struct RunOutcome {
 pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     let (s, run_dir) = open_run(opts)?;
     let (domain, config) = Domain::install(&run_dir)?;
+    let mut agents = hosts::Agents::prepare(&s, &run_dir, &domain)?;
     // The recorder subscribes before the plant's first tick, so it misses nothing.
     let mut recorder = None;
     let mut start_recorder = || -> Result<(), RunError> {
@@ -50,13 +52,15 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         &run_dir,
         &config,
         (opts.progress, &claim.plan),
+        &mut agents,
         &mut start_recorder,
     );
-    // The fleet is gone: the recorder drains what is left and its node goes.
+    // The fleet is gone: the agents and the recorder drain what is left and their nodes go.
+    agents.stop();
     let recorded = recorder.map(record::capture::Recorder::stop);
     // Every child is gone once `supervise` returns (its Fleet is dropped); only now may the
     // run's shared memory be removed.
-    let cleanup = domain.remove_checked(&config, "the run");
+    let cleanup = agents.remove_domains();
     let (fleet, outcome) = match result {
         Ok(x) => x,
         Err(e) => {
@@ -107,18 +111,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
 fn open_run(opts: &RunOptions) -> Result<(Scenario, PathBuf), RunError> {
     let fd_limit = common::process::raise_fd_limit();
     let s = Scenario::load(&opts.scenario, &opts.overrides)?;
-    if !s.is_one_host() {
-        // Refused rather than run on this machine as if the hosts were not there: a user who
-        // split the fleet expects it split (docs/hosts.md says what is built so far).
-        return Err(common::scenario::ScenarioError::Invalid {
-            field: "hosts".into(),
-            message: format!(
-                "{} hosts: a fleet across hosts does not run yet (docs/hosts.md); without [[hosts]] it runs on this machine",
-                s.hosts.len()
-            ),
-        }
-        .into());
-    }
+    check_hosts(&s)?;
     let need = common::process::fds_needed(s.robot_count());
     if fd_limit < need {
         tracing::warn!(
@@ -136,6 +129,26 @@ fn open_run(opts: &RunOptions) -> Result<(Scenario, PathBuf), RunError> {
     std::fs::write(run_dir.join(files::FLEET_SCENARIO), s.to_fleet_toml())
         .map_err(RunError::io("writing the fleet's scenario"))?;
     Ok((s, run_dir))
+}
+
+/// The first host runs the station, and for now the plant, the tracker and the leader with it
+/// (docs/hosts.md, "What runs where"): the lockstep handshakes between them stay on one host.
+fn check_hosts(s: &Scenario) -> Result<(), RunError> {
+    use common::id::ProcessId;
+    let first = &s.station_host().name;
+    for p in [ProcessId::Plant, ProcessId::Tracker, ProcessId::Leader] {
+        if s.host_index_of(p) != Some(0) {
+            return Err(common::scenario::ScenarioError::Invalid {
+                field: "hosts".into(),
+                message: format!(
+                    "{p} runs on host {}; the plant, the tracker and the leader must run on the first host ({first}), the station's",
+                    s.host_of(p).map_or("?", |h| h.name.as_str())
+                ),
+            }
+            .into());
+        }
+    }
+    Ok(())
 }
 
 /// The summary of a finished run, from the files its processes wrote and what each cost.

@@ -122,6 +122,7 @@ struct State<'a, 'w, 'x> {
     hand: Vec<ControlRequest>,
     sim_t: f64,
     tick: u64,
+    agents: &'a mut crate::hosts::Agents,
 }
 
 /// The process names of a fleet, in member order: plant, tracker, leader, follower-1 ….
@@ -166,10 +167,19 @@ impl State<'_, '_, '_> {
         let live = &self.liveness;
         let n = self.s.robot_count();
         let members = &self.fleet.members;
-        let sample = sample.write_from_fn(|i| ProcessEntry {
+        // The plant accepts a robot's commands from the process that writes them on its host:
+        // for a robot on another host, the plant host's agent.
+        let bridged = |m: usize| {
+            let away = self.s.host_index_of(members[m].id).is_some_and(|h| h != 0);
+            away.then(|| self.agents.base_pid()).flatten()
+        };
+        let sample = sample.write_from_fn(|i| {
             // robots by id are members 2…, the tracker is member 1
-            pid: members[if i == n { 1 } else { i + 2 }].pid.unwrap_or(0),
-            liveness: live[i] as u32,
+            let m = if i == n { 1 } else { i + 2 };
+            ProcessEntry {
+                pid: bridged(m).or(members[m].pid).unwrap_or(0),
+                liveness: live[i] as u32,
+            }
         });
         ipc::ctx(sample.send(), || "send station/fleet".into())?;
         ipc::ctx(ports.fleet_event.notify(), || "notify station/fleet".into())?;
@@ -286,6 +296,9 @@ impl State<'_, '_, '_> {
 
     /// A process that exited without the station asking: a fault too, unless it is the plant.
     fn observe_exits(&mut self, ports: &Ports) -> Result<(), RunError> {
+        if let Some(e) = self.agents.failed(self.run_dir) {
+            return Err(e);
+        }
         let exited = self.fleet.poll();
         let mut changed = false;
         for i in exited {
@@ -390,9 +403,11 @@ pub fn supervise(
     run_dir: &Path,
     config: &iceoryx2::config::Config,
     (progress, plan): (bool, &common::placement::Plan),
+    agents: &mut crate::hosts::Agents,
     before_start: &mut dyn FnMut() -> Result<(), RunError>,
 ) -> Result<(Fleet, Outcome), RunError> {
-    let wake = WakeCtx::new(config, ipc::Limits::new(s.robot_count()), s.wait);
+    let wake = WakeCtx::new(config, ipc::Limits::new(s.robot_count()), s.wait)
+        .with_away(common::process::away(s, 0));
     let node = ipc::create_node(config, "station")?;
     let _services = ipc::RunServices::create(
         &node,
@@ -427,7 +442,9 @@ pub fn supervise(
             hand: vec![],
             sim_t: 0.0,
             tick: 0,
+            agents,
         };
+        st.start_agents()?;
         st.start_fleet()?;
         before_start()?;
         ports.send_mission(s)?;
@@ -459,6 +476,36 @@ fn member_commands(s: &Scenario, run_dir: &Path) -> Vec<(ProcessId, String, Vec<
 }
 
 impl State<'_, '_, '_> {
+    /// Starts the host agents, if any, and waits until the first host's is ready: then every
+    /// agent has subscribed to what it receives, and nothing published from then on is lost.
+    fn start_agents(&mut self) -> Result<(), RunError> {
+        if self.agents.is_empty() {
+            return Ok(());
+        }
+        self.agents.spawn()?;
+        let ready = source::ready(ipc::ready_id_of_agent(self.s.robot_count()));
+        let deadline = Instant::now() + Duration::from_secs_f64(crate::hosts::AGENT_TIMEOUT + 10.0);
+        while !self.rang.has(ready) {
+            if let Some(e) = self.agents.failed(self.run_dir) {
+                return Err(e);
+            }
+            if Instant::now() > deadline {
+                return Err(RunError::PeerLost(format!(
+                    "the agents were not ready within {:.0} s; see {}/logs/agent-*.log",
+                    crate::hosts::AGENT_TIMEOUT + 10.0,
+                    self.run_dir.display()
+                )));
+            }
+            self.waker
+                .wait(1, Some(monotonic_ns() + 200_000_000), &mut self.rang)?;
+            if ipc::termination_requested() {
+                return Err(RunError::Interrupted("while the agents were starting"));
+            }
+        }
+        self.rang.clear(ready);
+        Ok(())
+    }
+
     /// Starts every process and waits until each has opened its ports, so that nothing it
     /// publishes from then on is lost.
     fn start_fleet(&mut self) -> Result<(), RunError> {

@@ -229,10 +229,58 @@ pub fn scenario_of_run(run_dir: &Path) -> common::scenario::Scenario {
     .expect("resolved scenario is valid")
 }
 
-/// What a run may leave behind, and must not: live processes, shared memory, iceoryx2 files.
+/// What a run may leave behind, and must not: live processes, shared memory, iceoryx2 files, on
+/// every host's domain (`config/iceoryx2*.toml`).
 pub fn leftovers(run_dir: &Path) -> Vec<String> {
+    let mut left = domain_leftovers(&run_dir.join("config/iceoryx2.toml"));
+    for e in std::fs::read_dir(run_dir.join("config"))
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        let n = e.file_name().to_string_lossy().to_string();
+        if n.starts_with("iceoryx2-") && n.ends_with(".toml") {
+            left.extend(domain_leftovers(&e.path()));
+        }
+    }
+    left.extend(processes_of(run_dir));
+    if let Ok(text) = std::fs::read_to_string(run_dir.join("pids.json")) {
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+        for p in v["processes"].as_array().into_iter().flatten() {
+            if let Some(pid) = p["pid"].as_u64() {
+                if process_alive(pid as i32) {
+                    left.push(format!("process {} (pid {pid}) is alive", p["name"]));
+                }
+            }
+        }
+    }
+    left
+}
+
+/// Live processes whose command line names `run_dir` (the fleet, the agents).
+pub fn processes_of(run_dir: &Path) -> Vec<String> {
+    let needle = run_dir.display().to_string();
+    let mut out = vec![];
+    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let cmdline = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
+        let args: Vec<String> = cmdline
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).to_string())
+            .collect();
+        if args.contains(&needle) && process_alive(pid) {
+            out.push(format!("process {pid} ({}) is alive", args.join(" ")));
+        }
+    }
+    out
+}
+
+/// The shared memory and iceoryx2 root left of the domain that `config` describes.
+fn domain_leftovers(config: &Path) -> Vec<String> {
     let mut left = vec![];
-    let cfg = std::fs::read_to_string(run_dir.join("config/iceoryx2.toml")).unwrap_or_default();
+    let cfg = std::fs::read_to_string(config).unwrap_or_default();
     let field = |k: &str| {
         cfg.lines()
             .find(|l| l.starts_with(k))
@@ -251,21 +299,11 @@ pub fn leftovers(run_dir: &Path) -> Vec<String> {
             }
         }
     } else {
-        left.push("no config/iceoryx2.toml in the run folder".into());
+        left.push(format!("no {} in the run folder", config.display()));
     }
     if let Some(root) = field("root-path") {
         if Path::new(&root).exists() {
             left.push(format!("iceoryx2 root {root} still exists"));
-        }
-    }
-    if let Ok(text) = std::fs::read_to_string(run_dir.join("pids.json")) {
-        let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
-        for p in v["processes"].as_array().into_iter().flatten() {
-            if let Some(pid) = p["pid"].as_u64() {
-                if process_alive(pid as i32) {
-                    left.push(format!("process {} (pid {pid}) is alive", p["name"]));
-                }
-            }
         }
     }
     left

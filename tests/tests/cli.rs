@@ -26,15 +26,15 @@ fn refused(name: &str, scenario: &str, args: &[&str], expect: &[&str]) {
     );
 }
 
-/// `[[hosts]]` is checked, but a run across hosts is not built yet: refused, not run on one
-/// machine as if the hosts were not there.
+/// For now the plant, the tracker and the leader run with the station on the first host
+/// (docs/hosts.md): a scenario that puts one elsewhere is refused, naming it.
 #[test]
-fn a_fleet_across_hosts_is_refused_until_it_runs() {
+fn the_plant_on_another_host_than_the_station_is_refused() {
     refused(
         "hosts",
-        "[[hosts]]\nname = \"base\"\nprocesses = [\"plant\"]\n[[hosts]]\nname = \"shelf-a\"\nprocesses = [\"follower-1\"]\n",
+        "[[hosts]]\nname = \"base\"\nprocesses = [\"follower-1\"]\n[[hosts]]\nname = \"shelf-a\"\nprocesses = [\"plant\"]\n",
         &[],
-        &["hosts", "2 hosts", "docs/hosts.md"],
+        &["hosts", "plant runs on host shelf-a", "first host (base)"],
     );
 }
 

@@ -237,7 +237,7 @@ impl Ports {
 }
 
 pub fn run(run_dir: &Path) -> Result<(), RunError> {
-    let rc = RunContext::open(run_dir)?;
+    let rc = RunContext::open_as(run_dir, common::id::ProcessId::Tracker)?;
     let node = ipc::create_node(&rc.config, "tracker")?;
     let ports = Ports::open(&rc, &node)?;
     let mut tracker = Tracker {

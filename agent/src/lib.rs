@@ -1,0 +1,324 @@
+//! A host's agent (docs/hosts.md): it bridges exactly the services that cross hosts between its
+//! host's iceoryx2 domain and Zenoh, so that the controllers only ever see iceoryx2.
+//!
+//! Two threads. The main one sleeps on the agent's doorbell: a process of this host that rings
+//! one of another host publishes a `RingNote` on `agent/rings` and rings the agent
+//! (`wake::Ringer::Relay`). The agent then forwards what the host's writers published for other
+//! hosts (`bridge::Outbound`), and after it the rings, so that a reader woken on its host finds
+//! the data already there. The inbound thread sleeps on one channel fed by every Zenoh
+//! subscriber of the agent; it checks each message, publishes it on this host's service
+//! (`bridge::Delivery`) and rings whom a ring names. Neither polls.
+
+mod inbound;
+pub mod links;
+
+use bridge::{BridgeError, HostKey, RunKeys, Sealer};
+use common::doorbell::Rang;
+use common::ipc::{self, names};
+use common::messages::RingNote;
+use common::process::{files, RunContext, RunError};
+use common::report::{BridgeLink, BridgeReport};
+use common::scenario::FleetScenario;
+use common::wake::{self, WakeCtx};
+use links::{Hosts, Out};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+use zenoh::pubsub::Publisher;
+use zenoh::Wait;
+
+#[derive(Debug, Clone)]
+pub struct AgentOptions {
+    pub run_dir: PathBuf,
+    /// This host's name in the scenario's `[[hosts]]`.
+    pub host: String,
+    /// Zenoh endpoints to listen on (`tcp/0.0.0.0:7447`).
+    pub listen: Vec<String>,
+    /// Zenoh endpoints of other agents to connect to.
+    pub connect: Vec<String>,
+    /// How long to wait for the agents of the hosts this one exchanges services with.
+    pub timeout: Duration,
+}
+
+/// What goes to one other host: a bundle per wake-up, on one key.
+struct Dest {
+    to: usize,
+    publisher: Publisher<'static>,
+    rings: Sealer,
+    buf: Vec<u8>,
+    bundles: u64,
+    rings_sent: u64,
+}
+
+pub fn run(o: &AgentOptions) -> Result<(), RunError> {
+    let result = serve(o);
+    remove_domain_if_unused(o);
+    result
+}
+
+/// An agent that ends with no process of its host left removes the host's iceoryx2 files: on
+/// a host of its own nobody else would. With a process still alive (the station, on the first
+/// host of an emulated fleet) whoever outlives it removes them.
+fn remove_domain_if_unused(o: &AgentOptions) {
+    let Ok(s) = FleetScenario::load_fleet(&o.run_dir.join(files::FLEET_SCENARIO)) else {
+        return;
+    };
+    let Some(here) = s.hosts.iter().position(|h| h.name == o.host) else {
+        return;
+    };
+    let path = ipc::host_config_file(&o.run_dir, here, &o.host);
+    let Ok(config) = ipc::load_config_at(&path) else {
+        return;
+    };
+    if common::domain::cleanup_dead_nodes(&config).1 == 0 {
+        let domain = common::domain::Domain {
+            prefix: config.global.prefix.to_string(),
+            root: PathBuf::from(config.global.root_path().to_string()),
+        };
+        domain.remove_all(&config);
+    }
+}
+
+fn serve(o: &AgentOptions) -> Result<(), RunError> {
+    let s = FleetScenario::load_fleet(&o.run_dir.join(files::FLEET_SCENARIO))?;
+    let hosts = hosts_of(&s, o)?;
+    let here = hosts.here;
+    let rc = RunContext::open_on(&o.run_dir, here)?;
+    // The agent rings the processes of its own host only.
+    let wake = WakeCtx {
+        away: Default::default(),
+        ..rc.wake.clone()
+    };
+    let crossings = bridge::route::crossings(&s);
+    let session = open_session(o)?;
+    let node = ipc::create_node(&rc.config, &format!("agent-{}", o.host))?;
+    let relay = common::services::relay().subscriber(&node, &rc.limits)?;
+    let mut outs = links::outbounds(&crossings, &hosts, &node, &rc.limits)?;
+    let peers = links::peers(&crossings, here);
+    let mut dests = dests(&peers, &hosts, &session)?;
+    let inbound = inbound::Shared::new(inbound::Inbound::open(&o.run_dir, &hosts, &peers)?);
+    let mut subscribers = vec![];
+    for &from in &peers {
+        let key = hosts.bundle_key(here, from)?;
+        let shared = inbound.clone();
+        let sub = session
+            .declare_subscriber(key.clone())
+            .callback(move |sample| shared.on_bundle(from, &sample.payload().to_bytes()))
+            .wait();
+        subscribers.push(zctx(sub, || format!("subscribing to {key}"))?);
+    }
+    wait_for_peers(&dests, &hosts, o.timeout)?;
+    tracing::info!(host = %o.host, services = outs.len(), "agent linked to its peers");
+    let looped = wake::with_waker(&wake, &node, wake::AGENT, |waker| {
+        if here == 0 {
+            wake::announce_ready(&wake, &node, ipc::ready_id_of_agent(s.robot_count()))?;
+        }
+        let mut rang = Rang::default();
+        let mut notes = vec![];
+        loop {
+            waker.wait(1, None, &mut rang)?;
+            rang.clear_all();
+            if ipc::termination_requested() || inbound.failed.load(Ordering::SeqCst) {
+                return Ok::<_, RunError>(());
+            }
+            notes.clear();
+            ipc::drain(&relay, names::RELAY, |n| notes.push(n))?;
+            send(&mut outs, &notes, &mut dests, &s)?;
+        }
+    });
+    // Undeclared: no callback runs after this, and the inbound half is the main thread's again.
+    drop(subscribers);
+    let mut received = inbound.take();
+    let failure = received.as_mut().and_then(inbound::Inbound::take_failure);
+    let links_in = received
+        .as_ref()
+        .map(|i| i.report(&hosts))
+        .unwrap_or_default();
+    drop(received);
+    write_report(&o.run_dir, &hosts, &outs, &dests, links_in)?;
+    looped??;
+    failure.map_or(Ok(()), Err)
+}
+
+/// Checks `--host` against the scenario and reads every host's key.
+fn hosts_of(s: &FleetScenario, o: &AgentOptions) -> Result<Hosts, RunError> {
+    let names: Vec<String> = s.hosts.iter().map(|h| h.name.clone()).collect();
+    let here = names.iter().position(|n| *n == o.host).ok_or_else(|| {
+        common::scenario::ScenarioError::Invalid {
+            field: "hosts".into(),
+            message: format!(
+                "--host {} is not one of this scenario's hosts ({})",
+                o.host,
+                names.join(", ")
+            ),
+        }
+    })?;
+    let keys = names
+        .iter()
+        .map(|n| common::run_folder::read_host_key(&o.run_dir, n).map(HostKey::from_bytes))
+        .collect::<Result<Vec<_>, _>>()?;
+    let id = common::domain::Domain::of_run(&o.run_dir)?.id();
+    Ok(Hosts {
+        names,
+        here,
+        keys,
+        run: RunKeys::new(&id)?,
+        robots: s.robot_count(),
+    })
+}
+
+fn open_session(o: &AgentOptions) -> Result<zenoh::Session, RunError> {
+    let parse = |eps: &[String]| {
+        eps.iter()
+            .map(|e| bridge::config::endpoint(e))
+            .collect::<Result<Vec<_>, _>>()
+    };
+    let config = bridge::config(&parse(&o.listen)?, &parse(&o.connect)?)?;
+    let session = zenoh::open(config).wait();
+    Ok(zctx(session, || {
+        format!(
+            "opening the Zenoh session of host {} (listen [{}], connect [{}])",
+            o.host,
+            o.listen.join(", "),
+            o.connect.join(", ")
+        )
+    })?)
+}
+
+fn zctx<T>(r: zenoh::Result<T>, what: impl FnOnce() -> String) -> Result<T, BridgeError> {
+    r.map_err(|source| BridgeError::Zenoh {
+        what: what(),
+        source,
+    })
+}
+
+fn dests(
+    peers: &[usize],
+    hosts: &Hosts,
+    session: &zenoh::Session,
+) -> Result<Vec<Dest>, BridgeError> {
+    peers
+        .iter()
+        .map(|&to| {
+            Ok(Dest {
+                to,
+                publisher: bridge::link::declare_publisher(
+                    session,
+                    hosts.bundle_key(to, hosts.here)?,
+                )?,
+                rings: hosts.sealer(to, links::Route::Ring)?,
+                buf: vec![],
+                bundles: 0,
+                rings_sent: 0,
+            })
+        })
+        .collect()
+}
+
+/// Waits until every host this one sends to has subscribed: until then a put reaches no one.
+/// A host whose agent does not appear within `timeout` is named.
+fn wait_for_peers(dests: &[Dest], hosts: &Hosts, timeout: Duration) -> Result<(), RunError> {
+    let deadline = std::time::Instant::now() + timeout;
+    let mut missing = vec![];
+    for d in dests {
+        let left = deadline.saturating_duration_since(std::time::Instant::now());
+        if !bridge::link::wait_matched(&d.publisher, left)? {
+            missing.push(hosts.names[d.to].clone());
+        }
+    }
+    if missing.is_empty() {
+        return Ok(());
+    }
+    Err(BridgeError::Timeout(format!(
+        "host {}: no agent of host {} within {:.0} s",
+        hosts.here_name(),
+        missing.join(", "),
+        timeout.as_secs_f64()
+    ))
+    .into())
+}
+
+/// Sends what this host's writers published for other hosts, then the rings, one bundle per
+/// host.
+fn send(
+    outs: &mut [Out],
+    notes: &[RingNote],
+    dests: &mut [Dest],
+    s: &FleetScenario,
+) -> Result<(), RunError> {
+    for o in outs.iter_mut() {
+        if let Some(d) = dests.iter_mut().find(|d| d.to == o.to) {
+            o.link.collect(&mut d.buf)?;
+        }
+    }
+    for n in notes {
+        let to = if n.target == RingNote::STATION {
+            Some(0)
+        } else {
+            s.host_index_of(common::id::ProcessId::of_member_index(n.target as usize))
+        };
+        let Some(d) = to.and_then(|to| dests.iter_mut().find(|d| d.to == to)) else {
+            tracing::warn!(
+                ?n,
+                "a ring for a process of a host this one exchanges nothing with; dropped"
+            );
+            continue;
+        };
+        d.rings.seal_into(n, &mut d.buf);
+        d.rings_sent += 1;
+    }
+    for d in dests.iter_mut().filter(|d| !d.buf.is_empty()) {
+        let bytes = std::mem::take(&mut d.buf);
+        zctx(d.publisher.put(bytes).wait(), || {
+            format!("putting on {}", d.publisher.key_expr())
+        })?;
+        d.bundles += 1;
+    }
+    Ok(())
+}
+
+/// `RUN_DIR/bridge/<host>.json`: what each link carried and refused.
+fn write_report(
+    run_dir: &Path,
+    hosts: &Hosts,
+    outs: &[Out],
+    dests: &[Dest],
+    links_in: Vec<BridgeLink>,
+) -> Result<(), RunError> {
+    let name = |h: usize| hosts.names[h].as_str();
+    let mut links: Vec<BridgeLink> = outs
+        .iter()
+        .map(|o| {
+            BridgeLink::of(
+                o.service.name(),
+                "out",
+                name(o.to),
+                o.link.counters().into(),
+            )
+        })
+        .collect();
+    for d in dests {
+        let c = bridge::Counters {
+            forwarded: d.rings_sent,
+            ..Default::default()
+        };
+        links.push(BridgeLink::of(
+            names::RELAY.into(),
+            "out",
+            name(d.to),
+            c.into(),
+        ));
+    }
+    links.extend(links_in);
+    let report = BridgeReport {
+        host: hosts.here_name().to_string(),
+        bundles_sent: dests.iter().map(|d| d.bundles).sum(),
+        links,
+    };
+    let dir = run_dir.join(files::BRIDGE_DIR);
+    std::fs::create_dir_all(&dir).map_err(RunError::io(format!("creating {}", dir.display())))?;
+    let path = dir.join(format!("{}.json", report.host));
+    let json =
+        serde_json::to_string_pretty(&report).map_err(RunError::json("the bridge report"))?;
+    std::fs::write(&path, json).map_err(RunError::io(format!("writing {}", path.display())))
+}

@@ -1,0 +1,296 @@
+//! The bridged links of one host, from the scenario's `[[hosts]]` (`bridge::route`). What this
+//! host sends to another goes as one bundle per wake-up: the sealed messages of every service
+//! it writes for that host, then the rings, on one Zenoh key per pair of hosts
+//! (`to/<host>/from/<host>`). A bundle is one put, however many robots it carries; each message
+//! in it is sealed for its own service's key, so the checks are those of a message on its own.
+
+use bridge::route::{Crossing, Service};
+use bridge::wire::{Header, HEADER_LEN};
+use bridge::{BridgeError, Collector, Counters, Delivery, HostKey, Opener, RunKeys, Sealer, Wire};
+use common::ipc::{Limits, Svc};
+use common::messages::{Command, Neighbours, Pose, RingNote};
+use common::services::{self, Topic};
+use iceoryx2::node::Node;
+use std::collections::HashMap;
+
+/// Everything one host's agent knows of the fleet's hosts.
+#[derive(Clone)]
+pub struct Hosts {
+    pub names: Vec<String>,
+    pub here: usize,
+    pub keys: Vec<HostKey>,
+    pub run: RunKeys,
+    pub robots: usize,
+}
+
+impl Hosts {
+    pub fn here_name(&self) -> &str {
+        &self.names[self.here]
+    }
+
+    /// The key of the bundles from host `from` to host `to`.
+    pub fn bundle_key(
+        &self,
+        to: usize,
+        from: usize,
+    ) -> Result<zenoh::key_expr::KeyExpr<'static>, BridgeError> {
+        self.run
+            .to_host(&self.names[to], &format!("from/{}", self.names[from]))
+    }
+
+    /// The key a message of `route` to host `to` is sealed for.
+    fn sealed_key(&self, to: usize, route: Route) -> Result<String, BridgeError> {
+        let service = match route {
+            Route::Service(s) => s.name(),
+            Route::Ring => format!("{}/{}", common::ipc::names::RELAY, self.here_name()),
+        };
+        Ok(self.run.to_host(&self.names[to], &service)?.to_string())
+    }
+
+    /// The sealer of this host's messages of `route` to host `to`.
+    pub fn sealer(&self, to: usize, route: Route) -> Result<Sealer, BridgeError> {
+        Ok(Sealer::new(
+            self.here as u16,
+            self.keys[self.here].clone(),
+            &self.sealed_key(to, route)?,
+        ))
+    }
+
+    /// The opener of host `from`'s messages of `route` to this host.
+    pub fn opener(&self, from: usize, route: Route) -> Result<Opener, BridgeError> {
+        let key = Hosts {
+            here: from,
+            ..self.clone()
+        }
+        .sealed_key(self.here, route)?;
+        let robot = match route {
+            Route::Service(s) => s.robot(),
+            Route::Ring => None,
+        };
+        Ok(Opener::new(
+            from as u16,
+            self.keys[from].clone(),
+            &key,
+            self.robots,
+            robot,
+        ))
+    }
+}
+
+/// What a bundled message is: a service's sample, or a ring.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Route {
+    Service(Service),
+    Ring,
+}
+
+/// The route of the message at the start of `msg`, from its kind and its robot field: only to
+/// pick the opener, which then checks everything (a wrong robot fails its tag or its key).
+pub fn route_of(header: &Header, msg: &[u8]) -> Option<Route> {
+    let body = &msg[HEADER_LEN.min(msg.len())..];
+    fn robot<T: Wire>(body: &[u8]) -> Option<usize> {
+        (body.len() == core::mem::size_of::<T>())
+            .then(|| bytemuck::pod_read_unaligned::<T>(body).robot())
+            .flatten()
+            .map(|r| r as usize)
+    }
+    Some(match header.kind {
+        k if k == Pose::KIND => Route::Service(Service::Pose(robot::<Pose>(body)?)),
+        k if k == Neighbours::KIND => {
+            Route::Service(Service::Neighbours(robot::<Neighbours>(body)?))
+        }
+        k if k == Command::KIND => Route::Service(Service::Cmd(robot::<Command>(body)?)),
+        k if k == common::messages::LeaderState::KIND => Route::Service(Service::LeaderState),
+        k if k == RingNote::KIND => Route::Ring,
+        _ => return None,
+    })
+}
+
+/// iceoryx2 samples sealed into a bundle, whatever the message type.
+pub trait Collect {
+    fn collect(&mut self, out: &mut Vec<u8>) -> Result<usize, BridgeError>;
+    fn counters(&self) -> Counters;
+}
+
+impl<T: Wire + Copy + 'static> Collect for Collector<T> {
+    fn collect(&mut self, out: &mut Vec<u8>) -> Result<usize, BridgeError> {
+        Collector::collect(self, out)
+    }
+    fn counters(&self) -> Counters {
+        Collector::counters(self)
+    }
+}
+
+/// Zenoh → iceoryx2, whatever the message type.
+pub trait Deliver {
+    fn deliver(&mut self, bytes: &[u8]) -> Result<bool, BridgeError>;
+    fn counters(&self) -> Counters;
+}
+
+impl<T: Wire + Copy + 'static> Deliver for Delivery<T> {
+    fn deliver(&mut self, bytes: &[u8]) -> Result<bool, BridgeError> {
+        Ok(Delivery::deliver(self, bytes)?.is_some())
+    }
+    fn counters(&self) -> Counters {
+        Delivery::counters(self)
+    }
+}
+
+/// One service this host writes for host `to`.
+pub struct Out {
+    pub service: Service,
+    pub to: usize,
+    pub link: Box<dyn Collect>,
+}
+
+/// Poses and views before the leader's broadcast, commands in between: a reader woken by the
+/// broadcast finds what came with it already delivered.
+fn send_order(s: &Service) -> u8 {
+    match s {
+        Service::Pose(_) | Service::Neighbours(_) => 0,
+        Service::Cmd(_) => 1,
+        Service::LeaderState => 2,
+    }
+}
+
+/// The services this host writes for others, in sending order.
+pub fn outbounds(
+    crossings: &[Crossing],
+    hosts: &Hosts,
+    node: &Node<Svc>,
+    lim: &Limits,
+) -> Result<Vec<Out>, BridgeError> {
+    let mut out = vec![];
+    for c in crossings.iter().filter(|c| c.from == hosts.here) {
+        for &to in &c.to {
+            let sealer = hosts.sealer(to, Route::Service(c.service))?;
+            out.push(Out {
+                service: c.service,
+                to,
+                link: collector(c.service, node, lim, sealer)?,
+            });
+        }
+    }
+    out.sort_by_key(|o| send_order(&o.service));
+    Ok(out)
+}
+
+fn collector(
+    service: Service,
+    node: &Node<Svc>,
+    lim: &Limits,
+    sealer: Sealer,
+) -> Result<Box<dyn Collect>, BridgeError> {
+    fn open<T: Wire + Copy + 'static>(
+        topic: Topic<T>,
+        node: &Node<Svc>,
+        lim: &Limits,
+        sealer: Sealer,
+    ) -> Result<Box<dyn Collect>, BridgeError> {
+        Ok(Box::new(Collector::open(node, lim, &topic, sealer)?))
+    }
+    match service {
+        Service::Pose(r) => open(services::pose(r), node, lim, sealer),
+        Service::Neighbours(r) => open(services::neighbours(r), node, lim, sealer),
+        Service::Cmd(r) => open(services::cmd(r), node, lim, sealer),
+        Service::LeaderState => open(services::leader_state(), node, lim, sealer),
+    }
+}
+
+/// The hosts this one exchanges any service with.
+pub fn peers(crossings: &[Crossing], here: usize) -> Vec<usize> {
+    let mut out: Vec<usize> = crossings
+        .iter()
+        .flat_map(|c| {
+            if c.from == here {
+                c.to.clone()
+            } else if c.to.contains(&here) {
+                vec![c.from]
+            } else {
+                vec![]
+            }
+        })
+        .collect();
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+/// What this host accepts from host `from`: a delivery per service whose writer runs there.
+pub enum Slot {
+    Service(Box<dyn Deliver>),
+    Rings {
+        opener: Box<Opener>,
+        counters: Counters,
+    },
+}
+
+/// Every route this host accepts from host `from`.
+pub fn slots_from(
+    crossings: &[Crossing],
+    hosts: &Hosts,
+    from: usize,
+    node: &Node<Svc>,
+    lim: &Limits,
+) -> Result<HashMap<Route, Slot>, BridgeError> {
+    let mut slots = HashMap::new();
+    for c in crossings
+        .iter()
+        .filter(|c| c.from == from && c.to.contains(&hosts.here))
+    {
+        let route = Route::Service(c.service);
+        let opener = hosts.opener(from, route)?;
+        slots.insert(
+            route,
+            Slot::Service(delivery(c.service, node, lim, opener)?),
+        );
+    }
+    slots.insert(
+        Route::Ring,
+        Slot::Rings {
+            opener: Box::new(hosts.opener(from, Route::Ring)?),
+            counters: Counters::default(),
+        },
+    );
+    Ok(slots)
+}
+
+fn delivery(
+    service: Service,
+    node: &Node<Svc>,
+    lim: &Limits,
+    opener: Opener,
+) -> Result<Box<dyn Deliver>, BridgeError> {
+    fn open<T: Wire + Copy + 'static>(
+        topic: Topic<T>,
+        node: &Node<Svc>,
+        lim: &Limits,
+        opener: Opener,
+    ) -> Result<Box<dyn Deliver>, BridgeError> {
+        Ok(Box::new(Delivery::open(node, lim, &topic, opener)?))
+    }
+    match service {
+        Service::Pose(r) => open(services::pose(r), node, lim, opener),
+        Service::Neighbours(r) => open(services::neighbours(r), node, lim, opener),
+        Service::Cmd(r) => open(services::cmd(r), node, lim, opener),
+        Service::LeaderState => open(services::leader_state(), node, lim, opener),
+    }
+}
+
+/// The process a ring from another host may ring here: one of this host's, or the station on
+/// the first host.
+pub fn ring_target<C>(
+    n: &RingNote,
+    s: &common::scenario::Scenario<C>,
+    here: usize,
+) -> Option<String> {
+    if n.target == RingNote::STATION {
+        return (here == 0).then(|| common::wake::STATION.to_string());
+    }
+    let i = n.target as usize;
+    if i >= s.robot_count() + 2 {
+        return None;
+    }
+    let p = common::id::ProcessId::of_member_index(i);
+    (s.host_index_of(p) == Some(here)).then(|| p.to_string())
+}

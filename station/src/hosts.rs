@@ -1,0 +1,108 @@
+//! The hosts of a fleet on this machine (emulated hosts, docs/hosts.md): a domain, a key and an
+//! agent per host, all started by the station. The first host's agent listens on a free
+//! loopback port and every other host's agent connects to it, so each hop between hosts is one
+//! Zenoh link; the processes of a host see only that host's iceoryx2 domain.
+
+use crate::fleet::Fleet;
+use common::domain::Domain;
+use common::process::RunError;
+use common::scenario::Scenario;
+use std::path::Path;
+use std::time::Duration;
+
+/// Seconds an agent waits for the agents of the hosts it exchanges services with.
+pub const AGENT_TIMEOUT: f64 = 30.0;
+
+/// The agents of a run: none on one host, else one per host (member `i` runs host `i`).
+pub struct Agents {
+    pub fleet: Fleet<String>,
+    /// Every host's domain, the first host's first.
+    pub domains: Vec<(Domain, iceoryx2::config::Config)>,
+}
+
+impl Agents {
+    /// Writes each host's domain config and key; the agents start with `spawn`.
+    pub fn prepare(s: &Scenario, run_dir: &Path, run: &Domain) -> Result<Self, RunError> {
+        let domains = run.install_hosts(run_dir, s)?;
+        let mut fleet = Fleet::new(run_dir)?;
+        if s.is_one_host() {
+            return Ok(Agents { fleet, domains });
+        }
+        common::run_folder::write_host_keys(run_dir, s.hosts.iter().map(|h| h.name.as_str()))?;
+        let endpoint = bridge_endpoint()?;
+        for (i, h) in s.hosts.iter().enumerate() {
+            let mut args = vec![
+                "agent".to_string(),
+                "--run".into(),
+                run_dir.display().to_string(),
+                "--host".into(),
+                h.name.clone(),
+                "--timeout".into(),
+                AGENT_TIMEOUT.to_string(),
+            ];
+            args.push(if i == 0 { "--listen" } else { "--connect" }.into());
+            args.push(endpoint.clone());
+            fleet.add(format!("agent-{}", h.name), "ringleader", args);
+        }
+        Ok(Agents { fleet, domains })
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.fleet.members.is_empty()
+    }
+
+    pub fn spawn(&mut self) -> Result<(), RunError> {
+        for i in 0..self.fleet.members.len() {
+            self.fleet.spawn(i)?;
+        }
+        Ok(())
+    }
+
+    /// The pid of the first host's agent: the writer of every remote robot's commands there.
+    pub fn base_pid(&self) -> Option<u32> {
+        self.fleet.members.first().and_then(|m| m.pid)
+    }
+
+    /// An agent that has exited, as an error naming its host and its log.
+    pub fn failed(&mut self, run_dir: &Path) -> Option<RunError> {
+        let i = self.fleet.poll().into_iter().next()?;
+        let m = &self.fleet.members[i];
+        Some(RunError::PeerLost(format!(
+            "{} exited ({}); see {}/logs/{}.log",
+            m.id,
+            crate::describe(m.exit),
+            run_dir.display(),
+            m.id
+        )))
+    }
+
+    pub fn stop(&mut self) {
+        self.fleet.stop_all(Duration::from_secs(3));
+    }
+
+    /// Removes every host's iceoryx2 files; only once no process of the run is alive.
+    pub fn remove_domains(&self) -> common::domain::CleanupReport {
+        let mut total = common::domain::CleanupReport::default();
+        for (d, config) in &self.domains {
+            let r = d.remove_checked(config, "the run");
+            total.dead_nodes_cleaned += r.dead_nodes_cleaned;
+            total.alive_nodes_seen += r.alive_nodes_seen;
+            total.shm_files_removed += r.shm_files_removed;
+            total.root_files_removed += r.root_files_removed;
+            total.shm_files_left += r.shm_files_left;
+            total.root_left |= r.root_left;
+        }
+        total
+    }
+}
+
+/// The first host's listening endpoint: a free port on loopback.
+fn bridge_endpoint() -> Result<String, RunError> {
+    let port = std::net::TcpListener::bind(("127.0.0.1", 0))
+        .and_then(|l| l.local_addr())
+        .map_err(RunError::io(
+            "finding a free port for the first host's agent",
+        ))?
+        .port();
+    Ok(format!("tcp/127.0.0.1:{port}"))
+}

@@ -1,0 +1,154 @@
+//! End-to-end: a fleet over emulated hosts (docs/hosts.md): every host its own iceoryx2 domain
+//! and its own agent, the hosts linked by Zenoh alone; checked from what the robots did and
+//! from what each agent carried.
+
+use std::path::Path;
+use tests::*;
+
+/// The shipped three-host preset: paper-simulation.toml, then its `[[hosts]]`.
+fn three_hosts() -> String {
+    preset("paper-simulation-3-hosts.toml")
+}
+
+fn bridge_report(run: &Path, host: &str) -> common::report::BridgeReport {
+    let path = run.join("bridge").join(format!("{host}.json"));
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn link<'a>(
+    r: &'a common::report::BridgeReport,
+    service: &str,
+    direction: &str,
+) -> &'a common::report::BridgeLink {
+    r.links
+        .iter()
+        .find(|l| l.service == service && l.direction == direction)
+        .unwrap_or_else(|| {
+            panic!(
+                "{}: no {direction} link of {service}: {:?}",
+                r.host, r.links
+            )
+        })
+}
+
+#[test]
+fn the_three_host_preset_is_paper_simulation_with_hosts() {
+    let base = preset("paper-simulation.toml");
+    let split = three_hosts();
+    assert!(
+        split.starts_with(&base),
+        "paper-simulation-3-hosts.toml must begin with paper-simulation.toml unchanged"
+    );
+    assert!(split[base.len()..].contains("[[hosts]]"));
+}
+
+/// Contract: a lockstep run split over three hosts writes the same trajectory.csv, byte for
+/// byte, as the same scenario on one host; every command of a remote robot crossed the bridge
+/// and nothing was refused; nothing is left on any host.
+#[test]
+fn a_lockstep_fleet_across_three_hosts_is_byte_identical_to_one_host() {
+    let dir = TestDir::new("hosts-lockstep");
+    let one = set(&preset("paper-simulation.toml"), "", "duration", "20.0");
+    let one = set(&one, "summary", "settle_after", "10.0");
+    let split = set(&three_hosts(), "", "duration", "20.0");
+    let split = set(&split, "summary", "settle_after", "10.0");
+    let (a, b) = (dir.run_dir("one"), dir.run_dir("three"));
+    run_scenario(&dir.file("one.toml", &one), &a, &[]).expect_success();
+    run_scenario(&dir.file("three.toml", &split), &b, &[]).expect_success();
+    let ta = std::fs::read(a.join("trajectory.csv")).expect("one host's trajectory");
+    let tb = std::fs::read(b.join("trajectory.csv")).expect("three hosts' trajectory");
+    assert!(ta.len() > 1000);
+    assert!(ta == tb, "three hosts and one host differ");
+    summary(&b);
+    // Each host had a domain of its own.
+    let prefixes: Vec<String> = [
+        "iceoryx2.toml",
+        "iceoryx2-shelf-a.toml",
+        "iceoryx2-shelf-b.toml",
+    ]
+    .iter()
+    .map(|f| std::fs::read_to_string(b.join("config").join(f)).expect(f))
+    .collect();
+    assert!(prefixes[0] != prefixes[1] && prefixes[1] != prefixes[2]);
+    let frames = 20_000; // 20 s at the 1 kHz camera
+    let base = bridge_report(&b, "base");
+    for (host, robots) in [("shelf-a", 1..=4), ("shelf-b", 5..=8)] {
+        let shelf = bridge_report(&b, host);
+        for r in robots {
+            let cmd = format!("robot/{r}/cmd");
+            let sent = link(&shelf, &cmd, "out").counters;
+            let got = base
+                .links
+                .iter()
+                .find(|l| l.service == cmd && l.direction == "in" && l.peer == host)
+                .unwrap_or_else(|| panic!("base has no inbound {cmd} from {host}"))
+                .counters;
+            assert_eq!(sent.forwarded, frames, "{host} {cmd}: {sent:?}");
+            assert_eq!(got.forwarded, frames, "base {cmd}: {got:?}");
+            let pose = link(&shelf, &format!("robot/{r}/pose"), "in").counters;
+            assert_eq!(pose.forwarded, frames, "{host} robot/{r}/pose: {pose:?}");
+        }
+        let leader = link(&shelf, "leader/state", "in").counters;
+        assert_eq!(leader.forwarded, frames, "{host} leader/state");
+        // Far fewer puts than messages: a bundle per wake-up and peer.
+        assert!(
+            shelf.bundles_sent < 4 * frames,
+            "{host}: {} bundles",
+            shelf.bundles_sent
+        );
+        for l in shelf.links.iter().chain(&base.links) {
+            let c = l.counters;
+            let refused = c.dropped_size
+                + c.dropped_version
+                + c.dropped_nan
+                + c.dropped_unknown_robot
+                + c.dropped_foreign;
+            assert_eq!(refused, 0, "{} refused messages: {l:?}", shelf.host);
+        }
+    }
+    assert_clean(&a);
+    assert_clean(&b);
+}
+
+/// An agent whose peers never appear fails after its timeout, naming the missing host, and
+/// leaves nothing; a bad `--host`, a bad endpoint and an endpoint in use are named at once.
+#[test]
+fn agents_name_what_is_wrong_and_clean_up() {
+    let dir = TestDir::new("hosts-agent-errors");
+    let split = set(&three_hosts(), "", "duration", "1.0");
+    let split = set(&split, "summary", "settle_after", "0.5");
+    let run = dir.run_dir("run");
+    run_scenario(&dir.file("three.toml", &split), &run, &[]).expect_success();
+    let agent = |args: &[&str]| {
+        let mut c = ringleader();
+        c.arg("agent").arg("--run").arg(&run).args(args);
+        run_cmd(c, None)
+    };
+    let port = std::net::TcpListener::bind(("127.0.0.1", 0)).expect("a free port");
+    let taken = format!("tcp/{}", port.local_addr().expect("its address"));
+    let free = {
+        let l = std::net::TcpListener::bind(("127.0.0.1", 0)).expect("a free port");
+        format!("tcp/{}", l.local_addr().expect("its address"))
+    };
+    let alone = agent(&["--host", "shelf-a", "--connect", &free, "--timeout", "2"]);
+    assert_eq!(alone.code(), Some(4), "{}", alone.describe());
+    assert!(
+        alone.stderr().contains("no agent of host base"),
+        "{}",
+        alone.describe()
+    );
+    let unknown = agent(&["--host", "shelf-z", "--timeout", "2"]);
+    assert_eq!(unknown.code(), Some(2), "{}", unknown.describe());
+    assert!(unknown.stderr().contains("shelf-z") && unknown.stderr().contains("shelf-a"));
+    let garbage = agent(&["--host", "base", "--listen", "127.0.0.1", "--timeout", "2"]);
+    assert_eq!(garbage.code(), Some(2), "{}", garbage.describe());
+    assert!(garbage
+        .stderr()
+        .contains("\"127.0.0.1\" is not a Zenoh endpoint"));
+    let in_use = agent(&["--host", "base", "--listen", &taken, "--timeout", "2"]);
+    assert_ne!(in_use.code(), Some(0), "{}", in_use.describe());
+    assert!(in_use.stderr().contains(&taken), "{}", in_use.describe());
+    drop(port);
+    assert_clean(&run);
+}

@@ -76,6 +76,14 @@ impl Agents {
         )))
     }
 
+    /// Removes what dead nodes left in every host's domain (a restarted process must not trip
+    /// over its predecessor's ports, whichever host it runs on).
+    pub fn cleanup_dead_nodes(&self) {
+        for (_, config) in &self.domains {
+            common::domain::cleanup_dead_nodes(config);
+        }
+    }
+
     pub fn stop(&mut self) {
         self.fleet.stop_all(Duration::from_secs(3));
     }

@@ -6,7 +6,7 @@
 //! ready), publishes the fleet's new state on `station/fleet`, and only then lets the plant go
 //! on. Nothing in what the robots do depends on a wall-clock timeout.
 
-use crate::fleet::{cleanup_dead_nodes, Fleet, Policy};
+use crate::fleet::{Fleet, Policy};
 use common::doorbell::Rang;
 use common::id::ProcessId;
 use common::ipc::{self, names, Outbox, Svc};
@@ -113,7 +113,6 @@ struct State<'a, 'w, 'x> {
     /// What has rung and is not handled yet.
     rang: Rang,
     run_dir: &'a Path,
-    config: &'a iceoryx2::config::Config,
     fleet: Fleet,
     liveness: Vec<u8>,
     epoch: u64,
@@ -209,7 +208,7 @@ impl State<'_, '_, '_> {
         match action {
             FaultAction::Kill => {
                 self.fleet.kill_and_reap(member);
-                cleanup_dead_nodes(self.config);
+                self.agents.cleanup_dead_nodes();
                 self.set_liveness(member, liveness::DOWN);
             }
             FaultAction::Stop => {
@@ -224,7 +223,7 @@ impl State<'_, '_, '_> {
                 self.fleet.kill_and_reap(member);
                 // The dead node's ports must go before the new process opens its own, or a
                 // single-publisher service would refuse it.
-                cleanup_dead_nodes(self.config);
+                self.agents.cleanup_dead_nodes();
                 self.fleet.spawn(member)?;
                 self.write_pids();
                 // The new pid before the new process's first command: the plant admits
@@ -321,7 +320,7 @@ impl State<'_, '_, '_> {
             }
             let id = m.id;
             tracing::warn!(process = %id, t = self.sim_t, "process exited ({}); treated as a fault", crate::describe(m.exit));
-            cleanup_dead_nodes(self.config);
+            self.agents.cleanup_dead_nodes();
             self.set_liveness(i, liveness::DOWN);
             self.faults.push(FaultRecord {
                 target: id,
@@ -416,13 +415,11 @@ pub fn supervise(
     )?;
     let ports = Ports::open(s, &node, &wake)?;
     let mut fleet = Fleet::new(run_dir)?;
-    fleet.place(
-        plan.clone(),
-        match s.clock {
-            ClockMode::Lockstep => Policy::Batch,
-            ClockMode::Realtime => Policy::Normal,
-        },
-    );
+    let policy = match s.clock {
+        ClockMode::Lockstep => Policy::Batch,
+        ClockMode::Realtime => Policy::Normal,
+    };
+    fleet.place(plan.clone(), policy);
     for (id, binary, args) in member_commands(s, run_dir) {
         fleet.add(id, &binary, args);
     }
@@ -433,7 +430,6 @@ pub fn supervise(
             waker,
             rang: Rang::default(),
             run_dir,
-            config,
             fleet,
             liveness: vec![liveness::RUNNING; s.robot_count() + 1],
             epoch: 0,

@@ -371,6 +371,10 @@ pub struct Summary {
     /// Per hop: count, p50/p90/p99/p99.9/max in µs, from every process's histograms.
     pub latency: std::collections::BTreeMap<String, Percentiles>,
     pub cleanup: crate::domain::CleanupReport,
+    /// Per host of `[[hosts]]` after the first, and the first: what its agent carried and
+    /// refused (`bridge/<host>.json`); empty on one host.
+    #[serde(default)]
+    pub hosts: Vec<BridgeReport>,
     /// `--record`: `{path, bytes, messages, dropped, received}` of `recording.mcap`.
     #[serde(skip_serializing_if = "Option::is_none")]
     // Absent, never null: the schema does not require it, and has no null for it.

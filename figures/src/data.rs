@@ -576,6 +576,7 @@ pub(crate) mod tests {
             plant: PlantSummary::default(),
             latency: Default::default(),
             cleanup: Default::default(),
+            hosts: vec![],
             recording: None,
         }
     }

@@ -639,6 +639,7 @@ mod tests {
             plant: Default::default(),
             latency: [("plant_to_tracker".to_string(), Default::default())].into(),
             cleanup: Default::default(),
+            hosts: vec![],
             recording: Some(Default::default()),
         }
     }

@@ -72,7 +72,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         }
     };
     let recorded = recorded.transpose()?;
-    let mut sum = summary_of(&s, &run_dir, &fleet, &outcome.faults)?;
+    let mut sum = summary_of(&s, &run_dir, (&fleet, &agents.fleet), &outcome.faults)?;
     drop(fleet);
     sum.cleanup = cleanup;
     let writer = match recorded {
@@ -155,7 +155,7 @@ fn check_hosts(s: &Scenario) -> Result<(), RunError> {
 fn summary_of(
     s: &Scenario,
     run_dir: &Path,
-    fleet: &Fleet,
+    (fleet, agents): (&Fleet, &Fleet<String>),
     faults: &[common::report::FaultRecord],
 ) -> Result<summary::Summary, RunError> {
     let traj = common::trajectory::Trajectory::load(&run_dir.join(files::TRAJECTORY))?;
@@ -165,11 +165,35 @@ fn summary_of(
             .map_err(RunError::io(format!("reading {}", report_path.display())))?,
     )
     .map_err(RunError::json(report_path.display().to_string()))?;
-    let processes = collect_usage(fleet, report.frames_published);
+    let mut processes = collect_usage(fleet, report.frames_published);
+    // The agents are on the path of every frame that crosses hosts: their cost is the run's.
+    processes.extend(collect_usage(agents, report.frames_published));
     let plant = PlantSummary { report, processes };
     let mut sum = summary::summarise(s, &traj, plant, faults, &run_dir.display().to_string());
     sum.latency = common::latency::merge(run_dir);
+    sum.hosts = bridge_reports(s, run_dir)?;
     Ok(sum)
+}
+
+/// What each host's agent carried, in `[[hosts]]` order; none on one host.
+fn bridge_reports(
+    s: &Scenario,
+    run_dir: &Path,
+) -> Result<Vec<common::report::BridgeReport>, RunError> {
+    if s.is_one_host() {
+        return Ok(vec![]);
+    }
+    s.hosts
+        .iter()
+        .map(|h| {
+            let path = run_dir
+                .join(files::BRIDGE_DIR)
+                .join(format!("{}.json", h.name));
+            let text = std::fs::read_to_string(&path)
+                .map_err(RunError::io(format!("reading {}", path.display())))?;
+            serde_json::from_str(&text).map_err(RunError::json(path.display().to_string()))
+        })
+        .collect()
 }
 
 /// Writes the faults and the latency into the recording and returns `summary.json` →
@@ -325,7 +349,7 @@ fn hand_off_table(u: &[ProcessUsage], s: &Scenario, plan: &common::placement::Pl
     )
 }
 
-fn collect_usage(fleet: &Fleet, frames: u64) -> Vec<ProcessUsage> {
+fn collect_usage<K: fleet::MemberId>(fleet: &Fleet<K>, frames: u64) -> Vec<ProcessUsage> {
     fleet
         .members
         .iter()

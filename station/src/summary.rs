@@ -350,6 +350,7 @@ pub fn summarise(
         plant,
         latency: Default::default(),
         cleanup: Default::default(),
+        hosts: vec![],
         recording: None,
     }
 }
@@ -460,6 +461,7 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
     safety_lines(&mut out, sum, s);
     fault_lines(&mut out, sum);
     timing_lines(&mut out, sum);
+    hosts_line(&mut out, sum);
     out
 }
 
@@ -585,6 +587,37 @@ fn fault_lines(out: &mut String, sum: &Summary) {
             ))
         );
     }
+}
+
+/// What each host's agent carried: messages in and out, Zenoh puts, and what it refused.
+fn hosts_line(out: &mut String, sum: &Summary) {
+    if sum.hosts.is_empty() {
+        return;
+    }
+    let parts: Vec<String> = sum
+        .hosts
+        .iter()
+        .map(|h| {
+            let (mut sent, mut got, mut refused) = (0, 0, 0);
+            for l in &h.links {
+                let c = l.counters;
+                match l.direction.as_str() {
+                    "out" => sent += c.forwarded,
+                    _ => got += c.forwarded,
+                }
+                refused += c.dropped_size
+                    + c.dropped_version
+                    + c.dropped_nan
+                    + c.dropped_unknown_robot
+                    + c.dropped_foreign;
+            }
+            format!(
+                "{} {sent} out in {} bundles, {got} in, {refused} refused",
+                h.host, h.bundles_sent
+            )
+        })
+        .collect();
+    *out += &format!("hosts      {}\n", parts.join("; "));
 }
 
 /// The hops' latency, and what the run cost in wall time.

@@ -60,7 +60,15 @@ fn a_lockstep_fleet_across_three_hosts_is_byte_identical_to_one_host() {
     let tb = std::fs::read(b.join("trajectory.csv")).expect("three hosts' trajectory");
     assert!(ta.len() > 1000);
     assert!(ta == tb, "three hosts and one host differ");
-    summary(&b);
+    let sum = summary(&b);
+    let hosts: Vec<&str> = sum["hosts"]
+        .as_array()
+        .expect("summary.json has the hosts")
+        .iter()
+        .filter_map(|h| h["host"].as_str())
+        .collect();
+    assert_eq!(hosts, ["base", "shelf-a", "shelf-b"]);
+    assert_eq!(summary(&a)["hosts"].as_array().map(Vec::len), Some(0));
     // Each host had a domain of its own.
     let prefixes: Vec<String> = [
         "iceoryx2.toml",

@@ -8,7 +8,7 @@ use bridge::route::{Crossing, Service};
 use bridge::wire::{Header, HEADER_LEN};
 use bridge::{BridgeError, Collector, Counters, Delivery, HostKey, Opener, RunKeys, Sealer, Wire};
 use common::ipc::{Limits, Svc};
-use common::messages::{Command, Neighbours, Pose, RingNote};
+use common::messages::{Command, FleetHeader, Neighbours, Pose, ProcessEntry, RingNote};
 use common::services::{self, Topic};
 use iceoryx2::node::Node;
 use std::collections::HashMap;
@@ -102,6 +102,7 @@ pub fn route_of(header: &Header, msg: &[u8]) -> Option<Route> {
         k if k == Command::KIND => Route::Service(Service::Cmd(robot::<Command>(body)?)),
         k if k == common::messages::LeaderState::KIND => Route::Service(Service::LeaderState),
         k if k == RingNote::KIND => Route::Ring,
+        bridge::wire::FLEET_KIND => Route::Service(Service::Fleet),
         _ => return None,
     })
 }
@@ -148,7 +149,7 @@ pub struct Out {
 fn send_order(s: &Service) -> u8 {
     match s {
         Service::Pose(_) | Service::Neighbours(_) => 0,
-        Service::Cmd(_) => 1,
+        Service::Cmd(_) | Service::Fleet => 1,
         Service::LeaderState => 2,
     }
 }
@@ -194,6 +195,7 @@ fn collector(
         Service::Neighbours(r) => open(services::neighbours(r), node, lim, sealer),
         Service::Cmd(r) => open(services::cmd(r), node, lim, sealer),
         Service::LeaderState => open(services::leader_state(), node, lim, sealer),
+        Service::Fleet => Ok(Box::new(FleetCollector::open(node, lim, sealer)?)),
     }
 }
 
@@ -274,6 +276,7 @@ fn delivery(
         Service::Neighbours(r) => open(services::neighbours(r), node, lim, opener),
         Service::Cmd(r) => open(services::cmd(r), node, lim, opener),
         Service::LeaderState => open(services::leader_state(), node, lim, opener),
+        Service::Fleet => Ok(Box::new(FleetDelivery::open(node, lim, opener)?)),
     }
 }
 
@@ -293,4 +296,91 @@ pub fn ring_target<C>(
     }
     let p = common::id::ProcessId::of_member_index(i);
     (s.host_index_of(p) == Some(here)).then(|| p.to_string())
+}
+
+/// `station/fleet` on the station's host, sealed into bundles: a slice, so not a `Collector`.
+struct FleetCollector {
+    subscriber: iceoryx2::port::subscriber::Subscriber<Svc, [ProcessEntry], FleetHeader>,
+    sealer: Sealer,
+    counters: Counters,
+}
+
+impl FleetCollector {
+    fn open(node: &Node<Svc>, lim: &Limits, sealer: Sealer) -> Result<Self, BridgeError> {
+        let svc = common::ipc::open_fleet(node, lim)?;
+        let subscriber = common::ipc::ctx(svc.subscriber_builder().create(), || {
+            "agent: subscriber on station/fleet".into()
+        })?;
+        Ok(FleetCollector {
+            subscriber,
+            sealer,
+            counters: Counters::default(),
+        })
+    }
+}
+
+impl Collect for FleetCollector {
+    fn collect(&mut self, out: &mut Vec<u8>) -> Result<usize, BridgeError> {
+        let mut n = 0;
+        while let Some(sample) = common::ipc::ctx(self.subscriber.receive(), || {
+            "agent: receiving station/fleet".into()
+        })? {
+            self.sealer
+                .seal_fleet_into(sample.user_header(), sample.payload(), out);
+            self.counters.forwarded += 1;
+            n += 1;
+        }
+        Ok(n)
+    }
+    fn counters(&self) -> Counters {
+        self.counters
+    }
+}
+
+/// `station/fleet` published on a host without the station, as the station published it.
+struct FleetDelivery {
+    publisher: iceoryx2::port::publisher::Publisher<Svc, [ProcessEntry], FleetHeader>,
+    opener: Opener,
+    counters: Counters,
+}
+
+impl FleetDelivery {
+    fn open(node: &Node<Svc>, lim: &Limits, opener: Opener) -> Result<Self, BridgeError> {
+        let svc = common::ipc::open_fleet(node, lim)?;
+        let publisher = common::ipc::ctx(
+            svc.publisher_builder()
+                .initial_max_slice_len(lim.robots + 1)
+                .create(),
+            || "agent: publisher on station/fleet".into(),
+        )?;
+        Ok(FleetDelivery {
+            publisher,
+            opener,
+            counters: Counters::default(),
+        })
+    }
+}
+
+impl Deliver for FleetDelivery {
+    fn deliver(&mut self, bytes: &[u8]) -> Result<bool, BridgeError> {
+        let (header, entries) = match self.opener.open_fleet(bytes) {
+            Ok(x) => x,
+            Err(e) => {
+                tracing::debug!(error = %e, "bridged station/fleet dropped");
+                self.counters.count(e.dropped());
+                return Ok(false);
+            }
+        };
+        let mut sample = common::ipc::ctx(self.publisher.loan_slice_uninit(entries.len()), || {
+            "agent: loan station/fleet".into()
+        })?;
+        *sample.user_header_mut() = header;
+        let sample = sample.write_from_fn(|i| entries[i]);
+        common::ipc::ctx(sample.send(), || "agent: send station/fleet".into())?;
+        self.counters.forwarded += 1;
+        Ok(true)
+    }
+    fn counters(&self) -> Counters {
+        self.counters
+    }
 }

@@ -16,6 +16,8 @@ pub enum Service {
     Cmd(usize),
     /// `leader/state`: leader → followers.
     LeaderState,
+    /// `station/fleet`: station → every process.
+    Fleet,
 }
 
 impl Service {
@@ -27,6 +29,7 @@ impl Service {
             Service::Neighbours(r) => services::neighbours(r).name,
             Service::Cmd(r) => services::cmd(r).name,
             Service::LeaderState => services::leader_state().name,
+            Service::Fleet => common::ipc::names::FLEET.to_string(),
         }
     }
 
@@ -34,20 +37,28 @@ impl Service {
     pub fn robot(self) -> Option<usize> {
         match self {
             Service::Pose(r) | Service::Neighbours(r) | Service::Cmd(r) => Some(r),
-            Service::LeaderState => None,
+            Service::LeaderState | Service::Fleet => None,
         }
     }
 
-    /// Its one writer, and its readers, in a fleet of `n` followers.
-    pub fn ends(self, n: usize) -> (ProcessId, Vec<ProcessId>) {
+    /// Its one writer (None: the station, on the first host), and its readers, in a fleet of
+    /// `n` followers.
+    pub fn ends(self, n: usize) -> (Option<ProcessId>, Vec<ProcessId>) {
         match self {
             Service::Pose(r) | Service::Neighbours(r) => {
-                (ProcessId::Tracker, vec![ProcessId::robot(r)])
+                (Some(ProcessId::Tracker), vec![ProcessId::robot(r)])
             }
-            Service::Cmd(r) => (ProcessId::robot(r), vec![ProcessId::Plant]),
+            Service::Cmd(r) => (Some(ProcessId::robot(r)), vec![ProcessId::Plant]),
             Service::LeaderState => (
-                ProcessId::Leader,
+                Some(ProcessId::Leader),
                 (1..=n).map(ProcessId::Follower).collect(),
+            ),
+            Service::Fleet => (
+                None,
+                [ProcessId::Plant, ProcessId::Tracker]
+                    .into_iter()
+                    .chain((0..=n).map(ProcessId::robot))
+                    .collect(),
             ),
         }
     }
@@ -64,7 +75,7 @@ pub struct Crossing {
 
 /// Every bridged service of the fleet, crossing or not.
 pub fn services(n: usize) -> Vec<Service> {
-    let mut all = vec![Service::LeaderState];
+    let mut all = vec![Service::LeaderState, Service::Fleet];
     for r in 0..=n {
         all.push(Service::Pose(r));
         if r > 0 {
@@ -90,7 +101,7 @@ pub fn crossings<C>(s: &Scenario<C>) -> Vec<Crossing> {
         .into_iter()
         .filter_map(|service| {
             let (writer, readers) = service.ends(n);
-            let from = host(writer)?;
+            let from = writer.map_or(Some(0), host)?;
             let mut to: Vec<usize> = readers.into_iter().filter_map(host).collect();
             to.sort_unstable();
             to.dedup();
@@ -148,7 +159,13 @@ mod tests {
             to: vec![1],
         });
         assert_eq!(of(Service::LeaderState), leader);
-        assert_eq!(c.len(), 7, "{c:?}");
+        let fleet = Some(Crossing {
+            service: Service::Fleet,
+            from: 0,
+            to: vec![1],
+        });
+        assert_eq!(of(Service::Fleet), fleet);
+        assert_eq!(c.len(), 8, "{c:?}");
         assert_eq!(Service::Cmd(3).name(), "robot/3/cmd");
     }
 }

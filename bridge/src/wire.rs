@@ -12,7 +12,8 @@
 
 use bytemuck::{Pod, Zeroable};
 use common::messages::{
-    all_finite, Command, LeaderState, Neighbours, Pose, RingNote, MAX_NEIGHBOURS,
+    all_finite, liveness, Command, FleetHeader, LeaderState, Neighbours, Pose, ProcessEntry,
+    RingNote, MAX_NEIGHBOURS,
 };
 use hmac::{Hmac, Mac};
 use iceoryx2::prelude::ZeroCopySend;
@@ -141,6 +142,17 @@ impl Wire for RingNote {
     }
 }
 
+/// `Header::kind` of `station/fleet`: its header, then one `ProcessEntry` per robot and the
+/// tracker (a slice, so not a `Wire` type of a fixed size).
+pub const FLEET_KIND: u16 = 6;
+
+const FLEET_HEADER_LEN: usize = core::mem::size_of::<FleetHeader>();
+
+/// The body length of `station/fleet` with `entries` entries.
+pub fn fleet_len(entries: usize) -> usize {
+    FLEET_HEADER_LEN + entries * core::mem::size_of::<ProcessEntry>()
+}
+
 /// Why a message from the network was not delivered.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum DecodeError {
@@ -156,6 +168,8 @@ pub enum DecodeError {
         want: u16,
         name: &'static str,
     },
+    #[error("liveness {value} in station/fleet: not running, stopped or down")]
+    Liveness { value: u32 },
     #[error("a ring with source {id} and urgency {urgent}: no doorbell has either")]
     Ring { id: u32, urgent: u32 },
     #[error("neighbour count {count} is more than the {MAX_NEIGHBOURS} a view holds")]
@@ -192,7 +206,8 @@ impl DecodeError {
             DecodeError::Size { .. }
             | DecodeError::Kind { .. }
             | DecodeError::Count { .. }
-            | DecodeError::Ring { .. } => Dropped::Size,
+            | DecodeError::Ring { .. }
+            | DecodeError::Liveness { .. } => Dropped::Size,
             DecodeError::Magic { .. } | DecodeError::Version { .. } => Dropped::Version,
             DecodeError::ForeignHost { .. } | DecodeError::Tag { .. } => Dropped::Foreign,
             DecodeError::NonFinite { .. } => Dropped::Nan,
@@ -285,6 +300,31 @@ impl Sealer {
     /// (`next_in_bundle` splits it).
     pub fn seal_into<T: Wire>(&self, msg: &T, out: &mut Vec<u8>) {
         self.seal_as_into(msg, Header::of::<T>(self.host), out)
+    }
+
+    /// Appends `station/fleet`'s header and entries, sealed, to `out`.
+    pub fn seal_fleet_into(
+        &self,
+        fleet: &FleetHeader,
+        entries: &[ProcessEntry],
+        out: &mut Vec<u8>,
+    ) {
+        let mut body = Vec::with_capacity(fleet_len(entries.len()));
+        body.extend_from_slice(bytemuck::bytes_of(fleet));
+        body.extend_from_slice(bytemuck::cast_slice(entries));
+        let mut header = Header {
+            magic: MAGIC,
+            version: VERSION,
+            host: self.host,
+            kind: FLEET_KIND,
+            _pad: 0,
+            len: body.len() as u32,
+            tag: [0; TAG_LEN],
+        };
+        let tag = mac(&self.keyed.0, &header, &body).finalize().into_bytes();
+        header.tag.copy_from_slice(&tag[..TAG_LEN]);
+        out.extend_from_slice(bytemuck::bytes_of(&header));
+        out.extend_from_slice(&body);
     }
 
     /// `seal` with a header of the caller's: tests forge other versions and hosts with it.
@@ -382,29 +422,29 @@ impl Opener {
     pub fn open<T: Wire>(&self, bytes: &[u8]) -> Result<T, DecodeError> {
         let header = self.header::<T>(bytes)?;
         let body = &bytes[HEADER_LEN..];
-        if header.host != self.origin {
-            return Err(DecodeError::ForeignHost {
-                claimed: header.host,
-                expected: self.origin,
-            });
-        }
-        let mac = mac(&self.keyed.0, &header, body);
-        if mac.verify_truncated_left(&header.tag).is_err() {
-            return Err(DecodeError::Tag {
-                expected: self.origin,
-            });
-        }
+        self.verify(&header, body)?;
         let msg: T = bytemuck::pod_read_unaligned(body);
         self.check(&msg)?;
         Ok(msg)
     }
 
     fn header<T: Wire>(&self, bytes: &[u8]) -> Result<Header, DecodeError> {
-        let want = HEADER_LEN + core::mem::size_of::<T>();
+        self.header_of(bytes, T::KIND, core::mem::size_of::<T>(), T::NAME)
+    }
+
+    /// The header of a message of `kind` whose body is `len` bytes, checked from the outside in.
+    fn header_of(
+        &self,
+        bytes: &[u8],
+        kind: u16,
+        len: usize,
+        name: &'static str,
+    ) -> Result<Header, DecodeError> {
+        let want = HEADER_LEN + len;
         let size = DecodeError::Size {
             got: bytes.len(),
             want,
-            name: T::NAME,
+            name,
         };
         let Some(head) = bytes.get(..HEADER_LEN) else {
             return Err(size);
@@ -418,17 +458,60 @@ impl Opener {
                 got: header.version,
             });
         }
-        if header.kind != T::KIND {
+        if header.kind != kind {
             return Err(DecodeError::Kind {
                 got: header.kind,
-                want: T::KIND,
-                name: T::NAME,
+                want: kind,
+                name,
             });
         }
-        if bytes.len() != want || header.len as usize != core::mem::size_of::<T>() {
+        if bytes.len() != want || header.len as usize != len {
             return Err(size);
         }
         Ok(header)
+    }
+
+    /// `station/fleet` as the station published it: its header and one entry per robot and the
+    /// tracker (`robots + 1`), each a known liveness.
+    pub fn open_fleet(
+        &self,
+        bytes: &[u8],
+    ) -> Result<(FleetHeader, Vec<ProcessEntry>), DecodeError> {
+        let entries = self.robots + 1;
+        let len = fleet_len(entries);
+        let header = self.header_of(bytes, FLEET_KIND, len, "station/fleet")?;
+        let body = &bytes[HEADER_LEN..];
+        self.verify(&header, body)?;
+        let fleet: FleetHeader = bytemuck::pod_read_unaligned(&body[..FLEET_HEADER_LEN]);
+        let list: Vec<ProcessEntry> = body[FLEET_HEADER_LEN..]
+            .chunks_exact(core::mem::size_of::<ProcessEntry>())
+            .map(bytemuck::pod_read_unaligned)
+            .collect();
+        if let Some(bad) = list.iter().find(|e| e.liveness > u32::from(liveness::DOWN)) {
+            return Err(DecodeError::Liveness {
+                value: bad.liveness,
+            });
+        }
+        Ok((fleet, list))
+    }
+
+    /// The origin and the tag of a message whose header has been checked.
+    fn verify(&self, header: &Header, body: &[u8]) -> Result<(), DecodeError> {
+        if header.host != self.origin {
+            return Err(DecodeError::ForeignHost {
+                claimed: header.host,
+                expected: self.origin,
+            });
+        }
+        if mac(&self.keyed.0, header, body)
+            .verify_truncated_left(&header.tag)
+            .is_err()
+        {
+            return Err(DecodeError::Tag {
+                expected: self.origin,
+            });
+        }
+        Ok(())
     }
 
     fn check<T: Wire>(&self, msg: &T) -> Result<(), DecodeError> {

@@ -29,7 +29,9 @@ pub mod liveness {
 }
 
 /// One process in `station/fleet`: the pid the station launched (0 when unknown) and its state.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable,
+)]
 #[repr(C)]
 #[type_name("ProcessEntry")]
 pub struct ProcessEntry {
@@ -39,7 +41,9 @@ pub struct ProcessEntry {
 }
 
 /// User header of `station/fleet`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable,
+)]
 #[repr(C)]
 #[type_name("FleetHeader")]
 pub struct FleetHeader {

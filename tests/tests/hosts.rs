@@ -160,3 +160,44 @@ fn agents_name_what_is_wrong_and_clean_up() {
     drop(port);
     assert_clean(&run);
 }
+
+/// Contract: faults on followers of other hosts and on the leader give, in lockstep, the same
+/// trajectory.csv over three hosts as on one: kills, freezes and restarts reach the remote
+/// processes, a restarted remote follower rejoins through its agent, and the remote followers
+/// learn of the leader's death from `station/fleet`, bridged, and brake as on one host.
+#[test]
+fn lockstep_faults_across_hosts_are_byte_identical_to_one_host() {
+    let dir = TestDir::new("hosts-faults");
+    let base = preset("paper-simulation.toml");
+    let hosts = three_hosts()[base.len()..].to_string();
+    let mut one = set(&base, "", "duration", "16.0");
+    one = set(&one, "summary", "settle_after", "8.0");
+    one = set(&one, "tracker", "rate_hz", "100");
+    for (at, target, action) in [
+        (5.0, "follower-3", "kill"),
+        (6.0, "follower-5", "stop"),
+        (8.0, "follower-5", "continue"),
+        (9.0, "follower-3", "restart"),
+        (10.0, "leader", "kill"),
+        (13.0, "leader", "restart"),
+    ] {
+        one +=
+            &format!("\n[[faults]]\nat = {at:?}\ntarget = \"{target}\"\naction = \"{action}\"\n");
+    }
+    let split = format!("{one}\n{hosts}");
+    let (a, b) = (dir.run_dir("one"), dir.run_dir("three"));
+    run_scenario(&dir.file("one.toml", &one), &a, &[]).expect_success();
+    run_scenario(&dir.file("three.toml", &split), &b, &[]).expect_success();
+    let ta = std::fs::read(a.join("trajectory.csv")).expect("one host's trajectory");
+    let tb = std::fs::read(b.join("trajectory.csv")).expect("three hosts' trajectory");
+    assert!(
+        ta == tb,
+        "three hosts and one host differ under the same faults"
+    );
+    let faults = summary(&b)["faults"].as_array().map(Vec::len);
+    assert_eq!(faults, Some(6));
+    let shelf = bridge_report(&b, "shelf-a");
+    assert!(link(&shelf, "station/fleet", "in").counters.forwarded >= 6);
+    assert_clean(&a);
+    assert_clean(&b);
+}

@@ -560,6 +560,57 @@ mod tests {
     }
 
     #[test]
+    fn station_fleet_arrives_equal_and_every_bad_one_is_refused() {
+        // 5 robots: 6 entries (robots, then the tracker).
+        let (s, o) = pair();
+        let header = FleetHeader {
+            epoch: 4,
+            tick: 900,
+        };
+        let entries: Vec<ProcessEntry> = (0..6)
+            .map(|i| ProcessEntry {
+                pid: 100 + i,
+                liveness: i % 3,
+            })
+            .collect();
+        let mut good = vec![];
+        s.seal_fleet_into(&header, &entries, &mut good);
+        assert_eq!(o.open_fleet(&good), Ok((header, entries.clone())));
+        // One entry short: the wrong size for this fleet.
+        let mut short = vec![];
+        s.seal_fleet_into(&header, &entries[..5], &mut short);
+        assert!(matches!(
+            o.open_fleet(&short),
+            Err(DecodeError::Size { .. })
+        ));
+        // A liveness no process has.
+        let mut bad = entries.clone();
+        bad[2].liveness = 9;
+        let mut odd = vec![];
+        s.seal_fleet_into(&header, &bad, &mut odd);
+        assert_eq!(o.open_fleet(&odd), Err(DecodeError::Liveness { value: 9 }));
+        // Another host's key, or a changed byte: refused as foreign.
+        let mut forged = vec![];
+        Sealer::new(2, HostKey::from_bytes([8; 32]), KEY).seal_fleet_into(
+            &header,
+            &entries,
+            &mut forged,
+        );
+        assert_eq!(o.open_fleet(&forged), Err(DecodeError::Tag { expected: 2 }));
+        let mut flipped = good.clone();
+        flipped[HEADER_LEN] ^= 1;
+        assert_eq!(
+            o.open_fleet(&flipped),
+            Err(DecodeError::Tag { expected: 2 })
+        );
+        // A command is not a fleet.
+        assert!(matches!(
+            o.open_fleet(&s.seal(&cmd(3))),
+            Err(DecodeError::Kind { .. })
+        ));
+    }
+
+    #[test]
     fn the_header_has_no_padding_and_a_fixed_size() {
         assert_eq!(HEADER_LEN, 32);
         assert_eq!(core::mem::offset_of!(Header, tag), 16);

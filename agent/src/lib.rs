@@ -1,13 +1,15 @@
 //! A host's agent (docs/hosts.md): it bridges exactly the services that cross hosts between its
 //! host's iceoryx2 domain and Zenoh, so that the controllers only ever see iceoryx2.
 //!
-//! Two threads. The main one sleeps on the agent's doorbell: a process of this host that rings
-//! one of another host publishes a `RingNote` on `agent/rings` and rings the agent
-//! (`wake::Ringer::Relay`). The agent then forwards what the host's writers published for other
-//! hosts (`bridge::Outbound`), and after it the rings, so that a reader woken on its host finds
-//! the data already there. The inbound thread sleeps on one channel fed by every Zenoh
-//! subscriber of the agent; it checks each message, publishes it on this host's service
-//! (`bridge::Delivery`) and rings whom a ring names. Neither polls.
+//! Out: the main thread sleeps on the agent's doorbell. A process of this host that rings one of
+//! another host publishes a `RingNote` on `agent/rings` and rings the agent
+//! (`wake::Ringer::Relay`). The agent then seals what the host's writers published for each
+//! other host, then the rings, into one bundle per peer (`links`), and puts it on Zenoh, so that
+//! a reader woken on its host finds the data already there.
+//!
+//! In: Zenoh's receive callback opens each bundle from a peer, checks every message against the
+//! opener of its route, publishes it on this host's service and rings whom a ring names
+//! (`inbound`). Neither side polls.
 
 mod inbound;
 pub mod links;

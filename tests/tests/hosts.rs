@@ -201,3 +201,104 @@ fn lockstep_faults_across_hosts_are_byte_identical_to_one_host() {
     assert_clean(&a);
     assert_clean(&b);
 }
+
+/// The `--listen` endpoint of run `run`'s first host's agent, once it runs.
+fn base_endpoint(run: &Path) -> Option<String> {
+    processes_of(run).iter().find_map(|p| {
+        let words: Vec<&str> = p.split_whitespace().collect();
+        let agent = words.windows(2).any(|w| w == ["--host", "base"]);
+        let at = words.iter().position(|w| *w == "--listen")?;
+        agent.then(|| {
+            words
+                .get(at + 1)
+                .map(|e| e.trim_end_matches(')').to_string())
+        })?
+    })
+}
+
+/// Contract: a Zenoh session that is not the agent of the host running a robot cannot deliver
+/// that robot's commands: bundles it forges on the key a shelf sends on (with another key, or
+/// claiming the shelf) are refused and counted by the first host's agent, and the run is not
+/// moved by them.
+#[test]
+fn a_foreign_zenoh_session_cannot_command_a_robot() {
+    use bridge::wire::{Header, Sealer};
+    use common::messages::Command;
+    use zenoh::Wait;
+    let dir = TestDir::new("hosts-intruder");
+    let split = set(&three_hosts(), "", "duration", "6.0");
+    let split = set(&split, "summary", "settle_after", "3.0");
+    let split = set(&split, "clock", "mode", "\"realtime\"");
+    let run = dir.run_dir("run");
+    let child = spawn_run(&dir.file("three.toml", &split), &run, &[]);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    let endpoint = loop {
+        if let Some(e) = base_endpoint(&run) {
+            break e;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no agent of base appeared"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let config = std::fs::read_to_string(run.join("config/iceoryx2.toml")).expect("config");
+    let run_id = config
+        .lines()
+        .find(|l| l.starts_with("root-path"))
+        .and_then(|l| l.split('/').rev().nth(1))
+        .expect("the run's root")
+        .to_string();
+    let ep = bridge::config::endpoint(&endpoint).expect("the agent's endpoint");
+    let session = zenoh::open(bridge::config(&[], &[ep]).expect("config"))
+        .wait()
+        .expect("the intruder's session");
+    let key = format!("ringleader/{run_id}/to/base/from/shelf-a");
+    let publisher = bridge::link::declare_publisher(
+        &session,
+        zenoh::key_expr::KeyExpr::try_from(key).expect("key"),
+    )
+    .expect("publisher");
+    assert!(
+        bridge::link::wait_matched(&publisher, std::time::Duration::from_secs(10))
+            .expect("matching")
+    );
+    let wild = Command {
+        frame: u64::MAX / 2,
+        seq: u64::MAX / 2,
+        u: [1e6, 1e6],
+        robot: 1,
+        valid: 1,
+        ..Default::default()
+    };
+    let sealed_for = format!("ringleader/{run_id}/to/base/robot/1/cmd");
+    // Claims to be shelf-a (host 1) without its key; then says it is host 2 with any key.
+    let forger = Sealer::new(1, bridge::HostKey::generate(), &sealed_for);
+    let honest_stranger = Sealer::new(2, bridge::HostKey::generate(), &sealed_for);
+    for _ in 0..50 {
+        let mut bundle = forger.seal(&wild);
+        bundle.extend(honest_stranger.seal_as(&wild, Header::of::<Command>(2)));
+        publisher.put(bundle).wait().expect("put");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    drop(publisher);
+    drop(session);
+    let out = child.wait_with_output().expect("the run ends");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let base = bridge_report(&run, "base");
+    let cmd = base
+        .links
+        .iter()
+        .find(|l| l.service == "robot/1/cmd" && l.direction == "in")
+        .expect("robot 1's commands come from shelf-a")
+        .counters;
+    assert_eq!(cmd.dropped_foreign, 100, "{cmd:?}");
+    // Nothing of it was delivered: the first host published exactly what shelf-a sent.
+    let sent = link(&bridge_report(&run, "shelf-a"), "robot/1/cmd", "out").counters;
+    assert_eq!(cmd.forwarded, sent.forwarded, "{cmd:?} against {sent:?}");
+    assert_clean(&run);
+}

@@ -73,11 +73,7 @@ fn remove_domain_if_unused(o: &AgentOptions) {
         return;
     };
     if common::domain::cleanup_dead_nodes(&config).1 == 0 {
-        let domain = common::domain::Domain {
-            prefix: config.global.prefix.to_string(),
-            root: PathBuf::from(config.global.root_path().to_string()),
-        };
-        domain.remove_all(&config);
+        common::domain::Domain::of_config(&config).remove_all(&config);
     }
 }
 

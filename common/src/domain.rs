@@ -99,11 +99,15 @@ impl Domain {
 
     /// Reads the domain back from a run folder's iceoryx2 config.
     pub fn of_run(run_dir: &Path) -> Result<Self, RunError> {
-        let c = ipc::load_config(run_dir)?;
-        Ok(Domain {
+        Ok(Self::of_config(&ipc::load_config(run_dir)?))
+    }
+
+    /// The domain an iceoryx2 config describes.
+    pub fn of_config(c: &iceoryx2::config::Config) -> Self {
+        Domain {
             prefix: c.global.prefix.to_string(),
             root: PathBuf::from(c.global.root_path().to_string()),
-        })
+        }
     }
 
     /// Files of this domain left in /dev/shm.
@@ -191,4 +195,16 @@ pub struct CleanupReport {
     pub root_files_removed: usize,
     pub shm_files_left: usize,
     pub root_left: bool,
+}
+
+impl CleanupReport {
+    /// Adds what another domain's clean-up found (a fleet over hosts has one per host).
+    pub fn add(&mut self, r: &CleanupReport) {
+        self.dead_nodes_cleaned += r.dead_nodes_cleaned;
+        self.alive_nodes_seen += r.alive_nodes_seen;
+        self.shm_files_removed += r.shm_files_removed;
+        self.root_files_removed += r.root_files_removed;
+        self.shm_files_left += r.shm_files_left;
+        self.root_left |= r.root_left;
+    }
 }

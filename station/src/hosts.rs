@@ -92,13 +92,7 @@ impl Agents {
     pub fn remove_domains(&self) -> common::domain::CleanupReport {
         let mut total = common::domain::CleanupReport::default();
         for (d, config) in &self.domains {
-            let r = d.remove_checked(config, "the run");
-            total.dead_nodes_cleaned += r.dead_nodes_cleaned;
-            total.alive_nodes_seen += r.alive_nodes_seen;
-            total.shm_files_removed += r.shm_files_removed;
-            total.root_files_removed += r.root_files_removed;
-            total.shm_files_left += r.shm_files_left;
-            total.root_left |= r.root_left;
+            total.add(&d.remove_checked(config, "the run"));
         }
         total
     }

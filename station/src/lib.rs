@@ -429,7 +429,21 @@ pub fn clean(run_dir: &Path) -> Result<fleet::CleanupReport, RunError> {
             }
         }
     }
-    Ok(domain.remove_all(&config))
+    let mut report = domain.remove_all(&config);
+    placement::release_stale(&domain.id());
+    // Every other host's domain (an emulated fleet's shelves), named in the fleet's scenario.
+    let fleet = common::scenario::FleetScenario::load_fleet(&run_dir.join(files::FLEET_SCENARIO));
+    for (i, h) in fleet
+        .iter()
+        .flat_map(|f| f.hosts.iter().enumerate())
+        .skip(1)
+    {
+        let Ok(config) = ipc::load_config_at(&ipc::host_config_file(run_dir, i, &h.name)) else {
+            continue;
+        };
+        report.add(&Domain::of_config(&config).remove_all(&config));
+    }
+    Ok(report)
 }
 
 /// True when `pid` is a ringleader process started for `run_dir` (its command line names it).

@@ -15,6 +15,11 @@ fn claims_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("/tmp/ringleader/claims"))
 }
 
+/// Removes the CPU claim a killed station of run `run_id` left (`ringleader clean`).
+pub fn release_stale(run_id: &str) {
+    remove_claim(&claims_dir().join(run_id));
+}
+
 /// A run's hold on its CPUs; removed when dropped.
 #[derive(Debug)]
 pub struct Claim {
@@ -24,14 +29,18 @@ pub struct Claim {
 
 impl Drop for Claim {
     fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
-        // Leave the folders when other runs use them.
-        if let Some(dir) = self.path.parent() {
-            let _ = std::fs::remove_dir(dir);
-            if let Some(up) = dir.parent() {
-                if up == std::path::Path::new("/tmp/ringleader") {
-                    let _ = std::fs::remove_dir(up);
-                }
+        remove_claim(&self.path);
+    }
+}
+
+fn remove_claim(path: &std::path::Path) {
+    let _ = std::fs::remove_file(path);
+    // Leave the folders when other runs use them.
+    if let Some(dir) = path.parent() {
+        let _ = std::fs::remove_dir(dir);
+        if let Some(up) = dir.parent() {
+            if up == std::path::Path::new("/tmp/ringleader") {
+                let _ = std::fs::remove_dir(up);
             }
         }
     }

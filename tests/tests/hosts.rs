@@ -302,3 +302,87 @@ fn a_foreign_zenoh_session_cannot_command_a_robot() {
     assert_eq!(cmd.forwarded, sent.forwarded, "{cmd:?} against {sent:?}");
     assert_clean(&run);
 }
+
+/// Starts the three-host preset (300 s) in the background and waits until it runs.
+fn start_three_hosts(dir: &TestDir) -> (std::process::Child, std::path::PathBuf) {
+    let run = dir.run_dir("run");
+    let child = spawn_run(&dir.file("three.toml", &three_hosts()), &run, &[]);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while std::fs::metadata(run.join("trajectory.csv")).map_or(0, |m| m.len()) == 0 {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the run never started"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    (child, run)
+}
+
+/// The pid of run `run`'s agent of `host`.
+fn agent_pid(run: &Path, host: &str) -> i32 {
+    let pattern = format!("--host {host} ");
+    processes_of(run)
+        .iter()
+        .find(|p| p.contains(" agent ") && p.contains(&pattern))
+        .and_then(|p| p.split_whitespace().nth(1)?.parse().ok())
+        .unwrap_or_else(|| panic!("no agent of {host}: {:?}", processes_of(run)))
+}
+
+/// An agent killed during the run fails it, naming the agent, and every host is cleaned up.
+#[test]
+fn a_killed_agent_fails_the_run_and_every_host_is_cleaned() {
+    let dir = TestDir::new("hosts-agent-killed");
+    let (child, run) = start_three_hosts(&dir);
+    // SAFETY: signals a process of this test's own run.
+    unsafe { libc::kill(agent_pid(&run, "shelf-b"), libc::SIGKILL) };
+    let out = child.wait_with_output().expect("ringleader exits");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "PEER_LOST expected\n{err}");
+    assert!(
+        err.contains("agent-shelf-b"),
+        "the error names the agent: {err}"
+    );
+    assert_clean(&run);
+}
+
+/// A SIGKILLed station takes its agents and every host's processes with it (PR_SET_PDEATHSIG);
+/// `ringleader clean` then removes every host's shared memory.
+#[test]
+fn clean_after_a_killed_station_removes_every_hosts_files() {
+    let dir = TestDir::new("hosts-station-killed");
+    let (mut child, run) = start_three_hosts(&dir);
+    child.kill().expect("SIGKILL the station");
+    let _ = child.wait();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    while !processes_of(&run).is_empty() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "processes outlived the station: {:?}",
+            processes_of(&run)
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let run_id = std::fs::read_to_string(run.join("config/iceoryx2.toml"))
+        .ok()
+        .and_then(|c| {
+            let root = c.lines().find(|l| l.starts_with("root-path"))?.to_string();
+            Some(root.split('/').rev().nth(1)?.to_string())
+        })
+        .expect("the run's id");
+    // The station claimed its CPUs in the default folder; this test's clean looks there too.
+    let claim = std::path::Path::new("/tmp/ringleader/claims").join(&run_id);
+    assert!(
+        claim.exists(),
+        "the killed station's claim {}",
+        claim.display()
+    );
+    let mut clean = ringleader();
+    clean.args(["clean", "--run"]).arg(&run);
+    run_cmd(clean, None).expect_success();
+    assert_clean(&run);
+    assert!(
+        !claim.exists(),
+        "clean leaves the CPU claim {}",
+        claim.display()
+    );
+}

@@ -247,6 +247,9 @@ fn send(
     for o in outs.iter_mut() {
         if let Some(d) = dests.iter_mut().find(|d| d.to == o.to) {
             o.link.collect(&mut d.buf)?;
+            if d.buf.len() >= MAX_BUNDLE {
+                d.flush()?;
+            }
         }
     }
     for n in notes {
@@ -265,14 +268,31 @@ fn send(
         d.rings.seal_into(n, &mut d.buf);
         d.rings_sent += 1;
     }
-    for d in dests.iter_mut().filter(|d| !d.buf.is_empty()) {
-        let bytes = std::mem::take(&mut d.buf);
-        zctx(d.publisher.put(bytes).wait(), || {
-            format!("putting on {}", d.publisher.key_expr())
-        })?;
-        d.bundles += 1;
+    for d in dests.iter_mut() {
+        d.flush()?;
     }
     Ok(())
+}
+
+/// Bundles are cut at about this size (one service's backlog may follow the cut). Zenoh's
+/// low-latency transport sends a message whole in one batch of at most 64 KiB and closes the
+/// link on a larger one: measured with 200 followers on 4 hosts, a backlog of two frames for
+/// 67 followers made one bundle too large, and that shelf received nothing after it.
+const MAX_BUNDLE: usize = 32 * 1024;
+
+impl Dest {
+    /// Puts what is gathered for this host, if anything.
+    fn flush(&mut self) -> Result<(), RunError> {
+        if self.buf.is_empty() {
+            return Ok(());
+        }
+        let bytes = std::mem::take(&mut self.buf);
+        zctx(self.publisher.put(bytes).wait(), || {
+            format!("putting on {}", self.publisher.key_expr())
+        })?;
+        self.bundles += 1;
+        Ok(())
+    }
 }
 
 /// `RUN_DIR/bridge/<host>.json`: what each link carried and refused.

@@ -14,7 +14,7 @@
 mod inbound;
 pub mod links;
 
-use bridge::{BridgeError, HostKey, RunKeys, Sealer};
+use bridge::{zctx, BridgeError, HostKey, RunKeys, Sealer};
 use common::doorbell::Rang;
 use common::ipc::{self, names};
 use common::messages::RingNote;
@@ -181,13 +181,6 @@ fn open_session(o: &AgentOptions) -> Result<zenoh::Session, RunError> {
             o.connect.join(", ")
         )
     })?)
-}
-
-fn zctx<T>(r: zenoh::Result<T>, what: impl FnOnce() -> String) -> Result<T, BridgeError> {
-    r.map_err(|source| BridgeError::Zenoh {
-        what: what(),
-        source,
-    })
 }
 
 fn dests(

@@ -59,10 +59,7 @@ pub enum BridgeError {
 }
 
 /// Wraps a Zenoh error with what was being done, keeping it as the source.
-pub(crate) fn zctx<T>(
-    r: zenoh::Result<T>,
-    what: impl FnOnce() -> String,
-) -> Result<T, BridgeError> {
+pub fn zctx<T>(r: zenoh::Result<T>, what: impl FnOnce() -> String) -> Result<T, BridgeError> {
     r.map_err(|source| BridgeError::Zenoh {
         what: what(),
         source,

@@ -242,13 +242,9 @@ fn a_foreign_zenoh_session_cannot_command_a_robot() {
         );
         std::thread::sleep(std::time::Duration::from_millis(50));
     };
-    let config = std::fs::read_to_string(run.join("config/iceoryx2.toml")).expect("config");
-    let run_id = config
-        .lines()
-        .find(|l| l.starts_with("root-path"))
-        .and_then(|l| l.split('/').rev().nth(1))
-        .expect("the run's root")
-        .to_string();
+    let run_id = common::domain::Domain::of_run(&run)
+        .expect("the run's iceoryx2 config")
+        .id();
     let ep = bridge::config::endpoint(&endpoint).expect("the agent's endpoint");
     let session = zenoh::open(bridge::config(&[], &[ep]).expect("config"))
         .wait()
@@ -362,13 +358,9 @@ fn clean_after_a_killed_station_removes_every_hosts_files() {
         );
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
-    let run_id = std::fs::read_to_string(run.join("config/iceoryx2.toml"))
-        .ok()
-        .and_then(|c| {
-            let root = c.lines().find(|l| l.starts_with("root-path"))?.to_string();
-            Some(root.split('/').rev().nth(1)?.to_string())
-        })
-        .expect("the run's id");
+    let run_id = common::domain::Domain::of_run(&run)
+        .expect("the run's iceoryx2 config")
+        .id();
     // The station claimed its CPUs in the default folder; this test's clean looks there too.
     let claim = std::path::Path::new("/tmp/ringleader/claims").join(&run_id);
     assert!(

@@ -3,9 +3,10 @@
 //! order they were sent. It runs in Zenoh's receive callback, so that a message costs no
 //! hand-over to another thread (measured: that hand-over was a wake-up per bundle on the path).
 
+use crate::control::Cuts;
 use crate::links::{self, Hosts, Route, Slot};
 use bridge::wire::next_in_bundle;
-use bridge::Counters;
+use bridge::{Count, Counters};
 use common::ipc;
 use common::messages::RingNote;
 use common::process::{RunContext, RunError};
@@ -47,6 +48,7 @@ pub struct Inbound {
 pub struct Shared {
     cell: Mutex<Option<Exclusive>>,
     pub failed: AtomicBool,
+    cuts: Arc<Cuts>,
 }
 
 struct Exclusive(Inbound);
@@ -146,14 +148,9 @@ impl Inbound {
                         (ipc::names::RELAY.to_string(), d.counters())
                     }
                 };
-                out.push(BridgeLink::of(service, "in", peer, counters.into()));
+                out.push(BridgeLink::of(service, "in", peer, counters));
             }
-            out.push(BridgeLink::of(
-                "bundle".into(),
-                "in",
-                peer,
-                o.unrouted.into(),
-            ));
+            out.push(BridgeLink::of("bundle".into(), "in", peer, o.unrouted));
         }
         out.sort_by(|a, b| (&a.peer, &a.service).cmp(&(&b.peer, &b.service)));
         out
@@ -161,10 +158,11 @@ impl Inbound {
 }
 
 impl Shared {
-    pub fn new(inbound: Inbound) -> Arc<Self> {
+    pub fn new(inbound: Inbound, cuts: Arc<Cuts>) -> Arc<Self> {
         Arc::new(Shared {
             cell: Mutex::new(Some(Exclusive(inbound))),
             failed: AtomicBool::new(false),
+            cuts,
         })
     }
 
@@ -174,6 +172,10 @@ impl Shared {
             return;
         };
         if let Some(Exclusive(inbound)) = cell.as_mut() {
+            if self.cuts.is_cut(from) {
+                inbound.count_cut(from);
+                return;
+            }
             if !inbound.on_bundle(from, bytes) {
                 self.failed.store(true, Ordering::SeqCst);
             }
@@ -188,6 +190,13 @@ impl Shared {
 }
 
 impl Inbound {
+    /// A bundle from a host whose link is cut: dropped whole.
+    fn count_cut(&mut self, from: usize) {
+        if let Some(o) = self.origins.get_mut(&from) {
+            o.unrouted.dropped_cut += 1;
+        }
+    }
+
     /// The error that stopped delivery, if one did.
     pub fn take_failure(&mut self) -> Option<RunError> {
         self.failed.take()

@@ -11,8 +11,10 @@
 //! opener of its route, publishes it on this host's service and rings whom a ring names
 //! (`inbound`). Neither side polls.
 
+mod control;
 mod inbound;
 pub mod links;
+mod presence;
 
 use bridge::{zctx, BridgeError, HostKey, RunKeys, Sealer};
 use common::doorbell::Rang;
@@ -50,6 +52,8 @@ struct Dest {
     buf: Vec<u8>,
     bundles: u64,
     rings_sent: u64,
+    /// Bundles not sent because the link to this host was cut (a partition).
+    bundles_cut: u64,
 }
 
 pub fn run(o: &AgentOptions) -> Result<(), RunError> {
@@ -89,12 +93,21 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
     };
     let crossings = bridge::route::crossings(&s);
     let session = open_session(o)?;
+    let presence = presence::Presence::declare(&session, &hosts.run, &o.host)?;
     let node = ipc::create_node(&rc.config, &format!("agent-{}", o.host))?;
     let relay = common::services::relay().subscriber(&node, &rc.limits)?;
     let mut outs = links::outbounds(&crossings, &hosts, &node, &rc.limits)?;
     let peers = links::peers(&crossings, here);
     let mut dests = dests(&peers, &hosts, &session)?;
-    let inbound = inbound::Shared::new(inbound::Inbound::open(&o.run_dir, &hosts, &peers)?);
+    let cuts = std::sync::Arc::new(control::Cuts::new(hosts.names.len()));
+    let inbound = inbound::Shared::new(
+        inbound::Inbound::open(&o.run_dir, &hosts, &peers)?,
+        cuts.clone(),
+    );
+    // Every other host exchanges its services with the first only: host faults are cut there.
+    let control = (here == 0)
+        .then(|| control::Control::open(&wake, &node))
+        .transpose()?;
     let mut subscribers = vec![];
     for &from in &peers {
         let key = hosts.bundle_key(here, from)?;
@@ -119,9 +132,12 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
             if ipc::termination_requested() || inbound.failed.load(Ordering::SeqCst) {
                 return Ok::<_, RunError>(());
             }
+            if let Some(c) = &control {
+                c.serve(&hosts, &cuts)?;
+            }
             notes.clear();
             ipc::drain(&relay, names::RELAY, |n| notes.push(n))?;
-            send(&mut outs, &notes, &mut dests, &s)?;
+            send(&mut outs, &notes, &mut dests, (&s, &cuts))?;
         }
     });
     // Undeclared: no callback runs after this, and the inbound half is the main thread's again.
@@ -133,7 +149,8 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
         .map(|i| i.report(&hosts))
         .unwrap_or_default();
     drop(received);
-    write_report(&o.run_dir, &hosts, &outs, &dests, links_in)?;
+    let events = presence.events();
+    write_report(&o.run_dir, &hosts, (&outs, &dests), (links_in, events))?;
     looped??;
     failure.map_or(Ok(()), Err)
 }
@@ -201,6 +218,7 @@ fn dests(
                 buf: vec![],
                 bundles: 0,
                 rings_sent: 0,
+                bundles_cut: 0,
             })
         })
         .collect()
@@ -230,18 +248,18 @@ fn wait_for_peers(dests: &[Dest], hosts: &Hosts, timeout: Duration) -> Result<()
 }
 
 /// Sends what this host's writers published for other hosts, then the rings, one bundle per
-/// host.
+/// host; a bundle for a host whose link is cut is dropped.
 fn send(
     outs: &mut [Out],
     notes: &[RingNote],
     dests: &mut [Dest],
-    s: &FleetScenario,
+    (s, cuts): (&FleetScenario, &control::Cuts),
 ) -> Result<(), RunError> {
     for o in outs.iter_mut() {
         if let Some(d) = dests.iter_mut().find(|d| d.to == o.to) {
             o.link.collect(&mut d.buf)?;
             if d.buf.len() >= MAX_BUNDLE {
-                d.flush()?;
+                d.flush(cuts)?;
             }
         }
     }
@@ -262,7 +280,7 @@ fn send(
         d.rings_sent += 1;
     }
     for d in dests.iter_mut() {
-        d.flush()?;
+        d.flush(cuts)?;
     }
     Ok(())
 }
@@ -275,8 +293,13 @@ const MAX_BUNDLE: usize = 32 * 1024;
 
 impl Dest {
     /// Puts what is gathered for this host, if anything.
-    fn flush(&mut self) -> Result<(), RunError> {
+    fn flush(&mut self, cuts: &control::Cuts) -> Result<(), RunError> {
         if self.buf.is_empty() {
+            return Ok(());
+        }
+        if cuts.is_cut(self.to) {
+            self.buf.clear();
+            self.bundles_cut += 1;
             return Ok(());
         }
         let bytes = std::mem::take(&mut self.buf);
@@ -292,24 +315,16 @@ impl Dest {
 fn write_report(
     run_dir: &Path,
     hosts: &Hosts,
-    outs: &[Out],
-    dests: &[Dest],
-    links_in: Vec<BridgeLink>,
+    (outs, dests): (&[Out], &[Dest]),
+    (links_in, link_events): (Vec<BridgeLink>, Vec<common::report::LinkEvent>),
 ) -> Result<(), RunError> {
     let name = |h: usize| hosts.names[h].as_str();
     let mut links: Vec<BridgeLink> = outs
         .iter()
-        .map(|o| {
-            BridgeLink::of(
-                o.service.name(),
-                "out",
-                name(o.to),
-                o.link.counters().into(),
-            )
-        })
+        .map(|o| BridgeLink::of(o.service.name(), "out", name(o.to), o.link.counters()))
         .collect();
     for d in dests {
-        let c = bridge::Counters {
+        let rings = bridge::Counters {
             forwarded: d.rings_sent,
             ..Default::default()
         };
@@ -317,14 +332,20 @@ fn write_report(
             names::RELAY.into(),
             "out",
             name(d.to),
-            c.into(),
+            rings,
         ));
+        let cut = bridge::Counters {
+            dropped_cut: d.bundles_cut,
+            ..Default::default()
+        };
+        links.push(BridgeLink::of("bundle".into(), "out", name(d.to), cut));
     }
     links.extend(links_in);
     let report = BridgeReport {
         host: hosts.here_name().to_string(),
         bundles_sent: dests.iter().map(|d| d.bundles).sum(),
         links,
+        link_events,
     };
     let dir = run_dir.join(files::BRIDGE_DIR);
     std::fs::create_dir_all(&dir).map_err(RunError::io(format!("creating {}", dir.display())))?;

@@ -6,7 +6,9 @@
 
 use bridge::route::{Crossing, Service};
 use bridge::wire::{Header, HEADER_LEN};
-use bridge::{BridgeError, Collector, Counters, Delivery, HostKey, Opener, RunKeys, Sealer, Wire};
+use bridge::{
+    BridgeError, Collector, Count, Counters, Delivery, HostKey, Opener, RunKeys, Sealer, Wire,
+};
 use common::ipc::{Limits, Svc};
 use common::messages::{Command, FleetHeader, Neighbours, Pose, ProcessEntry, RingNote};
 use common::services::{self, Topic};

@@ -36,6 +36,9 @@ pub struct BenchOptions {
     pub cpus: Option<Vec<usize>>,
     pub out: PathBuf,
     pub progress: bool,
+    /// Emulated hosts the fleet runs over (1: one host); with more, a bare Zenoh 1 → hosts − 1
+    /// baseline runs in the same invocation.
+    pub hosts: usize,
 }
 
 impl BenchOptions {
@@ -50,6 +53,14 @@ impl BenchOptions {
         }
         if !(self.duration.is_finite() && self.duration > 0.0) {
             return bad(format!("--duration {} must be positive", self.duration));
+        }
+        if self.hosts == 0 || self.hosts > self.followers + 1 || self.hosts > MAX_HOSTS {
+            return bad(format!(
+                "--hosts {} must be between 1 and {} (the first host runs the plant, the tracker and the leader, every other at least one of the {} followers)",
+                self.hosts,
+                (self.followers + 1).min(MAX_HOSTS),
+                self.followers
+            ));
         }
         if !(self.baseline_duration.is_finite() && self.baseline_duration > 0.0) {
             return bad(format!(
@@ -82,6 +93,34 @@ fn invalid_flag(message: String) -> common::scenario::ScenarioError {
 /// nodes on one vCPU. A reference, not measured by this benchmark.
 pub const DORA_P50_FREE_US: f64 = 119.0;
 pub const DORA_P50_ONE_VCPU_US: f64 = 32.6;
+
+/// The most hosts `--hosts` takes.
+pub const MAX_HOSTS: usize = 16;
+
+/// `[[hosts]]` for `--hosts`: the first runs the plant, the tracker and the leader, and the
+/// followers are dealt out over the others in order, as evenly as they go.
+fn hosts_toml(followers: usize, hosts: usize) -> String {
+    if hosts <= 1 {
+        return String::new();
+    }
+    let mut s = "\n[[hosts]]\nname = \"base\"\nprocesses = [\"plant\", \"tracker\", \"leader\"]\n"
+        .to_string();
+    let shelves = hosts - 1;
+    let mut next = 1;
+    for k in 0..shelves {
+        let take = followers / shelves + usize::from(k < followers % shelves);
+        let names: Vec<String> = (next..next + take)
+            .map(|i| format!("\"follower-{i}\""))
+            .collect();
+        next += take;
+        s += &format!(
+            "\n[[hosts]]\nname = \"shelf-{}\"\nprocesses = [{}]\n",
+            k + 1,
+            names.join(", ")
+        );
+    }
+    s
+}
 
 /// The scenario of a bench fleet: the paper's simulation, realtime, with the ring widened so that
 /// N followers have room (about 400 cm² each, twice r_d apart) and start boxes to match.
@@ -153,7 +192,7 @@ trajectory_interval = {interval}
 
 [ipc]
 wait = "{wait}"
-{spin}"#,
+{spin}{hosts}"#,
         duration = o.duration,
         plant = o.plant_hz,
         camera = o.camera_hz,
@@ -161,6 +200,7 @@ wait = "{wait}"
         lo = -half_box,
         hi = half_box,
         interval = log_ticks / o.plant_hz as f64,
+        hosts = hosts_toml(n, o.hosts),
     )
 }
 
@@ -183,12 +223,17 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
     let fleet = run_fleet(o, &plan)?;
     let baselines = run_baselines(o, &plan)?;
     interrupted()?;
+    let zenoh = run_zenoh(o)?;
     if o.progress {
         eprintln!("bench: the floor (a hand-off 1→1) and the bare timer loop");
     }
     let floor = run_floor(o, &plan)?;
     let timer = run_timer(o, &plan)?;
-    let report = assemble(o, &plan, fleet, baselines, floor, timer);
+    let mut report = assemble(o, &plan, fleet, baselines, floor, timer);
+    if let Some(z) = zenoh {
+        zenoh_ratios(&mut report.ratios, &report.hops, &z.latency);
+        report.zenoh = Some(z);
+    }
     report::write(&report, &o.out.join("bench.json"))?;
     drop(claim);
     Ok(report)
@@ -244,6 +289,55 @@ fn run_fleet(o: &BenchOptions, plan: &common::placement::Plan) -> Result<FleetFi
         tick_lateness: sum.plant.report.tick_lateness.clone(),
         run_dir: outcome.run_dir.display().to_string(),
     })
+}
+
+/// Over hosts: bare Zenoh, one session publishing at the camera's rate to one session per
+/// other host, over TCP on 127.0.0.1 as the agents are linked; what a bridged hop adds to it is
+/// ringleader's.
+fn run_zenoh(o: &BenchOptions) -> Result<Option<report::ZenohBaseline>, RunError> {
+    if o.hosts <= 1 {
+        return Ok(None);
+    }
+    let receivers = o.hosts - 1;
+    if o.progress {
+        eprintln!(
+            "bench: baseline zenoh (1→{receivers}, {} s, {} Hz)",
+            o.baseline_duration, o.camera_hz
+        );
+    }
+    let endpoint = bridge::free_tcp_endpoint()?;
+    let m = bridge::latency::one_to_n(
+        &endpoint,
+        receivers,
+        o.camera_hz,
+        std::time::Duration::from_secs_f64(o.baseline_duration),
+    )?;
+    Ok(Some(report::ZenohBaseline {
+        receivers,
+        sent: m.sent,
+        lost: m.lost(),
+        latency: Percentiles::of(&m.histogram),
+    }))
+}
+
+/// A bridged hop's p50 and p99 over bare Zenoh's, for each hop that crossed hosts.
+fn zenoh_ratios(
+    r: &mut BTreeMap<String, f64>,
+    hops: &BTreeMap<String, Percentiles>,
+    zenoh: &Percentiles,
+) {
+    for hop in HOPS {
+        if let Some(h) = hops.get(&format!("{hop}{}", latency::BRIDGED)) {
+            r.insert(
+                format!("{hop}_bridged_p50_over_zenoh_p50"),
+                ratio(h.p50_us, zenoh.p50_us),
+            );
+            r.insert(
+                format!("{hop}_bridged_p99_over_zenoh_p99"),
+                ratio(h.p99_us, zenoh.p99_us),
+            );
+        }
+    }
 }
 
 /// Every transport's baseline, one after the other.
@@ -314,6 +408,7 @@ fn assemble(
         ticks: fleet.ticks,
         tick_lateness: fleet.tick_lateness,
         fleet_run_dir: fleet.run_dir,
+        zenoh: None,
     }
 }
 
@@ -638,6 +733,7 @@ pub fn table(r: &BenchReport) -> String {
         table_hops(r),
         table_dora(r),
         table_baselines(r),
+        table_zenoh(r),
         table_ratios(r),
         table_deadlines(r),
         table_processes(r),
@@ -686,6 +782,39 @@ fn table_hops(r: &BenchReport) -> String {
         }
     }
     s + &row("floor: a hand-off 1→1", &r.floor)
+}
+
+/// Over hosts: each bridged hop against the bare Zenoh baseline of the same invocation.
+fn table_zenoh(r: &BenchReport) -> String {
+    let Some(z) = &r.zenoh else {
+        return String::new();
+    };
+    let mut s = row(&format!("zenoh 1→{} (bare)", z.receivers), &z.latency);
+    for hop in HOPS {
+        let bridged = format!("{hop}{}", latency::BRIDGED);
+        if let Some(p) = r.hops.get(&bridged) {
+            let get = |q: &str| {
+                r.ratios
+                    .get(&format!("{hop}_bridged_{q}_over_zenoh_{q}"))
+                    .copied()
+                    .unwrap_or(f64::NAN)
+            };
+            s += row(&bridged, p).trim_end();
+            s += &format!(
+                "   over zenoh p50 {:.1}×, p99 {:.1}×\n",
+                get("p50"),
+                get("p99")
+            );
+        }
+    }
+    if z.lost > 0 {
+        s += &format!(
+            "zenoh baseline: {} of {} messages not received\n",
+            z.lost,
+            z.sent * z.receivers as u64
+        );
+    }
+    s
 }
 
 fn table_dora(r: &BenchReport) -> String {

@@ -38,6 +38,20 @@ pub struct BenchReport {
     pub ticks: u64,
     pub tick_lateness: Option<Percentiles>,
     pub fleet_run_dir: String,
+    /// `--hosts` > 1: bare Zenoh 1 → hosts − 1 in this invocation.
+    pub zenoh: Option<ZenohBaseline>,
+}
+
+/// Bare Zenoh pub-sub, one publisher session to one session per other host, over TCP on
+/// 127.0.0.1, at the camera's rate: the baseline of a bridged hop.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ZenohBaseline {
+    pub receivers: usize,
+    /// Messages published; each goes to every receiver.
+    pub sent: u64,
+    /// Messages that reached no receiver before the measurement ended.
+    pub lost: u64,
+    pub latency: Percentiles,
 }
 
 impl BenchReport {

@@ -188,6 +188,7 @@ mod tests {
             ticks: 10_000,
             tick_lateness: None,
             fleet_run_dir: String::new(),
+            zenoh: None,
         }
     }
 

@@ -19,7 +19,7 @@ pub mod wire;
 
 pub use config::{config, free_tcp_endpoint};
 pub use keys::RunKeys;
-pub use link::{Collector, Counters, Delivery, Inbound, Outbound};
+pub use link::{Collector, Count, Counters, Delivery, Inbound, Outbound};
 pub use wire::{DecodeError, HostKey, Opener, Sealer, Wire};
 
 /// What can go wrong in the bridge's set-up or in moving a message; a message refused by its

@@ -19,36 +19,18 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh::{Session, Wait};
 
-/// What one half of a bridged service did.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct Counters {
-    pub forwarded: u64,
-    /// Wrong length, another message kind, or a count field past its array.
-    pub dropped_size: u64,
-    /// Another protocol version or magic: another ringleader (or not ringleader) on the key.
-    pub dropped_version: u64,
-    pub dropped_nan: u64,
-    /// A robot id outside the fleet, or not the robot of the key.
-    pub dropped_unknown_robot: u64,
-    /// Not sent by the agent of the host that runs the service's writer.
-    pub dropped_foreign: u64,
+/// What one half of a bridged service did: the report's own type, so the two cannot drift.
+pub type Counters = common::report::LinkCounters;
+
+/// Counting a refusal by its reason.
+pub trait Count {
+    fn count(&mut self, d: Dropped);
+    /// Every message refused, for whatever reason.
+    fn dropped(&self) -> u64;
 }
 
-impl From<Counters> for common::report::LinkCounters {
-    fn from(c: Counters) -> Self {
-        Self {
-            forwarded: c.forwarded,
-            dropped_size: c.dropped_size,
-            dropped_version: c.dropped_version,
-            dropped_nan: c.dropped_nan,
-            dropped_unknown_robot: c.dropped_unknown_robot,
-            dropped_foreign: c.dropped_foreign,
-        }
-    }
-}
-
-impl Counters {
-    pub fn count(&mut self, d: Dropped) {
+impl Count for Counters {
+    fn count(&mut self, d: Dropped) {
         let c = match d {
             Dropped::Size => &mut self.dropped_size,
             Dropped::Version => &mut self.dropped_version,
@@ -59,12 +41,8 @@ impl Counters {
         *c += 1;
     }
 
-    pub fn dropped(&self) -> u64 {
-        self.dropped_size
-            + self.dropped_version
-            + self.dropped_nan
-            + self.dropped_unknown_robot
-            + self.dropped_foreign
+    fn dropped(&self) -> u64 {
+        self.refused() + self.dropped_cut
     }
 }
 

@@ -487,7 +487,7 @@ impl Opener {
             .chunks_exact(core::mem::size_of::<ProcessEntry>())
             .map(bytemuck::pod_read_unaligned)
             .collect();
-        if let Some(bad) = list.iter().find(|e| e.liveness > u32::from(liveness::DOWN)) {
+        if let Some(bad) = list.iter().find(|e| e.liveness > u32::from(liveness::LAST)) {
             return Err(DecodeError::Liveness {
                 value: bad.liveness,
             });

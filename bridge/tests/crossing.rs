@@ -4,6 +4,7 @@
 //! arrive" is shown by a later message on the same link arriving first.
 
 use bridge::wire::{Header, VERSION};
+use bridge::Count as _;
 use bridge::{config, free_tcp_endpoint, HostKey, Inbound, Opener, Outbound, RunKeys, Sealer};
 use common::domain::Domain;
 use common::ipc::{self, Limits, Svc};

@@ -65,6 +65,9 @@ pub mod names {
     pub const RECORDER_WAIT: &str = "recorder/wait";
     /// Rings for processes on other hosts, read by the host's agent.
     pub const RELAY: &str = "agent/rings";
+    /// Host faults, from the station to the first host's agent, and its answers.
+    pub const AGENT_CONTROL: &str = "agent/control";
+    pub const AGENT_CONTROL_REPLY: &str = "agent/control-reply";
 
     pub fn pose(robot: usize) -> String {
         format!("robot/{robot}/pose")

@@ -18,6 +18,26 @@ pub const HOPS: [&str; 5] = [
     "sensor_to_actuation",
 ];
 
+/// In a fleet over hosts, a hop's messages that crossed hosts through the agents are recorded
+/// as `<hop>.bridged`; the merge then gives `<hop>` (all), `<hop>.local` and `<hop>.bridged`.
+pub const BRIDGED: &str = ".bridged";
+pub const LOCAL: &str = ".local";
+
+/// The name hop `hop` is recorded under: its own, or its bridged one when the message crossed
+/// hosts.
+pub fn across(hop: &'static str, bridged: bool) -> &'static str {
+    if !bridged {
+        return hop;
+    }
+    match hop {
+        "tracker_to_robot" => "tracker_to_robot.bridged",
+        "leader_to_follower" => "leader_to_follower.bridged",
+        "robot_to_plant" => "robot_to_plant.bridged",
+        "sensor_to_actuation" => "sensor_to_actuation.bridged",
+        other => other,
+    }
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize, Default, PartialEq, schemars::JsonSchema)]
 #[serde(default)]
 pub struct Percentiles {
@@ -52,9 +72,20 @@ fn histogram() -> Option<Histogram<u64>> {
 pub struct HopRecorder {
     /// A process records one to three hops: a short list beats a map on the hot path.
     hops: Vec<(&'static str, Histogram<u64>)>,
+    /// Everything this process reads crossed hosts (a follower on another host than the
+    /// tracker's and the leader's).
+    crossing: bool,
 }
 
 impl HopRecorder {
+    /// A recorder for a process whose every hop crosses hosts when `crossing`.
+    pub fn crossing(crossing: bool) -> Self {
+        HopRecorder {
+            hops: vec![],
+            crossing,
+        }
+    }
+
     /// Records the age of a message stamped `stamp_ns`; a missing or future stamp is ignored.
     pub fn record(&mut self, hop: &'static str, stamp_ns: u64) {
         self.record_at(hop, stamp_ns, monotonic_ns());
@@ -65,6 +96,7 @@ impl HopRecorder {
         if stamp_ns == 0 || stamp_ns > now {
             return;
         }
+        let hop = across(hop, self.crossing);
         let at = match self
             .hops
             .iter()
@@ -150,15 +182,35 @@ pub fn merged_histograms(run_dir: &Path) -> BTreeMap<String, Histogram<u64>> {
             let Ok(h) = Deserializer::new().deserialize::<u64, _>(&mut bytes.as_slice()) else {
                 continue;
             };
-            match merged.get_mut(&hop) {
-                Some(m) => {
-                    let _ = m.add(&h);
-                }
-                None => {
-                    merged.insert(hop, h);
-                }
-            }
+            add_into(&mut merged, hop, &h);
         }
+    }
+    split_bridged(merged)
+}
+
+fn add_into(merged: &mut BTreeMap<String, Histogram<u64>>, hop: String, h: &Histogram<u64>) {
+    match merged.get_mut(&hop) {
+        Some(m) => {
+            let _ = m.add(h);
+        }
+        None => {
+            merged.insert(hop, h.clone());
+        }
+    }
+}
+
+/// A hop with bridged messages: `<hop>` becomes all of them, and what was recorded under it
+/// alone `<hop>.local`.
+fn split_bridged(mut merged: BTreeMap<String, Histogram<u64>>) -> BTreeMap<String, Histogram<u64>> {
+    let bridged: Vec<(String, Histogram<u64>)> = merged
+        .iter()
+        .filter_map(|(k, h)| Some((k.strip_suffix(BRIDGED)?.to_string(), h.clone())))
+        .collect();
+    for (hop, h) in bridged {
+        if let Some(local) = merged.get(&hop).cloned() {
+            merged.insert(format!("{hop}{LOCAL}"), local);
+        }
+        add_into(&mut merged, hop, &h);
     }
     merged
 }
@@ -189,6 +241,44 @@ mod tests {
         );
         assert!(m["robot_to_plant"].max_us >= 30.0);
         assert_eq!(m["plant_to_tracker"].count, 1);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn bridged_messages_are_told_from_local_ones_and_counted_in_the_hop() {
+        let dir = std::env::temp_dir().join(format!("rl-lat-bridged-{}", std::process::id()));
+        let now = 1_000_000_000;
+        // A follower on another host: 200 µs; one on the tracker's host: 10 µs, twice.
+        let mut remote = HopRecorder::crossing(true);
+        remote.record_at("tracker_to_robot", now - 200_000, now);
+        let mut local = HopRecorder::crossing(false);
+        local.record_at("tracker_to_robot", now - 10_000, now);
+        local.record_at("tracker_to_robot", now - 10_000, now);
+        // The plant: one command bridged, the leader's not.
+        let mut plant = HopRecorder::default();
+        plant.record_at(across("robot_to_plant", true), now - 300_000, now);
+        plant.record_at(across("robot_to_plant", false), now - 5_000, now);
+        plant.record_at(across("plant_to_tracker", true), now - 5_000, now);
+        for (r, name) in [
+            (&remote, "follower-1"),
+            (&local, "follower-2"),
+            (&plant, "plant"),
+        ] {
+            r.write(&dir, name).expect("write");
+        }
+        let m = merge(&dir);
+        let count = |k: &str| m.get(k).map(|p| p.count);
+        assert_eq!(count("tracker_to_robot"), Some(3));
+        assert_eq!(count("tracker_to_robot.local"), Some(2));
+        assert_eq!(count("tracker_to_robot.bridged"), Some(1));
+        assert!((m["tracker_to_robot.bridged"].p50_us - 200.0).abs() < 1.0);
+        assert!((m["tracker_to_robot.local"].max_us - 10.0).abs() < 0.1);
+        assert_eq!(count("robot_to_plant"), Some(2));
+        assert_eq!(count("robot_to_plant.bridged"), Some(1));
+        // A hop that never crosses hosts keeps its one name.
+        assert_eq!(count("plant_to_tracker"), Some(1));
+        assert_eq!(count("plant_to_tracker.bridged"), None);
+        assert_eq!(count("plant_to_tracker.local"), None);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -15,8 +15,8 @@ pub mod status {
     pub const U_SATURATED: u32 = 1 << 2;
     /// The velocity of this state was scaled down to `plant.v_max` by the step that produced it.
     pub const V_SATURATED: u32 = 1 << 3;
-    /// The robot's controller process is down (killed, exited) or frozen (SIGSTOP), as the
-    /// station knows it. The robot is still in the world: an obstacle the others sense.
+    /// The robot's controller process is down (killed, exited), frozen (SIGSTOP) or cut off
+    /// (its host is partitioned), as the station knows it. The robot is still in the world: an obstacle the others sense.
     pub const PROCESS_DOWN: u32 = 1 << 4;
 }
 
@@ -26,6 +26,10 @@ pub mod liveness {
     pub const RUNNING: u8 = 0;
     pub const STOPPED: u8 = 1;
     pub const DOWN: u8 = 2;
+    /// Alive, but on a partitioned host: nothing it sends reaches the station's host.
+    pub const CUT: u8 = 3;
+    /// The highest value: anything above it is not a liveness.
+    pub const LAST: u8 = CUT;
 }
 
 /// One process in `station/fleet`: the pid the station launched (0 when unknown) and its state.
@@ -96,6 +100,9 @@ pub mod control_action {
     pub const STOP: u32 = 1;
     pub const CONTINUE: u32 = 2;
     pub const RESTART: u32 = 3;
+    /// Host faults (`host:NAME`): cut and restore the host's link.
+    pub const PARTITION: u32 = 4;
+    pub const HEAL: u32 = 5;
 }
 
 /// A fault asked for by hand (`ringleader kill|stop|continue|restart`), on `station/control`.
@@ -104,10 +111,32 @@ pub mod control_action {
 #[type_name("ControlRequest")]
 pub struct ControlRequest {
     pub id: u64,
-    /// `leader`, `follower-<i>` or `tracker`, NUL-padded ASCII.
+    /// `leader`, `follower-<i>`, `tracker` or `host:NAME` (on `agent/control`: the host's
+    /// name), NUL-padded ASCII.
     pub target: [u8; 32],
     pub action: u32,
     pub _pad: u32,
+}
+
+impl ControlRequest {
+    /// The target as its sender wrote it.
+    pub fn target_text(&self) -> String {
+        let end = self
+            .target
+            .iter()
+            .position(|b| *b == 0)
+            .unwrap_or(self.target.len());
+        String::from_utf8_lossy(&self.target[..end]).to_string()
+    }
+
+    /// `name` as a request carries it, NUL-padded; None when it does not fit.
+    pub fn target_field(name: &str) -> Option<[u8; 32]> {
+        let mut field = [0u8; 32];
+        field
+            .get_mut(..name.len())?
+            .copy_from_slice(name.as_bytes());
+        Some(field)
+    }
 }
 
 /// The station's answer on `station/control-reply`: 0 applied, otherwise refused.

@@ -252,6 +252,8 @@ pub mod files {
 pub struct RunContext {
     pub run_dir: PathBuf,
     pub scenario: FleetScenario,
+    /// The index in `[[hosts]]` of the host this process runs on (0: the station's).
+    pub host: usize,
     pub config: iceoryx2::config::Config,
     pub limits: Limits,
     /// How this run's processes wake each other.
@@ -307,6 +309,7 @@ impl RunContext {
         Ok(Self {
             run_dir: run_dir.to_path_buf(),
             scenario,
+            host,
             config,
             limits,
             wake,

@@ -150,6 +150,10 @@ pub enum FaultKind {
     Stop,
     Continue,
     Restart,
+    /// Its host was partitioned: nothing it sends reaches the station's host.
+    Partition,
+    /// Its host's partition ended.
+    Heal,
     /// The process ended without the station asking (an `unplanned` fault).
     Exit,
 }
@@ -161,13 +165,18 @@ impl FaultKind {
             FaultKind::Stop => "stop",
             FaultKind::Continue => "continue",
             FaultKind::Restart => "restart",
+            FaultKind::Partition => "partition",
+            FaultKind::Heal => "heal",
             FaultKind::Exit => "exit",
         }
     }
 
     /// Whether it ends an outage of its target.
     pub fn revives(self) -> bool {
-        matches!(self, FaultKind::Continue | FaultKind::Restart)
+        matches!(
+            self,
+            FaultKind::Continue | FaultKind::Restart | FaultKind::Heal
+        )
     }
 }
 
@@ -178,6 +187,8 @@ impl From<FaultAction> for FaultKind {
             FaultAction::Stop => FaultKind::Stop,
             FaultAction::Continue => FaultKind::Continue,
             FaultAction::Restart => FaultKind::Restart,
+            FaultAction::Partition => FaultKind::Partition,
+            FaultAction::Heal => FaultKind::Heal,
         }
     }
 }
@@ -230,7 +241,34 @@ pub struct FaultRecord {
     #[serde(deserialize_with = "nan_if_null")]
     #[schemars(with = "Option<f64>")]
     pub apply_ms: f64,
+    /// The host, when the fault was one of a host (`host:NAME`) and this is one of its robots.
+    pub host: Option<String>,
 }
+
+/// `summary.json` → `host_faults[]`: a fault of a host (`host:NAME`) and what its robots did.
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+pub struct HostFaultSummary {
+    pub host: String,
+    pub action: FaultKind,
+    pub origin: FaultOrigin,
+    pub scheduled_at: Option<f64>,
+    #[serde(deserialize_with = "nan_if_null")]
+    #[schemars(with = "Option<f64>")]
+    pub injected_at: f64,
+    /// The host's robots (the agent and the host's other processes are not robots).
+    pub robots: Vec<ProcessId>,
+    /// Kill, partition: when the last of them was braking (None: one never was).
+    pub all_braking_at: Option<f64>,
+    /// Kill, partition: from when on every one of them was at rest (speed below
+    /// `REST_SPEED`) until the host's next fault or the end (None: not all came to rest).
+    pub all_at_rest_at: Option<f64>,
+    /// Heal: when the last of them was back in the ring (None: one never was).
+    pub all_rejoined_at: Option<f64>,
+}
+
+/// Speed below which a robot counts as at rest, cm/s: the brake's exponential decay never
+/// reaches zero.
+pub const REST_SPEED: f64 = 0.5;
 
 // summary.json (docs/outputs.md, "Reading the summary"): written by the station, read by the
 // figures, the bench and the tests.
@@ -366,6 +404,8 @@ pub struct Summary {
     /// Every fault: when it was injected, detected, and when the robot rejoined, with ring
     /// occupancy and minimum distance among the living followers during the outage and after.
     pub faults: Vec<FaultSummary>,
+    /// Every fault of a host, with what its robots did, from `faults`.
+    pub host_faults: Vec<HostFaultSummary>,
     /// From the plant, which sees every tick, and what every process cost.
     pub plant: PlantSummary,
     /// Per hop: count, p50/p90/p99/p99.9/max in µs, from every process's histograms.
@@ -501,6 +541,23 @@ pub struct BridgeReport {
     /// Zenoh puts: one bundle per wake-up and peer host, however many messages it holds.
     pub bundles_sent: u64,
     pub links: Vec<BridgeLink>,
+    /// When each peer's agent appeared and when its link closed, from Zenoh's liveliness.
+    pub link_events: Vec<LinkEvent>,
+}
+
+impl BridgeReport {
+    /// The closings of links to peers, in order.
+    pub fn links_closed(&self) -> impl Iterator<Item = &LinkEvent> {
+        self.link_events.iter().filter(|e| !e.up)
+    }
+}
+
+/// A peer agent appeared (`up`) or its link closed, `at_s` wall seconds after this agent started.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LinkEvent {
+    pub peer: String,
+    pub up: bool,
+    pub at_s: f64,
 }
 
 /// One bridged service between this host and `peer`, one way.
@@ -526,6 +583,17 @@ impl BridgeLink {
     }
 }
 
+impl LinkCounters {
+    /// Messages the checks refused, for whatever reason (not those dropped while cut).
+    pub fn refused(&self) -> u64 {
+        self.dropped_size
+            + self.dropped_version
+            + self.dropped_nan
+            + self.dropped_unknown_robot
+            + self.dropped_foreign
+    }
+}
+
 /// Messages forwarded, and those refused by reason (docs/hosts.md, "The checks").
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 pub struct LinkCounters {
@@ -535,4 +603,6 @@ pub struct LinkCounters {
     pub dropped_nan: u64,
     pub dropped_unknown_robot: u64,
     pub dropped_foreign: u64,
+    /// Dropped by the first host's agent while the link was cut (a `partition` of the host).
+    pub dropped_cut: u64,
 }

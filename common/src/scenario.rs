@@ -252,6 +252,35 @@ keyword_enum! {
         Stop = "stop",
         Continue = "continue",
         Restart = "restart",
+        /// Cuts a host's link to the others (`host:NAME` only).
+        Partition = "partition",
+        /// Restores a partitioned host's link (`host:NAME` only).
+        Heal = "heal",
+    }
+}
+
+impl FaultAction {
+    /// Its code on `station/control` and `agent/control` (`messages::control_action`).
+    pub fn control_code(self) -> u32 {
+        use crate::messages::control_action as c;
+        match self {
+            FaultAction::Kill => c::KILL,
+            FaultAction::Stop => c::STOP,
+            FaultAction::Continue => c::CONTINUE,
+            FaultAction::Restart => c::RESTART,
+            FaultAction::Partition => c::PARTITION,
+            FaultAction::Heal => c::HEAL,
+        }
+    }
+
+    /// The action a control code names, if it names one.
+    pub fn of_control_code(code: u32) -> Option<Self> {
+        Self::ALL.iter().copied().find(|a| a.control_code() == code)
+    }
+
+    /// Whether it acts on a host rather than a process.
+    pub fn is_link(self) -> bool {
+        matches!(self, FaultAction::Partition | FaultAction::Heal)
     }
 }
 
@@ -444,9 +473,19 @@ pub struct Host {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Fault {
     pub at: f64,
-    pub target: ProcessId,
+    pub target: FaultTarget,
     pub action: FaultAction,
 }
+
+/// What a fault acts on: one process, or a host (by index in `hosts`) and all it runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaultTarget {
+    Process(ProcessId),
+    Host(usize),
+}
+
+/// How a fault names a host: `host:NAME`.
+pub const HOST_TARGET_PREFIX: &str = "host:";
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantSpec {
@@ -1147,8 +1186,14 @@ impl RawPlacement {
 }
 
 impl RawFault {
-    /// `faults[i]`, in a run of `duration` s with `n` followers.
-    fn resolve(&self, i: usize, duration: f64, n: usize) -> Result<Fault, ScenarioError> {
+    /// `faults[i]`, in a run of `duration` s with `n` followers on `hosts`.
+    fn resolve(
+        &self,
+        i: usize,
+        duration: f64,
+        n: usize,
+        hosts: &[Host],
+    ) -> Result<Fault, ScenarioError> {
         let field = format!("faults[{i}]");
         non_negative(&format!("{field}.at"), self.at)?;
         if self.at > duration {
@@ -1158,16 +1203,10 @@ impl RawFault {
             ));
         }
         let action = self.action.resolve(&format!("{field}.action"))?;
-        let target = self.target.parse::<ProcessId>().ok();
-        let Some(target) = target.filter(|t| fault_target_index(*t, n).is_some()) else {
-            return Err(invalid(
-                format!("{field}.target"),
-                format!(
-                    "\"{}\" is not a process of this fleet (leader, follower-1 … follower-{n}, tracker)",
-                    self.target
-                ),
-            ));
-        };
+        let target = parse_fault_target(&self.target, n, hosts)
+            .map_err(|m| invalid(format!("{field}.target"), m))?;
+        check_action_fits(target, action, hosts)
+            .map_err(|m| invalid(format!("{field}.action"), m))?;
         Ok(Fault {
             at: self.at,
             target,
@@ -1176,15 +1215,132 @@ impl RawFault {
     }
 }
 
-/// `[[faults]]`, in the order they fire.
-fn resolve_faults(raw: &[RawFault], duration: f64, n: usize) -> Result<Vec<Fault>, ScenarioError> {
+/// A fault's target as a user writes it: a process of the fleet, or `host:NAME` for a host
+/// other than the station's.
+pub fn parse_fault_target(text: &str, n: usize, hosts: &[Host]) -> Result<FaultTarget, String> {
+    if let Some(name) = text.strip_prefix(HOST_TARGET_PREFIX) {
+        let names: Vec<&str> = hosts.iter().map(|h| h.name.as_str()).collect();
+        return match names.iter().position(|h| *h == name) {
+            Some(0) => Err(format!(
+                "\"{text}\" is the station's host: a fault on it would end the run (fault its processes instead)"
+            )),
+            Some(h) => Ok(FaultTarget::Host(h)),
+            None => Err(format!(
+                "\"{name}\" is not a host of this scenario (hosts: {})",
+                names.join(", ")
+            )),
+        };
+    }
+    text.parse::<ProcessId>()
+        .ok()
+        .filter(|t| fault_target_index(*t, n).is_some())
+        .map(FaultTarget::Process)
+        .ok_or_else(|| {
+            let hosts = if hosts.len() > 1 { ", host:NAME" } else { "" };
+            format!(
+                "\"{text}\" is not a process of this fleet (leader, follower-1 … follower-{n}, tracker{hosts})"
+            )
+        })
+}
+
+/// A host takes kill, partition and heal; a process everything but partition and heal.
+pub fn check_action_fits(
+    target: FaultTarget,
+    action: FaultAction,
+    hosts: &[Host],
+) -> Result<(), String> {
+    match target {
+        FaultTarget::Host(h) if !matches!(action, FaultAction::Kill) && !action.is_link() => {
+            Err(format!(
+                "{action} does not apply to a host ({HOST_TARGET_PREFIX}{} takes kill, partition and heal)",
+                hosts[h].name
+            ))
+        }
+        FaultTarget::Process(p) if action.is_link() => Err(format!(
+            "{action} applies to a host ({HOST_TARGET_PREFIX}NAME), not to the process {p}"
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// What a host is, as its faults leave it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HostState {
+    Up,
+    /// Partitioned: nothing crosses its link until a heal.
+    Cut,
+    /// Killed: its agent and every process it ran are gone for the rest of the run.
+    Dead,
+}
+
+impl HostState {
+    /// The state after `action` on the host itself, or why it cannot apply now.
+    pub fn after(self, action: FaultAction) -> Result<HostState, &'static str> {
+        match (self, action) {
+            (HostState::Dead, _) => Err("the host was killed before"),
+            (_, FaultAction::Kill) => Ok(HostState::Dead),
+            (HostState::Up, FaultAction::Partition) => Ok(HostState::Cut),
+            (HostState::Cut, FaultAction::Heal) => Ok(HostState::Up),
+            (HostState::Cut, _) => Err("the host is partitioned already"),
+            _ => Err("the host is not partitioned"),
+        }
+    }
+
+    /// Whether a fault may act on one of the host's processes: only while the station can
+    /// reach them (a restarted process announces itself over the link).
+    pub fn reachable(self) -> bool {
+        self == HostState::Up
+    }
+}
+
+/// `[[faults]]`, in the order they fire: each in turn must fit what earlier faults left of its
+/// host.
+fn resolve_faults(
+    raw: &[RawFault],
+    duration: f64,
+    n: usize,
+    hosts: &[Host],
+) -> Result<Vec<Fault>, ScenarioError> {
     let mut faults = raw
         .iter()
         .enumerate()
-        .map(|(i, f)| f.resolve(i, duration, n))
+        .map(|(i, f)| f.resolve(i, duration, n, hosts).map(|f| (i, f)))
         .collect::<Result<Vec<_>, _>>()?;
-    faults.sort_by(|a, b| a.at.total_cmp(&b.at));
-    Ok(faults)
+    faults.sort_by(|a, b| a.1.at.total_cmp(&b.1.at));
+    let mut states = vec![HostState::Up; hosts.len()];
+    for (i, f) in &faults {
+        let fail = |m: String| invalid(format!("faults[{i}]"), m);
+        match f.target {
+            FaultTarget::Host(h) => {
+                states[h] = states[h].after(f.action).map_err(|why| {
+                    fail(format!(
+                        "{} of host {} at {} s: {why}",
+                        f.action, hosts[h].name, f.at
+                    ))
+                })?;
+            }
+            FaultTarget::Process(p) => {
+                let h = hosts
+                    .iter()
+                    .position(|h| h.processes.contains(&p))
+                    .unwrap_or(0);
+                if !states[h].reachable() {
+                    return Err(fail(format!(
+                        "{} of {p} at {} s: its host {} is {} then",
+                        f.action,
+                        f.at,
+                        hosts[h].name,
+                        if states[h] == HostState::Dead {
+                            "killed"
+                        } else {
+                            "partitioned"
+                        }
+                    )));
+                }
+            }
+        }
+    }
+    Ok(faults.into_iter().map(|(_, f)| f).collect())
 }
 
 /// The longest host name: it is a chunk of every Zenoh key of the host and part of its iceoryx2
@@ -1332,9 +1488,9 @@ impl Scenario {
             raw.record.unwrap_or_default().resolve(plant.rate_hz, ov)?;
         let settle_after = raw.summary.unwrap_or_default().resolve(duration, ov)?;
         let wait = raw.ipc.unwrap_or_default().resolve()?;
-        let faults = resolve_faults(&raw.faults, duration, followers.len())?;
         let placement = raw.placement.unwrap_or_default().resolve(ov)?;
         let hosts = resolve_hosts(&raw.hosts, followers.len())?;
+        let faults = resolve_faults(&raw.faults, duration, followers.len(), &hosts)?;
         Ok(Scenario {
             name,
             duration,
@@ -1439,6 +1595,14 @@ impl<C> Scenario<C> {
     }
 
     /// The index in `hosts` of the host that runs `p`, if `p` is a process of this fleet.
+    /// A fault target as a user writes it: `follower-3`, `host:shelf-a`.
+    pub fn fault_target_name(&self, t: FaultTarget) -> String {
+        match t {
+            FaultTarget::Process(p) => p.to_string(),
+            FaultTarget::Host(h) => format!("{HOST_TARGET_PREFIX}{}", self.hosts[h].name),
+        }
+    }
+
     pub fn host_index_of(&self, p: ProcessId) -> Option<usize> {
         self.hosts.iter().position(|h| h.processes.contains(&p))
     }
@@ -1545,7 +1709,7 @@ impl Scenario {
                 .iter()
                 .map(|f| RawFault {
                     at: f.at,
-                    target: f.target.to_string(),
+                    target: self.fault_target_name(f.target),
                     action: RawWord::Known(f.action),
                 })
                 .collect(),
@@ -2307,6 +2471,124 @@ mod hosts {
         for name in ["base", "shelf-a", "0", longest.as_str()] {
             parse(&format!("{FLEET}{}", host(name, &["plant"]))).expect(name);
         }
+    }
+
+    fn fault(at: f64, target: &str, action: &str) -> String {
+        format!("[[faults]]\nat = {at:?}\ntarget = \"{target}\"\naction = \"{action}\"\n")
+    }
+
+    /// Four followers over the station's host and two shelves, then `faults`.
+    fn shelves(faults: &[String]) -> String {
+        format!(
+            "{FLEET}{}{}{}{}",
+            host("base", &["plant"]),
+            host("shelf-a", &["follower-1", "follower-2"]),
+            host("shelf-b", &["follower-3"]),
+            faults.concat()
+        )
+    }
+
+    #[test]
+    fn host_faults_resolve_to_the_host_s_index_and_read_back() {
+        let s = parse(&shelves(&[
+            fault(5.0, "host:shelf-a", "partition"),
+            fault(6.0, "follower-3", "stop"),
+            fault(7.0, "host:shelf-a", "heal"),
+            fault(8.0, "host:shelf-b", "kill"),
+        ]))
+        .expect("valid");
+        let targets: Vec<(FaultTarget, FaultAction)> =
+            s.faults.iter().map(|f| (f.target, f.action)).collect();
+        assert_eq!(
+            targets,
+            [
+                (FaultTarget::Host(1), FaultAction::Partition),
+                (
+                    FaultTarget::Process(ProcessId::Follower(3)),
+                    FaultAction::Stop
+                ),
+                (FaultTarget::Host(1), FaultAction::Heal),
+                (FaultTarget::Host(2), FaultAction::Kill),
+            ]
+        );
+        let again = parse(&s.to_resolved_toml()).expect("the resolved file is valid");
+        assert_eq!(again.faults, s.faults);
+        assert_eq!(s.fault_target_name(FaultTarget::Host(2)), "host:shelf-b");
+    }
+
+    #[test]
+    fn host_faults_that_cannot_apply_are_refused_by_field() {
+        let cases = [
+            (
+                vec![fault(1.0, "host:shelf-z", "kill")],
+                "faults[0].target",
+                "not a host of this scenario (hosts: base, shelf-a, shelf-b)",
+            ),
+            (
+                vec![fault(1.0, "host:base", "partition")],
+                "faults[0].target",
+                "the station's host",
+            ),
+            (
+                vec![fault(1.0, "host:shelf-a", "stop")],
+                "faults[0].action",
+                "kill, partition and heal",
+            ),
+            (
+                vec![fault(1.0, "host:shelf-a", "restart")],
+                "faults[0].action",
+                "kill, partition and heal",
+            ),
+            (
+                vec![fault(1.0, "follower-1", "partition")],
+                "faults[0].action",
+                "applies to a host",
+            ),
+            (
+                vec![fault(1.0, "host:shelf-a", "heal")],
+                "faults[0]",
+                "not partitioned",
+            ),
+            (
+                vec![
+                    fault(1.0, "host:shelf-a", "partition"),
+                    fault(2.0, "host:shelf-a", "partition"),
+                ],
+                "faults[1]",
+                "partitioned already",
+            ),
+            (
+                vec![
+                    fault(3.0, "follower-3", "restart"),
+                    fault(2.0, "host:shelf-b", "kill"),
+                ],
+                "faults[0]",
+                "its host shelf-b is killed then",
+            ),
+            (
+                vec![
+                    fault(1.0, "host:shelf-a", "partition"),
+                    fault(2.0, "follower-2", "kill"),
+                ],
+                "faults[1]",
+                "its host shelf-a is partitioned then",
+            ),
+            (
+                vec![
+                    fault(1.0, "host:shelf-b", "kill"),
+                    fault(2.0, "host:shelf-b", "kill"),
+                ],
+                "faults[1]",
+                "killed before",
+            ),
+        ];
+        for (faults, field, why) in cases {
+            let e = err(&shelves(&faults));
+            assert!(e.contains(field) && e.contains(why), "{faults:?}: {e}");
+        }
+        // On one host there is no host to name.
+        let e = err(&format!("{FLEET}{}", fault(1.0, "host:local", "kill")));
+        assert!(e.contains("the station's host"), "{e}");
     }
 
     #[test]

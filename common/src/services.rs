@@ -171,3 +171,22 @@ pub fn recorder_progress() -> Topic<RecorderProgress> {
 pub fn relay() -> Topic<RingNote> {
     Topic::new(ipc::names::RELAY, Limits::relay, Limits::event_one_to_one)
 }
+
+/// `agent/control`: the station asks the first host's agent to cut or restore a host's link
+/// (`control_action::PARTITION`, `HEAL`; the target is the host's name).
+pub fn agent_control() -> Topic<ControlRequest> {
+    Topic::new(
+        ipc::names::AGENT_CONTROL,
+        Limits::per_robot,
+        Limits::event_one_to_one,
+    )
+}
+
+/// `agent/control-reply`: the agent's answer, once the link is as asked.
+pub fn agent_control_reply() -> Topic<ControlReply> {
+    Topic::new(
+        ipc::names::AGENT_CONTROL_REPLY,
+        Limits::per_robot,
+        Limits::event_one_to_one,
+    )
+}

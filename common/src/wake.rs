@@ -43,6 +43,8 @@ pub mod source {
     pub const CHILD: usize = 8;
     /// A process of the agent's host rang one of another host (agent; `agent/rings` says whom).
     pub const RELAY: usize = 9;
+    /// The first host's agent answered a host fault (station).
+    pub const AGENT: usize = 10;
     const OFFSET: usize = 16;
 
     /// Robot `id`'s command (plant).

@@ -2,10 +2,9 @@
 //! code only maps their output to pixels.
 
 use common::control::CurveSpec;
-use common::id::ProcessId;
 use common::messages::status::PROCESS_DOWN;
 use common::report::{FaultKind, Summary};
-use common::scenario::Fault;
+use common::scenario::{Scenario, HOST_TARGET_PREFIX};
 use common::trajectory::Trajectory;
 use hdrhistogram::Histogram;
 
@@ -248,30 +247,38 @@ pub struct FaultMarker {
 #[derive(Debug, Clone, PartialEq)]
 pub struct FaultEvent {
     pub t: f64,
-    pub target: ProcessId,
+    /// As the scenario names it: `follower-3`, `host:shelf-a`.
+    pub target: String,
     pub action: FaultKind,
 }
 
-/// The faults of `summary.json` → `faults[]`, at the time each took effect.
+/// The faults of `summary.json` → `faults[]`, at the time each took effect; a host's fault
+/// once (`host_faults[]`), not once per robot.
 pub fn faults_of_summary(summary: &Summary) -> Vec<FaultEvent> {
-    summary
+    let processes = summary
         .faults
         .iter()
+        .filter(|f| f.record.host.is_none())
         .map(|f| FaultEvent {
             t: f.record.injected_at,
-            target: f.record.target,
+            target: f.record.target.to_string(),
             action: f.record.action,
-        })
-        .collect()
+        });
+    let hosts = summary.host_faults.iter().map(|h| FaultEvent {
+        t: h.injected_at,
+        target: format!("{HOST_TARGET_PREFIX}{}", h.host),
+        action: h.action,
+    });
+    processes.chain(hosts).collect()
 }
 
 /// The scenario's scheduled faults, for a run without a summary.
-pub fn faults_of_schedule(faults: &[Fault]) -> Vec<FaultEvent> {
-    faults
+pub fn faults_of_schedule<C>(s: &Scenario<C>) -> Vec<FaultEvent> {
+    s.faults
         .iter()
         .map(|f| FaultEvent {
             t: f.at,
-            target: f.target,
+            target: s.fault_target_name(f.target),
             action: f.action.into(),
         })
         .collect()
@@ -284,7 +291,7 @@ pub fn fault_markers(events: &[FaultEvent], merge_within: f64) -> Vec<FaultMarke
     let mut sorted: Vec<&FaultEvent> = events.iter().collect();
     sorted.sort_by(|a, b| a.t.total_cmp(&b.t));
     // (time of the group's first fault, [(target, [action, …]), …])
-    type Group = (f64, Vec<(ProcessId, Vec<FaultKind>)>);
+    type Group<'a> = (f64, Vec<(&'a str, Vec<FaultKind>)>);
     let mut groups: Vec<Group> = vec![];
     for e in sorted {
         let group = match groups.last_mut() {
@@ -299,7 +306,7 @@ pub fn fault_markers(events: &[FaultEvent], merge_within: f64) -> Vec<FaultMarke
         };
         match group.1.iter_mut().find(|(target, _)| *target == e.target) {
             Some((_, actions)) => actions.push(e.action),
-            None => group.1.push((e.target, vec![e.action])),
+            None => group.1.push((&e.target, vec![e.action])),
         }
     }
     groups
@@ -350,6 +357,7 @@ pub fn log_bins(h: &Histogram<u64>, per_decade: u32) -> Vec<Bin> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use common::id::ProcessId;
     use common::trajectory::Row;
 
     fn row(t: f64, robot: usize, q: [f64; 2], status: u32) -> Row {
@@ -528,6 +536,7 @@ pub(crate) mod tests {
                 injected_at: t,
                 detected_at: t,
                 apply_ms: 1.0,
+                host: None,
             },
             braking_at: None,
             rejoined_at: None,
@@ -573,6 +582,7 @@ pub(crate) mod tests {
                 follower_speed_min_after_settle: 0.0,
             },
             faults,
+            host_faults: vec![],
             plant: PlantSummary::default(),
             latency: Default::default(),
             cleanup: Default::default(),
@@ -591,7 +601,7 @@ pub(crate) mod tests {
         ]);
         let events = faults_of_summary(&summary);
         assert_eq!(events.len(), 4);
-        assert_eq!(events[1].target, ProcessId::Follower(7));
+        assert_eq!(events[1].target, "follower-7");
         let m = fault_markers(&events, 0.5);
         assert_eq!(
             m,
@@ -611,16 +621,18 @@ pub(crate) mod tests {
 
     #[test]
     fn scheduled_faults_stand_in_for_a_missing_summary() {
-        let schedule = [Fault {
+        let mut s = Scenario::parse("", std::path::Path::new("t.toml"), &Default::default())
+            .expect("the default scenario");
+        s.faults = vec![common::scenario::Fault {
             at: 12.5,
-            target: ProcessId::Leader,
+            target: common::scenario::FaultTarget::Process(ProcessId::Leader),
             action: common::scenario::FaultAction::Continue,
         }];
         assert_eq!(
-            faults_of_schedule(&schedule),
+            faults_of_schedule(&s),
             vec![FaultEvent {
                 t: 12.5,
-                target: ProcessId::Leader,
+                target: "leader".into(),
                 action: FaultKind::Continue,
             }]
         );

@@ -142,7 +142,7 @@ fn faults(run_dir: &Path, scenario: &Scenario) -> Result<Vec<data::FaultEvent>, 
                 "{} not found: fault markers at the scenario's scheduled times",
                 path.display()
             );
-            return Ok(data::faults_of_schedule(&scenario.faults));
+            return Ok(data::faults_of_schedule(scenario));
         }
         Err(source) => {
             return Err(FigureError::Read {

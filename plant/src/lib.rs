@@ -592,13 +592,15 @@ fn receive_commands(
         }
         let c = *sample.payload();
         let own = c.robot as usize == i;
+        let across = |hop| common::latency::across(hop, sim.bridged[i]);
         if own {
-            sim.hops.record_at("robot_to_plant", c.stamp_ns, now);
+            sim.hops
+                .record_at(across("robot_to_plant"), c.stamp_ns, now);
         }
         let accepted = sim.gate.accept(i, &c).is_some();
         if accepted && c.valid != 0 {
             sim.hops
-                .record_at("sensor_to_actuation", c.pose_stamp_ns, now);
+                .record_at(across("sensor_to_actuation"), c.pose_stamp_ns, now);
         }
         if accepted || own {
             on_answer(c.frame);
@@ -750,6 +752,8 @@ struct Sim {
     dt: f64,
     gate: CommandGate,
     hops: common::latency::HopRecorder,
+    /// Robot i's commands cross hosts (it runs elsewhere than the plant).
+    bridged: Vec<bool>,
     last_flush: Instant,
     last_status: Vec<u32>,
 }
@@ -775,6 +779,9 @@ impl Sim {
             dt: s.dt(),
             gate: CommandGate::new(s.robot_count()),
             hops: Default::default(),
+            bridged: (0..s.robot_count())
+                .map(|i| s.host_index_of(common::id::ProcessId::robot(i)) != Some(rc.host))
+                .collect(),
             last_flush: Instant::now(),
             last_status: vec![status::WAITING; s.robot_count()],
         })

@@ -43,6 +43,11 @@ pub struct BenchArgs {
     /// Fleet sizes of --sweep.
     #[arg(long, value_delimiter = ',', default_value = "1,8,32,100")]
     sizes: Vec<usize>,
+    /// Run the fleet over this many emulated hosts (the first with the plant, the tracker and
+    /// the leader, the followers dealt out over the others), and add a bare Zenoh 1 → N−1
+    /// baseline.
+    #[arg(long, default_value_t = 1)]
+    hosts: usize,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -73,6 +78,7 @@ pub fn exec(a: BenchArgs) -> Result<(), RunError> {
         cpus: a.cpus.map(|c| c.0),
         out: a.out.unwrap_or_else(|| station::default_run_dir("bench")),
         progress: !a.quiet,
+        hosts: a.hosts,
     };
     let table = if a.sweep {
         bench::sweep::table(&bench::sweep::sweep(&opts, &a.sizes)?)

@@ -1,4 +1,4 @@
-//! `ringleader kill|stop|continue|restart|status`: faults by hand into a live run, and its
+//! `ringleader kill|stop|continue|restart|partition|heal|status`: faults by hand into a live run, and its
 //! processes' health.
 
 use common::process::RunError;
@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct TargetArgs {
+    /// leader, follower-<i>, tracker, or host:NAME (kill, partition, heal).
     target: String,
     #[arg(long)]
     run: PathBuf,

@@ -33,7 +33,8 @@ enum Cmd {
     /// A process of the benchmark's transport baselines (started by `bench`).
     #[command(hide = true)]
     BenchPeer(bench::PeerArgs),
-    /// SIGKILL a process of a running fleet (leader, follower-<i>, tracker).
+    /// SIGKILL a process of a running fleet (leader, follower-<i>, tracker), or a host
+    /// (host:NAME): its agent and everything it runs.
     Kill(hand::TargetArgs),
     /// SIGSTOP (freeze) a process of a running fleet.
     Stop(hand::TargetArgs),
@@ -41,6 +42,10 @@ enum Cmd {
     Continue(hand::TargetArgs),
     /// Start a process of a running fleet again (killing it first if it still runs).
     Restart(hand::TargetArgs),
+    /// Cut a host's link to the others (host:NAME) until `heal`.
+    Partition(hand::TargetArgs),
+    /// Restore a partitioned host's link (host:NAME).
+    Heal(hand::TargetArgs),
     /// List the fleet's processes, their pids and their health.
     Status(hand::RunDirArgs),
     /// Draw the paper's figures of a finished run again, into RUN_DIR/figures/ (PNG and SVG).
@@ -77,6 +82,8 @@ fn main() {
         Cmd::Stop(a) => exit(ok(hand::exec(a, FaultAction::Stop))),
         Cmd::Continue(a) => exit(ok(hand::exec(a, FaultAction::Continue))),
         Cmd::Restart(a) => exit(ok(hand::exec(a, FaultAction::Restart))),
+        Cmd::Partition(a) => exit(ok(hand::exec(a, FaultAction::Partition))),
+        Cmd::Heal(a) => exit(ok(hand::exec(a, FaultAction::Heal))),
         Cmd::Status(a) => exit(ok(hand::status(a))),
         Cmd::Plot(a) => exit(ok(plot::exec(a))),
         Cmd::Clean(a) => exit(ok(hand::clean(a))),

@@ -8,7 +8,7 @@ use common::ipc::{self, Limits};
 use common::messages::*;
 use common::process::{files, RunError};
 use common::report::Pids;
-use common::scenario::{fault_target_index, FaultAction, Overrides, Scenario};
+use common::scenario::{check_action_fits, parse_fault_target, FaultAction, Overrides, Scenario};
 use std::collections::HashMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -39,7 +39,7 @@ pub fn request(
             run_dir.display()
         )));
     }
-    let name = target_name(&s, target)?;
+    let name = target_name(&s, target, action)?;
     let config = ipc::load_config(run_dir)?;
     let lim = Limits::new(s.robot_count());
     let node = ipc::create_node(&config, &format!("ctl-{}", std::process::id()))?;
@@ -52,7 +52,7 @@ pub fn request(
         control.send_copy(ControlRequest {
             id,
             target: name,
-            action: control_action_of(action),
+            action: action.control_code(),
             _pad: 0,
         }),
         || "sending station/control".into(),
@@ -68,33 +68,19 @@ pub fn request(
     Ok(r)
 }
 
-/// `target` as the request carries it, NUL-padded, once it names a process of this fleet.
-fn target_name(s: &Scenario, target: &str) -> Result<[u8; 32], RunError> {
-    let known = target.parse().ok();
-    if known.is_none_or(|t| fault_target_index(t, s.follower_count()).is_none()) {
-        return Err(RunError::Scenario(common::scenario::ScenarioError::Invalid {
+/// `target` as the request carries it, NUL-padded, once it names a process or another host of
+/// this fleet that `action` applies to.
+fn target_name(s: &Scenario, target: &str, action: FaultAction) -> Result<[u8; 32], RunError> {
+    let invalid = |message: String| {
+        RunError::Scenario(common::scenario::ScenarioError::Invalid {
             field: "TARGET".into(),
-            message: format!(
-                "\"{target}\" is not a process of this fleet (leader, follower-1 … follower-{}, tracker)",
-                s.follower_count()
-            ),
-        }));
-    }
-    let mut name = [0u8; 32];
-    if target.len() > name.len() {
-        return Err(RunError::Usage(format!("target name {target} is too long")));
-    }
-    name[..target.len()].copy_from_slice(target.as_bytes());
-    Ok(name)
-}
-
-fn control_action_of(action: FaultAction) -> u32 {
-    match action {
-        FaultAction::Kill => control_action::KILL,
-        FaultAction::Stop => control_action::STOP,
-        FaultAction::Continue => control_action::CONTINUE,
-        FaultAction::Restart => control_action::RESTART,
-    }
+            message,
+        })
+    };
+    let t = parse_fault_target(target, s.follower_count(), &s.hosts).map_err(invalid)?;
+    check_action_fits(t, action, &s.hosts).map_err(invalid)?;
+    ControlRequest::target_field(target)
+        .ok_or_else(|| RunError::Usage(format!("target name {target} is too long")))
 }
 
 /// The station's answer to request `id`; the station answers once the fault took effect, which

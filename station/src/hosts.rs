@@ -84,6 +84,21 @@ impl Agents {
         }
     }
 
+    /// A `kill` of host `h`: its agent dies at once, as the machine would.
+    pub fn kill(&mut self, h: usize) {
+        if h < self.fleet.members.len() {
+            self.fleet.kill_and_reap(h);
+        }
+    }
+
+    /// Removes host `h`'s iceoryx2 files once everything it ran is dead.
+    pub fn remove_domain(&self, h: usize) {
+        if let Some((d, config)) = self.domains.get(h) {
+            common::domain::cleanup_dead_nodes(config);
+            d.remove_checked(config, "a killed host");
+        }
+    }
+
     pub fn stop(&mut self) {
         self.fleet.stop_all(Duration::from_secs(3));
     }

@@ -3,6 +3,7 @@
 
 pub mod fleet;
 pub mod hand;
+pub mod host_faults;
 pub mod hosts;
 pub mod placement;
 pub mod summary;
@@ -171,20 +172,28 @@ fn summary_of(
     let plant = PlantSummary { report, processes };
     let mut sum = summary::summarise(s, &traj, plant, faults, &run_dir.display().to_string());
     sum.latency = common::latency::merge(run_dir);
-    sum.hosts = bridge_reports(s, run_dir)?;
+    sum.hosts = bridge_reports(s, run_dir, faults)?;
     Ok(sum)
 }
 
-/// What each host's agent carried, in `[[hosts]]` order; none on one host.
+/// What each host's agent carried, in `[[hosts]]` order; none on one host, and none of a host
+/// that a fault killed (its agent died before it could write one).
 fn bridge_reports(
     s: &Scenario,
     run_dir: &Path,
+    faults: &[common::report::FaultRecord],
 ) -> Result<Vec<common::report::BridgeReport>, RunError> {
     if s.is_one_host() {
         return Ok(vec![]);
     }
+    let killed = |h: &str| {
+        faults
+            .iter()
+            .any(|f| f.action == common::report::FaultKind::Kill && f.host.as_deref() == Some(h))
+    };
     s.hosts
         .iter()
+        .filter(|h| !killed(&h.name))
         .map(|h| {
             let path = run_dir
                 .join(files::BRIDGE_DIR)

@@ -1,9 +1,11 @@
 //! The run's summary: what a reviewer checks against the paper (docs/outputs.md, "Reading the summary").
 
 use common::control::V2;
+use common::id::ProcessId;
 use common::report::{FaultRecord, PlantSummary};
 pub use common::report::{
-    FaultSummary, FollowerSummary, LeaderSummary, SpeedFailure, SpeedOrdering, Summary, Window,
+    FaultSummary, FollowerSummary, HostFaultSummary, LeaderSummary, SpeedFailure, SpeedOrdering,
+    Summary, Window,
 };
 use common::scenario::Scenario;
 use common::trajectory::Trajectory;
@@ -182,6 +184,80 @@ pub fn fault_summaries(
         .collect()
 }
 
+/// The faults of hosts, each once: the station records one per robot of the host, one after
+/// the other, with the host's name.
+pub fn host_fault_summaries(
+    s: &Scenario,
+    traj: &Trajectory,
+    faults: &[FaultSummary],
+) -> Vec<HostFaultSummary> {
+    let mut out: Vec<HostFaultSummary> = vec![];
+    let mut groups: Vec<Vec<&FaultSummary>> = vec![];
+    for f in faults.iter().filter(|f| f.record.host.is_some()) {
+        let same = |g: &&FaultSummary| {
+            (&g.record.host, g.record.action, g.record.injected_at)
+                == (&f.record.host, f.record.action, f.record.injected_at)
+        };
+        match groups.last_mut() {
+            Some(g) if g.first().is_some_and(same) => g.push(f),
+            _ => groups.push(vec![f]),
+        }
+    }
+    for g in &groups {
+        let r = &g[0].record;
+        let host = r.host.clone().unwrap_or_default();
+        let horizon = groups
+            .iter()
+            .map(|h| &h[0].record)
+            .filter(|h| h.host == r.host && h.injected_at > r.injected_at)
+            .map(|h| h.injected_at)
+            .fold(s.duration, f64::min);
+        let robots: Vec<ProcessId> = g.iter().map(|f| f.record.target).collect();
+        let latest = |at: fn(&FaultSummary) -> Option<f64>| {
+            g.iter()
+                .map(|f| at(f))
+                .try_fold(f64::NEG_INFINITY, |m, t| t.map(|t| m.max(t)))
+        };
+        let ends = !r.action.revives();
+        out.push(HostFaultSummary {
+            host,
+            action: r.action,
+            origin: r.origin,
+            scheduled_at: r.scheduled_at,
+            injected_at: r.injected_at,
+            all_braking_at: latest(|f| f.braking_at).filter(|_| ends),
+            all_at_rest_at: ends
+                .then(|| at_rest_from(traj, &robots, r.injected_at, horizon))
+                .flatten(),
+            all_rejoined_at: latest(|f| f.rejoined_at).filter(|_| !ends),
+            robots,
+        });
+    }
+    out
+}
+
+/// The first logged time from which every one of `robots` is at rest until `to`.
+fn at_rest_from(traj: &Trajectory, robots: &[ProcessId], from: f64, to: f64) -> Option<f64> {
+    let ids: Vec<usize> = robots.iter().filter_map(|p| p.robot_id()).collect();
+    let mut since = None;
+    for st in traj
+        .steps
+        .iter()
+        .filter(|st| st[0].t >= from && st[0].t <= to)
+    {
+        let still = ids.iter().all(|&r| {
+            st.get(r)
+                .is_some_and(|q| q.v[0].hypot(q.v[1]) < common::report::REST_SPEED)
+        });
+        since = match (still, since) {
+            (true, None) => Some(st[0].t),
+            (true, s) => s,
+            (false, _) => None,
+        };
+    }
+    since
+}
+
 /// Net turns of a sequence of vectors around their origin: the angle unwrapped step by step
 /// (each step taken as the shorter way round), over 2π. Negative is clockwise.
 fn laps(points: impl Iterator<Item = V2>) -> f64 {
@@ -333,6 +409,7 @@ pub fn summarise(
         .iter()
         .filter(|st| st[0].t >= s.settle_after)
         .collect();
+    let faults = fault_summaries(s, traj, &plant, faults);
     Summary {
         scenario: s.name.clone(),
         clock: s.clock.as_str().to_string(),
@@ -346,7 +423,8 @@ pub fn summarise(
             .map(|i| follower_summary(s, traj, &settled, i))
             .collect(),
         assumption_4: speed_ordering(s, traj),
-        faults: fault_summaries(s, traj, &plant, faults),
+        host_faults: host_fault_summaries(s, traj, &faults),
+        faults,
         plant,
         latency: Default::default(),
         cleanup: Default::default(),
@@ -460,6 +538,7 @@ pub fn table(sum: &Summary, s: &Scenario) -> String {
     follower_lines(&mut out, sum);
     safety_lines(&mut out, sum, s);
     fault_lines(&mut out, sum);
+    host_fault_lines(&mut out, sum);
     timing_lines(&mut out, sum);
     hosts_line(&mut out, sum);
     out
@@ -567,9 +646,14 @@ fn safety_lines(out: &mut String, sum: &Summary, s: &Scenario) {
     }
 }
 
+/// A time of the fault lines, or "-" for none.
+fn t(x: Option<f64>) -> String {
+    x.map_or("-".to_string(), |v| format!("{v:.2} s"))
+}
+
 fn fault_lines(out: &mut String, sum: &Summary) {
-    for fs in &sum.faults {
-        let t = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2} s"));
+    // A host's fault reads once, for all its robots (summary.json keeps one record per robot).
+    for fs in sum.faults.iter().filter(|f| f.record.host.is_none()) {
         let r = &fs.record;
         *out += &format!(
             "fault      {} {} ({}) at {:.2} s; watchdog brakes {}; rejoined {}{}\n",
@@ -589,6 +673,28 @@ fn fault_lines(out: &mut String, sum: &Summary) {
     }
 }
 
+fn host_fault_lines(out: &mut String, sum: &Summary) {
+    for h in &sum.host_faults {
+        let what = if h.action.revives() {
+            format!("all back in the ring {}", t(h.all_rejoined_at))
+        } else {
+            format!(
+                "all braking {}, all at rest {}",
+                t(h.all_braking_at),
+                t(h.all_at_rest_at)
+            )
+        };
+        *out += &format!(
+            "host fault {} {} ({}) at {:.2} s, {} robots: {what}\n",
+            h.host,
+            h.action,
+            h.origin,
+            h.injected_at,
+            h.robots.len()
+        );
+    }
+}
+
 /// What each host's agent carried: messages in and out, Zenoh puts, and what it refused.
 fn hosts_line(out: &mut String, sum: &Summary) {
     if sum.hosts.is_empty() {
@@ -598,26 +704,56 @@ fn hosts_line(out: &mut String, sum: &Summary) {
         .hosts
         .iter()
         .map(|h| {
-            let (mut sent, mut got, mut refused) = (0, 0, 0);
+            let (mut sent, mut got, mut refused, mut cut) = (0, 0, 0, 0);
             for l in &h.links {
                 let c = l.counters;
+                cut += c.dropped_cut;
                 match l.direction.as_str() {
                     "out" => sent += c.forwarded,
                     _ => got += c.forwarded,
                 }
-                refused += c.dropped_size
-                    + c.dropped_version
-                    + c.dropped_nan
-                    + c.dropped_unknown_robot
-                    + c.dropped_foreign;
+                refused += c.refused();
+            }
+            let mut cut = if cut > 0 {
+                format!(", {cut} bundles dropped while cut")
+            } else {
+                String::new()
+            };
+            for e in h.links_closed() {
+                cut += &format!(", link to {} closed at {:.1} s", e.peer, e.at_s);
             }
             format!(
-                "{} {sent} out in {} bundles, {got} in, {refused} refused",
+                "{} {sent} out in {} bundles, {got} in, {refused} refused{cut}",
                 h.host, h.bundles_sent
             )
         })
         .collect();
     *out += &format!("hosts      {}\n", parts.join("; "));
+}
+
+/// Over hosts: each hop that crossed, its local messages against its bridged ones.
+fn bridged_line(out: &mut String, sum: &Summary) {
+    use common::latency::{BRIDGED, LOCAL};
+    let pair = |p: Option<&common::latency::Percentiles>| {
+        p.map_or("-".to_string(), |p| {
+            format!("{:.0} / {:.0}", p.p50_us, p.p99_us)
+        })
+    };
+    let parts: Vec<String> = common::latency::HOPS
+        .iter()
+        .filter_map(|h| {
+            let bridged = sum.latency.get(&format!("{h}{BRIDGED}"))?;
+            let local = sum.latency.get(&format!("{h}{LOCAL}"));
+            Some(format!(
+                "{h} local {}, bridged {} µs",
+                pair(local),
+                pair(Some(bridged))
+            ))
+        })
+        .collect();
+    if !parts.is_empty() {
+        *out += &format!("hops       p50 / p99: {}\n", parts.join("; "));
+    }
 }
 
 /// The hops' latency, and what the run cost in wall time.
@@ -632,6 +768,7 @@ fn timing_lines(out: &mut String, sum: &Summary) {
             })
             .collect();
         *out += &format!("latency    {}\n", parts.join(", "));
+        bridged_line(out, sum);
     }
     *out += &format!(
         "timing     wall {:.2} s, {:.2}× real time, {} deadline misses",
@@ -992,6 +1129,7 @@ mod tests {
             injected_at: at,
             detected_at: at,
             apply_ms: 1.0,
+            host: None,
         }
     }
 
@@ -1052,6 +1190,86 @@ mod tests {
         let fs = fault_summaries(&s, &traj, &plant_of(plant.clone()), &faults[..1]);
         assert_eq!(fs[0].rejoined_at, None);
         assert_eq!(fs[0].during.as_ref().map(|w| w.to), Some(100.0));
+    }
+
+    #[test]
+    fn a_host_fault_reads_once_with_its_last_robot_s_times() {
+        // Both followers are on shelf-a, partitioned at 3 s and healed at 9 s. The watchdog
+        // brakes them at 3.2 and 3.4 s. Follower 1 moves at 10 cm/s until 4 s, then at 0.3;
+        // follower 2 at 0.2, but at 1.0 at 6 s: both are at rest from 7 s on. After the heal
+        // follower 1 is back at 9.5 s and follower 2 never.
+        let s = scenario("");
+        let traj = Trajectory {
+            steps: (0..=12)
+                .map(|k| {
+                    let t = k as f64;
+                    let mut st = step(t, [0.0, 0.0], &[(30.0, 0.0), (40.0, 1.0)]);
+                    st[1].v = [if t <= 4.0 { 10.0 } else { 0.3 }, 0.0];
+                    st[2].v = [0.0, if t == 6.0 { 1.0 } else { 0.2 }];
+                    st
+                })
+                .collect(),
+        };
+        let of = |target: &str,
+                  action: &str,
+                  at: f64,
+                  (braking, rejoined): (Option<f64>, Option<f64>)| {
+            FaultSummary {
+                record: FaultRecord {
+                    host: Some("shelf-a".into()),
+                    ..fault(target, action, at)
+                },
+                braking_at: braking,
+                rejoined_at: rejoined,
+                during: None,
+                after: None,
+            }
+        };
+        let faults = [
+            fault_summary_of(fault("leader", "stop", 1.0)),
+            of("follower-1", "partition", 3.0, (Some(3.2), None)),
+            of("follower-2", "partition", 3.0, (Some(3.4), None)),
+            of("follower-1", "heal", 9.0, (None, Some(9.5))),
+            of("follower-2", "heal", 9.0, (None, None)),
+        ];
+        let h = host_fault_summaries(&s, &traj, &faults);
+        assert_eq!(h.len(), 2, "{h:?}");
+        let (cut, healed) = (&h[0], &h[1]);
+        assert_eq!(
+            (cut.host.as_str(), cut.action, cut.injected_at),
+            ("shelf-a", common::report::FaultKind::Partition, 3.0)
+        );
+        assert_eq!(cut.robots, [ProcessId::Follower(1), ProcessId::Follower(2)]);
+        assert_eq!(
+            (cut.all_braking_at, cut.all_at_rest_at, cut.all_rejoined_at),
+            (Some(3.4), Some(7.0), None)
+        );
+        assert_eq!(healed.action, common::report::FaultKind::Heal);
+        assert_eq!(
+            (
+                healed.all_braking_at,
+                healed.all_at_rest_at,
+                healed.all_rejoined_at
+            ),
+            (None, None, None)
+        );
+        // With follower 2 back at 10 s, the heal's rejoin is the later of the two.
+        let mut faults = faults;
+        faults[4].rejoined_at = Some(10.0);
+        assert_eq!(
+            host_fault_summaries(&s, &traj, &faults)[1].all_rejoined_at,
+            Some(10.0)
+        );
+    }
+
+    fn fault_summary_of(record: FaultRecord) -> FaultSummary {
+        FaultSummary {
+            record,
+            braking_at: None,
+            rejoined_at: None,
+            during: None,
+            after: None,
+        }
     }
 
     fn change(robot: usize, t: f64, braking: bool, down: bool) -> Value {

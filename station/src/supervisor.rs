@@ -12,7 +12,9 @@ use common::id::ProcessId;
 use common::ipc::{self, names, Outbox, Svc};
 use common::messages::*;
 use common::process::RunError;
-use common::scenario::{fault_target_index, ClockMode, FaultAction, Scenario};
+use common::scenario::{
+    check_action_fits, parse_fault_target, ClockMode, FaultAction, FaultTarget, HostState, Scenario,
+};
 use common::wake::{self, source, Ringer, WakeCtx, Waker};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -122,6 +124,9 @@ struct State<'a, 'w, 'x> {
     sim_t: f64,
     tick: u64,
     agents: &'a mut crate::hosts::Agents,
+    /// What faults left of each host.
+    host_states: Vec<HostState>,
+    line: Option<crate::host_faults::AgentLine>,
 }
 
 /// The process names of a fleet, in member order: plant, tracker, leader, follower-1 ….
@@ -237,19 +242,34 @@ impl State<'_, '_, '_> {
                 }
                 self.set_liveness(member, liveness::RUNNING);
             }
+            // `check_action_fits` keeps these to hosts.
+            FaultAction::Partition | FaultAction::Heal => return Ok(()),
         }
         let apply_ms = started.elapsed().as_secs_f64() * 1e3;
         tracing::warn!(process = %id, ?action, t = self.sim_t, %origin, "fault applied");
+        self.record(id, action.into(), (origin, scheduled_at), apply_ms, None);
+        Ok(())
+    }
+
+    /// Records a fault that took effect now (the station's own: detected as injected).
+    fn record(
+        &mut self,
+        target: ProcessId,
+        action: FaultKind,
+        (origin, scheduled_at): (FaultOrigin, Option<f64>),
+        apply_ms: f64,
+        host: Option<String>,
+    ) {
         self.faults.push(FaultRecord {
-            target: id,
-            action: action.into(),
+            target,
+            action,
             origin,
             scheduled_at,
             injected_at: self.sim_t,
             detected_at: self.sim_t,
             apply_ms,
+            host,
         });
-        Ok(())
     }
 
     /// Scenario faults due at the current time (lockstep: at exactly this tick).
@@ -268,29 +288,125 @@ impl State<'_, '_, '_> {
                 break;
             }
             self.next_scheduled += 1;
-            if let Some(m) = self.fleet.by_id(f.target) {
-                self.apply(ports, m, f.action, FaultOrigin::Scenario, Some(f.at))?;
-                any = true;
-            }
+            any |= self.apply_to(
+                ports,
+                f.target,
+                f.action,
+                (FaultOrigin::Scenario, Some(f.at)),
+            )?;
         }
         Ok(any)
+    }
+
+    /// Applies a fault to its target if what earlier faults left of the target's host allows
+    /// it; returns whether it did.
+    fn apply_to(
+        &mut self,
+        ports: &Ports,
+        target: FaultTarget,
+        action: FaultAction,
+        (origin, scheduled_at): (FaultOrigin, Option<f64>),
+    ) -> Result<bool, RunError> {
+        let refused = |why: &str| {
+            let name = self.s.fault_target_name(target);
+            tracing::warn!(target = %name, %action, %origin, why, "fault not applied");
+            Ok(false)
+        };
+        match target {
+            FaultTarget::Host(h) => match self.host_states[h].after(action) {
+                Ok(next) => {
+                    self.apply_host(h, action, (origin, scheduled_at))?;
+                    self.host_states[h] = next;
+                    Ok(true)
+                }
+                Err(why) => refused(why),
+            },
+            FaultTarget::Process(p) => {
+                let host = self.s.host_index_of(p).unwrap_or(0);
+                match self.fleet.by_id(p) {
+                    _ if !self.host_states[host].reachable() => {
+                        refused("its host is partitioned or killed")
+                    }
+                    Some(m) => self
+                        .apply(ports, m, action, origin, scheduled_at)
+                        .map(|()| true),
+                    None => refused("not a process of this fleet"),
+                }
+            }
+        }
+    }
+
+    /// A fault of host `h`: every robot it runs gets a record of its own, marked with the host.
+    fn apply_host(
+        &mut self,
+        h: usize,
+        action: FaultAction,
+        (origin, scheduled_at): (FaultOrigin, Option<f64>),
+    ) -> Result<(), RunError> {
+        let started = Instant::now();
+        let name = self.s.hosts[h].name.clone();
+        let members: Vec<usize> = (0..self.fleet.members.len())
+            .filter(|&m| self.s.host_index_of(self.fleet.members[m].id) == Some(h))
+            .collect();
+        let alive: Vec<usize> = members
+            .iter()
+            .copied()
+            .filter(|&m| self.fleet.members[m].alive())
+            .collect();
+        match action {
+            FaultAction::Kill => {
+                self.agents.kill(h);
+                for &m in &members {
+                    self.fleet.kill_and_reap(m);
+                    self.set_liveness(m, liveness::DOWN);
+                }
+                self.agents.cleanup_dead_nodes();
+                self.agents.remove_domain(h);
+            }
+            _ => {
+                if let Some(line) = self.line.as_mut() {
+                    line.ask((&mut *self.waker, &mut self.rang), &name, action)?;
+                }
+                for &m in &alive {
+                    let value = match action {
+                        FaultAction::Partition => liveness::CUT,
+                        _ if self.fleet.members[m].stopped => liveness::STOPPED,
+                        _ => liveness::RUNNING,
+                    };
+                    self.set_liveness_unless_gone(m, value);
+                }
+            }
+        }
+        let apply_ms = started.elapsed().as_secs_f64() * 1e3;
+        tracing::warn!(host = %name, %action, t = self.sim_t, %origin, "host fault applied");
+        for m in alive {
+            let id = self.fleet.members[m].id;
+            let host = Some(name.clone());
+            self.record(id, action.into(), (origin, scheduled_at), apply_ms, host);
+        }
+        Ok(())
     }
 
     fn apply_hand(&mut self, ports: &Ports) -> Result<bool, RunError> {
         let requests = std::mem::take(&mut self.hand);
         for r in &requests {
-            let member = target_of(r).and_then(|t| self.fleet.by_id(t));
-            let action = action_of(r.action);
-            let result = match (member, action) {
-                (Some(m), Some(a)) => {
-                    self.apply(ports, m, a, FaultOrigin::Hand, None)?;
-                    APPLIED
-                }
-                _ => REFUSED,
+            let fault = self.hand_fault(r);
+            let applied = match fault {
+                Some((t, a)) => self.apply_to(ports, t, a, (FaultOrigin::Hand, None))?,
+                None => false,
             };
-            ports.answer(r, self.sim_t, result)?;
+            ports.answer(r, self.sim_t, if applied { APPLIED } else { REFUSED })?;
         }
         Ok(!requests.is_empty())
+    }
+
+    /// What a hand-made request asks for, when it names a target and an action that fit.
+    fn hand_fault(&self, r: &ControlRequest) -> Option<(FaultTarget, FaultAction)> {
+        let hosts = &self.s.hosts;
+        let target = parse_fault_target(&r.target_text(), self.s.follower_count(), hosts).ok()?;
+        let action = FaultAction::of_control_code(r.action)?;
+        check_action_fits(target, action, hosts).ok()?;
+        Some((target, action))
     }
 
     /// A process that exited without the station asking: a fault too, unless it is the plant.
@@ -322,15 +438,13 @@ impl State<'_, '_, '_> {
             tracing::warn!(process = %id, t = self.sim_t, "process exited ({}); treated as a fault", crate::describe(m.exit));
             self.agents.cleanup_dead_nodes();
             self.set_liveness(i, liveness::DOWN);
-            self.faults.push(FaultRecord {
-                target: id,
-                action: FaultKind::Exit,
-                origin: FaultOrigin::Unplanned,
-                scheduled_at: None,
-                injected_at: self.sim_t,
-                detected_at: self.sim_t,
-                apply_ms: 0.0,
-            });
+            self.record(
+                id,
+                FaultKind::Exit,
+                (FaultOrigin::Unplanned, None),
+                0.0,
+                None,
+            );
             changed = true;
         }
         if changed {
@@ -338,31 +452,6 @@ impl State<'_, '_, '_> {
         }
         Ok(())
     }
-}
-
-pub fn action_of(code: u32) -> Option<FaultAction> {
-    match code {
-        control_action::KILL => Some(FaultAction::Kill),
-        control_action::STOP => Some(FaultAction::Stop),
-        control_action::CONTINUE => Some(FaultAction::Continue),
-        control_action::RESTART => Some(FaultAction::Restart),
-        _ => None,
-    }
-}
-
-/// The process a hand-made request names, as its client wrote it (NUL-padded).
-pub fn target_text(r: &ControlRequest) -> String {
-    let end = r
-        .target
-        .iter()
-        .position(|b| *b == 0)
-        .unwrap_or(r.target.len());
-    String::from_utf8_lossy(&r.target[..end]).to_string()
-}
-
-/// The process a hand-made request names, when it names one.
-pub fn target_of(r: &ControlRequest) -> Option<ProcessId> {
-    target_text(r).parse().ok()
 }
 
 /// Waits for one member's ready announcement (its ready id is its member index).
@@ -439,8 +528,11 @@ pub fn supervise(
             sim_t: 0.0,
             tick: 0,
             agents,
+            host_states: vec![HostState::Up; s.hosts.len()],
+            line: None,
         };
         st.start_agents()?;
+        st.line = crate::host_faults::AgentLine::open(&wake, &node, st.agents)?;
         st.start_fleet()?;
         before_start()?;
         ports.send_mission(s)?;
@@ -614,11 +706,8 @@ impl State<'_, '_, '_> {
         ipc::drain(&ports.control, names::CONTROL, |r| requests.push(r))?;
         let fresh = !requests.is_empty();
         for r in requests {
-            let valid = target_of(&r)
-                .is_some_and(|t| fault_target_index(t, self.s.follower_count()).is_some())
-                && action_of(r.action).is_some();
-            if !valid {
-                tracing::warn!(target = %target_text(&r), action = r.action, "hand fault refused");
+            if self.hand_fault(&r).is_none() {
+                tracing::warn!(target = %r.target_text(), action = r.action, "hand fault refused");
                 ports.answer(&r, self.sim_t, REFUSED)?;
                 continue;
             }

@@ -152,6 +152,97 @@ fn bench_measures_every_hop_and_every_baseline() {
     }
 }
 
+/// Contract: `bench --hosts 3` runs the fleet over three emulated hosts and measures bare Zenoh
+/// 1 → 2 in the same invocation; the bridged hops are told from the local ones, each against
+/// that baseline.
+#[test]
+fn bench_over_hosts_sets_bridged_hops_against_bare_zenoh() {
+    let dir = TestDir::new("bench-hosts");
+    let out = dir.run_dir("b");
+    let mut c = ringleader();
+    c.args([
+        "bench",
+        "--followers",
+        "3",
+        "--hosts",
+        "3",
+        "--duration",
+        "1",
+        "--baseline-duration",
+        "0.5",
+        "--camera-hz",
+        "50",
+        "--quiet",
+        "--out",
+    ])
+    .arg(&out);
+    let ran = run_cmd(c, Some(&out.join("fleet"))).expect_success();
+    let table = ran.stdout();
+    for word in [
+        "zenoh 1→2 (bare)",
+        "leader_to_follower.bridged",
+        "over zenoh",
+    ] {
+        assert!(table.contains(word), "table lacks {word}:\n{table}");
+    }
+    let scenario = std::fs::read_to_string(out.join("bench-scenario.toml")).expect("scenario");
+    assert!(
+        scenario.contains("name = \"shelf-2\"\nprocesses = [\"follower-3\"]"),
+        "{scenario}"
+    );
+    let text = std::fs::read_to_string(out.join("bench.json")).expect("bench.json");
+    let b: serde_json::Value = serde_json::from_str(&text).expect("bench.json is JSON");
+    let z = &b["zenoh"];
+    assert_eq!(z["receivers"], 2);
+    assert_eq!(z["sent"], 25, "0.5 s at 50 Hz");
+    assert_eq!(z["lost"], 0);
+    assert_eq!(z["latency"]["count"], 50, "25 messages × 2 receivers");
+    assert_percentiles(&z["latency"], "zenoh");
+    // Followers 1–3 are all on shelves: their leader_to_follower is bridged, and the leader's
+    // own tracker_to_robot is local.
+    let hops = &b["hops"];
+    let count = |k: &str| hops[k]["count"].as_u64().unwrap_or(0);
+    assert!(count("leader_to_follower.bridged") > 0);
+    assert_eq!(
+        count("leader_to_follower.bridged"),
+        count("leader_to_follower")
+    );
+    assert!(count("tracker_to_robot.local") > 0 && count("tracker_to_robot.bridged") > 0);
+    assert_eq!(
+        count("tracker_to_robot"),
+        count("tracker_to_robot.local") + count("tracker_to_robot.bridged")
+    );
+    let ratio = b["ratios"]["leader_to_follower_bridged_p99_over_zenoh_p99"]
+        .as_f64()
+        .expect("ratio");
+    let bridged = hops["leader_to_follower.bridged"]["p99_us"]
+        .as_f64()
+        .expect("p99");
+    let bare = z["latency"]["p99_us"].as_f64().expect("zenoh p99");
+    assert!(
+        (ratio - bridged / bare).abs() <= 1e-12 * ratio,
+        "{ratio} vs {bridged} / {bare}"
+    );
+    for d in bench_dirs(&out) {
+        assert_clean(&d);
+    }
+    // More hosts than a fleet can fill is refused, naming the flag.
+    let mut c = ringleader();
+    c.args([
+        "bench",
+        "--followers",
+        "2",
+        "--hosts",
+        "4",
+        "--quiet",
+        "--out",
+    ])
+    .arg(dir.run_dir("bad"));
+    let bad = run_cmd(c, None);
+    assert_eq!(bad.out.status.code(), Some(2), "{}", bad.describe());
+    assert!(bad.stderr().contains("--hosts 4"), "{}", bad.describe());
+}
+
 #[test]
 fn sweep_runs_each_size_and_plots() {
     let dir = TestDir::new("bench-sweep");

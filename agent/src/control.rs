@@ -1,0 +1,109 @@
+//! Host faults at the first host's agent (docs/faults.md, "Faults of hosts"): every other host
+//! exchanges its services with the first host only, so cutting what this agent sends to a host
+//! and what it accepts from it cuts that host off, both ways, as a pulled cable would. The
+//! station asks on `agent/control`, and is answered once the cut holds, so that a lockstep
+//! partition takes effect at its exact tick.
+
+use crate::links::Hosts;
+use common::ipc::{Inbox, Outbox};
+use common::messages::{ControlReply, ControlRequest};
+use common::process::RunError;
+use common::scenario::FaultAction;
+use common::wake::{self, Ringer, WakeCtx};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Which hosts' links are cut, by host index; read by the sending loop and Zenoh's callback.
+pub struct Cuts(Vec<AtomicBool>);
+
+impl Cuts {
+    pub fn new(hosts: usize) -> Self {
+        Cuts((0..hosts).map(|_| AtomicBool::new(false)).collect())
+    }
+
+    pub fn is_cut(&self, host: usize) -> bool {
+        self.0.get(host).is_some_and(|c| c.load(Ordering::SeqCst))
+    }
+
+    fn set(&self, host: usize, cut: bool) {
+        if let Some(c) = self.0.get(host) {
+            c.store(cut, Ordering::SeqCst);
+        }
+    }
+}
+
+/// The station's requests and the agent's answers.
+pub struct Control {
+    requests: Inbox<ControlRequest>,
+    replies: Outbox<ControlReply>,
+    station: Ringer,
+}
+
+const APPLIED: u32 = 0;
+const REFUSED: u32 = 1;
+
+impl Control {
+    pub fn open(
+        wake: &WakeCtx,
+        node: &iceoryx2::node::Node<common::ipc::Svc>,
+    ) -> Result<Self, RunError> {
+        let lim = &wake.limits;
+        Ok(Control {
+            requests: common::services::agent_control().inbox(node, lim)?,
+            replies: common::services::agent_control_reply().outbox(node, lim)?,
+            station: Ringer::open_here(wake, node, wake::STATION)?,
+        })
+    }
+
+    /// Applies every pending request, then answers each.
+    pub fn serve(&self, hosts: &Hosts, cuts: &Cuts) -> Result<(), RunError> {
+        let mut pending = vec![];
+        self.requests.drain(|r| pending.push(r))?;
+        for r in &pending {
+            let result = match apply(r, hosts, cuts) {
+                Ok(()) => APPLIED,
+                Err(why) => {
+                    tracing::warn!(request = ?r, why, "host fault refused");
+                    REFUSED
+                }
+            };
+            self.replies.send(ControlReply {
+                id: r.id,
+                t: 0.0,
+                result,
+                _pad: 0,
+            })?;
+        }
+        if !pending.is_empty() {
+            self.station.ring_urgent(wake::source::AGENT)?;
+        }
+        Ok(())
+    }
+}
+
+fn apply(r: &ControlRequest, hosts: &Hosts, cuts: &Cuts) -> Result<(), &'static str> {
+    let end = r
+        .target
+        .iter()
+        .position(|&b| b == 0)
+        .unwrap_or(r.target.len());
+    let name = std::str::from_utf8(&r.target[..end]).map_err(|_| "the host is not UTF-8")?;
+    let host = hosts
+        .names
+        .iter()
+        .position(|n| n == name)
+        .filter(|&h| h != hosts.here)
+        .ok_or("not another host of this fleet")?;
+    let cut = match FaultAction::of_control_code(r.action) {
+        Some(FaultAction::Partition) => true,
+        Some(FaultAction::Heal) => false,
+        _ => return Err("an agent cuts and restores links only"),
+    };
+    cuts.set(host, cut);
+    tracing::warn!(
+        host = name,
+        cut,
+        "link to host {}",
+        if cut { "cut" } else { "restored" }
+    );
+    Ok(())
+}

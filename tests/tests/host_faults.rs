@@ -1,0 +1,299 @@
+//! End-to-end: faults of hosts (docs/faults.md, "Faults of hosts"): a partition of 5 s and the
+//! kill of a host in one run, scheduled in lockstep and by hand in realtime, checked from what
+//! the robots did in trajectory.csv, from the agents' reports and from what is left.
+
+use common::messages::status::{BRAKING, PROCESS_DOWN, WAITING};
+use common::trajectory::{Row, Trajectory};
+use std::path::Path;
+use std::time::{Duration, Instant};
+use tests::*;
+
+const PARTITIONED: [usize; 3] = [1, 2, 3];
+const KILLED: [usize; 3] = [4, 5, 6];
+const UNTOUCHED: [usize; 2] = [7, 8];
+/// When the faults fire (s): shelf-a is cut off from PARTITION to HEAL, shelf-b dies at KILL.
+const PARTITION: f64 = 10.0;
+const KILL: f64 = 12.0;
+const HEAL: f64 = 15.0;
+const DURATION: f64 = 22.0;
+/// The bound on a rejoin after a heal (s).
+const REJOIN_WITHIN: f64 = 5.0;
+/// At rest: slower than this, cm/s (the brake's decay never reaches zero).
+const AT_REST: f64 = 0.5;
+
+/// paper-simulation over four hosts: the base station, and followers 1–3, 4–6 and 7–8 on
+/// three shelves.
+fn four_hosts() -> String {
+    let mut s = set(
+        &preset("paper-simulation.toml"),
+        "",
+        "duration",
+        &format!("{DURATION:?}"),
+    );
+    s = set(&s, "summary", "settle_after", "5.0");
+    for (name, processes) in [
+        ("base", "\"plant\", \"tracker\", \"leader\""),
+        ("shelf-a", "\"follower-1\", \"follower-2\", \"follower-3\""),
+        ("shelf-b", "\"follower-4\", \"follower-5\", \"follower-6\""),
+        ("shelf-c", "\"follower-7\", \"follower-8\""),
+    ] {
+        s += &format!("\n[[hosts]]\nname = \"{name}\"\nprocesses = [{processes}]\n");
+    }
+    s
+}
+
+fn scheduled_faults() -> String {
+    [
+        (PARTITION, "host:shelf-a", "partition"),
+        (KILL, "host:shelf-b", "kill"),
+        (HEAL, "host:shelf-a", "heal"),
+    ]
+    .iter()
+    .map(|(at, target, action)| {
+        format!("\n[[faults]]\nat = {at:?}\ntarget = \"{target}\"\naction = \"{action}\"\n")
+    })
+    .collect()
+}
+
+fn speed(r: &Row) -> f64 {
+    r.v[0].hypot(r.v[1])
+}
+
+fn rho(st: &[Row], r: usize) -> f64 {
+    (st[r].q[0] - st[0].q[0]).hypot(st[r].q[1] - st[0].q[1])
+}
+
+/// The logged steps with `from < t < to`.
+fn steps(traj: &Trajectory, from: f64, to: f64) -> impl Iterator<Item = &Vec<Row>> {
+    traj.steps
+        .iter()
+        .filter(move |st| st[0].t > from + 1e-9 && st[0].t < to - 1e-9)
+}
+
+/// What a run with a partition of shelf-a at `partition`, a heal at `heal` and a kill of
+/// shelf-b at `kill` must show in its trajectory, whatever the clock.
+fn check_trajectory(run: &Path, (partition, kill, heal): (f64, f64, f64)) {
+    let s = scenario_of_run(run);
+    let traj = trajectory(run);
+    let (timeout, ring) = (s.plant.command_timeout, s.ring.r_inner..=s.ring.r_outer);
+    // Cut off and killed robots: the plant's watchdog brakes them once their commands stop,
+    // and they come to rest within the outage.
+    for (robots, from, to) in [(PARTITIONED, partition, heal), (KILLED, kill, DURATION)] {
+        for st in steps(&traj, from + timeout + 0.15, to) {
+            for r in robots {
+                assert!(
+                    st[r].status & BRAKING != 0 && st[r].status & PROCESS_DOWN != 0,
+                    "robot {r} at {} s: status {:#x}, not braking and marked down",
+                    st[0].t,
+                    st[r].status
+                );
+            }
+        }
+        let last = steps(&traj, from, to).last().expect("steps in the outage");
+        for r in robots {
+            assert!(
+                speed(&last[r]) < AT_REST,
+                "robot {r} still moves at {} cm/s at {} s",
+                speed(&last[r]),
+                last[0].t
+            );
+        }
+    }
+    // The healed robots are commanded again and back in the ring within 5 s of the heal.
+    for r in PARTITIONED {
+        let back = steps(&traj, heal, DURATION)
+            .find(|st| {
+                st[r].status & (BRAKING | WAITING | PROCESS_DOWN) == 0 && ring.contains(&rho(st, r))
+            })
+            .map(|st| st[0].t);
+        assert!(
+            back.is_some_and(|t| t - heal <= REJOIN_WITHIN),
+            "follower-{r} back in the ring at {back:?}, heal at {heal} s"
+        );
+    }
+    // The other shelf's followers keep the ring while the others are cut off or dead:
+    // commanded at every step, and within 1 cm of the ring (they ride its edges, where the
+    // region force starts, and a sampled step carries them a few mm over). After the heal they
+    // stay commanded; the returning robots pass close by then, and avoidance (eq. 9–10) may push
+    // one off the edge for a moment, as it should.
+    let band = s.ring.r_inner - 1.0..=s.ring.r_outer + 1.0;
+    for st in steps(&traj, partition, DURATION) {
+        for r in UNTOUCHED {
+            let t = st[0].t;
+            assert_eq!(
+                st[r].status & (BRAKING | WAITING | PROCESS_DOWN),
+                0,
+                "follower-{r} at {t} s"
+            );
+            assert!(
+                t > heal || band.contains(&rho(st, r)),
+                "follower-{r} at {t} s is {} cm from the leader",
+                rho(st, r)
+            );
+        }
+    }
+}
+
+/// What summary.json and the agents' reports say of the host faults.
+fn check_reports(run: &Path, origin: &str) {
+    let sum = summary(run);
+    let host_faults = sum["host_faults"]
+        .as_array()
+        .expect("summary.json → host_faults");
+    let seen: Vec<(&str, &str)> = host_faults
+        .iter()
+        .map(|h| {
+            (
+                h["host"].as_str().unwrap_or(""),
+                h["action"].as_str().unwrap_or(""),
+            )
+        })
+        .collect();
+    assert_eq!(
+        seen,
+        [
+            ("shelf-a", "partition"),
+            ("shelf-b", "kill"),
+            ("shelf-a", "heal")
+        ]
+    );
+    for h in host_faults {
+        assert_eq!(h["origin"], origin, "{h}");
+        assert_eq!(h["robots"].as_array().map(Vec::len), Some(3), "{h}");
+        let revives = h["action"] == "heal";
+        for key in ["all_braking_at", "all_at_rest_at"] {
+            assert_eq!(h[key].is_number(), !revives, "{key} of {h}");
+        }
+        assert_eq!(h["all_rejoined_at"].is_number(), revives, "{h}");
+    }
+    // One record per robot of the host, named with it.
+    let per_robot = sum["faults"]
+        .as_array()
+        .map_or(0, |f| f.iter().filter(|f| f["host"].is_string()).count());
+    assert_eq!(per_robot, 9);
+    // The first host's agent dropped what it had for shelf-a while cut; shelf-b's agent died
+    // with its host and wrote nothing.
+    let base: common::report::BridgeReport = serde_json::from_str(
+        &std::fs::read_to_string(run.join("bridge/base.json")).expect("the base agent's report"),
+    )
+    .expect("a bridge report");
+    let cut: u64 = base
+        .links
+        .iter()
+        .filter(|l| l.peer == "shelf-a")
+        .map(|l| l.counters.dropped_cut)
+        .sum();
+    assert!(
+        cut > 0,
+        "nothing dropped while shelf-a was cut: {:?}",
+        base.links
+    );
+    assert!(!run.join("bridge/shelf-b.json").exists());
+    let hosts: Vec<&str> = sum["hosts"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|h| h["host"].as_str())
+        .collect();
+    assert_eq!(hosts, ["base", "shelf-a", "shelf-c"]);
+}
+
+/// Contract: in lockstep, a partition of 5 s and the kill of a host in one run: the cut-off
+/// and the dead robots brake and come to rest, the other shelf keeps the ring, the healed
+/// robots rejoin within 5 s, the summary tells per host what happened, and nothing is left on
+/// any host.
+#[test]
+fn a_partition_and_a_host_kill_in_one_lockstep_run() {
+    let dir = TestDir::new("host-faults-lockstep");
+    let run = dir.run_dir("run");
+    let text = format!("{}{}", four_hosts(), scheduled_faults());
+    let ran = run_scenario(&dir.file("faults.toml", &text), &run, &[]).expect_success();
+    assert!(
+        ran.stdout()
+            .contains("host fault shelf-a partition (scenario) at 10.00 s"),
+        "{}",
+        ran.describe()
+    );
+    check_trajectory(&run, (PARTITION, KILL, HEAL));
+    check_reports(&run, "scenario");
+    assert_clean(&run);
+}
+
+/// The simulated time of the last logged step of a running run.
+fn logged_until(run: &Path) -> f64 {
+    let text = std::fs::read_to_string(run.join("trajectory.csv")).unwrap_or_default();
+    text.lines()
+        .rev()
+        .find_map(|l| l.split(',').next()?.parse().ok())
+        .unwrap_or(0.0)
+}
+
+fn wait_until_logged(run: &Path, t: f64) {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while logged_until(run) < t {
+        assert!(Instant::now() < deadline, "the run never reached {t} s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn by_hand(run: &Path, action: &str, target: &str) -> Ran {
+    let mut c = ringleader();
+    c.args([action, target, "--run"]).arg(run);
+    run_cmd(c, Some(run))
+}
+
+/// The time a hand-made fault took effect, from the command's answer ("… at t = 10.003 s").
+fn took_effect(r: Ran) -> f64 {
+    let out = r.expect_success().stdout();
+    out.rsplit("t = ")
+        .next()
+        .and_then(|t| t.trim().trim_end_matches('s').trim().parse().ok())
+        .unwrap_or_else(|| panic!("no time in {out}"))
+}
+
+/// Contract: the same faults by hand into a realtime run (`ringleader partition|heal|kill
+/// host:NAME`) do the same; a host fault that does not apply is refused with a reason.
+#[test]
+fn host_faults_by_hand_in_a_realtime_run() {
+    let dir = TestDir::new("host-faults-hand");
+    let run = dir.run_dir("run");
+    let child = spawn_run(
+        &dir.file("hand.toml", &four_hosts()),
+        &run,
+        &["--clock", "realtime"],
+    );
+    wait_until_logged(&run, PARTITION);
+    let stop = by_hand(&run, "stop", "host:shelf-a");
+    assert_eq!(stop.out.status.code(), Some(2), "{}", stop.describe());
+    assert!(
+        stop.stderr().contains("kill, partition and heal"),
+        "{}",
+        stop.describe()
+    );
+    let base = by_hand(&run, "partition", "host:base");
+    assert!(
+        base.stderr().contains("station's host"),
+        "{}",
+        base.describe()
+    );
+    let partition = took_effect(by_hand(&run, "partition", "host:shelf-a"));
+    let again = by_hand(&run, "partition", "host:shelf-a");
+    assert!(
+        !again.out.status.success(),
+        "a second partition is refused: {}",
+        again.describe()
+    );
+    wait_until_logged(&run, partition + 2.0);
+    let kill = took_effect(by_hand(&run, "kill", "host:shelf-b"));
+    wait_until_logged(&run, partition + 5.0);
+    let heal = took_effect(by_hand(&run, "heal", "host:shelf-a"));
+    let out = child.wait_with_output().expect("the run ends");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    check_trajectory(&run, (partition, kill, heal));
+    check_reports(&run, "hand");
+    assert_clean(&run);
+}

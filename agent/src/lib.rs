@@ -13,6 +13,7 @@
 
 mod control;
 mod inbound;
+mod launcher;
 pub mod links;
 mod presence;
 
@@ -94,6 +95,9 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
     let crossings = bridge::route::crossings(&s);
     let session = open_session(o)?;
     let presence = presence::Presence::declare(&session, &hosts.run, &o.host)?;
+    // Declared before the peers are awaited: once the first host's agent is ready, the station
+    // can launch this host's processes.
+    let _launcher = launcher::Launcher::start(&session, &hosts, o.run_dir.clone(), &s)?;
     let node = ipc::create_node(&rc.config, &format!("agent-{}", o.host))?;
     let relay = common::services::relay().subscriber(&node, &rc.limits)?;
     let mut outs = links::outbounds(&crossings, &hosts, &node, &rc.limits)?;

@@ -8,13 +8,27 @@ use zenoh::config::EndPoint;
 
 /// A peer configuration listening on `listen` and connecting to `connect`, and nothing else.
 pub fn config(listen: &[EndPoint], connect: &[EndPoint]) -> Result<zenoh::Config, BridgeError> {
+    with_mode("peer", listen, connect)
+}
+
+/// A client of the peer at `connect`: the station's session, which reaches every agent through
+/// the first host's (a peer routes for its clients).
+pub fn client(connect: &[EndPoint]) -> Result<zenoh::Config, BridgeError> {
+    with_mode("client", &[], connect)
+}
+
+fn with_mode(
+    mode: &str,
+    listen: &[EndPoint],
+    connect: &[EndPoint],
+) -> Result<zenoh::Config, BridgeError> {
     let mut c = zenoh::Config::default();
     let list = |eps: &[EndPoint]| {
         let quoted: Vec<String> = eps.iter().map(|e| format!("\"{e}\"")).collect();
         format!("[{}]", quoted.join(", "))
     };
     let settings = [
-        ("mode", "\"peer\"".to_string()),
+        ("mode", format!("\"{mode}\"")),
         ("listen/endpoints", list(listen)),
         ("connect/endpoints", list(connect)),
         ("scouting/multicast/enabled", "false".into()),

@@ -11,6 +11,7 @@
 //! - [`latency`]: bare Zenoh 1 → N latency, the baseline of a bridged hop.
 
 pub mod config;
+pub mod exec;
 pub mod keys;
 pub mod latency;
 pub mod link;

@@ -12,8 +12,8 @@
 
 use bytemuck::{Pod, Zeroable};
 use common::messages::{
-    all_finite, liveness, Command, FleetHeader, LeaderState, Neighbours, Pose, ProcessEntry,
-    RingNote, MAX_NEIGHBOURS,
+    all_finite, liveness, Command, ExecOrder, FleetHeader, LeaderState, Neighbours, Pose,
+    ProcessEntry, ProcessReport, RingNote, MAX_NEIGHBOURS,
 };
 use hmac::{Hmac, Mac};
 use iceoryx2::prelude::ZeroCopySend;
@@ -25,7 +25,7 @@ pub const MAGIC: u32 = u32::from_le_bytes(*b"RLZB");
 
 /// The bridge protocol's version: bump it with any change of the header, of a bridged message's
 /// layout or of the tag.
-pub const VERSION: u16 = 2;
+pub const VERSION: u16 = 3;
 
 pub const TAG_LEN: usize = 16;
 
@@ -142,6 +142,52 @@ impl Wire for RingNote {
     }
 }
 
+impl Wire for ExecOrder {
+    const KIND: u16 = 7;
+    const NAME: &'static str = "ExecOrder";
+    fn finite(&self) -> bool {
+        true
+    }
+    fn robot(&self) -> Option<u32> {
+        None
+    }
+    fn check_fields(&self) -> Result<(), DecodeError> {
+        let code = |field, value| DecodeError::Code {
+            name: Self::NAME,
+            field,
+            value,
+        };
+        if self.op > common::messages::exec_op::LAST {
+            return Err(code("op", self.op));
+        }
+        if self.batch > 1 {
+            return Err(code("batch", self.batch));
+        }
+        Ok(())
+    }
+}
+
+impl Wire for ProcessReport {
+    const KIND: u16 = 8;
+    const NAME: &'static str = "ProcessReport";
+    fn finite(&self) -> bool {
+        self.cpu_seconds.is_finite() && self.wall_seconds.is_finite()
+    }
+    fn robot(&self) -> Option<u32> {
+        None
+    }
+    fn check_fields(&self) -> Result<(), DecodeError> {
+        if self.kind > common::messages::process_report::LAST {
+            return Err(DecodeError::Code {
+                name: Self::NAME,
+                field: "kind",
+                value: self.kind,
+            });
+        }
+        Ok(())
+    }
+}
+
 /// `Header::kind` of `station/fleet`: its header, then one `ProcessEntry` per robot and the
 /// tracker (a slice, so not a `Wire` type of a fixed size).
 pub const FLEET_KIND: u16 = 6;
@@ -188,6 +234,12 @@ pub enum DecodeError {
     UnknownRobot { robot: u32, robots: usize },
     #[error("robot {robot} on the service of robot {expected}")]
     WrongRobot { robot: u32, expected: usize },
+    #[error("{name}.{field} = {value}: not one this ringleader knows")]
+    Code {
+        name: &'static str,
+        field: &'static str,
+        value: u32,
+    },
 }
 
 /// Which counter a refused message adds to.
@@ -207,7 +259,8 @@ impl DecodeError {
             | DecodeError::Kind { .. }
             | DecodeError::Count { .. }
             | DecodeError::Ring { .. }
-            | DecodeError::Liveness { .. } => Dropped::Size,
+            | DecodeError::Liveness { .. }
+            | DecodeError::Code { .. } => Dropped::Size,
             DecodeError::Magic { .. } | DecodeError::Version { .. } => Dropped::Version,
             DecodeError::ForeignHost { .. } | DecodeError::Tag { .. } => Dropped::Foreign,
             DecodeError::NonFinite { .. } => Dropped::Nan,

@@ -7,6 +7,7 @@ pub mod doorbell;
 pub mod id;
 pub mod ipc;
 pub mod latency;
+pub mod launch;
 pub mod messages;
 pub mod mission;
 pub mod placement;

@@ -92,6 +92,81 @@ impl RingNote {
     pub const STATION: u32 = u32::MAX;
 }
 
+/// The station's order to the agent of another host about one of that host's processes
+/// (docs/hosts.md, "The agent launches its host's processes"). It crosses Zenoh only, sealed
+/// with the first host's key, so that no one but the station orders an agent.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable,
+)]
+#[repr(C)]
+#[type_name("ExecOrder")]
+pub struct ExecOrder {
+    /// Matches the answer to the order.
+    pub id: u64,
+    /// `exec_op`.
+    pub op: u32,
+    /// The process, as a fleet member's index (plant 0, tracker 1, robot `r` at `2 + r`).
+    pub member: u32,
+    /// The signal of `exec_op::SIGNAL`.
+    pub signal: i32,
+    /// `exec_op::LAUNCH`: 1 to start it under SCHED_BATCH (lockstep).
+    pub batch: u32,
+    /// `exec_op::LAUNCH`: the CPUs it may run on, one bit per CPU; 0 for any.
+    pub cpus: u64,
+}
+
+pub mod exec_op {
+    pub const LAUNCH: u32 = 0;
+    /// Signal its process group.
+    pub const SIGNAL: u32 = 1;
+    /// SIGKILL, and answer once it is reaped.
+    pub const KILL: u32 = 2;
+    /// SIGSTOP, and answer once the kernel reports it stopped.
+    pub const STOP: u32 = 3;
+    /// SIGCONT, and answer once the kernel reports it running.
+    pub const CONTINUE: u32 = 4;
+    pub const LAST: u32 = CONTINUE;
+}
+
+/// What an agent says about one process of its host: the answer to an `ExecOrder` (same `id`),
+/// or, with `id` 0, that the process exited.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable,
+)]
+#[repr(C)]
+#[type_name("ProcessReport")]
+pub struct ProcessReport {
+    pub id: u64,
+    /// `process_report`.
+    pub kind: u32,
+    pub member: u32,
+    pub pid: u32,
+    /// `EXITED`: the raw wait status.
+    pub status: i32,
+    /// `EXITED`: the CPU it last ran on, −1 if unknown.
+    pub last_cpu: i32,
+    pub _pad: u32,
+    /// `EXITED`: from wait4.
+    pub cpu_seconds: f64,
+    pub wall_seconds: f64,
+    pub peak_rss_kib: u64,
+    pub voluntary_switches: u64,
+    pub involuntary_switches: u64,
+    /// `LAUNCHED`: the CPUs it may run on, one bit per CPU.
+    pub cpus: u64,
+}
+
+pub mod process_report {
+    pub const LAUNCHED: u32 = 0;
+    pub const SIGNALLED: u32 = 1;
+    pub const STOPPED: u32 = 2;
+    pub const CONTINUED: u32 = 3;
+    pub const EXITED: u32 = 4;
+    /// The order could not be carried out (not this host's process, not running, …).
+    pub const REFUSED: u32 = 5;
+    pub const LAST: u32 = REFUSED;
+}
+
 /// `PauseAt::tick` of the station's request to pause at the next tick (a fault made by hand).
 pub const HAND_PAUSE: u64 = u64::MAX;
 
@@ -434,6 +509,16 @@ mod tests {
             center @ 0, semi_axes @ 16, k @ 32, b @ 40, omega @ 48, kind @ 56, _pad @ 60,
         );
         layout!(RecorderProgress, size 8, tick @ 0);
+        layout!(
+            ExecOrder, size 32,
+            id @ 0, op @ 8, member @ 12, signal @ 16, batch @ 20, cpus @ 24,
+        );
+        layout!(
+            ProcessReport, size 80,
+            id @ 0, kind @ 8, member @ 12, pid @ 16, status @ 20, last_cpu @ 24, _pad @ 28,
+            cpu_seconds @ 32, wall_seconds @ 40, peak_rss_kib @ 48, voluntary_switches @ 56,
+            involuntary_switches @ 64, cpus @ 72,
+        );
         // ProcessEntry holds only u32s.
         assert_eq!(core::mem::size_of::<ProcessEntry>(), 8);
         assert_eq!(core::mem::align_of::<ProcessEntry>(), 4);

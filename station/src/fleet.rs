@@ -4,11 +4,16 @@
 
 pub use common::domain::{cleanup_dead_nodes, CleanupReport, Domain};
 use common::id::ProcessId;
+use common::launch::{self, Confine, Used};
+use common::messages::{exec_op, process_report, ExecOrder, ProcessReport};
 use common::process::{files, RunError};
-use std::os::unix::process::CommandExt;
+use std::os::unix::process::ExitStatusExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::ExitStatus;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+pub use common::launch::bin_dir;
 
 /// How a member is named: its log file, its line in `pids.json` and in errors. A run's members
 /// are its processes (`ProcessId`); the benchmark's peers are named by role (`String`).
@@ -20,7 +25,12 @@ pub struct Member<K = ProcessId> {
     pub id: K,
     pub binary: String,
     pub args: Vec<String>,
-    pub child: Option<Child>,
+    /// Started at least once.
+    pub launched: bool,
+    /// The host whose agent launches it (docs/hosts.md); None: the station does.
+    pub host: Option<usize>,
+    /// Its index in the fleet, which names it in an order to an agent.
+    pub member_index: u32,
     pub pid: Option<u32>,
     pub exit: Option<ExitStatus>,
     pub started: Instant,
@@ -48,13 +58,7 @@ pub struct Usage {
     pub involuntary_switches: u64,
 }
 
-/// The CPU `pid` last ran on (`/proc/<pid>/stat`, field 39).
-pub fn last_cpu(pid: u32) -> Option<usize> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // The command name (field 2) may hold spaces; the fields after it are plain.
-    let after = stat.rsplit_once(')')?.1;
-    after.split_whitespace().nth(36)?.parse().ok()
-}
+pub use common::launch::last_cpu;
 
 /// Blocks until `pid` reports the state `flag` asks for. Returns the exit status when the
 /// process ended instead (it is reaped then).
@@ -76,56 +80,38 @@ fn wait_state(pid: i32, flag: i32, is: fn(i32) -> bool) -> Option<ExitStatus> {
     }
 }
 
-/// True when `pid` has exited and waits to be reaped.
-fn exited(pid: u32) -> bool {
-    // SAFETY: siginfo_t is plain data that waitid fills in; WNOWAIT leaves the child unreaped.
-    unsafe {
-        let mut info: libc::siginfo_t = std::mem::zeroed();
-        libc::waitid(
-            libc::P_PID,
-            pid,
-            &mut info,
-            libc::WEXITED | libc::WNOHANG | libc::WNOWAIT,
-        ) == 0
-            && info.si_pid() == pid as i32
-    }
-}
-
-/// Reaps `pid` if it has exited, with its resource usage.
-fn reap(pid: u32, block: bool) -> Option<(ExitStatus, libc::rusage)> {
-    use std::os::unix::process::ExitStatusExt;
-    let mut status = 0;
-    // SAFETY: rusage is plain data that wait4 fills in.
-    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
-    let flags = if block { 0 } else { libc::WNOHANG };
-    loop {
-        // SAFETY: waits only on our own child.
-        let r = unsafe { libc::wait4(pid as i32, &mut status, flags, &mut ru) };
-        if r == -1 && std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
-            continue;
-        }
-        return (r == pid as i32).then(|| (ExitStatus::from_raw(status), ru));
-    }
-}
-
 impl<K> Member<K> {
     pub fn alive(&self) -> bool {
-        self.child.is_some() && self.exit.is_none()
+        self.launched && self.exit.is_none()
     }
 
-    fn finish(&mut self, st: ExitStatus, ru: libc::rusage) {
-        let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-        let cpu = tv(ru.ru_utime) + tv(ru.ru_stime);
+    fn finish(&mut self, st: ExitStatus, used: Used) {
         let wall = self.started.elapsed().as_secs_f64();
+        self.finish_with(st, used, wall);
+    }
+
+    fn finish_with(&mut self, st: ExitStatus, used: Used, wall: f64) {
         self.exit = Some(st);
         self.usage = Some(Usage {
-            cpu_seconds: cpu,
+            cpu_seconds: used.cpu_seconds,
             wall_seconds: wall,
-            cpu_percent: 100.0 * cpu / wall.max(1e-9),
-            peak_rss_kib: ru.ru_maxrss.max(0) as u64,
-            voluntary_switches: ru.ru_nvcsw.max(0) as u64,
-            involuntary_switches: ru.ru_nivcsw.max(0) as u64,
+            cpu_percent: 100.0 * used.cpu_seconds / wall.max(1e-9),
+            peak_rss_kib: used.peak_rss_kib,
+            voluntary_switches: used.voluntary_switches,
+            involuntary_switches: used.involuntary_switches,
         });
+    }
+
+    /// An exit its host's agent reported.
+    fn finish_remote(&mut self, r: &ProcessReport) {
+        let used = Used {
+            cpu_seconds: r.cpu_seconds,
+            peak_rss_kib: r.peak_rss_kib,
+            voluntary_switches: r.voluntary_switches,
+            involuntary_switches: r.involuntary_switches,
+        };
+        self.last_cpu = usize::try_from(r.last_cpu).ok();
+        self.finish_with(ExitStatus::from_raw(r.status), used, r.wall_seconds);
     }
 }
 
@@ -149,18 +135,13 @@ pub struct Fleet<K: MemberId = ProcessId> {
     policy: Policy,
     /// Affinity was asked for and did not take (a restricted cgroup): warned once.
     affinity_warned: bool,
+    /// The line to the agents that launch the members of other hosts.
+    remote: Option<Arc<bridge::exec::ExecClient>>,
 }
 
-/// Where the sibling binaries live: next to `ringleader` itself.
-pub fn bin_dir() -> Result<PathBuf, RunError> {
-    let exe = std::env::current_exe().map_err(RunError::io("locating the ringleader binary"))?;
-    exe.parent()
-        .map(Path::to_path_buf)
-        .ok_or_else(|| RunError::Io {
-            what: format!("the ringleader binary {} has no folder", exe.display()),
-            source: std::io::ErrorKind::NotFound.into(),
-        })
-}
+/// How long an order to an agent waits for its answer: a launch may first wait for the
+/// station's session to learn of the agent.
+const ORDER_TIMEOUT: Duration = Duration::from_secs(10);
 
 impl<K: MemberId> Fleet<K> {
     pub fn new(run_dir: &Path) -> Result<Self, RunError> {
@@ -174,6 +155,7 @@ impl<K: MemberId> Fleet<K> {
             plan: None,
             policy: Policy::Normal,
             affinity_warned: false,
+            remote: None,
         })
     }
 
@@ -188,7 +170,9 @@ impl<K: MemberId> Fleet<K> {
             id,
             binary: binary.to_string(),
             args,
-            child: None,
+            launched: false,
+            host: None,
+            member_index: u32::MAX,
             pid: None,
             exit: None,
             started: Instant::now(),
@@ -200,62 +184,46 @@ impl<K: MemberId> Fleet<K> {
         });
     }
 
+    /// Hands the members for which `host_of` names a host to that host's agent.
+    pub fn launch_through(
+        &mut self,
+        client: Arc<bridge::exec::ExecClient>,
+        host_of: impl Fn(&K) -> Option<(usize, u32)>,
+    ) {
+        for m in &mut self.members {
+            if let Some((h, member)) = host_of(&m.id) {
+                m.host = Some(h);
+                m.member_index = member;
+            }
+        }
+        self.remote = Some(client);
+    }
+
+    fn cpus_of(&self, index: usize) -> Option<Vec<usize>> {
+        let name = self.members[index].id.to_string();
+        self.plan.as_ref().and_then(|p| p.cpus_of(&name))
+    }
+
     pub fn spawn(&mut self, index: usize) -> Result<(), RunError> {
+        let cpus = self.cpus_of(index);
+        let how = Confine {
+            cpus: cpus.clone(),
+            batch: self.policy == Policy::Batch,
+        };
+        let (pid, got) = match self.members[index].host {
+            Some(h) => self.launch_remote(index, h, &how)?,
+            None => {
+                let m = &self.members[index];
+                let log = self.log_dir.join(format!("{}.log", m.id));
+                let exe = self.bin_dir.join(&m.binary);
+                let pid = launch::spawn(&exe, &m.args, &log, &how)?.id();
+                let got = common::placement::affinity_of(pid as i32).unwrap_or_default();
+                (pid, got)
+            }
+        };
         let m = &mut self.members[index];
-        let exe = self.bin_dir.join(&m.binary);
-        if !exe.exists() {
-            return Err(RunError::ChildFailed(format!(
-                "{} not found next to ringleader (build the whole workspace: cargo build --release)",
-                exe.display()
-            )));
-        }
-        let log_path = self.log_dir.join(format!("{}.log", m.id));
-        let log = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&log_path)
-            .map_err(RunError::io(format!("opening {}", log_path.display())))?;
-        let log2 = log
-            .try_clone()
-            .map_err(RunError::io("duplicating a log file"))?;
-        let cpus = self
-            .plan
-            .as_ref()
-            .and_then(|p| p.cpus_of(&m.id.to_string()));
-        let set = cpus.as_deref().map(common::placement::cpu_set);
-        let policy = self.policy;
-        let mut cmd = Command::new(&exe);
-        cmd.args(&m.args)
-            .stdin(Stdio::null())
-            .stdout(log)
-            .stderr(log2)
-            .process_group(0);
-        // SAFETY: only async-signal-safe calls between fork and exec. The robots must not
-        // outlive a station that was SIGKILLed.
-        unsafe {
-            let station = std::process::id() as libc::pid_t;
-            cmd.pre_exec(move || {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
-                // The station may have died before prctl took effect.
-                if libc::getppid() != station {
-                    libc::_exit(1);
-                }
-                // Failures are seen by the station afterwards (affinity_of), which warns.
-                if let Some(set) = &set {
-                    libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set);
-                }
-                if policy == Policy::Batch {
-                    let param = libc::sched_param { sched_priority: 0 };
-                    libc::sched_setscheduler(0, libc::SCHED_BATCH, &param);
-                }
-                Ok(())
-            });
-        }
-        let child = cmd
-            .spawn()
-            .map_err(RunError::io(format!("starting {}", exe.display())))?;
-        m.pid = Some(child.id());
-        m.cpus = common::placement::affinity_of(child.id() as i32).unwrap_or_default();
+        m.pid = Some(pid);
+        m.cpus = got;
         if let (Some(want), false) = (&cpus, self.affinity_warned) {
             if *want != m.cpus {
                 tracing::warn!(
@@ -267,7 +235,7 @@ impl<K: MemberId> Fleet<K> {
                 self.affinity_warned = true;
             }
         }
-        m.child = Some(child);
+        m.launched = true;
         m.exit = None;
         m.stopped = false;
         m.exited_unseen = false;
@@ -275,8 +243,105 @@ impl<K: MemberId> Fleet<K> {
         Ok(())
     }
 
+    /// Asks host `h`'s agent to launch member `index`: its pid and CPUs.
+    fn launch_remote(
+        &self,
+        index: usize,
+        h: usize,
+        how: &Confine,
+    ) -> Result<(u32, Vec<usize>), RunError> {
+        let order = ExecOrder {
+            op: exec_op::LAUNCH,
+            batch: how.batch as u32,
+            cpus: how.cpus.as_deref().map_or(0, launch::cpu_mask),
+            ..self.order_of(index)
+        };
+        let id = &self.members[index].id;
+        let r = self
+            .order(h, order)
+            .map_err(|e| RunError::PeerLost(format!("launching {id} on host {h}'s agent: {e}")))?;
+        if r.kind != process_report::LAUNCHED {
+            return Err(RunError::ChildFailed(format!(
+                "host {h}'s agent did not launch {id}; see its log in logs/"
+            )));
+        }
+        Ok((r.pid, launch::cpus_of_mask(r.cpus)))
+    }
+
+    fn order_of(&self, index: usize) -> ExecOrder {
+        ExecOrder {
+            member: self.members[index].member_index,
+            ..Default::default()
+        }
+    }
+
+    fn order(&self, h: usize, order: ExecOrder) -> Result<ProcessReport, bridge::BridgeError> {
+        match &self.remote {
+            Some(c) => c.order(h, order, ORDER_TIMEOUT),
+            None => Err(bridge::BridgeError::NoKey(h)),
+        }
+    }
+
+    /// Sends member `index` (on host `h`) an order; its answer, or None when the agent cannot
+    /// be reached (a killed host), which is logged.
+    fn order_remote(&self, index: usize, h: usize, op: u32, signal: i32) -> Option<ProcessReport> {
+        let order = ExecOrder {
+            op,
+            signal,
+            ..self.order_of(index)
+        };
+        match self.order(h, order) {
+            Ok(r) if r.kind != process_report::REFUSED => Some(r),
+            Ok(_) => None,
+            Err(e) => {
+                tracing::warn!(process = %self.members[index].id, error = %e, "an order to an agent failed");
+                None
+            }
+        }
+    }
+
+    /// Takes the exits the agents reported since the last call.
+    fn absorb_exits(&mut self) {
+        let Some(c) = &self.remote else { return };
+        for (h, r) in c.take_exits() {
+            let m = self
+                .members
+                .iter_mut()
+                .find(|m| m.host == Some(h) && m.pid == Some(r.pid) && m.exit.is_none());
+            if let Some(m) = m {
+                m.finish_remote(&r);
+                m.exited_unseen = true;
+            }
+        }
+    }
+
+    /// Member `index` of host `h` is gone with its agent (a killed host): reaped if it came
+    /// to the station (a subreaper, on an emulated host), else taken as SIGKILLed.
+    fn forget_remote(&mut self, index: usize) {
+        let m = &mut self.members[index];
+        match m.pid.and_then(|pid| launch::reap(pid, true)) {
+            Some((st, used)) => m.finish(st, used),
+            None => m.finish(ExitStatus::from_raw(libc::SIGKILL), Used::default()),
+        }
+    }
+
+    /// What an order to member `index` answered, applied: a stop, a continue or an exit.
+    fn note_report(&mut self, index: usize, r: Option<ProcessReport>) {
+        let m = &mut self.members[index];
+        match r.map(|r| (r.kind, r)) {
+            Some((process_report::STOPPED, _)) => m.stopped = true,
+            Some((process_report::CONTINUED, _)) => m.stopped = false,
+            Some((process_report::EXITED, r)) => {
+                m.finish_remote(&r);
+                m.exited_unseen = true;
+            }
+            _ => {}
+        }
+    }
+
     /// Reaps children that have exited; returns the indices that just did.
     pub fn poll(&mut self) -> Vec<usize> {
+        self.absorb_exits();
         let mut out = vec![];
         for (i, m) in self.members.iter_mut().enumerate() {
             if m.exited_unseen {
@@ -284,16 +349,16 @@ impl<K: MemberId> Fleet<K> {
                 out.push(i);
                 continue;
             }
-            if m.exit.is_some() {
+            if m.exit.is_some() || m.host.is_some() {
                 continue;
             }
             if let Some(pid) = m.pid {
-                if exited(pid) {
+                if launch::exited(pid) {
                     // Its /proc entry goes when it is reaped.
                     m.last_cpu = last_cpu(pid);
                 }
-                if let Some((st, ru)) = reap(pid, false) {
-                    m.finish(st, ru);
+                if let Some((st, used)) = launch::reap(pid, false) {
+                    m.finish(st, used);
                     out.push(i);
                 }
             }
@@ -302,6 +367,10 @@ impl<K: MemberId> Fleet<K> {
     }
 
     pub fn signal(&self, index: usize, sig: i32) {
+        if let (Some(h), true) = (self.members[index].host, self.members[index].alive()) {
+            self.order_remote(index, h, exec_op::SIGNAL, sig);
+            return;
+        }
         if let (Some(pid), true) = (self.members[index].pid, self.members[index].alive()) {
             // The child leads its own process group; signal the group.
             // SAFETY: kill has no memory effects.
@@ -312,7 +381,7 @@ impl<K: MemberId> Fleet<K> {
     /// SIGTERM to everyone still alive, `grace` to exit, then SIGKILL; every child is reaped.
     pub fn stop_all(&mut self, grace: Duration) {
         for m in &mut self.members {
-            if m.alive() {
+            if m.alive() && m.host.is_none() {
                 m.last_cpu = m.pid.and_then(last_cpu);
             }
         }
@@ -326,12 +395,15 @@ impl<K: MemberId> Fleet<K> {
             std::thread::sleep(Duration::from_millis(10));
         }
         for i in 0..self.members.len() {
+            if self.members[i].host.is_some() {
+                self.kill_and_reap(i);
+            }
             self.signal(i, libc::SIGKILL);
         }
         for m in &mut self.members {
-            if m.exit.is_none() {
-                if let Some((st, ru)) = m.pid.and_then(|pid| reap(pid, true)) {
-                    m.finish(st, ru);
+            if m.exit.is_none() && m.launched {
+                if let Some((st, used)) = m.pid.and_then(|pid| launch::reap(pid, true)) {
+                    m.finish(st, used);
                 }
             }
         }
@@ -342,11 +414,27 @@ impl<K: MemberId> Fleet<K> {
         if !self.members[index].alive() {
             return;
         }
+        if let Some(h) = self.members[index].host {
+            match self.order_remote(index, h, exec_op::KILL, 0) {
+                Some(r) if r.kind == process_report::EXITED => {
+                    self.members[index].finish_remote(&r)
+                }
+                _ => self.forget_remote(index),
+            }
+            return;
+        }
         self.signal(index, libc::SIGCONT);
         self.signal(index, libc::SIGKILL);
         let m = &mut self.members[index];
-        if let Some((st, ru)) = m.pid.and_then(|pid| reap(pid, true)) {
-            m.finish(st, ru);
+        if let Some((st, used)) = m.pid.and_then(|pid| launch::reap(pid, true)) {
+            m.finish(st, used);
+        }
+    }
+
+    /// Member `index` died with its host's agent: it is taken as gone, and reaped if it can be.
+    pub fn lost_with_host(&mut self, index: usize) {
+        if self.members[index].alive() {
+            self.forget_remote(index);
         }
     }
 
@@ -355,6 +443,10 @@ impl<K: MemberId> Fleet<K> {
     pub fn stop_and_wait(&mut self, index: usize) {
         if !self.members[index].alive() || self.members[index].stopped {
             return;
+        }
+        if let Some(h) = self.members[index].host {
+            let r = self.order_remote(index, h, exec_op::STOP, 0);
+            return self.note_report(index, r);
         }
         self.signal(index, libc::SIGSTOP);
         if let Some(pid) = self.members[index].pid {
@@ -368,6 +460,10 @@ impl<K: MemberId> Fleet<K> {
     pub fn continue_and_wait(&mut self, index: usize) {
         if !self.members[index].alive() || !self.members[index].stopped {
             return;
+        }
+        if let Some(h) = self.members[index].host {
+            let r = self.order_remote(index, h, exec_op::CONTINUE, 0);
+            return self.note_report(index, r);
         }
         self.signal(index, libc::SIGCONT);
         if let Some(pid) = self.members[index].pid {
@@ -389,13 +485,17 @@ impl<K: MemberId> Fleet<K> {
 
     /// Reaps member `index` alone if it has exited.
     pub fn poll_one(&mut self, index: usize) -> bool {
+        self.absorb_exits();
         let m = &mut self.members[index];
         if m.exit.is_some() {
             return true;
         }
-        match m.pid.and_then(|pid| reap(pid, false)) {
-            Some((st, ru)) => {
-                m.finish(st, ru);
+        if m.host.is_some() {
+            return false;
+        }
+        match m.pid.and_then(|pid| launch::reap(pid, false)) {
+            Some((st, used)) => {
+                m.finish(st, used);
                 m.exited_unseen = true;
                 true
             }

@@ -18,6 +18,8 @@ pub struct Agents {
     pub fleet: Fleet<String>,
     /// Every host's domain, the first host's first.
     pub domains: Vec<(Domain, iceoryx2::config::Config)>,
+    /// Where the first host's agent listens.
+    endpoint: String,
 }
 
 impl Agents {
@@ -26,7 +28,12 @@ impl Agents {
         let domains = run.install_hosts(run_dir, s)?;
         let mut fleet = Fleet::new(run_dir)?;
         if s.is_one_host() {
-            return Ok(Agents { fleet, domains });
+            let endpoint = String::new();
+            return Ok(Agents {
+                fleet,
+                domains,
+                endpoint,
+            });
         }
         common::run_folder::write_host_keys(run_dir, s.hosts.iter().map(|h| h.name.as_str()))?;
         let endpoint = bridge_endpoint()?;
@@ -44,7 +51,39 @@ impl Agents {
             args.push(endpoint.clone());
             fleet.add(format!("agent-{}", h.name), "ringleader", args);
         }
-        Ok(Agents { fleet, domains })
+        Ok(Agents {
+            fleet,
+            domains,
+            endpoint,
+        })
+    }
+
+    /// The station's line to the agents, which launch the processes of their hosts; None on
+    /// one host. `on_exit` rings the station when an agent reports an exit.
+    pub fn exec_client(
+        &self,
+        s: &Scenario,
+        run_dir: &Path,
+    ) -> Result<Option<bridge::exec::ExecClient>, RunError> {
+        if self.is_empty() {
+            return Ok(None);
+        }
+        let keys = s
+            .hosts
+            .iter()
+            .map(|h| {
+                let key = common::run_folder::read_host_key(run_dir, &h.name)?;
+                Ok((h.name.clone(), bridge::HostKey::from_bytes(key)))
+            })
+            .collect::<Result<Vec<_>, RunError>>()?;
+        let run = bridge::RunKeys::new(&Domain::of_run(run_dir)?.id())?;
+        let ring = || common::doorbell::ring_own_bell(common::wake::source::CHILD);
+        Ok(Some(bridge::exec::ExecClient::open(
+            &self.endpoint,
+            &run,
+            &keys,
+            ring,
+        )?))
     }
 
     pub fn is_empty(&self) -> bool {

@@ -357,7 +357,10 @@ impl State<'_, '_, '_> {
             FaultAction::Kill => {
                 self.agents.kill(h);
                 for &m in &members {
-                    self.fleet.kill_and_reap(m);
+                    match self.fleet.members[m].host {
+                        Some(_) => self.fleet.lost_with_host(m),
+                        None => self.fleet.kill_and_reap(m),
+                    }
                     self.set_liveness(m, liveness::DOWN);
                 }
                 self.agents.cleanup_dead_nodes();
@@ -509,7 +512,8 @@ pub fn supervise(
         ClockMode::Realtime => Policy::Normal,
     };
     fleet.place(plan.clone(), policy);
-    for (id, binary, args) in member_commands(s, run_dir) {
+    for id in member_ids(s.follower_count()) {
+        let (binary, args) = common::launch::member_command(id, run_dir);
         fleet.add(id, &binary, args);
     }
     ipc::install_child_handler();
@@ -532,6 +536,7 @@ pub fn supervise(
             line: None,
         };
         st.start_agents()?;
+        st.launch_through_agents()?;
         st.line = crate::host_faults::AgentLine::open(&wake, &node, st.agents)?;
         st.start_fleet()?;
         before_start()?;
@@ -541,26 +546,6 @@ pub fn supervise(
         st.supervise_loop(&ports, progress)?;
         Ok((st.fleet, Outcome { faults: st.faults }))
     })?
-}
-
-/// Binary and arguments of every member, in member order.
-fn member_commands(s: &Scenario, run_dir: &Path) -> Vec<(ProcessId, String, Vec<String>)> {
-    let run_arg = run_dir.display().to_string();
-    member_ids(s.follower_count())
-        .into_iter()
-        .map(|id| {
-            let mut args = vec!["--run".to_string(), run_arg.clone()];
-            let binary = match id {
-                ProcessId::Follower(i) => {
-                    args.push("--id".into());
-                    args.push(i.to_string());
-                    "follower".to_string()
-                }
-                other => other.to_string(),
-            };
-            (id, binary, args)
-        })
-        .collect()
 }
 
 impl State<'_, '_, '_> {
@@ -591,6 +576,24 @@ impl State<'_, '_, '_> {
             }
         }
         self.rang.clear(ready);
+        Ok(())
+    }
+
+    /// From now on the processes of every host but the first are launched, signalled and reaped
+    /// by their host's agent. The station becomes their subreaper: a process whose agent was
+    /// killed comes to it, on an emulated host, and is reaped there.
+    fn launch_through_agents(&mut self) -> Result<(), RunError> {
+        let Some(client) = self.agents.exec_client(self.s, self.run_dir)? else {
+            return Ok(());
+        };
+        // SAFETY: prctl with an integer argument has no memory effects.
+        unsafe { libc::prctl(libc::PR_SET_CHILD_SUBREAPER, 1) };
+        let s = self.s;
+        self.fleet
+            .launch_through(std::sync::Arc::new(client), |id| {
+                let h = s.host_index_of(*id).filter(|&h| h != 0)?;
+                Some((h, id.member_index() as u32))
+            });
         Ok(())
     }
 

@@ -378,3 +378,75 @@ fn clean_after_a_killed_station_removes_every_hosts_files() {
         claim.display()
     );
 }
+
+/// The parent of a live process (`/proc/<pid>/stat`, field 4).
+fn parent_of(pid: u32) -> Option<u32> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    stat.rsplit_once(')')?
+        .1
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
+}
+
+/// Contract: the agent of a host launches that host's processes for the station: every follower
+/// of a shelf is a child of that shelf's agent, the plant, the tracker and the leader are the
+/// station's, and what a shelf's process used (from the agent's wait4) reaches the summary.
+#[test]
+fn each_agent_launches_its_hosts_processes() {
+    let dir = TestDir::new("hosts-launch");
+    let split = set(&three_hosts(), "", "duration", "4.0");
+    let split = set(&split, "summary", "settle_after", "2.0");
+    let split = set(&split, "clock", "mode", "\"realtime\"");
+    let run = dir.run_dir("run");
+    let child = spawn_run(&dir.file("three.toml", &split), &run, &[]);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while std::fs::metadata(run.join("trajectory.csv")).map_or(0, |m| m.len()) == 0 {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the run never started"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let pids: common::report::Pids =
+        serde_json::from_str(&std::fs::read_to_string(run.join("pids.json")).expect("pids.json"))
+            .expect("pids.json reads back");
+    let shelf_a = agent_pid(&run, "shelf-a") as u32;
+    let shelf_b = agent_pid(&run, "shelf-b") as u32;
+    for p in &pids.processes {
+        let want = match p.name.strip_prefix("follower-").map(|i| i.parse::<usize>()) {
+            Some(Ok(i)) if i <= 4 => shelf_a,
+            Some(Ok(_)) => shelf_b,
+            _ => pids.station,
+        };
+        let pid = p.pid.unwrap_or_else(|| panic!("{} has no pid", p.name));
+        assert_eq!(
+            parent_of(pid),
+            Some(want),
+            "the parent of {} ({pid})",
+            p.name
+        );
+    }
+    let out = child.wait_with_output().expect("the run ends");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let sum = summary(&run);
+    let used = sum["plant"]["processes"]
+        .as_array()
+        .and_then(|ps| ps.iter().find(|p| p["name"] == "follower-5"))
+        .cloned()
+        .expect("follower-5 in summary.json → plant.processes");
+    assert!(
+        used["cpu_seconds"].as_f64().is_some_and(|c| c > 0.0),
+        "{used}"
+    );
+    assert!(
+        used["peak_rss_kib"].as_u64().is_some_and(|k| k > 1024),
+        "{used}"
+    );
+    assert_clean(&run);
+}

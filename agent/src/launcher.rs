@@ -37,6 +37,9 @@ struct Table {
 
 struct Shared {
     run_dir: PathBuf,
+    /// This host's iceoryx2 domain, cleaned of a process's ports once it is reaped (in a
+    /// namespace of its own nobody else can).
+    config: iceoryx2::config::Config,
     s: FleetScenario,
     here: usize,
     seals: Seals,
@@ -56,7 +59,7 @@ impl Launcher {
     pub fn start(
         session: &zenoh::Session,
         hosts: &Hosts,
-        run_dir: PathBuf,
+        (run_dir, config): (PathBuf, iceoryx2::config::Config),
         s: &FleetScenario,
     ) -> Result<Option<Self>, RunError> {
         let here = hosts.here;
@@ -73,6 +76,7 @@ impl Launcher {
         let exits = bridge::link::declare_publisher(session, rkey)?;
         let shared = Arc::new(Shared {
             run_dir,
+            config,
             s: s.clone(),
             here,
             seals,
@@ -325,6 +329,8 @@ impl Shared {
                 involuntary_switches: used.involuntary_switches,
                 cpus: 0,
             };
+            // Before anyone hears of the exit: a restart must find the old ports gone.
+            common::domain::cleanup_dead_nodes(&self.config);
             t.done.insert(pid, report);
             drop(t);
             self.changed.notify_all();

@@ -15,6 +15,7 @@ mod control;
 mod inbound;
 mod launcher;
 pub mod links;
+mod namespace;
 mod presence;
 
 use bridge::{zctx, BridgeError, HostKey, RunKeys, Sealer};
@@ -41,6 +42,8 @@ pub struct AgentOptions {
     pub listen: Vec<String>,
     /// Zenoh endpoints of other agents to connect to.
     pub connect: Vec<String>,
+    /// The network namespace to enter first (`ip netns`; emulated hosts).
+    pub netns: Option<String>,
     /// How long to wait for the agents of the hosts this one exchanges services with.
     pub timeout: Duration,
 }
@@ -58,6 +61,9 @@ struct Dest {
 }
 
 pub fn run(o: &AgentOptions) -> Result<(), RunError> {
+    if let Some(netns) = &o.netns {
+        namespace::enter(netns, &host_root(o)?)?;
+    }
     let result = serve(o);
     remove_domain_if_unused(o);
     result
@@ -82,6 +88,14 @@ fn remove_domain_if_unused(o: &AgentOptions) {
     }
 }
 
+/// This host's iceoryx2 root folder.
+fn host_root(o: &AgentOptions) -> Result<PathBuf, RunError> {
+    let s = FleetScenario::load_fleet(&o.run_dir.join(files::FLEET_SCENARIO))?;
+    let here = hosts_of(&s, o)?.here;
+    let config = ipc::load_config_at(&ipc::host_config_file(&o.run_dir, here, &o.host))?;
+    Ok(common::domain::Domain::of_config(&config).root)
+}
+
 fn serve(o: &AgentOptions) -> Result<(), RunError> {
     let s = FleetScenario::load_fleet(&o.run_dir.join(files::FLEET_SCENARIO))?;
     let hosts = hosts_of(&s, o)?;
@@ -97,7 +111,8 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
     let presence = presence::Presence::declare(&session, &hosts.run, &o.host)?;
     // Declared before the peers are awaited: once the first host's agent is ready, the station
     // can launch this host's processes.
-    let _launcher = launcher::Launcher::start(&session, &hosts, o.run_dir.clone(), &s)?;
+    let _launcher =
+        launcher::Launcher::start(&session, &hosts, (o.run_dir.clone(), rc.config.clone()), &s)?;
     let node = ipc::create_node(&rc.config, &format!("agent-{}", o.host))?;
     let relay = common::services::relay().subscriber(&node, &rc.limits)?;
     let mut outs = links::outbounds(&crossings, &hosts, &node, &rc.limits)?;

@@ -20,6 +20,10 @@ pub struct AgentArgs {
     /// The Zenoh endpoint of another host's agent, e.g. tcp/10.0.0.2:7447 (repeatable).
     #[arg(long)]
     connect: Vec<String>,
+    /// Enter this network namespace (`ip netns`), and a mount namespace with a private /dev/shm
+    /// and iceoryx2 root, before anything else (emulated hosts, made by `ringleader run`).
+    #[arg(long)]
+    netns: Option<String>,
     /// Seconds to wait for the agents of the other hosts.
     #[arg(long, default_value_t = 30.0, value_parser = positive_seconds)]
     timeout: f64,
@@ -38,6 +42,7 @@ pub fn exec(a: AgentArgs) -> Result<(), RunError> {
         host: a.host,
         listen: a.listen,
         connect: a.connect,
+        netns: a.netns,
         timeout: Duration::from_secs_f64(a.timeout),
     })
 }

@@ -18,8 +18,21 @@ pub struct Agents {
     pub fleet: Fleet<String>,
     /// Every host's domain, the first host's first.
     pub domains: Vec<(Domain, iceoryx2::config::Config)>,
-    /// Where the first host's agent listens.
+    /// Where the first host's agent listens for the station.
     endpoint: String,
+    /// The run folder, when the hosts have network namespaces (`crate::netns`) to remove.
+    netns_of: Option<std::path::PathBuf>,
+}
+
+impl Drop for Agents {
+    fn drop(&mut self) {
+        if let Some(run_dir) = self.netns_of.take() {
+            if self.fleet.members.iter().any(|m| m.alive()) {
+                self.fleet.stop_all(Duration::from_secs(3));
+            }
+            crate::netns::remove(&run_dir);
+        }
+    }
 }
 
 impl Agents {
@@ -33,10 +46,14 @@ impl Agents {
                 fleet,
                 domains,
                 endpoint,
+                netns_of: None,
             });
         }
         common::run_folder::write_host_keys(run_dir, s.hosts.iter().map(|h| h.name.as_str()))?;
-        let endpoint = bridge_endpoint()?;
+        let port = free_port()?;
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let nets = crate::netns::create(run_dir, &run.id(), s.hosts.len());
+        let links = links_of(nets.as_deref(), s.hosts.len(), port);
         for (i, h) in s.hosts.iter().enumerate() {
             let mut args = vec![
                 "agent".to_string(),
@@ -47,15 +64,21 @@ impl Agents {
                 "--timeout".into(),
                 AGENT_TIMEOUT.to_string(),
             ];
-            args.push(if i == 0 { "--listen" } else { "--connect" }.into());
-            args.push(endpoint.clone());
+            args.extend(links[i].clone());
             fleet.add(format!("agent-{}", h.name), "ringleader", args);
         }
+        let netns_of = nets.map(|_| run_dir.to_path_buf());
         Ok(Agents {
             fleet,
             domains,
             endpoint,
+            netns_of,
         })
+    }
+
+    /// Whether the hosts but the first run in network namespaces of their own.
+    pub fn namespaced(&self) -> bool {
+        self.netns_of.is_some()
     }
 
     /// The station's line to the agents, which launch the processes of their hosts; None on
@@ -118,7 +141,14 @@ impl Agents {
     /// Removes what dead nodes left in every host's domain (a restarted process must not trip
     /// over its predecessor's ports, whichever host it runs on).
     pub fn cleanup_dead_nodes(&self) {
-        for (_, config) in &self.domains {
+        // A host in a namespace of its own has a private /dev/shm and iceoryx2 root: its agent
+        // cleans up there.
+        let hosts = if self.namespaced() {
+            1
+        } else {
+            self.domains.len()
+        };
+        for (_, config) in self.domains.iter().take(hosts) {
             common::domain::cleanup_dead_nodes(config);
         }
     }
@@ -152,13 +182,37 @@ impl Agents {
     }
 }
 
-/// The first host's listening endpoint: a free port on loopback.
-fn bridge_endpoint() -> Result<String, RunError> {
-    let port = std::net::TcpListener::bind(("127.0.0.1", 0))
+/// A free port on loopback for the first host's agent.
+fn free_port() -> Result<u16, RunError> {
+    Ok(std::net::TcpListener::bind(("127.0.0.1", 0))
         .and_then(|l| l.local_addr())
         .map_err(RunError::io(
             "finding a free port for the first host's agent",
         ))?
-        .port();
-    Ok(format!("tcp/127.0.0.1:{port}"))
+        .port())
+}
+
+/// Each agent's Zenoh arguments: the first listens on loopback (for the station) and, with
+/// namespaces, on its end of each host's link; every other connects to it there, from inside
+/// its namespace.
+fn links_of(nets: Option<&[crate::netns::HostNet]>, hosts: usize, port: u16) -> Vec<Vec<String>> {
+    let at = |addr: &str| format!("tcp/{addr}:{port}");
+    let mut base = vec!["--listen".to_string(), at("127.0.0.1")];
+    let mut out = vec![];
+    for k in 1..hosts {
+        match nets.and_then(|n| n.get(k - 1)) {
+            Some(n) => {
+                base.extend(["--listen".to_string(), at(&n.outside)]);
+                out.push(vec![
+                    "--connect".into(),
+                    at(&n.outside),
+                    "--netns".into(),
+                    n.name.clone(),
+                ]);
+            }
+            None => out.push(vec!["--connect".into(), at("127.0.0.1")]),
+        }
+    }
+    out.insert(0, base);
+    out
 }

@@ -5,6 +5,7 @@ pub mod fleet;
 pub mod hand;
 pub mod host_faults;
 pub mod hosts;
+pub mod netns;
 pub mod placement;
 pub mod summary;
 pub mod supervisor;
@@ -440,6 +441,7 @@ pub fn clean(run_dir: &Path) -> Result<fleet::CleanupReport, RunError> {
     }
     let mut report = domain.remove_all(&config);
     placement::release_stale(&domain.id());
+    netns::remove(run_dir);
     // Every other host's domain (an emulated fleet's shelves), named in the fleet's scenario.
     let fleet = common::scenario::FleetScenario::load_fleet(&run_dir.join(files::FLEET_SCENARIO));
     for (i, h) in fleet

@@ -244,6 +244,7 @@ pub fn leftovers(run_dir: &Path) -> Vec<String> {
         }
     }
     left.extend(processes_of(run_dir));
+    left.extend(network_namespaces_of(run_dir));
     if let Ok(text) = std::fs::read_to_string(run_dir.join("pids.json")) {
         let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
         for p in v["processes"].as_array().into_iter().flatten() {
@@ -255,6 +256,32 @@ pub fn leftovers(run_dir: &Path) -> Vec<String> {
         }
     }
     left
+}
+
+/// The network namespaces of the run's hosts (`ip netns`: `rl<run id>h<k>`) still named.
+pub fn network_namespaces_of(run_dir: &Path) -> Vec<String> {
+    let Ok(d) = common::domain::Domain::of_run(run_dir) else {
+        return vec![];
+    };
+    let prefix = format!("rl{}h", d.id());
+    std::fs::read_dir("/run/netns")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| n.starts_with(&prefix))
+        .map(|n| format!("network namespace {n} still exists"))
+        .collect()
+}
+
+/// Whether this machine lets a run give each host a network namespace: root, with `ip`.
+pub fn namespaces_allowed() -> bool {
+    // SAFETY: geteuid has no preconditions.
+    let root = unsafe { libc::geteuid() } == 0;
+    root && std::process::Command::new("ip")
+        .arg("-V")
+        .output()
+        .is_ok_and(|o| o.status.success())
 }
 
 /// Live processes whose command line names `run_dir` (the fleet, the agents).

@@ -279,6 +279,7 @@ fn a_foreign_zenoh_session_cannot_command_a_robot() {
     }
     drop(publisher);
     drop(session);
+    forge_orders(&run, &endpoint, &run_id);
     let out = child.wait_with_output().expect("the run ends");
     assert!(
         out.status.success(),
@@ -296,7 +297,86 @@ fn a_foreign_zenoh_session_cannot_command_a_robot() {
     // Nothing of it was delivered: the first host published exactly what shelf-a sent.
     let sent = link(&bridge_report(&run, "shelf-a"), "robot/1/cmd", "out").counters;
     assert_eq!(cmd.forwarded, sent.forwarded, "{cmd:?} against {sent:?}");
+    // The forged kill of follower-1 did nothing: no fault, no exit.
+    let faults = summary(&run)["faults"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default();
+    assert!(faults.is_empty(), "{faults:?}");
     assert_clean(&run);
+}
+
+/// Orders to shelf-a's agent from a client session, as the station's: one sealed with the first
+/// host's key (read from the run folder) is answered, which shows that the orders reach the
+/// agent; a kill of follower-1 sealed with any other key gets no answer and kills nothing.
+fn forge_orders(run: &Path, endpoint: &str, run_id: &str) {
+    use bridge::wire::Sealer;
+    use common::messages::{exec_op, process_report, ExecOrder, ProcessReport};
+    use zenoh::Wait;
+    let ep = bridge::config::endpoint(endpoint).expect("the agent's endpoint");
+    let session = zenoh::open(bridge::config::client(&[ep]).expect("config"))
+        .wait()
+        .expect("the intruder's client session");
+    let key = format!("ringleader/{run_id}/exec/shelf-a");
+    let key_of = |host| {
+        bridge::HostKey::from_bytes(
+            common::run_folder::read_host_key(run, host).expect("a host's key"),
+        )
+    };
+    let run_keys = bridge::RunKeys::new(run_id).expect("run id");
+    let seals = bridge::exec::Seals::new(
+        &run_keys,
+        (1, "shelf-a"),
+        (&key_of("base"), &key_of("shelf-a")),
+    )
+    .expect("seals");
+    let ask = |sealer: &Sealer, order: ExecOrder| -> Vec<ProcessReport> {
+        let replies = session
+            .get(key.as_str())
+            .payload(sealer.seal(&order))
+            .timeout(std::time::Duration::from_secs(2))
+            .wait()
+            .expect("query");
+        let mut out = vec![];
+        while let Ok(r) = replies.recv() {
+            if let Ok(sample) = r.result() {
+                let bytes = sample.payload().to_bytes();
+                out.push(
+                    seals
+                        .report_opener
+                        .open(&bytes)
+                        .expect("the agent's answer opens"),
+                );
+            }
+        }
+        out
+    };
+    let probe = ExecOrder {
+        id: 1,
+        op: exec_op::SIGNAL,
+        member: 3,
+        signal: 0,
+        ..Default::default()
+    };
+    let honest = seals.orders.clone();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    let answered = loop {
+        let got = ask(&honest, probe);
+        if !got.is_empty() || std::time::Instant::now() > deadline {
+            break got;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    assert!(
+        answered.iter().any(|r| r.kind == process_report::SIGNALLED),
+        "an order under the first host's key reaches shelf-a's agent: {answered:?}"
+    );
+    let kill = ExecOrder {
+        op: exec_op::KILL,
+        ..probe
+    };
+    let forger = Sealer::new(0, bridge::HostKey::generate(), &key);
+    assert!(ask(&forger, kill).is_empty(), "a forged order is answered");
 }
 
 /// Starts the three-host preset (300 s) in the background and waits until it runs.
@@ -427,6 +507,29 @@ fn each_agent_launches_its_hosts_processes() {
             "the parent of {} ({pid})",
             p.name
         );
+    }
+    // Where the machine allows it, each shelf has a network and a mount namespace of its own
+    // (so its /dev/shm is private), and its processes are in them.
+    let ns = |pid: u32, kind: &str| std::fs::read_link(format!("/proc/{pid}/ns/{kind}")).ok();
+    let follower = |i: usize| pids.processes[2 + i].pid.expect("a follower's pid");
+    if namespaces_allowed() {
+        for kind in ["net", "mnt"] {
+            let (station, a, b) = (ns(pids.station, kind), ns(shelf_a, kind), ns(shelf_b, kind));
+            assert!(
+                station.is_some() && a != station && b != station && a != b,
+                "{kind}: {station:?} {a:?} {b:?}"
+            );
+            assert_eq!(
+                ns(follower(1), kind),
+                a,
+                "follower-1 is in shelf-a's {kind} namespace"
+            );
+            assert_eq!(
+                ns(follower(8), kind),
+                b,
+                "follower-8 is in shelf-b's {kind} namespace"
+            );
+        }
     }
     let out = child.wait_with_output().expect("the run ends");
     assert!(

@@ -45,6 +45,8 @@ struct Shared {
     seals: Seals,
     table: Mutex<Table>,
     changed: Condvar,
+    /// Orders carried out (`forwarded`) and refused by their checks, by reason.
+    orders: Mutex<bridge::Counters>,
     exits: zenoh::pubsub::Publisher<'static>,
 }
 
@@ -82,6 +84,7 @@ impl Launcher {
             seals,
             table: Mutex::new(Table::default()),
             changed: Condvar::new(),
+            orders: Mutex::new(bridge::Counters::default()),
             exits,
         });
         let reaper = shared.clone();
@@ -117,6 +120,13 @@ impl Launcher {
             shared,
             _queryable: queryable,
         }))
+    }
+}
+
+impl Launcher {
+    /// What came on the host's order key: `forwarded` carried out, the rest refused unopened.
+    pub fn counters(&self) -> bridge::Counters {
+        self.shared.orders.lock().map(|c| *c).unwrap_or_default()
     }
 }
 
@@ -175,13 +185,21 @@ impl Shared {
             Ok(o) => o,
             Err(e) => {
                 tracing::warn!(error = %e, "an order refused");
+                self.tally(|c| bridge::Count::count(c, e.dropped()));
                 return;
             }
         };
+        self.tally(|c| c.forwarded += 1);
         let report = self.carry_out(&order);
         let bytes = self.seals.reports.seal(&report);
         if let Err(e) = query.reply(query.key_expr().clone(), bytes).wait() {
             tracing::warn!(error = %e, "answering an order");
+        }
+    }
+
+    fn tally(&self, f: impl FnOnce(&mut bridge::Counters)) {
+        if let Ok(mut c) = self.orders.lock() {
+            f(&mut c);
         }
     }
 

@@ -111,7 +111,7 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
     let presence = presence::Presence::declare(&session, &hosts.run, &o.host)?;
     // Declared before the peers are awaited: once the first host's agent is ready, the station
     // can launch this host's processes.
-    let _launcher =
+    let launcher =
         launcher::Launcher::start(&session, &hosts, (o.run_dir.clone(), rc.config.clone()), &s)?;
     let node = ipc::create_node(&rc.config, &format!("agent-{}", o.host))?;
     let relay = common::services::relay().subscriber(&node, &rc.limits)?;
@@ -163,11 +163,20 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
     drop(subscribers);
     let mut received = inbound.take();
     let failure = received.as_mut().and_then(inbound::Inbound::take_failure);
-    let links_in = received
+    let mut links_in = received
         .as_ref()
         .map(|i| i.report(&hosts))
         .unwrap_or_default();
     drop(received);
+    if let Some(l) = &launcher {
+        let orders = l.counters();
+        links_in.push(BridgeLink::of(
+            "exec".into(),
+            "in",
+            hosts.names[0].as_str(),
+            orders,
+        ));
+    }
     let events = presence.events();
     write_report(&o.run_dir, &hosts, (&outs, &dests), (links_in, events))?;
     looped??;

@@ -297,6 +297,13 @@ fn a_foreign_zenoh_session_cannot_command_a_robot() {
     // Nothing of it was delivered: the first host published exactly what shelf-a sent.
     let sent = link(&bridge_report(&run, "shelf-a"), "robot/1/cmd", "out").counters;
     assert_eq!(cmd.forwarded, sent.forwarded, "{cmd:?} against {sent:?}");
+    // shelf-a's agent carried out the station's orders and the probe, and counted the forgery.
+    let orders = link(&bridge_report(&run, "shelf-a"), "exec", "in").counters;
+    assert_eq!(orders.dropped_foreign, 1, "{orders:?}");
+    assert!(
+        orders.forwarded >= 5,
+        "4 launches and the probe at least: {orders:?}"
+    );
     // The forged kill of follower-1 did nothing: no fault, no exit.
     let faults = summary(&run)["faults"]
         .as_array()

@@ -457,6 +457,21 @@ impl State<'_, '_, '_> {
     }
 }
 
+/// Where a process that has not announced itself is: its scheduler state and the kernel
+/// function it sleeps in (`/proc/<pid>/stat`, `/proc/<pid>/wchan`), so that a start that hangs
+/// says where.
+fn where_stuck(pid: u32) -> String {
+    let state = std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| Some(s.rsplit_once(')')?.1.split_whitespace().next()?.to_string()))
+        .unwrap_or_else(|| "gone".into());
+    let wchan = std::fs::read_to_string(format!("/proc/{pid}/wchan")).unwrap_or_default();
+    format!(
+        "pid {pid}, state {state}, in {}",
+        if wchan.is_empty() { "-" } else { &wchan }
+    )
+}
+
 /// Waits for one member's ready announcement (its ready id is its member index).
 fn wait_ready(
     waker: &mut Waker,
@@ -627,7 +642,14 @@ impl State<'_, '_, '_> {
             if Instant::now() > deadline {
                 let names: Vec<String> = missing
                     .iter()
-                    .map(|i| self.fleet.members[*i].id.to_string())
+                    .map(|i| {
+                        let m = &self.fleet.members[*i];
+                        format!(
+                            "{} ({})",
+                            m.id,
+                            m.pid.map_or("not started".into(), where_stuck)
+                        )
+                    })
                     .collect();
                 return Err(RunError::ChildFailed(format!(
                     "not ready in time: {}",

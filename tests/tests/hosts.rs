@@ -386,10 +386,8 @@ fn forge_orders(run: &Path, endpoint: &str, run_id: &str) {
     assert!(ask(&forger, kill).is_empty(), "a forged order is answered");
 }
 
-/// Starts the three-host preset (300 s) in the background and waits until it runs.
-fn start_three_hosts(dir: &TestDir) -> (std::process::Child, std::path::PathBuf) {
-    let run = dir.run_dir("run");
-    let child = spawn_run(&dir.file("three.toml", &three_hosts()), &run, &[]);
+/// Waits until run `run` has logged its first step.
+fn wait_until_started(run: &Path) {
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
     while std::fs::metadata(run.join("trajectory.csv")).map_or(0, |m| m.len()) == 0 {
         assert!(
@@ -398,6 +396,13 @@ fn start_three_hosts(dir: &TestDir) -> (std::process::Child, std::path::PathBuf)
         );
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
+}
+
+/// Starts the three-host preset (300 s) in the background and waits until it runs.
+fn start_three_hosts(dir: &TestDir) -> (std::process::Child, std::path::PathBuf) {
+    let run = dir.run_dir("run");
+    let child = spawn_run(&dir.file("three.toml", &three_hosts()), &run, &[]);
+    wait_until_started(&run);
     (child, run)
 }
 
@@ -488,14 +493,7 @@ fn each_agent_launches_its_hosts_processes() {
     let split = set(&split, "clock", "mode", "\"realtime\"");
     let run = dir.run_dir("run");
     let child = spawn_run(&dir.file("three.toml", &split), &run, &[]);
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
-    while std::fs::metadata(run.join("trajectory.csv")).map_or(0, |m| m.len()) == 0 {
-        assert!(
-            std::time::Instant::now() < deadline,
-            "the run never started"
-        );
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    }
+    wait_until_started(&run);
     let pids: common::report::Pids =
         serde_json::from_str(&std::fs::read_to_string(run.join("pids.json")).expect("pids.json"))
             .expect("pids.json reads back");

@@ -17,6 +17,7 @@ mod launcher;
 pub mod links;
 mod namespace;
 mod presence;
+pub mod standby;
 
 use bridge::{zctx, BridgeError, HostKey, RunKeys, Sealer};
 use common::doorbell::Rang;
@@ -73,13 +74,18 @@ pub fn run(o: &AgentOptions) -> Result<(), RunError> {
 /// a host of its own nobody else would. With a process still alive (the station, on the first
 /// host of an emulated fleet) whoever outlives it removes them.
 fn remove_domain_if_unused(o: &AgentOptions) {
-    let Ok(s) = FleetScenario::load_fleet(&o.run_dir.join(files::FLEET_SCENARIO)) else {
+    remove_host_domain(&o.run_dir, &o.host);
+}
+
+/// Removes host `host`'s iceoryx2 files in run `run_dir` if no process uses them any more.
+pub fn remove_host_domain(run_dir: &Path, host: &str) {
+    let Ok(s) = FleetScenario::load_fleet(&run_dir.join(files::FLEET_SCENARIO)) else {
         return;
     };
-    let Some(here) = s.hosts.iter().position(|h| h.name == o.host) else {
+    let Some(here) = s.hosts.iter().position(|h| h.name == host) else {
         return;
     };
-    let path = ipc::host_config_file(&o.run_dir, here, &o.host);
+    let path = ipc::host_config_file(run_dir, here, host);
     let Ok(config) = ipc::load_config_at(&path) else {
         return;
     };

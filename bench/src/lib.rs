@@ -274,6 +274,7 @@ fn run_fleet(o: &BenchOptions, plan: &common::placement::Plan) -> Result<FleetFi
             ..Default::default()
         },
         progress: o.progress,
+        remote: None,
     })?;
     let sum = &outcome.summary;
     Ok(FleetFigures {

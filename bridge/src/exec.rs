@@ -200,7 +200,7 @@ impl ExecClient {
 }
 
 /// Follows the agents' liveliness tokens (`ringleader/<run>/agents/<host>`) into `present`.
-fn watch_agents(
+pub fn watch_agents(
     session: &zenoh::Session,
     run: &RunKeys,
     present: Arc<Mutex<HashMap<String, bool>>>,

@@ -12,6 +12,7 @@
 
 pub mod config;
 pub mod exec;
+pub mod join;
 pub mod keys;
 pub mod latency;
 pub mod link;
@@ -55,6 +56,10 @@ pub enum BridgeError {
     NoKey(usize),
     #[error("{0}")]
     Timeout(String),
+    #[error("host name \"{0}\" cannot be part of a Zenoh key: it needs 1 to 64 of a-z, A-Z, 0-9, '-' and '_'")]
+    HostName(String),
+    #[error("{0}")]
+    Join(String),
     #[error("latency histogram")]
     Histogram(#[from] hdrhistogram::CreationError),
 }
@@ -70,9 +75,10 @@ pub fn zctx<T>(r: zenoh::Result<T>, what: impl FnOnce() -> String) -> Result<T, 
 impl common::process::Failure for BridgeError {
     fn exit_code(&self) -> i32 {
         match self {
-            BridgeError::Endpoint { .. } | BridgeError::RunId(_) | BridgeError::Key { .. } => {
-                common::process::exit_code::CONFIG_INVALID
-            }
+            BridgeError::Endpoint { .. }
+            | BridgeError::RunId(_)
+            | BridgeError::HostName(_)
+            | BridgeError::Key { .. } => common::process::exit_code::CONFIG_INVALID,
             BridgeError::Timeout(_) => common::process::exit_code::PEER_LOST,
             _ => common::process::exit_code::FAILURE,
         }

@@ -300,6 +300,42 @@ impl HostKey {
     }
 }
 
+impl HostKey {
+    /// `body` followed by its tag under this key and `key_expr`: the control messages of a
+    /// remote host's handover (`crate::join`), which are not `#[repr(C)]`.
+    pub fn seal_bytes(&self, key_expr: &str, body: &[u8]) -> Vec<u8> {
+        let mut mac = self.keyed(key_expr);
+        mac.update(body);
+        let tag = mac.finalize().into_bytes();
+        let mut out = Vec::with_capacity(body.len() + TAG_LEN);
+        out.extend_from_slice(body);
+        out.extend_from_slice(&tag[..TAG_LEN]);
+        out
+    }
+
+    /// The body of what `seal_bytes` made under this key and `key_expr`, or None if the tag
+    /// does not verify (compared in constant time).
+    pub fn open_bytes<'a>(&self, key_expr: &str, bytes: &'a [u8]) -> Option<&'a [u8]> {
+        let split = bytes.len().checked_sub(TAG_LEN)?;
+        let (body, tag) = bytes.split_at(split);
+        let mut mac = self.keyed(key_expr);
+        mac.update(body);
+        mac.verify_truncated_left(tag).ok().map(|()| body)
+    }
+
+    /// A key derived from this one for `label` (HMAC-SHA-256 of the label): every machine that
+    /// holds the fleet key derives the same host keys for a run, and nothing else can.
+    pub fn derive(&self, label: &str) -> HostKey {
+        let mut mac = self.keyed("ringleader/derive");
+        mac.update(label.as_bytes());
+        HostKey(mac.finalize().into_bytes().into())
+    }
+
+    pub fn bytes(&self) -> &[u8; 32] {
+        &self.0
+    }
+}
+
 /// The tag's MAC over one message: `keyed` (key and Zenoh key), then the header with its tag
 /// zeroed, then the message.
 fn mac(keyed: &Hmac<Sha256>, header: &Header, body: &[u8]) -> Hmac<Sha256> {

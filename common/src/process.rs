@@ -168,9 +168,14 @@ pub fn report(program: &str, err: &dyn std::error::Error) {
 
 /// Logs to stderr, filtered by RUST_LOG (default `info`). iceoryx2 logs through `tracing` too,
 /// at the level of IOX2_LOG_LEVEL (default warn). Also installs the SIGTERM/SIGINT handler.
+/// Without `RUST_LOG`: our info, and only Zenoh's warnings (its info lines, a session's id and
+/// its closing, would fill every log of a run over hosts).
+const DEFAULT_LOG: &str = "info,zenoh=warn,zenoh_transport=warn,zenoh_link_tcp=warn,\
+    zenoh_link_commons=warn,zenoh_runtime=warn,zenoh_config=warn,zenoh_protocol=warn";
+
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

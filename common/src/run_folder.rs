@@ -54,44 +54,48 @@ pub fn host_key_file(run_dir: &Path, name: &str) -> PathBuf {
         .join(format!("{name}.key"))
 }
 
-/// Writes a fresh random key for every host of `names`, mode 0600, as 64 hex digits.
+/// Writes every host's key of `names`, mode 0600, as 64 hex digits: `key_of(name)` gives it
+/// (random on emulated hosts, derived from the fleet key for remote ones).
 pub fn write_host_keys<'a>(
     run_dir: &Path,
     names: impl IntoIterator<Item = &'a str>,
+    mut key_of: impl FnMut(&str) -> [u8; 32],
 ) -> Result<(), RunError> {
-    use std::io::Write;
-    use std::os::unix::fs::OpenOptionsExt;
     for name in names {
-        let path = host_key_file(run_dir, name);
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir)
-                .map_err(RunError::io(format!("creating {}", dir.display())))?;
-        }
-        let key: [u8; 32] = rand::random();
-        let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
-        std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .mode(0o600)
-            .open(&path)
-            .and_then(|mut f| f.write_all(hex.as_bytes()))
-            .map_err(RunError::io(format!("writing {}", path.display())))?;
+        write_key_file(&host_key_file(run_dir, name), &key_of(name))?;
     }
     Ok(())
 }
 
+/// Writes a new key file (never over an existing one), readable by its owner alone.
+pub fn write_key_file(path: &Path, key: &[u8; 32]) -> Result<(), RunError> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)
+            .map_err(RunError::io(format!("creating {}", dir.display())))?;
+    }
+    let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(path)
+        .and_then(|mut f| f.write_all(hex.as_bytes()))
+        .map_err(RunError::io(format!("writing {}", path.display())))
+}
+
 /// Reads host `name`'s key, naming the file when it is missing or not 64 hex digits.
 pub fn read_host_key(run_dir: &Path, name: &str) -> Result<[u8; 32], RunError> {
-    let path = host_key_file(run_dir, name);
-    let text = std::fs::read_to_string(&path)
-        .map_err(RunError::io(format!("reading {}", path.display())))?;
+    read_key_file(&host_key_file(run_dir, name), "a host key")
+}
+
+/// Reads a key file of 64 hex digits; `what` names it in the error.
+pub fn read_key_file(path: &Path, what: &str) -> Result<[u8; 32], RunError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(RunError::io(format!("reading {} ({what})", path.display())))?;
     let text = text.trim();
-    let bad = || {
-        RunError::Usage(format!(
-            "{} is not a host key (64 hex digits)",
-            path.display()
-        ))
-    };
+    let bad = || RunError::Usage(format!("{} is not {what} (64 hex digits)", path.display()));
     if text.len() != 64 || !text.is_ascii() {
         return Err(bad());
     }

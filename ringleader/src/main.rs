@@ -51,8 +51,10 @@ enum Cmd {
     /// Draw the paper's figures of a finished run again, into RUN_DIR/figures/ (PNG and SVG).
     Plot(plot::PlotArgs),
     /// A host's agent: bridges the services that cross hosts over Zenoh (started by `run` for
-    /// a scenario with [[hosts]]).
+    /// a scenario with [[hosts]]; on a real host, `--name NAME --connect EP` stands by).
     Agent(agent::AgentArgs),
+    /// Write a new fleet key: the secret every machine of a fleet over real hosts shares.
+    Keygen(agent::KeygenArgs),
     /// Stop what a run left behind (e.g. after the station was SIGKILLed) and remove its
     /// iceoryx2 files.
     Clean(hand::RunDirArgs),
@@ -88,6 +90,7 @@ fn main() {
         Cmd::Plot(a) => exit(ok(plot::exec(a))),
         Cmd::Clean(a) => exit(ok(hand::clean(a))),
         Cmd::Agent(a) => exit(ok(agent::exec(a))),
+        Cmd::Keygen(a) => exit(ok(agent::keygen(a))),
     };
     std::process::exit(code);
 }

@@ -34,9 +34,31 @@ pub struct RunArgs {
     /// Override placement.layout: together, plant-apart, split or free.
     #[arg(long, value_parser = parse_layout)]
     placement: Option<common::placement::Layout>,
+    /// Where the hosts' agents run: `local` (emulated hosts, started here) or `remote` (agents
+    /// standing by on other machines, `ringleader agent --name NAME --connect EP`).
+    #[arg(long, value_enum, default_value_t = AgentsAt::Local)]
+    agents: AgentsAt,
+    /// With --agents remote: where the first host's agent listens for the other hosts'
+    /// (repeatable) [default: tcp/0.0.0.0:7447].
+    #[arg(long)]
+    listen: Vec<String>,
+    /// With --agents remote: the fleet key [default: $RINGLEADER_FLEET_KEY, else
+    /// ~/.config/ringleader/fleet.key].
+    #[arg(long)]
+    fleet_key: Option<PathBuf>,
+    /// With --agents remote: seconds to wait for every host's agent to stand by.
+    #[arg(long, default_value_t = 60.0, value_parser = crate::agent::positive_seconds)]
+    agents_timeout: f64,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum AgentsAt {
+    Local,
+    Remote,
 }
 
 pub fn exec(a: RunArgs) -> Result<(), RunError> {
+    let remote = remote_hosts(&a)?;
     let opts = station::RunOptions {
         scenario: a.scenario,
         out: a.out,
@@ -49,6 +71,7 @@ pub fn exec(a: RunArgs) -> Result<(), RunError> {
             layout: a.placement,
         },
         progress: !a.quiet,
+        remote,
     };
     let o = station::run(&opts)?;
     print!("{}", o.table);
@@ -61,4 +84,34 @@ pub fn exec(a: RunArgs) -> Result<(), RunError> {
     }
     println!("outputs in {}", o.run_dir.display());
     Ok(())
+}
+
+fn remote_hosts(a: &RunArgs) -> Result<Option<station::hosts::RemoteHosts>, RunError> {
+    if a.agents == AgentsAt::Local {
+        if !a.listen.is_empty() || a.fleet_key.is_some() {
+            return Err(RunError::Usage(
+                "--listen and --fleet-key go with --agents remote".into(),
+            ));
+        }
+        return Ok(None);
+    }
+    let path = a
+        .fleet_key
+        .clone()
+        .unwrap_or_else(bridge::join::default_fleet_key_path);
+    let key = common::run_folder::read_key_file(&path, "a fleet key")
+        .map_err(|e| crate::agent::with_keygen_hint(e, &path))?;
+    let listen = if a.listen.is_empty() {
+        vec!["tcp/0.0.0.0:7447".to_string()]
+    } else {
+        a.listen.clone()
+    };
+    for l in &listen {
+        bridge::config::endpoint(l)?;
+    }
+    Ok(Some(station::hosts::RemoteHosts {
+        listen,
+        fleet_key: key,
+        wait: std::time::Duration::from_secs_f64(a.agents_timeout),
+    }))
 }

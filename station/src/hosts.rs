@@ -13,7 +13,18 @@ use std::time::Duration;
 /// Seconds an agent waits for the agents of the hosts it exchanges services with.
 pub const AGENT_TIMEOUT: f64 = 30.0;
 
-/// The agents of a run: none on one host, else one per host (member `i` runs host `i`).
+/// How a run reaches hosts on other machines (`ringleader run --agents remote`).
+#[derive(Debug, Clone)]
+pub struct RemoteHosts {
+    /// Where the first host's agent listens for the other hosts' agents.
+    pub listen: Vec<String>,
+    pub fleet_key: [u8; 32],
+    /// How long to wait for every host's agent to stand by.
+    pub wait: Duration,
+}
+
+/// The agents of a run: none on one host, else one per host (member `i` runs host `i`); with
+/// remote hosts only the first host's agent is a member, the others stand by elsewhere.
 pub struct Agents {
     pub fleet: Fleet<String>,
     /// Every host's domain, the first host's first.
@@ -22,6 +33,8 @@ pub struct Agents {
     endpoint: String,
     /// The run folder, when the hosts have network namespaces (`crate::netns`) to remove.
     netns_of: Option<std::path::PathBuf>,
+    /// Hosts on other machines: how to reach them, then the line to them once handed over.
+    remote: Option<(RemoteHosts, Option<crate::remote::Remote>)>,
 }
 
 impl Drop for Agents {
@@ -37,24 +50,56 @@ impl Drop for Agents {
 
 impl Agents {
     /// Writes each host's domain config and key; the agents start with `spawn`.
-    pub fn prepare(s: &Scenario, run_dir: &Path, run: &Domain) -> Result<Self, RunError> {
+    pub fn prepare(
+        s: &Scenario,
+        run_dir: &Path,
+        run: &Domain,
+        remote: Option<&RemoteHosts>,
+    ) -> Result<Self, RunError> {
         let domains = run.install_hosts(run_dir, s)?;
         let mut fleet = Fleet::new(run_dir)?;
         if s.is_one_host() {
+            if remote.is_some() {
+                return Err(RunError::Usage(
+                    "--agents remote needs a scenario with [[hosts]] (docs/hosts.md)".into(),
+                ));
+            }
             let endpoint = String::new();
             return Ok(Agents {
                 fleet,
                 domains,
                 endpoint,
                 netns_of: None,
+                remote: None,
             });
         }
-        common::run_folder::write_host_keys(run_dir, s.hosts.iter().map(|h| h.name.as_str()))?;
+        let names = s.hosts.iter().map(|h| h.name.as_str());
+        let id = run.id();
+        match remote {
+            Some(r) => {
+                let fleet_key = bridge::join::FleetKey::from_bytes(r.fleet_key);
+                common::run_folder::write_host_keys(run_dir, names, |h| {
+                    *fleet_key.host_key(&id, h).bytes()
+                })?
+            }
+            None => common::run_folder::write_host_keys(run_dir, names, |_| rand::random())?,
+        }
         let port = free_port()?;
         let endpoint = format!("tcp/127.0.0.1:{port}");
-        let nets = crate::netns::create(run_dir, &run.id(), s.hosts.len());
-        let links = links_of(nets.as_deref(), s.hosts.len(), port);
-        for (i, h) in s.hosts.iter().enumerate() {
+        let nets = match remote {
+            Some(_) => None,
+            None => crate::netns::create(run_dir, &id, s.hosts.len()),
+        };
+        let mut links = links_of(nets.as_deref(), s.hosts.len(), port);
+        let mut timeout = AGENT_TIMEOUT;
+        if let Some(r) = remote {
+            links.truncate(1);
+            for l in &r.listen {
+                links[0].extend(["--listen".to_string(), l.clone()]);
+            }
+            timeout += r.wait.as_secs_f64();
+        }
+        for (i, h) in s.hosts.iter().enumerate().take(links.len()) {
             let mut args = vec![
                 "agent".to_string(),
                 "--run".into(),
@@ -62,7 +107,7 @@ impl Agents {
                 "--host".into(),
                 h.name.clone(),
                 "--timeout".into(),
-                AGENT_TIMEOUT.to_string(),
+                timeout.to_string(),
             ];
             args.extend(links[i].clone());
             fleet.add(format!("agent-{}", h.name), "ringleader", args);
@@ -73,7 +118,40 @@ impl Agents {
             domains,
             endpoint,
             netns_of,
+            remote: remote.map(|r| (r.clone(), None)),
         })
+    }
+
+    /// How long the first host's agent may take to be ready: with remote hosts, their agents
+    /// must first stand by.
+    pub fn ready_within(&self) -> Duration {
+        let wait = self.remote.as_ref().map_or(Duration::ZERO, |(r, _)| r.wait);
+        Duration::from_secs_f64(AGENT_TIMEOUT + 10.0) + wait
+    }
+
+    /// Hands the run to the agents standing by on other machines, if any; after `spawn`.
+    pub fn hand_over(&mut self, s: &Scenario, run_dir: &Path) -> Result<(), RunError> {
+        let Some((r, line)) = self.remote.as_mut() else {
+            return Ok(());
+        };
+        let fleet_key = bridge::join::FleetKey::from_bytes(r.fleet_key);
+        let remote = crate::remote::Remote::open(&self.endpoint, s, run_dir, fleet_key)?;
+        remote.hand_over(r.wait, AGENT_TIMEOUT, &r.listen)?;
+        *line = Some(remote);
+        Ok(())
+    }
+
+    fn remote_line(&mut self) -> Option<&mut crate::remote::Remote> {
+        self.remote.as_mut().and_then(|(_, l)| l.as_mut())
+    }
+
+    /// The hosts whose iceoryx2 domains are on this machine.
+    fn local_hosts(&self) -> usize {
+        if self.namespaced() || self.remote.is_some() {
+            1
+        } else {
+            self.domains.len()
+        }
     }
 
     /// Whether the hosts but the first run in network namespaces of their own.
@@ -127,6 +205,11 @@ impl Agents {
 
     /// An agent that has exited, as an error naming its host and its log.
     pub fn failed(&mut self, run_dir: &Path) -> Option<RunError> {
+        if let Some(host) = self.remote_line().and_then(|r| r.gone()) {
+            return Some(RunError::PeerLost(format!(
+                "host {host}'s agent left the run (its Zenoh liveliness token is gone); see its log there"
+            )));
+        }
         let i = self.fleet.poll().into_iter().next()?;
         let m = &self.fleet.members[i];
         Some(RunError::PeerLost(format!(
@@ -141,41 +224,49 @@ impl Agents {
     /// Removes what dead nodes left in every host's domain (a restarted process must not trip
     /// over its predecessor's ports, whichever host it runs on).
     pub fn cleanup_dead_nodes(&self) {
-        // A host in a namespace of its own has a private /dev/shm and iceoryx2 root: its agent
-        // cleans up there.
-        let hosts = if self.namespaced() {
-            1
-        } else {
-            self.domains.len()
-        };
-        for (_, config) in self.domains.iter().take(hosts) {
+        // A host in a namespace of its own, or on another machine, has a private /dev/shm and
+        // iceoryx2 root: its agent cleans up there.
+        for (_, config) in self.domains.iter().take(self.local_hosts()) {
             common::domain::cleanup_dead_nodes(config);
         }
     }
 
     /// A `kill` of host `h`: its agent dies at once, as the machine would.
     pub fn kill(&mut self, h: usize) {
-        if h < self.fleet.members.len() {
+        if let Some(r) = self.remote_line().filter(|_| h > 0) {
+            r.kill(h);
+        } else if h < self.fleet.members.len() {
             self.fleet.kill_and_reap(h);
         }
     }
 
     /// Removes host `h`'s iceoryx2 files once everything it ran is dead.
     pub fn remove_domain(&self, h: usize) {
-        if let Some((d, config)) = self.domains.get(h) {
+        if let Some((d, config)) = self.domains.get(h).filter(|_| h < self.local_hosts()) {
             common::domain::cleanup_dead_nodes(config);
             d.remove_checked(config, "a killed host");
         }
     }
 
-    pub fn stop(&mut self) {
+    /// Ends every agent; hosts on other machines first, through the first host's agent,
+    /// sending back what they wrote into `run_dir`.
+    pub fn stop(&mut self, run_dir: &Path) {
+        if let Some(r) = self.remote_line() {
+            r.finish_all(run_dir);
+        }
         self.fleet.stop_all(Duration::from_secs(3));
     }
 
     /// Removes every host's iceoryx2 files; only once no process of the run is alive.
     pub fn remove_domains(&self) -> common::domain::CleanupReport {
         let mut total = common::domain::CleanupReport::default();
-        for (d, config) in &self.domains {
+        // A remote host's domain is on its machine, and its agent removes it there.
+        let here = if self.remote.is_some() {
+            1
+        } else {
+            self.domains.len()
+        };
+        for (d, config) in self.domains.iter().take(here) {
             total.add(&d.remove_checked(config, "the run"));
         }
         total

@@ -7,6 +7,7 @@ pub mod host_faults;
 pub mod hosts;
 pub mod netns;
 pub mod placement;
+pub mod remote;
 pub mod summary;
 pub mod supervisor;
 
@@ -23,6 +24,8 @@ pub struct RunOptions {
     pub out: Option<PathBuf>,
     pub overrides: Overrides,
     pub progress: bool,
+    /// Hosts on other machines (`--agents remote`); None: emulated hosts, on this one.
+    pub remote: Option<hosts::RemoteHosts>,
 }
 
 pub use common::run_folder::{default_run_dir, prepare_run_dir};
@@ -39,7 +42,7 @@ pub struct RunOutcome {
 pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     let (s, run_dir) = open_run(opts)?;
     let (domain, config) = Domain::install(&run_dir)?;
-    let mut agents = hosts::Agents::prepare(&s, &run_dir, &domain)?;
+    let mut agents = hosts::Agents::prepare(&s, &run_dir, &domain, opts.remote.as_ref())?;
     // The recorder subscribes before the plant's first tick, so it misses nothing.
     let mut recorder = None;
     let mut start_recorder = || -> Result<(), RunError> {
@@ -58,7 +61,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         &mut start_recorder,
     );
     // The fleet is gone: the agents and the recorder drain what is left and their nodes go.
-    agents.stop();
+    agents.stop(&run_dir);
     let recorded = recorder.map(record::capture::Recorder::stop);
     // Every child is gone once `supervise` returns (its Fleet is dropped); only now may the
     // run's shared memory be removed.

@@ -571,8 +571,10 @@ impl State<'_, '_, '_> {
             return Ok(());
         }
         self.agents.spawn()?;
+        self.agents.hand_over(self.s, self.run_dir)?;
         let ready = source::ready(ipc::ready_id_of_agent(self.s.robot_count()));
-        let deadline = Instant::now() + Duration::from_secs_f64(crate::hosts::AGENT_TIMEOUT + 10.0);
+        let within = self.agents.ready_within();
+        let deadline = Instant::now() + within;
         while !self.rang.has(ready) {
             if let Some(e) = self.agents.failed(self.run_dir) {
                 return Err(e);
@@ -580,7 +582,7 @@ impl State<'_, '_, '_> {
             if Instant::now() > deadline {
                 return Err(RunError::PeerLost(format!(
                     "the agents were not ready within {:.0} s; see {}/logs/agent-*.log",
-                    crate::hosts::AGENT_TIMEOUT + 10.0,
+                    within.as_secs_f64(),
                     self.run_dir.display()
                 )));
             }

@@ -1,0 +1,271 @@
+//! Hosts on other machines (docs/hosts.md, "Real hosts"): the station hands the run to agents
+//! that stand by there (`ringleader agent --name NAME --connect EP`), and takes back what they
+//! wrote at the end (`bridge::join`).
+
+use bridge::join::{self, Answer, Files, Finish, FleetKey, Invitation};
+use bridge::{zctx, HostKey, RunKeys};
+use common::domain::Domain;
+use common::process::{files, RunError};
+use common::scenario::Scenario;
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// How long an agent has to answer an invitation or a finish order.
+const ANSWER_WITHIN: Duration = Duration::from_secs(10);
+/// How long an agent has to end its host's part and send back its files.
+const FINISH_WITHIN: Duration = Duration::from_secs(30);
+
+/// The station's side of the hosts on other machines.
+pub struct Remote {
+    session: zenoh::Session,
+    run: RunKeys,
+    names: Vec<String>,
+    /// Every host's key of this run, by host index (derived from the fleet key).
+    keys: Vec<HostKey>,
+    fleet: FleetKey,
+    _handovers: Vec<zenoh::query::Queryable<()>>,
+    /// The run's agents' liveliness tokens, by host name: true while there.
+    present: Arc<Mutex<HashMap<String, bool>>>,
+    _presence: zenoh::pubsub::Subscriber<()>,
+    /// Hosts killed by a fault: their token's going is no failure.
+    killed: Vec<bool>,
+}
+
+impl Remote {
+    /// A client session through the first host's agent at `endpoint`, serving each remote
+    /// host the files of the run it needs.
+    pub fn open(
+        endpoint: &str,
+        s: &Scenario,
+        run_dir: &Path,
+        fleet: FleetKey,
+    ) -> Result<Self, RunError> {
+        let session = open_client(endpoint)?;
+        let run = RunKeys::new(&Domain::of_run(run_dir)?.id())?;
+        let names: Vec<String> = s.hosts.iter().map(|h| h.name.clone()).collect();
+        let keys = names
+            .iter()
+            .map(|n| {
+                Ok(HostKey::from_bytes(common::run_folder::read_host_key(
+                    run_dir, n,
+                )?))
+            })
+            .collect::<Result<Vec<_>, RunError>>()?;
+        let mut handovers = vec![];
+        for name in names.iter().skip(1) {
+            let handed = handed_files(run_dir, name)?;
+            let first = keys[0].clone();
+            let ke = join::handover_key(&run, name)?;
+            let q = session
+                .declare_queryable(ke.clone())
+                .callback(move |q| {
+                    if let Err(e) = join::reply(&q, &first, &handed) {
+                        tracing::warn!(error = %e, "a handover not sent");
+                    }
+                })
+                .wait();
+            handovers.push(zctx(q, || format!("declaring {ke}"))?);
+        }
+        let present = Arc::new(Mutex::new(HashMap::new()));
+        let presence = bridge::exec::watch_agents(&session, &run, present.clone())?;
+        let killed = vec![false; names.len()];
+        Ok(Remote {
+            session,
+            run,
+            names,
+            keys,
+            fleet,
+            _handovers: handovers,
+            present,
+            _presence: presence,
+            killed,
+        })
+    }
+
+    /// Waits up to `wait` until every remote host's agent stands by, then invites each to the
+    /// run; its agent waits `agent_timeout` seconds for the others.
+    pub fn hand_over(
+        &self,
+        wait: Duration,
+        agent_timeout: f64,
+        listen: &[String],
+    ) -> Result<(), RunError> {
+        self.wait_standing_by(wait, listen)?;
+        for name in self.names.iter().skip(1) {
+            let ke = join::standby_key(name)?;
+            let inv = Invitation {
+                ringleader: join::RINGLEADER.into(),
+                wire: bridge::wire::VERSION,
+                run_id: self.run.run_id().into(),
+                host: name.clone(),
+                first: self.names[0].clone(),
+                timeout: agent_timeout,
+            };
+            let payload = join::seal(self.fleet.key(), ke.as_str(), &inv);
+            let answer: Answer =
+                join::ask(&self.session, &ke, payload, self.fleet.key(), ANSWER_WITHIN).map_err(
+                    |e| {
+                        RunError::PeerLost(format!(
+                            "host {name}'s agent stands by but did not take the run ({e}); does it hold this station's fleet key?"
+                        ))
+                    },
+                )?;
+            if let Some(why) = answer.refused {
+                return Err(RunError::PeerLost(format!(
+                    "host {name}'s agent refused the run: {why}"
+                )));
+            }
+            tracing::info!(host = %name, ringleader = %answer.ringleader, "host took the run");
+        }
+        Ok(())
+    }
+
+    fn wait_standing_by(&self, wait: Duration, listen: &[String]) -> Result<(), RunError> {
+        let deadline = Instant::now() + wait;
+        let all = join::standby_all()?;
+        loop {
+            let mut there = vec![];
+            let replies = zctx(
+                self.session
+                    .liveliness()
+                    .get(all.clone())
+                    .timeout(Duration::from_secs(1))
+                    .wait(),
+                || format!("asking who stands by on {all}"),
+            )?;
+            while let Ok(r) = replies.recv() {
+                if let Ok(s) = r.result() {
+                    there.extend(s.key_expr().as_str().rsplit('/').next().map(String::from));
+                }
+            }
+            let missing: Vec<&str> = self
+                .names
+                .iter()
+                .skip(1)
+                .filter(|n| !there.contains(n))
+                .map(String::as_str)
+                .collect();
+            if missing.is_empty() {
+                return Ok(());
+            }
+            if Instant::now() >= deadline {
+                let at = listen.first().map_or("tcp/HOST:PORT", String::as_str);
+                return Err(RunError::PeerLost(format!(
+                    "no agent stood by for host{} {} within {:.0} s: on each, start `ringleader agent --name {} --connect {at}` (with this machine's address for 0.0.0.0) and the same fleet key",
+                    if missing.len() > 1 { "s" } else { "" },
+                    missing.join(", "),
+                    wait.as_secs_f64(),
+                    missing[0],
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    }
+
+    /// A remote host whose agent left the run without a fault killing it.
+    pub fn gone(&self) -> Option<String> {
+        let present = self.present.lock().ok()?;
+        self.names
+            .iter()
+            .enumerate()
+            .skip(1)
+            .find(|(h, n)| !self.killed[*h] && present.get(*n) == Some(&false))
+            .map(|(_, n)| n.clone())
+    }
+
+    /// A `kill` of host `h`: its agent kills its host's agent and processes at once.
+    pub fn kill(&mut self, h: usize) {
+        self.killed[h] = true;
+        if let Err(e) = self.finish(h, true) {
+            tracing::warn!(host = %self.names[h], "the kill of a remote host: {}", common::process::chain(&e));
+        }
+    }
+
+    fn finish(&self, h: usize, kill: bool) -> Result<Files, RunError> {
+        let ke = join::finish_key(&self.run, &self.names[h])?;
+        let payload = join::seal(&self.keys[0], ke.as_str(), &Finish { kill });
+        let within = if kill { ANSWER_WITHIN } else { FINISH_WITHIN };
+        Ok(join::ask(
+            &self.session,
+            &ke,
+            payload,
+            &self.keys[h],
+            within,
+        )?)
+    }
+
+    /// Ends every remote host's part of the run and writes what each sends back into
+    /// `run_dir`; a host that does not answer is named in a warning.
+    pub fn finish_all(&self, run_dir: &Path) {
+        for (h, name) in self.names.iter().enumerate().skip(1) {
+            match self.finish(h, false) {
+                Ok(back) => write_back(run_dir, name, &back),
+                Err(e) => tracing::warn!(
+                    host = %name,
+                    "the host's files did not come back: {}",
+                    common::process::chain(&e)
+                ),
+            }
+        }
+    }
+}
+
+/// A client session of the first host's agent, which has just been started: its loopback port
+/// is tried every 20 ms until it listens, for up to `ANSWER_WITHIN`, so that Zenoh does not
+/// log a refused connection for each try.
+fn open_client(endpoint: &str) -> Result<zenoh::Session, RunError> {
+    let addr = endpoint
+        .strip_prefix("tcp/")
+        .and_then(|a| a.parse::<std::net::SocketAddr>().ok());
+    let deadline = Instant::now() + ANSWER_WITHIN;
+    while let Some(a) = addr {
+        if std::net::TcpStream::connect_timeout(&a, Duration::from_millis(100)).is_ok()
+            || Instant::now() >= deadline
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let config = bridge::config::client(&[bridge::config::endpoint(endpoint)?])?;
+    Ok(zctx(zenoh::open(config).wait(), || {
+        format!("opening the station's Zenoh session to {endpoint}")
+    })?)
+}
+
+/// The files of the run folder a remote host needs: the fleet scenario and the domains.
+fn handed_files(run_dir: &Path, name: &str) -> Result<Files, RunError> {
+    let mut out = Files::default();
+    for path in [
+        files::FLEET_SCENARIO.to_string(),
+        "config/iceoryx2.toml".into(),
+        format!("config/iceoryx2-{name}.toml"),
+    ] {
+        let bytes = std::fs::read(run_dir.join(&path)).map_err(RunError::io(format!(
+            "reading {}",
+            run_dir.join(&path).display()
+        )))?;
+        out.files.push((path, bytes));
+    }
+    Ok(out)
+}
+
+/// Writes what host `name` sent back; a path it may not write is refused and named.
+fn write_back(run_dir: &Path, name: &str, back: &Files) {
+    for (path, bytes) in &back.files {
+        if !join::returnable(path, name) {
+            tracing::warn!(host = %name, path = %path, "a file sent back refused");
+            continue;
+        }
+        let to = run_dir.join(path);
+        let written = to
+            .parent()
+            .map_or(Ok(()), std::fs::create_dir_all)
+            .and_then(|()| std::fs::write(&to, bytes));
+        if let Err(e) = written {
+            tracing::warn!(path = %to.display(), error = %e, "a file sent back not written");
+        }
+    }
+}

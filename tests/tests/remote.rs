@@ -1,0 +1,251 @@
+//! End-to-end: hosts on "other machines" (docs/hosts.md, "Real hosts"): agents started by hand
+//! with `ringleader agent --name NAME --connect EP`, each with a work folder of its own that
+//! shares nothing with the station's run folder, take a run of `ringleader run --agents remote`
+//! and hand back what their hosts wrote. Here the machines are this one; only Zenoh, the fleet
+//! key and the folders they are given connect them.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+use tests::*;
+
+/// An agent standing by, stopped (SIGTERM) when dropped.
+struct Standby {
+    child: Child,
+    work: PathBuf,
+}
+
+impl Standby {
+    fn start(dir: &TestDir, name: &str, port: u16, key: &Path) -> Self {
+        let work = dir.run_dir(&format!("work-{name}"));
+        let child = ringleader()
+            .args(["agent", "--name", name, "--connect"])
+            .arg(format!("tcp/127.0.0.1:{port}"))
+            .arg("--fleet-key")
+            .arg(key)
+            .arg("--work")
+            .arg(&work)
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(dir.run_dir(&format!("{name}.log"))).expect("a log"))
+            .spawn()
+            .expect("start an agent");
+        Standby { child, work }
+    }
+
+    /// SIGTERM, and its exit status once it has ended (within 20 s).
+    fn stop(&mut self) -> Option<std::process::ExitStatus> {
+        // SAFETY: signals our own child.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while Instant::now() < deadline {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return Some(status);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        None
+    }
+}
+
+impl Drop for Standby {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind(("127.0.0.1", 0))
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port()
+}
+
+fn keygen(dir: &TestDir, name: &str) -> PathBuf {
+    let key = dir.run_dir(name);
+    let mut c = ringleader();
+    c.args(["keygen", "--out"]).arg(&key);
+    run_cmd(c, None).expect_success();
+    key
+}
+
+fn remote_args(port: u16, key: &Path) -> Vec<String> {
+    vec![
+        "--agents".into(),
+        "remote".into(),
+        "--listen".into(),
+        format!("tcp/127.0.0.1:{port}"),
+        "--fleet-key".into(),
+        key.display().to_string(),
+    ]
+}
+
+fn run_remote(scenario: &Path, run: &Path, port: u16, key: &Path, extra: &[&str]) -> Ran {
+    let mut args = remote_args(port, key);
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    run_scenario(scenario, run, &args)
+}
+
+/// The three-host preset with a partition of shelf-a from 2 to 5 s and a kill of shelf-b at 3 s.
+fn with_host_faults() -> String {
+    let mut s = set(
+        &preset("paper-simulation-3-hosts.toml"),
+        "",
+        "duration",
+        "9.0",
+    );
+    s = set(&s, "summary", "settle_after", "1.0");
+    for (at, target, action) in [
+        (2.0, "host:shelf-a", "partition"),
+        (3.0, "host:shelf-b", "kill"),
+        (5.0, "host:shelf-a", "heal"),
+    ] {
+        s += &format!("\n[[faults]]\nat = {at:?}\ntarget = \"{target}\"\naction = \"{action}\"\n");
+    }
+    s
+}
+
+fn files_in(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .collect()
+}
+
+/// Contract: two agents standing by take a lockstep run with host faults; the trajectory is
+/// byte-identical to the same scenario over emulated hosts; what their hosts wrote (logs,
+/// latency, the agents' reports) is in the station's run folder and nothing is left in theirs;
+/// they take a second run; SIGTERM ends them; nothing is left anywhere.
+#[test]
+fn agents_standing_by_take_runs_and_hand_back_what_their_hosts_wrote() {
+    let dir = TestDir::new("remote-runs");
+    let key = keygen(&dir, "fleet.key");
+    let port = free_port();
+    let mut a = Standby::start(&dir, "shelf-a", port, &key);
+    let mut b = Standby::start(&dir, "shelf-b", port, &key);
+    let scenario = dir.file("faults.toml", &with_host_faults());
+    let (remote, emulated) = (dir.run_dir("remote"), dir.run_dir("emulated"));
+    let ran = run_remote(&scenario, &remote, port, &key, &[]).expect_success();
+    run_scenario(&scenario, &emulated, &[]).expect_success();
+    let tr = std::fs::read(remote.join("trajectory.csv")).expect("the remote run's trajectory");
+    let te = std::fs::read(emulated.join("trajectory.csv")).expect("the emulated run's");
+    assert!(
+        tr == te,
+        "remote and emulated hosts differ\n{}",
+        ran.describe()
+    );
+    // shelf-a holds followers 1–4, shelf-b (killed at 3 s) 5–8.
+    for f in [
+        "latency/follower-1.json",
+        "latency/follower-4.json",
+        "logs/follower-1.log",
+        "logs/follower-8.log",
+        "logs/agent-shelf-a.log",
+        "logs/agent-shelf-b.log",
+        "bridge/shelf-a.json",
+        "bridge/base.json",
+    ] {
+        assert!(remote.join(f).exists(), "{f} did not come back");
+    }
+    assert!(
+        !remote.join("bridge/shelf-b.json").exists(),
+        "a killed host's agent wrote its report"
+    );
+    let shelf_a: common::report::BridgeReport = serde_json::from_str(
+        &std::fs::read_to_string(remote.join("bridge/shelf-a.json")).expect("shelf-a's report"),
+    )
+    .expect("a bridge report");
+    assert!(shelf_a.links.iter().any(|l| l.counters.forwarded > 0));
+    let sum = summary(&remote);
+    let faults: Vec<&str> = sum["host_faults"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|h| h["action"].as_str())
+        .collect();
+    assert_eq!(faults, ["partition", "kill", "heal"]);
+    for s in [&a, &b] {
+        assert_eq!(
+            files_in(&s.work),
+            Vec::<String>::new(),
+            "left in {:?}",
+            s.work
+        );
+    }
+    // The same agents take the next run.
+    let again = set(
+        &preset("paper-simulation-3-hosts.toml"),
+        "",
+        "duration",
+        "2.0",
+    );
+    let again = set(&again, "summary", "settle_after", "1.0");
+    let second = dir.run_dir("second");
+    run_remote(&dir.file("again.toml", &again), &second, port, &key, &[]).expect_success();
+    assert!(second.join("latency/follower-8.json").exists());
+    for s in [&mut a, &mut b] {
+        let status = s.stop();
+        assert!(
+            status.is_some_and(|st| st.success()),
+            "a standing-by agent ended with {status:?}"
+        );
+    }
+    for run in [&remote, &emulated, &second] {
+        assert_clean(run);
+    }
+    for s in [&a, &b] {
+        assert_eq!(files_in(&s.work), Vec::<String>::new());
+    }
+}
+
+/// Contract: a host whose agent holds another fleet key, or has no agent at all, fails the
+/// run within its timeout, naming the host; nothing started is left. A missing fleet key says
+/// how to make one.
+#[test]
+fn a_foreign_or_missing_remote_agent_is_named() {
+    let dir = TestDir::new("remote-refused");
+    let key = keygen(&dir, "fleet.key");
+    let other = keygen(&dir, "other.key");
+    let port = free_port();
+    let _a = Standby::start(&dir, "shelf-a", port, &key);
+    let mut b = Standby::start(&dir, "shelf-b", port, &other);
+    let scenario = dir.file("three.toml", &preset("paper-simulation-3-hosts.toml"));
+    let foreign = dir.run_dir("foreign");
+    let ran = run_remote(&scenario, &foreign, port, &key, &["--agents-timeout", "20"]);
+    assert_eq!(ran.code(), Some(4), "{}", ran.describe());
+    assert!(
+        ran.stderr().contains("shelf-b") && ran.stderr().contains("fleet key"),
+        "{}",
+        ran.describe()
+    );
+    assert_clean(&foreign);
+    b.stop();
+    let missing = dir.run_dir("missing");
+    let ran = run_remote(&scenario, &missing, port, &key, &["--agents-timeout", "2"]);
+    assert_eq!(ran.code(), Some(4), "{}", ran.describe());
+    assert!(
+        ran.stderr()
+            .contains("no agent stood by for host shelf-b within 2 s"),
+        "{}",
+        ran.describe()
+    );
+    assert!(!ran.stderr().contains("shelf-a"), "{}", ran.describe());
+    assert_clean(&missing);
+    let nokey = dir.run_dir("nokey");
+    let ran = run_remote(&scenario, &nokey, port, &dir.run_dir("absent.key"), &[]);
+    assert_eq!(ran.code(), Some(1), "{}", ran.describe());
+    assert!(
+        ran.stderr().contains("ringleader keygen"),
+        "{}",
+        ran.describe()
+    );
+    assert!(
+        !nokey.exists(),
+        "a run folder was made before the key was read"
+    );
+}

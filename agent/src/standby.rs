@@ -62,6 +62,7 @@ pub fn standby(o: &StandbyOptions) -> Result<(), RunError> {
         format!("opening the Zenoh session to {}", o.connect.join(", "))
     })?;
     let ke = join::standby_key(&o.name)?;
+    sweep(o);
     let (tx, rx) = mpsc::channel();
     let to = tx.clone();
     let _queryable = zctx(
@@ -410,6 +411,19 @@ fn collect(dir: &Path, host: &str) -> Files {
     }
     out.files.sort();
     out
+}
+
+/// Removes what a run left in the work folder when this agent was killed with it: the run's
+/// iceoryx2 files on this host (once no process uses them) and its folder.
+fn sweep(o: &StandbyOptions) {
+    for e in std::fs::read_dir(&o.work).into_iter().flatten().flatten() {
+        let dir = e.path();
+        if dir.join(files::FLEET_SCENARIO).exists() {
+            tracing::warn!(dir = %dir.display(), "removing what an earlier run left");
+            crate::remove_host_domain(&dir, &o.name);
+            remove_dir(&dir);
+        }
+    }
 }
 
 fn remove_dir(dir: &Path) {

@@ -249,3 +249,76 @@ fn a_foreign_or_missing_remote_agent_is_named() {
         "a run folder was made before the key was read"
     );
 }
+
+/// Waits until the run has logged simulated time (its fleet runs on every host).
+fn wait_until_running(run: &Path) {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while std::fs::read_to_string(run.join("trajectory.csv")).map_or(0, |t| t.lines().count()) < 50
+    {
+        assert!(Instant::now() < deadline, "{} never started", run.display());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn wait_until_empty(work: &Path) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !files_in(work).is_empty() {
+        assert!(
+            Instant::now() < deadline,
+            "{} still holds {:?}",
+            work.display(),
+            files_in(work)
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Contract: a SIGKILLed station leaves nothing on the hosts that stood by: their agents see
+/// its first host go, end their part, remove it, and take the next run. A host lost in a run
+/// (its agent SIGKILLed) fails the run, naming it; restarted, the agent removes what its host
+/// had left. Nothing is left anywhere.
+#[test]
+fn a_killed_station_or_a_lost_host_leaves_nothing() {
+    let dir = TestDir::new("remote-killed");
+    let key = keygen(&dir, "fleet.key");
+    let port = free_port();
+    let a = Standby::start(&dir, "shelf-a", port, &key);
+    let mut b = Standby::start(&dir, "shelf-b", port, &key);
+    let long = set(
+        &preset("paper-simulation-3-hosts.toml"),
+        "",
+        "duration",
+        "60.0",
+    );
+    let long = set(&long, "summary", "settle_after", "1.0");
+    let scenario = dir.file("long.toml", &long);
+    let mut args = remote_args(port, &key);
+    args.extend(["--clock".into(), "realtime".into()]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let killed = dir.run_dir("killed");
+    let mut station = spawn_run(&scenario, &killed, &args);
+    wait_until_running(&killed);
+    station.kill().expect("SIGKILL the station");
+    station.wait().expect("the station is reaped");
+    for s in [&a, &b] {
+        wait_until_empty(&s.work);
+    }
+    let mut c = ringleader();
+    c.args(["clean", "--run"]).arg(&killed);
+    run_cmd(c, Some(&killed)).expect_success();
+    assert_clean(&killed);
+    // A host lost in a run.
+    let lost = dir.run_dir("lost");
+    let station = spawn_run(&scenario, &lost, &args);
+    wait_until_running(&lost);
+    b.child.kill().expect("SIGKILL shelf-b's agent");
+    let out = station.wait_with_output().expect("the run ends");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{err}");
+    assert!(err.contains("host shelf-b's agent left the run"), "{err}");
+    // Restarted, shelf-b's agent removes what its host left before it stands by.
+    let b2 = Standby::start(&dir, "shelf-b", port, &key);
+    wait_until_empty(&b2.work);
+    wait_until_empty(&a.work);
+    assert_clean(&lost);
+}

@@ -9,7 +9,6 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;
-use zenoh::sample::SampleKind;
 use zenoh::Wait;
 
 pub struct Presence {
@@ -31,35 +30,24 @@ impl Presence {
         })?;
         let events = Arc::new(Mutex::new(vec![]));
         let (seen, started, me) = (events.clone(), Instant::now(), here.to_string());
-        let all = run.service("agents/*")?;
-        let watch = session
-            .liveliness()
-            .declare_subscriber(all.clone())
-            .history(true)
-            .callback(move |s| {
-                let Some(peer) = s.key_expr().as_str().rsplit('/').next() else {
-                    return;
-                };
-                // Once this agent is asked to stop the run is ending, and its peers go with it.
-                if peer == me || common::ipc::termination_requested() {
-                    return;
-                }
-                let up = s.kind() == SampleKind::Put;
-                if up {
-                    tracing::info!(peer, "the agent of host {peer} is there");
-                } else {
-                    tracing::warn!(peer, "the link to host {peer} closed");
-                }
-                if let Ok(mut e) = seen.lock() {
-                    e.push(LinkEvent {
-                        peer: peer.to_string(),
-                        up,
-                        at_s: started.elapsed().as_secs_f64(),
-                    });
-                }
-            })
-            .wait();
-        let watch = zctx(watch, || format!("watching the liveliness of {all}"))?;
+        let watch = bridge::exec::watch_agents(session, run, move |peer, up| {
+            // Once this agent is asked to stop the run is ending, and its peers go with it.
+            if peer == me || common::ipc::termination_requested() {
+                return;
+            }
+            if up {
+                tracing::info!(peer, "the agent of host {peer} is there");
+            } else {
+                tracing::warn!(peer, "the link to host {peer} closed");
+            }
+            if let Ok(mut e) = seen.lock() {
+                e.push(LinkEvent {
+                    peer: peer.to_string(),
+                    up,
+                    at_s: started.elapsed().as_secs_f64(),
+                });
+            }
+        })?;
         Ok(Presence {
             _token: token,
             _watch: watch,

@@ -66,7 +66,7 @@ pub struct ExecClient {
     exits: Arc<Mutex<Vec<(usize, ProcessReport)>>>,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     /// Each agent's liveliness token, by host name: true while it is there.
-    present: Arc<Mutex<HashMap<String, bool>>>,
+    present: Present,
     _presence: zenoh::pubsub::Subscriber<()>,
     next_id: AtomicU64,
 }
@@ -112,8 +112,8 @@ impl ExecClient {
             let name = name.clone();
             lines.push(Some(Line { name, key, seals }));
         }
-        let present = Arc::new(Mutex::new(HashMap::new()));
-        let presence = watch_agents(&session, run, present.clone())?;
+        let (present, on_change) = present();
+        let presence = watch_agents(&session, run, on_change)?;
         Ok(ExecClient {
             session,
             lines,
@@ -199,11 +199,12 @@ impl ExecClient {
     }
 }
 
-/// Follows the agents' liveliness tokens (`ringleader/<run>/agents/<host>`) into `present`.
+/// Follows the agents' liveliness tokens (`ringleader/<run>/agents/<host>`), those already
+/// there first: `on_change(host, up)` runs in Zenoh's thread for each appearance and going.
 pub fn watch_agents(
     session: &zenoh::Session,
     run: &RunKeys,
-    present: Arc<Mutex<HashMap<String, bool>>>,
+    on_change: impl Fn(&str, bool) + Send + Sync + 'static,
 ) -> Result<zenoh::pubsub::Subscriber<()>, BridgeError> {
     let all = run.service("agents/*")?;
     let watch = session
@@ -211,16 +212,27 @@ pub fn watch_agents(
         .declare_subscriber(all.clone())
         .history(true)
         .callback(move |s| {
-            let Some(host) = s.key_expr().as_str().rsplit('/').next() else {
-                return;
-            };
-            let up = s.kind() == zenoh::sample::SampleKind::Put;
-            if let Ok(mut p) = present.lock() {
-                p.insert(host.to_string(), up);
+            if let Some(host) = s.key_expr().as_str().rsplit('/').next() {
+                on_change(host, s.kind() == zenoh::sample::SampleKind::Put);
             }
         })
         .wait();
     zctx(watch, || format!("watching the liveliness of {all}"))
+}
+
+/// Which agents are there, by host name, kept by `watch_agents`.
+pub type Present = Arc<Mutex<HashMap<String, bool>>>;
+
+/// A `Present` and the `on_change` that keeps it.
+pub fn present() -> (Present, impl Fn(&str, bool) + Send + Sync + 'static) {
+    let present: Present = Default::default();
+    let keep = present.clone();
+    let on_change = move |host: &str, up: bool| {
+        if let Ok(mut p) = keep.lock() {
+            p.insert(host.to_string(), up);
+        }
+    };
+    (present, on_change)
 }
 
 #[cfg(test)]

@@ -7,9 +7,7 @@ use bridge::{zctx, HostKey, RunKeys};
 use common::domain::Domain;
 use common::process::{files, RunError};
 use common::scenario::Scenario;
-use std::collections::HashMap;
 use std::path::Path;
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -28,7 +26,7 @@ pub struct Remote {
     fleet: FleetKey,
     _handovers: Vec<zenoh::query::Queryable<()>>,
     /// The run's agents' liveliness tokens, by host name: true while there.
-    present: Arc<Mutex<HashMap<String, bool>>>,
+    present: bridge::exec::Present,
     _presence: zenoh::pubsub::Subscriber<()>,
     /// Hosts killed by a fault: their token's going is no failure.
     killed: Vec<bool>,
@@ -69,8 +67,8 @@ impl Remote {
                 .wait();
             handovers.push(zctx(q, || format!("declaring {ke}"))?);
         }
-        let present = Arc::new(Mutex::new(HashMap::new()));
-        let presence = bridge::exec::watch_agents(&session, &run, present.clone())?;
+        let (present, on_change) = bridge::exec::present();
+        let presence = bridge::exec::watch_agents(&session, &run, on_change)?;
         let killed = vec![false; names.len()];
         Ok(Remote {
             session,
@@ -125,22 +123,8 @@ impl Remote {
 
     fn wait_standing_by(&self, wait: Duration, listen: &[String]) -> Result<(), RunError> {
         let deadline = Instant::now() + wait;
-        let all = join::standby_all()?;
         loop {
-            let mut there = vec![];
-            let replies = zctx(
-                self.session
-                    .liveliness()
-                    .get(all.clone())
-                    .timeout(Duration::from_secs(1))
-                    .wait(),
-                || format!("asking who stands by on {all}"),
-            )?;
-            while let Ok(r) = replies.recv() {
-                if let Ok(s) = r.result() {
-                    there.extend(s.key_expr().as_str().rsplit('/').next().map(String::from));
-                }
-            }
+            let there = self.standing_by()?;
             let missing: Vec<&str> = self
                 .names
                 .iter()
@@ -163,6 +147,26 @@ impl Remote {
             }
             std::thread::sleep(Duration::from_millis(200));
         }
+    }
+
+    /// The hosts whose agents stand by now (their machine and agent are there).
+    fn standing_by(&self) -> Result<Vec<String>, RunError> {
+        let all = join::standby_all()?;
+        let replies = zctx(
+            self.session
+                .liveliness()
+                .get(all.clone())
+                .timeout(Duration::from_secs(1))
+                .wait(),
+            || format!("asking who stands by on {all}"),
+        )?;
+        let mut there = vec![];
+        while let Ok(r) = replies.recv() {
+            if let Ok(s) = r.result() {
+                there.extend(s.key_expr().as_str().rsplit('/').next().map(String::from));
+            }
+        }
+        Ok(there)
     }
 
     /// A remote host whose agent left the run without a fault killing it.
@@ -200,7 +204,13 @@ impl Remote {
     /// Ends every remote host's part of the run and writes what each sends back into
     /// `run_dir`; a host that does not answer is named in a warning.
     pub fn finish_all(&self, run_dir: &Path) {
+        // A host whose agent no longer stands by (its machine or agent lost) cannot answer.
+        let there = self.standing_by().unwrap_or_else(|_| self.names.clone());
         for (h, name) in self.names.iter().enumerate().skip(1) {
+            if !there.contains(name) {
+                tracing::warn!(host = %name, "the host's agent is gone: its files stay there");
+                continue;
+            }
             match self.finish(h, false) {
                 Ok(back) => write_back(run_dir, name, &back),
                 Err(e) => tracing::warn!(

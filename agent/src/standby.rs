@@ -53,6 +53,7 @@ pub fn standby(o: &StandbyOptions) -> Result<(), RunError> {
     // Orphans of a killed agent come here and are reaped, so nothing of a run outlives it.
     // SAFETY: prctl with an integer argument has no memory effects.
     unsafe { libc::prctl(libc::PR_SET_CHILD_SUBREAPER, 1) };
+    let ke = join::standby_key(&o.name)?;
     let connect = o
         .connect
         .iter()
@@ -61,7 +62,6 @@ pub fn standby(o: &StandbyOptions) -> Result<(), RunError> {
     let session = zctx(zenoh::open(bridge::config(&[], &connect)?).wait(), || {
         format!("opening the Zenoh session to {}", o.connect.join(", "))
     })?;
-    let ke = join::standby_key(&o.name)?;
     sweep(o);
     let (tx, rx) = mpsc::channel();
     let to = tx.clone();

@@ -59,11 +59,6 @@ impl Agents {
         let domains = run.install_hosts(run_dir, s)?;
         let mut fleet = Fleet::new(run_dir)?;
         if s.is_one_host() {
-            if remote.is_some() {
-                return Err(RunError::Usage(
-                    "--agents remote needs a scenario with [[hosts]] (docs/hosts.md)".into(),
-                ));
-            }
             let endpoint = String::new();
             return Ok(Agents {
                 fleet,

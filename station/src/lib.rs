@@ -117,6 +117,11 @@ fn open_run(opts: &RunOptions) -> Result<(Scenario, PathBuf), RunError> {
     let fd_limit = common::process::raise_fd_limit();
     let s = Scenario::load(&opts.scenario, &opts.overrides)?;
     check_hosts(&s)?;
+    if opts.remote.is_some() && s.is_one_host() {
+        return Err(RunError::Usage(
+            "--agents remote needs a scenario with [[hosts]] (docs/hosts.md)".into(),
+        ));
+    }
     let need = common::process::fds_needed(s.robot_count());
     if fd_limit < need {
         tracing::warn!(

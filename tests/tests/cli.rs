@@ -106,6 +106,112 @@ fn bad_overrides_are_refused() {
     refused("clock", "", &["--clock", "fast"], &["lockstep"]);
 }
 
+/// The flags of real hosts: a standing-by agent without a station's endpoint, with a host name
+/// that cannot be a Zenoh key or an endpoint that is not one, and `run --agents remote` with a
+/// key that is not one, remote flags without `--agents remote`, or a one-host scenario: each
+/// refused by name, and no run folder made.
+#[test]
+fn bad_remote_host_flags_are_refused() {
+    let dir = TestDir::new("remote-flags");
+    let key = dir.run_dir("fleet.key");
+    let mut c = ringleader();
+    c.args(["keygen", "--out"]).arg(&key);
+    run_cmd(c, None).expect_success();
+    let again = {
+        let mut c = ringleader();
+        c.args(["keygen", "--out"]).arg(&key);
+        run_cmd(c, None)
+    };
+    assert_eq!(again.code(), Some(1), "{}", again.describe());
+    assert!(
+        again.stderr().contains("exists already"),
+        "{}",
+        again.describe()
+    );
+    let k = key.display().to_string();
+    for (args, code, expect) in [
+        (vec!["--name", "shelf-a"], 2, "--connect"),
+        (
+            vec![
+                "--name",
+                "a/b",
+                "--connect",
+                "tcp/127.0.0.1:1",
+                "--fleet-key",
+                &k,
+            ],
+            2,
+            "host name \"a/b\"",
+        ),
+        (
+            vec![
+                "--name",
+                "shelf-a",
+                "--connect",
+                "nonsense",
+                "--fleet-key",
+                &k,
+            ],
+            2,
+            "\"nonsense\" is not a Zenoh endpoint",
+        ),
+        (
+            vec![
+                "--name",
+                "shelf-a",
+                "--run",
+                "/tmp",
+                "--connect",
+                "tcp/127.0.0.1:1",
+            ],
+            2,
+            "cannot be used with",
+        ),
+    ] {
+        let mut c = ringleader();
+        c.arg("agent").args(&args);
+        let ran = run_cmd(c, None);
+        assert_eq!(ran.code(), Some(code), "{}", ran.describe());
+        assert!(ran.stderr().contains(expect), "{}", ran.describe());
+    }
+    let bad_key = dir.file("bad.key", "not a key");
+    let hosts = dir.file("hosts.toml", &preset("paper-simulation-3-hosts.toml"));
+    let one = dir.file("one.toml", &preset("paper-simulation.toml"));
+    let b = bad_key.display().to_string();
+    for (scenario, args, code, expect) in [
+        (
+            &hosts,
+            vec!["--agents", "remote", "--fleet-key", &b],
+            1,
+            "is not a fleet key",
+        ),
+        (
+            &hosts,
+            vec!["--listen", "tcp/0.0.0.0:1"],
+            1,
+            "go with --agents remote",
+        ),
+        (
+            &hosts,
+            vec!["--agents", "remote", "--fleet-key", &k, "--listen", "x"],
+            2,
+            "\"x\" is not a Zenoh endpoint",
+        ),
+        (
+            &one,
+            vec!["--agents", "remote", "--fleet-key", &k],
+            1,
+            "needs a scenario with [[hosts]]",
+        ),
+    ] {
+        let run = dir.run_dir("run");
+        let ran = run_scenario(scenario, &run, &args);
+        assert_eq!(ran.code(), Some(code), "{}", ran.describe());
+        assert!(ran.stderr().contains(expect), "{}", ran.describe());
+        assert!(!run.exists(), "{}", ran.describe());
+    }
+}
+
 #[test]
 fn missing_scenario_file_is_named() {
     let dir = TestDir::new("missing");

@@ -138,16 +138,7 @@ fn on_invite(
             o.name,
             j.run.run_id()
         )),
-        None if inv.ringleader != join::RINGLEADER || inv.wire != bridge::wire::VERSION => {
-            Some(format!(
-                "host {} runs ringleader {} (wire {}), the station {} (wire {})",
-                o.name,
-                join::RINGLEADER,
-                bridge::wire::VERSION,
-                inv.ringleader,
-                inv.wire
-            ))
-        }
+        None if version_refusal(&o.name, &inv).is_some() => version_refusal(&o.name, &inv),
         None => match take_run(o, session, &inv, tx) {
             Ok(j) => {
                 *job = Some(j);
@@ -173,6 +164,20 @@ fn on_invite(
     if let Err(e) = join::reply(q, o.fleet_key.key(), &answer) {
         tracing::warn!(error = %e, "the answer to an invitation not sent");
     }
+}
+
+/// Why host `name` refuses `inv` for its versions: both sides of a run must run the same
+/// ringleader and wire version.
+fn version_refusal(name: &str, inv: &Invitation) -> Option<String> {
+    (inv.ringleader != join::RINGLEADER || inv.wire != bridge::wire::VERSION).then(|| {
+        format!(
+            "host {name} runs ringleader {} (wire {}), the station {} (wire {})",
+            join::RINGLEADER,
+            bridge::wire::VERSION,
+            inv.ringleader,
+            inv.wire
+        )
+    })
 }
 
 /// Fetches the run's files, writes the host's run folder and starts the host's agent.
@@ -429,5 +434,70 @@ fn sweep(o: &StandbyOptions) {
 fn remove_dir(dir: &Path) {
     if let Err(e) = std::fs::remove_dir_all(dir) {
         tracing::warn!(dir = %dir.display(), error = %e, "the run folder not removed");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn invitation(ringleader: &str, wire: u16) -> Invitation {
+        Invitation {
+            ringleader: ringleader.into(),
+            wire,
+            run_id: "r1".into(),
+            host: "shelf-a".into(),
+            first: "base".into(),
+            timeout: 30.0,
+        }
+    }
+
+    #[test]
+    fn another_version_on_the_other_side_is_refused_naming_both() {
+        let same = invitation(join::RINGLEADER, bridge::wire::VERSION);
+        assert_eq!(version_refusal("shelf-a", &same), None);
+        let older = invitation("0.0.1", bridge::wire::VERSION);
+        let why = version_refusal("shelf-a", &older).expect("refused");
+        assert!(
+            why.contains("0.0.1") && why.contains(join::RINGLEADER),
+            "{why}"
+        );
+        let wire = invitation(join::RINGLEADER, bridge::wire::VERSION + 1);
+        let why = version_refusal("shelf-a", &wire).expect("refused");
+        assert!(
+            why.contains(&format!("wire {}", bridge::wire::VERSION + 1)),
+            "{why}"
+        );
+    }
+
+    #[test]
+    fn what_comes_back_is_the_hosts_logs_latency_and_report_only() {
+        let dir = std::env::temp_dir().join(format!("rl-collect-{}", std::process::id()));
+        for (path, text) in [
+            ("logs/follower-1.log", "log"),
+            ("latency/follower-1.json", "{}"),
+            ("bridge/shelf-a.json", "{}"),
+            ("bridge/base.json", "{}"),
+            ("config/keys/base.key", "secret"),
+            (files::FLEET_SCENARIO, "x"),
+        ] {
+            let p = dir.join(path);
+            std::fs::create_dir_all(p.parent().expect("a folder")).expect("folder");
+            std::fs::write(p, text).expect("write");
+        }
+        let got: Vec<String> = collect(&dir, "shelf-a")
+            .files
+            .into_iter()
+            .map(|f| f.0)
+            .collect();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(
+            got,
+            [
+                "bridge/shelf-a.json",
+                "latency/follower-1.json",
+                "logs/follower-1.log"
+            ]
+        );
     }
 }

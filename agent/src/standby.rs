@@ -32,9 +32,15 @@ const FILE_CAP: usize = 16 << 20;
 enum Event {
     Invite(Query),
     Finish(Query),
-    /// The run's first host's agent withdrew its token: the station's side of the run is gone.
+    /// The run's first host's agent withdrew its token: the station's side of the run is gone,
+    /// or the link to it broke.
     BaseGone(String),
+    /// Its token is back: the link came back.
+    BaseBack(String),
 }
+
+/// How long a run whose first host is gone is kept, in case its link comes back.
+const LINK_GRACE: Duration = Duration::from_secs(15);
 
 /// The run this host is taking part in.
 struct Job {
@@ -85,25 +91,36 @@ pub fn standby(o: &StandbyOptions) -> Result<(), RunError> {
         o.connect.join(", ")
     );
     let mut job: Option<Job> = None;
+    // When the run whose first host went is given up, unless its link comes back first.
+    let mut give_up: Option<std::time::Instant> = None;
     while !ipc::termination_requested() {
-        // Woken by Zenoh's callbacks; the timeout only lets a SIGTERM end the loop.
+        if give_up.is_some_and(|t| std::time::Instant::now() >= t) {
+            give_up = None;
+            if let Some(j) = job.take() {
+                tracing::warn!(run = %j.run.run_id(), "the run's first host did not come back; ending this host's part");
+                end(o, &j, false);
+                remove_dir(&j.dir);
+            }
+        }
+        // Woken by Zenoh's callbacks; the timeout only lets a SIGTERM or the grace end it.
         let ev = match rx.recv_timeout(Duration::from_millis(500)) {
             Ok(ev) => ev,
             Err(mpsc::RecvTimeoutError::Timeout) => continue,
             Err(mpsc::RecvTimeoutError::Disconnected) => break,
         };
+        let ours = |run: &str| job.as_ref().is_some_and(|j| j.run.run_id() == run);
         match ev {
             Event::Invite(q) => on_invite(o, &session, &q, &mut job, &tx),
             Event::Finish(q) => on_finish(o, &q, &mut job),
-            Event::BaseGone(run) => {
-                if job.as_ref().is_some_and(|j| j.run.run_id() == run) {
-                    tracing::warn!(%run, "the run's first host is gone; ending this host's part");
-                    if let Some(j) = job.take() {
-                        end(o, &j, false);
-                        remove_dir(&j.dir);
-                    }
-                }
+            Event::BaseGone(run) if ours(&run) => {
+                tracing::warn!(%run, "the run's first host is gone; waiting {} s for it", LINK_GRACE.as_secs());
+                give_up = Some(std::time::Instant::now() + LINK_GRACE);
             }
+            Event::BaseBack(run) if ours(&run) && give_up.is_some() => {
+                tracing::info!(%run, "the run's first host is back");
+                give_up = None;
+            }
+            Event::BaseGone(_) | Event::BaseBack(_) => {}
         }
     }
     if let Some(j) = job.take() {
@@ -219,9 +236,10 @@ fn take_run(
         .liveliness()
         .declare_subscriber(bkey.clone())
         .callback(move |s| {
-            if s.kind() == zenoh::sample::SampleKind::Delete {
-                let _ = gone.send(Event::BaseGone(id.clone()));
-            }
+            let _ = gone.send(match s.kind() {
+                zenoh::sample::SampleKind::Delete => Event::BaseGone(id.clone()),
+                zenoh::sample::SampleKind::Put => Event::BaseBack(id.clone()),
+            });
         })
         .wait();
     let base = zctx(base, || format!("watching {bkey}"))?;

@@ -130,10 +130,21 @@ impl Agents {
             return Ok(());
         };
         let fleet_key = bridge::join::FleetKey::from_bytes(r.fleet_key);
-        let remote = crate::remote::Remote::open(&self.endpoint, s, run_dir, fleet_key)?;
-        remote.hand_over(r.wait, AGENT_TIMEOUT, &r.listen)?;
-        *line = Some(remote);
-        Ok(())
+        let remote = line.insert(crate::remote::Remote::open(
+            &self.endpoint,
+            s,
+            run_dir,
+            fleet_key,
+        )?);
+        // Kept if a host refuses: those that took the run are finished at the stop.
+        remote.hand_over(r.wait, AGENT_TIMEOUT, &r.listen)
+    }
+
+    /// Remote hosts whose link went or came back since the last call, as (host, up).
+    pub fn link_changes(&mut self) -> Vec<(usize, bool)> {
+        self.remote_line()
+            .map(crate::remote::Remote::link_changes)
+            .unwrap_or_default()
     }
 
     fn remote_line(&mut self) -> Option<&mut crate::remote::Remote> {
@@ -200,11 +211,6 @@ impl Agents {
 
     /// An agent that has exited, as an error naming its host and its log.
     pub fn failed(&mut self, run_dir: &Path) -> Option<RunError> {
-        if let Some(host) = self.remote_line().and_then(|r| r.gone()) {
-            return Some(RunError::PeerLost(format!(
-                "host {host}'s agent left the run (its Zenoh liveliness token is gone); see its log there"
-            )));
-        }
         let i = self.fleet.poll().into_iter().next()?;
         let m = &self.fleet.members[i];
         Some(RunError::PeerLost(format!(

@@ -195,14 +195,21 @@ fn bridge_reports(
     if s.is_one_host() {
         return Ok(vec![]);
     }
-    let killed = |h: &str| {
+    use common::report::{FaultKind, FaultOrigin};
+    // A killed host wrote nothing, nor did one whose link was lost and never came back (its
+    // last fault an unplanned partition): its report stays on its machine.
+    let gone = |h: &str| {
         faults
             .iter()
-            .any(|f| f.action == common::report::FaultKind::Kill && f.host.as_deref() == Some(h))
+            .rfind(|f| f.host.as_deref() == Some(h))
+            .is_some_and(|f| {
+                f.action == FaultKind::Kill
+                    || (f.action == FaultKind::Partition && f.origin == FaultOrigin::Unplanned)
+            })
     };
     s.hosts
         .iter()
-        .filter(|h| !killed(&h.name))
+        .filter(|h| !gone(&h.name))
         .map(|h| {
             let path = run_dir
                 .join(files::BRIDGE_DIR)

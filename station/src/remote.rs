@@ -8,6 +8,7 @@ use common::domain::Domain;
 use common::process::{files, RunError};
 use common::scenario::Scenario;
 use std::path::Path;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -25,11 +26,16 @@ pub struct Remote {
     keys: Vec<HostKey>,
     fleet: FleetKey,
     _handovers: Vec<zenoh::query::Queryable<()>>,
-    /// The run's agents' liveliness tokens, by host name: true while there.
-    present: bridge::exec::Present,
+    /// Every appearance and going of a run agent's liveliness token, in order: a link that
+    /// flaps between two looks is still seen.
+    changes: Arc<Mutex<Vec<(String, bool)>>>,
     _presence: zenoh::pubsub::Subscriber<()>,
     /// Hosts killed by a fault: their token's going is no failure.
     killed: Vec<bool>,
+    /// Whether each host's link was there at the last `link_changes`.
+    linked: Vec<bool>,
+    /// The hosts whose agents took the run.
+    took: Vec<bool>,
 }
 
 impl Remote {
@@ -67,9 +73,16 @@ impl Remote {
                 .wait();
             handovers.push(zctx(q, || format!("declaring {ke}"))?);
         }
-        let (present, on_change) = bridge::exec::present();
-        let presence = bridge::exec::watch_agents(&session, &run, on_change)?;
+        let changes: Arc<Mutex<Vec<(String, bool)>>> = Default::default();
+        let queue = changes.clone();
+        let presence = bridge::exec::watch_agents(&session, &run, move |host, up| {
+            if let Ok(mut q) = queue.lock() {
+                q.push((host.to_string(), up));
+            }
+        })?;
         let killed = vec![false; names.len()];
+        let linked = vec![true; names.len()];
+        let took = vec![false; names.len()];
         Ok(Remote {
             session,
             run,
@@ -77,22 +90,24 @@ impl Remote {
             keys,
             fleet,
             _handovers: handovers,
-            present,
+            changes,
             _presence: presence,
             killed,
+            linked,
+            took,
         })
     }
 
     /// Waits up to `wait` until every remote host's agent stands by, then invites each to the
     /// run; its agent waits `agent_timeout` seconds for the others.
     pub fn hand_over(
-        &self,
+        &mut self,
         wait: Duration,
         agent_timeout: f64,
         listen: &[String],
     ) -> Result<(), RunError> {
         self.wait_standing_by(wait, listen)?;
-        for name in self.names.iter().skip(1) {
+        for (h, name) in self.names.iter().enumerate().skip(1) {
             let ke = join::standby_key(name)?;
             let inv = Invitation {
                 ringleader: join::RINGLEADER.into(),
@@ -116,6 +131,7 @@ impl Remote {
                     "host {name}'s agent refused the run: {why}"
                 )));
             }
+            self.took[h] = true;
             tracing::info!(host = %name, ringleader = %answer.ringleader, "host took the run");
         }
         Ok(())
@@ -169,15 +185,15 @@ impl Remote {
         Ok(there)
     }
 
-    /// A remote host whose agent left the run without a fault killing it.
-    pub fn gone(&self) -> Option<String> {
-        let present = self.present.lock().ok()?;
-        self.names
-            .iter()
-            .enumerate()
-            .skip(1)
-            .find(|(h, n)| !self.killed[*h] && present.get(*n) == Some(&false))
-            .map(|(_, n)| n.clone())
+    /// The hosts whose run token went or came back since the last call, as (host, up); a host
+    /// killed by a fault is not one. A token goes when the agent's session closes or its link
+    /// breaks (Zenoh's lease, 10 s, without a keep-alive), and comes back when it reconnects.
+    pub fn link_changes(&mut self) -> Vec<(usize, bool)> {
+        let seen = match self.changes.lock() {
+            Ok(mut q) => std::mem::take(&mut *q),
+            Err(_) => return vec![],
+        };
+        transitions(seen, &self.names, &self.killed, &mut self.linked)
     }
 
     /// A `kill` of host `h`: its agent kills its host's agent and processes at once.
@@ -207,6 +223,9 @@ impl Remote {
         // A host whose agent no longer stands by (its machine or agent lost) cannot answer.
         let there = self.standing_by().unwrap_or_else(|_| self.names.clone());
         for (h, name) in self.names.iter().enumerate().skip(1) {
+            if !self.took[h] {
+                continue;
+            }
             if !there.contains(name) {
                 tracing::warn!(host = %name, "the host's agent is gone: its files stay there");
                 continue;
@@ -221,6 +240,27 @@ impl Remote {
             }
         }
     }
+}
+
+/// The changes of link among `seen` (host name, token there), against and into `linked`: a host
+/// of the run other than the first, not killed, whose token's state differs from the last.
+fn transitions(
+    seen: Vec<(String, bool)>,
+    names: &[String],
+    killed: &[bool],
+    linked: &mut [bool],
+) -> Vec<(usize, bool)> {
+    let mut out = vec![];
+    for (name, up) in seen {
+        let Some(h) = names.iter().skip(1).position(|n| *n == name).map(|i| i + 1) else {
+            continue;
+        };
+        if !killed[h] && up != linked[h] {
+            linked[h] = up;
+            out.push((h, up));
+        }
+    }
+    out
 }
 
 /// A client session of the first host's agent, which has just been started: its loopback port
@@ -277,5 +317,45 @@ fn write_back(run_dir: &Path, name: &str, back: &Files) {
         if let Err(e) = written {
             tracing::warn!(path = %to.display(), error = %e, "a file sent back not written");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_flap_between_two_looks_is_a_loss_and_a_return_and_the_first_host_or_a_killed_one_is_none()
+    {
+        let names: Vec<String> = ["base", "shelf-a", "shelf-b"].map(String::from).to_vec();
+        let mut linked = vec![true; 3];
+        let ev = |v: &[(&str, bool)]| v.iter().map(|(n, u)| (n.to_string(), *u)).collect();
+        // shelf-a went and came back between two looks; base and strangers are not hosts here.
+        let seen = ev(&[
+            ("shelf-a", false),
+            ("base", false),
+            ("x", false),
+            ("shelf-a", true),
+        ]);
+        assert_eq!(
+            transitions(seen, &names, &[false; 3], &mut linked),
+            [(1, false), (1, true)]
+        );
+        // A token seen again while there changes nothing.
+        assert_eq!(
+            transitions(ev(&[("shelf-a", true)]), &names, &[false; 3], &mut linked),
+            []
+        );
+        // A killed host's going is the kill's, not a loss.
+        let killed = [false, false, true];
+        assert_eq!(
+            transitions(ev(&[("shelf-b", false)]), &names, &killed, &mut linked),
+            []
+        );
+        assert_eq!(
+            transitions(ev(&[("shelf-b", false)]), &names, &[false; 3], &mut linked),
+            [(2, false)]
+        );
+        assert_eq!(linked, [true, true, false]);
     }
 }

@@ -412,11 +412,42 @@ impl State<'_, '_, '_> {
         Some((target, action))
     }
 
+    /// A remote host whose link was lost: in realtime a partition of it, healed when the link
+    /// comes back (its robots brake, then rejoin, as after a scheduled one); in lockstep, where
+    /// a frame would wait for it, the end of the run, naming it.
+    fn observe_links(&mut self, ports: &Ports) -> Result<(), RunError> {
+        let mut changed = false;
+        for (h, up) in self.agents.link_changes() {
+            let name = &self.s.hosts[h].name;
+            if self.s.clock == ClockMode::Lockstep {
+                if up {
+                    continue;
+                }
+                return Err(RunError::PeerLost(format!(
+                    "host {name}'s agent left the run (its Zenoh liveliness token is gone); see its log there"
+                )));
+            }
+            tracing::warn!(host = %name, up, t = self.sim_t, "the link to a remote host changed");
+            let action = if up {
+                FaultAction::Heal
+            } else {
+                FaultAction::Partition
+            };
+            let target = FaultTarget::Host(h);
+            changed |= self.apply_to(ports, target, action, (FaultOrigin::Unplanned, None))?;
+        }
+        if changed {
+            self.publish_fleet(ports)?;
+        }
+        Ok(())
+    }
+
     /// A process that exited without the station asking: a fault too, unless it is the plant.
     fn observe_exits(&mut self, ports: &Ports) -> Result<(), RunError> {
         if let Some(e) = self.agents.failed(self.run_dir) {
             return Err(e);
         }
+        self.observe_links(ports)?;
         let exited = self.fleet.poll();
         let mut changed = false;
         for i in exited {

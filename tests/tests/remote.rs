@@ -261,7 +261,7 @@ fn wait_until_running(run: &Path) {
 }
 
 fn wait_until_empty(work: &Path) {
-    let deadline = Instant::now() + Duration::from_secs(30);
+    let deadline = Instant::now() + Duration::from_secs(60);
     while !files_in(work).is_empty() {
         assert!(
             Instant::now() < deadline,
@@ -273,10 +273,41 @@ fn wait_until_empty(work: &Path) {
     }
 }
 
+/// A realtime run of the three-host preset for `duration` simulated seconds, at `port`.
+fn realtime(dir: &TestDir, name: &str, duration: f64) -> PathBuf {
+    let s = set(
+        &preset("paper-simulation-3-hosts.toml"),
+        "",
+        "duration",
+        &format!("{duration:?}"),
+    );
+    dir.file(name, &set(&s, "summary", "settle_after", "1.0"))
+}
+
+fn realtime_args(port: u16, key: &Path) -> Vec<String> {
+    let mut args = remote_args(port, key);
+    args.extend(["--clock".into(), "realtime".into()]);
+    args
+}
+
+/// The host faults of a finished run: (host, action, origin) and each record.
+fn host_faults(run: &Path) -> Vec<(String, String, String, serde_json::Value)> {
+    summary(run)["host_faults"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|h| {
+            let f = |k: &str| h[k].as_str().unwrap_or("").to_string();
+            (f("host"), f("action"), f("origin"), h.clone())
+        })
+        .collect()
+}
+
 /// Contract: a SIGKILLed station leaves nothing on the hosts that stood by: their agents see
-/// its first host go, end their part, remove it, and take the next run. A host lost in a run
-/// (its agent SIGKILLed) fails the run, naming it; restarted, the agent removes what its host
-/// had left. Nothing is left anywhere.
+/// its first host go, give it their grace, end their part, remove it; `clean` removes the
+/// station's part. A host lost in a realtime run (its agent SIGKILLed) is a partition of it
+/// that never heals: its robots come to rest, the others go on, the run ends; restarted, the agent
+/// removes what its host had left. Nothing is left anywhere.
 #[test]
 fn a_killed_station_or_a_lost_host_leaves_nothing() {
     let dir = TestDir::new("remote-killed");
@@ -284,19 +315,10 @@ fn a_killed_station_or_a_lost_host_leaves_nothing() {
     let port = free_port();
     let a = Standby::start(&dir, "shelf-a", port, &key);
     let mut b = Standby::start(&dir, "shelf-b", port, &key);
-    let long = set(
-        &preset("paper-simulation-3-hosts.toml"),
-        "",
-        "duration",
-        "60.0",
-    );
-    let long = set(&long, "summary", "settle_after", "1.0");
-    let scenario = dir.file("long.toml", &long);
-    let mut args = remote_args(port, &key);
-    args.extend(["--clock".into(), "realtime".into()]);
+    let args = realtime_args(port, &key);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let killed = dir.run_dir("killed");
-    let mut station = spawn_run(&scenario, &killed, &args);
+    let mut station = spawn_run(&realtime(&dir, "long.toml", 60.0), &killed, &args);
     wait_until_running(&killed);
     station.kill().expect("SIGKILL the station");
     station.wait().expect("the station is reaped");
@@ -309,13 +331,20 @@ fn a_killed_station_or_a_lost_host_leaves_nothing() {
     assert_clean(&killed);
     // A host lost in a run.
     let lost = dir.run_dir("lost");
-    let station = spawn_run(&scenario, &lost, &args);
+    let station = spawn_run(&realtime(&dir, "short.toml", 12.0), &lost, &args);
     wait_until_running(&lost);
     b.child.kill().expect("SIGKILL shelf-b's agent");
     let out = station.wait_with_output().expect("the run ends");
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(4), "{err}");
-    assert!(err.contains("host shelf-b's agent left the run"), "{err}");
+    assert!(out.status.success(), "{err}");
+    let faults = host_faults(&lost);
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    let (host, action, origin, record) = &faults[0];
+    assert_eq!(
+        (&**host, &**action, &**origin),
+        ("shelf-b", "partition", "unplanned")
+    );
+    assert!(record["all_at_rest_at"].is_number(), "{record}");
     // Restarted, shelf-b's agent removes what its host left before it stands by.
     let b2 = Standby::start(&dir, "shelf-b", port, &key);
     wait_until_empty(&b2.work);

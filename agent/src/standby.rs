@@ -155,8 +155,7 @@ fn on_invite(
             o.name,
             j.run.run_id()
         )),
-        None if version_refusal(&o.name, &inv).is_some() => version_refusal(&o.name, &inv),
-        None => match take_run(o, session, &inv, tx) {
+        None => version_refusal(&o.name, &inv).or_else(|| match take_run(o, session, &inv, tx) {
             Ok(j) => {
                 *job = Some(j);
                 None
@@ -167,7 +166,7 @@ fn on_invite(
                 inv.run_id,
                 common::process::chain(&e)
             )),
-        },
+        }),
     };
     if let Some(why) = &refused {
         tracing::error!("{why}");
@@ -307,15 +306,7 @@ fn start_agent(
     timeout: f64,
 ) -> Result<std::process::Child, RunError> {
     let exe = std::env::current_exe().map_err(RunError::io("locating the ringleader binary"))?;
-    let mut args = vec![
-        "agent".to_string(),
-        "--run".into(),
-        dir.display().to_string(),
-        "--host".into(),
-        o.name.clone(),
-        "--timeout".into(),
-        timeout.to_string(),
-    ];
+    let mut args = common::launch::agent_args(dir, &o.name, timeout);
     for c in &o.connect {
         args.extend(["--connect".to_string(), c.clone()]);
     }

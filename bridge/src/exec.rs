@@ -221,10 +221,10 @@ pub fn watch_agents(
 }
 
 /// Which agents are there, by host name, kept by `watch_agents`.
-pub type Present = Arc<Mutex<HashMap<String, bool>>>;
+type Present = Arc<Mutex<HashMap<String, bool>>>;
 
 /// A `Present` and the `on_change` that keeps it.
-pub fn present() -> (Present, impl Fn(&str, bool) + Send + Sync + 'static) {
+fn present() -> (Present, impl Fn(&str, bool) + Send + Sync + 'static) {
     let present: Present = Default::default();
     let keep = present.clone();
     let on_change = move |host: &str, up: bool| {

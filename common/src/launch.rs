@@ -21,6 +21,22 @@ pub fn member_command(id: ProcessId, run_dir: &Path) -> (String, Vec<String>) {
     (binary, args)
 }
 
+/// The arguments of `ringleader agent` for host `host` of run `run_dir`, waiting `timeout`
+/// seconds for its peers: the station's emulated hosts and a standing-by agent start it alike.
+pub fn agent_args(run_dir: &Path, host: &str, timeout: f64) -> Vec<String> {
+    [
+        "agent",
+        "--run",
+        &run_dir.display().to_string(),
+        "--host",
+        host,
+        "--timeout",
+        &timeout.to_string(),
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
 /// Where and how a launched process runs.
 #[derive(Debug, Clone, Default)]
 pub struct Confine {

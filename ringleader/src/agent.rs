@@ -53,11 +53,7 @@ pub fn positive_seconds(s: &str) -> Result<f64, String> {
 
 pub fn exec(a: AgentArgs) -> Result<(), RunError> {
     if let Some(name) = a.name {
-        let path = a
-            .fleet_key
-            .unwrap_or_else(bridge::join::default_fleet_key_path);
-        let key = common::run_folder::read_key_file(&path, "a fleet key")
-            .map_err(|e| with_keygen_hint(e, &path))?;
+        let key = load_fleet_key(a.fleet_key)?;
         let work = a
             .work
             .unwrap_or_else(|| std::env::temp_dir().join(format!("ringleader-agent-{name}")));
@@ -81,8 +77,13 @@ pub fn exec(a: AgentArgs) -> Result<(), RunError> {
     })
 }
 
-/// A missing fleet key says how to make one.
-pub fn with_keygen_hint(e: RunError, path: &std::path::Path) -> RunError {
+/// The fleet key at `path`, or at the default path; a missing one says how to make it.
+pub fn load_fleet_key(path: Option<PathBuf>) -> Result<[u8; 32], RunError> {
+    let path = path.unwrap_or_else(bridge::join::default_fleet_key_path);
+    common::run_folder::read_key_file(&path, "a fleet key").map_err(|e| with_keygen_hint(e, &path))
+}
+
+fn with_keygen_hint(e: RunError, path: &std::path::Path) -> RunError {
     match e {
         RunError::Io { what, source } if source.kind() == std::io::ErrorKind::NotFound => {
             RunError::Usage(format!(

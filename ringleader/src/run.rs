@@ -95,12 +95,7 @@ fn remote_hosts(a: &RunArgs) -> Result<Option<station::hosts::RemoteHosts>, RunE
         }
         return Ok(None);
     }
-    let path = a
-        .fleet_key
-        .clone()
-        .unwrap_or_else(bridge::join::default_fleet_key_path);
-    let key = common::run_folder::read_key_file(&path, "a fleet key")
-        .map_err(|e| crate::agent::with_keygen_hint(e, &path))?;
+    let key = crate::agent::load_fleet_key(a.fleet_key.clone())?;
     let listen = if a.listen.is_empty() {
         vec!["tcp/0.0.0.0:7447".to_string()]
     } else {

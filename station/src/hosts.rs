@@ -95,15 +95,7 @@ impl Agents {
             timeout += r.wait.as_secs_f64();
         }
         for (i, h) in s.hosts.iter().enumerate().take(links.len()) {
-            let mut args = vec![
-                "agent".to_string(),
-                "--run".into(),
-                run_dir.display().to_string(),
-                "--host".into(),
-                h.name.clone(),
-                "--timeout".into(),
-                timeout.to_string(),
-            ];
+            let mut args = common::launch::agent_args(run_dir, &h.name, timeout);
             args.extend(links[i].clone());
             fleet.add(format!("agent-{}", h.name), "ringleader", args);
         }

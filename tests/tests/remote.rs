@@ -161,13 +161,7 @@ fn agents_standing_by_take_runs_and_hand_back_what_their_hosts_wrote() {
     )
     .expect("a bridge report");
     assert!(shelf_a.links.iter().any(|l| l.counters.forwarded > 0));
-    let sum = summary(&remote);
-    let faults: Vec<&str> = sum["host_faults"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter_map(|h| h["action"].as_str())
-        .collect();
+    let faults: Vec<String> = host_faults(&remote).into_iter().map(|f| f.1).collect();
     assert_eq!(faults, ["partition", "kill", "heal"]);
     for s in [&a, &b] {
         assert_eq!(

@@ -12,6 +12,7 @@
 //! (`inbound`). Neither side polls.
 
 mod control;
+mod courier;
 mod inbound;
 mod launcher;
 pub mod links;
@@ -52,13 +53,23 @@ pub struct AgentOptions {
 /// What goes to one other host: a bundle per wake-up, on one key.
 struct Dest {
     to: usize,
-    publisher: Publisher<'static>,
+    put: Put,
     rings: Sealer,
     buf: Vec<u8>,
     bundles: u64,
     rings_sent: u64,
     /// Bundles not sent because the link to this host was cut (a partition).
     bundles_cut: u64,
+    /// Whether the station was last told that this host's courier is stalled (first host only).
+    stalled: bool,
+}
+
+/// How a peer's bundles are put: on the agent's thread in lockstep, where every frame waits for
+/// every robot anyway and a hand-over would cost a wake-up per hop; by a courier in realtime,
+/// so that a peer that takes nothing holds no one else.
+enum Put {
+    Direct(Publisher<'static>),
+    Courier(courier::Courier),
 }
 
 pub fn run(o: &AgentOptions) -> Result<(), RunError> {
@@ -144,6 +155,12 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
         subscribers.push(zctx(sub, || format!("subscribing to {key}"))?);
     }
     wait_for_peers(&dests, &hosts, o.timeout)?;
+    if s.clock == common::scenario::ClockMode::Realtime {
+        dests = dests
+            .into_iter()
+            .map(|d| d.by_courier(&hosts))
+            .collect::<Result<_, _>>()?;
+    }
     tracing::info!(host = %o.host, services = outs.len(), "agent linked to its peers");
     let looped = wake::with_waker(&wake, &node, wake::AGENT, |waker| {
         if here == 0 {
@@ -151,6 +168,7 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
         }
         let mut rang = Rang::default();
         let mut notes = vec![];
+        let mut stall_seq = 0;
         loop {
             waker.wait(1, None, &mut rang)?;
             rang.clear_all();
@@ -163,10 +181,18 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
             notes.clear();
             ipc::drain(&relay, names::RELAY, |n| notes.push(n))?;
             send(&mut outs, &notes, &mut dests, (&s, &cuts))?;
+            if here == 0 {
+                tell_stalls(&mut dests, &session, &hosts, &mut stall_seq)?;
+            }
         }
     });
     // Undeclared: no callback runs after this, and the inbound half is the main thread's again.
     drop(subscribers);
+    for d in &mut dests {
+        if let Put::Courier(c) = &mut d.put {
+            c.finish();
+        }
+    }
     let mut received = inbound.take();
     let failure = received.as_mut().and_then(inbound::Inbound::take_failure);
     let mut links_in = received
@@ -244,15 +270,16 @@ fn dests(
         .map(|&to| {
             Ok(Dest {
                 to,
-                publisher: bridge::link::declare_publisher(
+                put: Put::Direct(bridge::link::declare_publisher(
                     session,
                     hosts.bundle_key(to, hosts.here)?,
-                )?,
+                )?),
                 rings: hosts.sealer(to, links::Route::Ring)?,
                 buf: vec![],
                 bundles: 0,
                 rings_sent: 0,
                 bundles_cut: 0,
+                stalled: false,
             })
         })
         .collect()
@@ -265,7 +292,10 @@ fn wait_for_peers(dests: &[Dest], hosts: &Hosts, timeout: Duration) -> Result<()
     let mut missing = vec![];
     for d in dests {
         let left = deadline.saturating_duration_since(std::time::Instant::now());
-        if !bridge::link::wait_matched(&d.publisher, left)? {
+        let Put::Direct(publisher) = &d.put else {
+            continue;
+        };
+        if !bridge::link::wait_matched(publisher, left)? {
             missing.push(hosts.names[d.to].clone());
         }
     }
@@ -319,6 +349,38 @@ fn send(
     Ok(())
 }
 
+/// Tells the station (`bridge::join::Stall`) when a host's courier stalls and when it takes
+/// bundles again, so that a peer that takes nothing is treated as one whose link closed
+/// (docs/hosts.md, "A frozen peer").
+fn tell_stalls(
+    dests: &mut [Dest],
+    session: &zenoh::Session,
+    hosts: &Hosts,
+    seq: &mut u64,
+) -> Result<(), RunError> {
+    for d in dests.iter_mut() {
+        let stalled = matches!(&d.put, Put::Courier(c) if c.stalled());
+        if stalled == d.stalled {
+            continue;
+        }
+        let name = &hosts.names[d.to];
+        if stalled {
+            tracing::warn!(peer = %name, "host {name} has taken no bundle for {:?}", courier::STALLED_AFTER);
+        } else {
+            tracing::info!(peer = %name, "host {name} takes its bundles again");
+        }
+        *seq += 1;
+        let key = bridge::join::stall_key(&hosts.run, name)?;
+        let notice = bridge::join::Stall { stalled, seq: *seq };
+        let sealed = bridge::join::seal(&hosts.keys[0], key.as_str(), &notice);
+        zctx(session.put(key.clone(), sealed).wait(), || {
+            format!("putting on {key}")
+        })?;
+        d.stalled = stalled;
+    }
+    Ok(())
+}
+
 /// Bundles are cut at about this size (one service's backlog may follow the cut). Zenoh's
 /// low-latency transport sends a message whole in one batch of at most 64 KiB and closes the
 /// link on a larger one: measured with 200 followers on 4 hosts, a backlog of two frames for
@@ -337,11 +399,47 @@ impl Dest {
             return Ok(());
         }
         let bytes = std::mem::take(&mut self.buf);
-        zctx(self.publisher.put(bytes).wait(), || {
-            format!("putting on {}", self.publisher.key_expr())
-        })?;
-        self.bundles += 1;
+        match &mut self.put {
+            Put::Direct(p) => {
+                zctx(p.put(bytes).wait(), || {
+                    format!("putting on {}", p.key_expr())
+                })?;
+                self.bundles += 1;
+            }
+            Put::Courier(c) => {
+                c.hand(bytes).map_err(BridgeError::Put)?;
+            }
+        }
         Ok(())
+    }
+
+    /// Bundles put on Zenoh (a courier's once it has finished).
+    fn sent(&self) -> u64 {
+        match &self.put {
+            Put::Direct(_) => self.bundles,
+            Put::Courier(c) => c.put(),
+        }
+    }
+
+    fn dropped_full(&self) -> u64 {
+        match &self.put {
+            Put::Direct(_) => 0,
+            Put::Courier(c) => c.dropped(),
+        }
+    }
+
+    /// This peer's bundles by courier from here on (a realtime run, once the peer is there).
+    fn by_courier(self, hosts: &Hosts) -> Result<Dest, RunError> {
+        let Put::Direct(publisher) = self.put else {
+            return Ok(self);
+        };
+        let peer = &hosts.names[self.to];
+        let c = courier::Courier::start(publisher, peer)
+            .map_err(RunError::io(format!("starting the courier to {peer}")))?;
+        Ok(Dest {
+            put: Put::Courier(c),
+            ..self
+        })
     }
 }
 
@@ -370,6 +468,7 @@ fn write_report(
         ));
         let cut = bridge::Counters {
             dropped_cut: d.bundles_cut,
+            dropped_full: d.dropped_full(),
             ..Default::default()
         };
         links.push(BridgeLink::of("bundle".into(), "out", name(d.to), cut));
@@ -377,7 +476,7 @@ fn write_report(
     links.extend(links_in);
     let report = BridgeReport {
         host: hosts.here_name().to_string(),
-        bundles_sent: dests.iter().map(|d| d.bundles).sum(),
+        bundles_sent: dests.iter().map(Dest::sent).sum(),
         links,
         link_events,
     };

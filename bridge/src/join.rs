@@ -85,6 +85,55 @@ pub fn finish_key(run: &crate::RunKeys, host: &str) -> Result<KeyExpr<'static>, 
     run.service(&format!("finish/{host}"))
 }
 
+/// Where the first host's agent tells the station that host `host` takes none of its bundles,
+/// or takes them again.
+pub fn stall_key(run: &crate::RunKeys, host: &str) -> Result<KeyExpr<'static>, BridgeError> {
+    run.service(&format!("stalled/{host}"))
+}
+
+/// The first host's agent's word on a host that stopped taking its bundles (a frozen machine,
+/// a pulled cable): sealed under the first host's key, numbered so that a replay is refused.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Stall {
+    pub stalled: bool,
+    /// One more than the last notice about any host.
+    pub seq: u64,
+}
+
+/// Follows the first host's agent's [`Stall`]s: `on_change(host, stalled)` runs in Zenoh's
+/// thread for each that opens under `first` (the first host's key) and is newer than the last.
+/// A put, not a liveliness token: a token's declaration goes to every peer, the stalled one
+/// too, and waits on its link.
+pub fn watch_stalls(
+    session: &zenoh::Session,
+    run: &crate::RunKeys,
+    first: HostKey,
+    on_change: impl Fn(&str, bool) + Send + Sync + 'static,
+) -> Result<zenoh::pubsub::Subscriber<()>, BridgeError> {
+    let all = run.service("stalled/*")?;
+    let last = std::sync::Mutex::new(0u64);
+    let watch = session
+        .declare_subscriber(all.clone())
+        .callback(move |sample| {
+            let ke = sample.key_expr().as_str();
+            let Some(host) = ke.rsplit('/').next() else {
+                return;
+            };
+            match open::<Stall>(&first, ke, &sample.payload().to_bytes()) {
+                Ok(s) => {
+                    let Ok(mut last) = last.lock() else { return };
+                    if s.seq > *last {
+                        *last = s.seq;
+                        on_change(host, s.stalled);
+                    }
+                }
+                Err(e) => tracing::warn!(error = %e, "a stall notice refused"),
+            }
+        })
+        .wait();
+    zctx(watch, || format!("subscribing to {all}"))
+}
+
 /// The station's invitation to a standing-by agent.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Invitation {

@@ -56,6 +56,9 @@ pub enum BridgeError {
     NoKey(usize),
     #[error("{0}")]
     Timeout(String),
+    /// A put that failed on another thread, named there.
+    #[error("{0}")]
+    Put(String),
     #[error("host name \"{0}\" cannot be part of a Zenoh key: it needs 1 to 64 of a-z, A-Z, 0-9, '-' and '_'")]
     HostName(String),
     #[error("{0}")]

@@ -42,7 +42,7 @@ impl Count for Counters {
     }
 
     fn dropped(&self) -> u64 {
-        self.refused() + self.dropped_cut
+        self.refused() + self.dropped_cut + self.dropped_full
     }
 }
 
@@ -272,6 +272,7 @@ pub fn declare_publisher(
     // Zenoh's default drops a message its queue cannot take within 1 ms, which a loaded machine
     // does (measured: 1 to 8% of a 1 kHz stream); a lost command stalls a lockstep frame until
     // `clock.lockstep_timeout`, so a full queue is waited for and shows as latency instead.
+    // A realtime agent puts from a courier thread per peer instead (agent::courier).
     let publisher = session
         .declare_publisher(key.clone())
         .express(true)

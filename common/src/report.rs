@@ -605,4 +605,8 @@ pub struct LinkCounters {
     pub dropped_foreign: u64,
     /// Dropped by the first host's agent while the link was cut (a `partition` of the host).
     pub dropped_cut: u64,
+    /// Bundles a realtime agent dropped because the peer was not taking them: its queue of
+    /// bundles waiting for the link was full (docs/hosts.md, "A frozen peer").
+    #[serde(default)]
+    pub dropped_full: u64,
 }

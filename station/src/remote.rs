@@ -26,14 +26,15 @@ pub struct Remote {
     keys: Vec<HostKey>,
     fleet: FleetKey,
     _handovers: Vec<zenoh::query::Queryable<()>>,
-    /// Every appearance and going of a run agent's liveliness token, in order: a link that
-    /// flaps between two looks is still seen.
-    changes: Arc<Mutex<Vec<(String, bool)>>>,
-    _presence: zenoh::pubsub::Subscriber<()>,
+    /// Every appearance and going of a run agent's liveliness token, and of the first host's
+    /// agent's token that a host takes none of its bundles, in order: a link that flaps between
+    /// two looks is still seen.
+    changes: Arc<Mutex<Vec<Seen>>>,
+    _presence: [zenoh::pubsub::Subscriber<()>; 2],
     /// Hosts killed by a fault: their token's going is no failure.
     killed: Vec<bool>,
-    /// Whether each host's link was there at the last `link_changes`.
-    linked: Vec<bool>,
+    /// Each host's link at the last `link_changes`.
+    linked: Vec<Link>,
     /// The hosts whose agents took the run.
     took: Vec<bool>,
 }
@@ -73,15 +74,21 @@ impl Remote {
                 .wait();
             handovers.push(zctx(q, || format!("declaring {ke}"))?);
         }
-        let changes: Arc<Mutex<Vec<(String, bool)>>> = Default::default();
-        let queue = changes.clone();
-        let presence = bridge::exec::watch_agents(&session, &run, move |host, up| {
-            if let Ok(mut q) = queue.lock() {
-                q.push((host.to_string(), up));
+        let changes: Arc<Mutex<Vec<Seen>>> = Default::default();
+        let queue = |token: Token| {
+            let q = changes.clone();
+            move |host: &str, there: bool| {
+                if let Ok(mut q) = q.lock() {
+                    q.push((host.to_string(), token, there));
+                }
             }
-        })?;
+        };
+        let presence = [
+            bridge::exec::watch_agents(&session, &run, queue(Token::Agent))?,
+            join::watch_stalls(&session, &run, keys[0].clone(), queue(Token::Stalled))?,
+        ];
         let killed = vec![false; names.len()];
-        let linked = vec![true; names.len()];
+        let linked = vec![Link::default(); names.len()];
         let took = vec![false; names.len()];
         Ok(Remote {
             session,
@@ -242,22 +249,62 @@ impl Remote {
     }
 }
 
-/// The changes of link among `seen` (host name, token there), against and into `linked`: a host
-/// of the run other than the first, not killed, whose token's state differs from the last.
+/// Which a change is of: a host's run agent's liveliness token, or the first host's agent's
+/// word that the host takes none of its bundles (`bridge::join::Stall`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Token {
+    Agent,
+    Stalled,
+}
+
+/// A token change: (host name, which token, there).
+type Seen = (String, Token, bool);
+
+/// A host's link is up while its agent's token is there and it is not stalled.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Link {
+    agent: bool,
+    stalled: bool,
+}
+
+impl Default for Link {
+    fn default() -> Self {
+        Link {
+            agent: true,
+            stalled: false,
+        }
+    }
+}
+
+impl Link {
+    fn up(self) -> bool {
+        self.agent && !self.stalled
+    }
+}
+
+/// The changes of link among `seen`, against and into `linked`: a host of the run other than
+/// the first, not killed, whose link goes up or down.
 fn transitions(
-    seen: Vec<(String, bool)>,
+    seen: Vec<Seen>,
     names: &[String],
     killed: &[bool],
-    linked: &mut [bool],
+    linked: &mut [Link],
 ) -> Vec<(usize, bool)> {
     let mut out = vec![];
-    for (name, up) in seen {
+    for (name, token, there) in seen {
         let Some(h) = names.iter().skip(1).position(|n| *n == name).map(|i| i + 1) else {
             continue;
         };
-        if !killed[h] && up != linked[h] {
-            linked[h] = up;
-            out.push((h, up));
+        if killed[h] {
+            continue;
+        }
+        let was = linked[h].up();
+        match token {
+            Token::Agent => linked[h].agent = there,
+            Token::Stalled => linked[h].stalled = there,
+        }
+        if linked[h].up() != was {
+            out.push((h, !was));
         }
     }
     out
@@ -328,8 +375,12 @@ mod tests {
     fn a_flap_between_two_looks_is_a_loss_and_a_return_and_the_first_host_or_a_killed_one_is_none()
     {
         let names: Vec<String> = ["base", "shelf-a", "shelf-b"].map(String::from).to_vec();
-        let mut linked = vec![true; 3];
-        let ev = |v: &[(&str, bool)]| v.iter().map(|(n, u)| (n.to_string(), *u)).collect();
+        let mut linked = vec![Link::default(); 3];
+        let ev = |v: &[(&str, bool)]| {
+            v.iter()
+                .map(|(n, u)| (n.to_string(), Token::Agent, *u))
+                .collect()
+        };
         // shelf-a went and came back between two looks; base and strangers are not hosts here.
         let seen = ev(&[
             ("shelf-a", false),
@@ -356,6 +407,30 @@ mod tests {
             transitions(ev(&[("shelf-b", false)]), &names, &[false; 3], &mut linked),
             [(2, false)]
         );
-        assert_eq!(linked, [true, true, false]);
+        let up: Vec<bool> = linked.iter().map(|l| l.up()).collect();
+        assert_eq!(up, [true, true, false]);
+    }
+
+    /// A stalled host is down until it takes its bundles again, and a host that is both gone
+    /// and stalled is up only once both are over.
+    #[test]
+    fn a_stall_is_a_loss_until_it_ends_and_counts_beside_the_agents_token() {
+        let names: Vec<String> = ["base", "shelf-a"].map(String::from).to_vec();
+        let mut linked = vec![Link::default(); 2];
+        let ev = |v: &[(Token, bool)]| {
+            v.iter()
+                .map(|(t, there)| ("shelf-a".to_string(), *t, *there))
+                .collect()
+        };
+        let mut saw = |v: &[(Token, bool)]| transitions(ev(v), &names, &[false; 2], &mut linked);
+        assert_eq!(saw(&[(Token::Stalled, true)]), [(1, false)]);
+        assert_eq!(saw(&[(Token::Stalled, false)]), [(1, true)]);
+        // Stalled, then its agent gone: the stall's end is no return.
+        assert_eq!(
+            saw(&[(Token::Stalled, true), (Token::Agent, false)]),
+            [(1, false)]
+        );
+        assert_eq!(saw(&[(Token::Stalled, false)]), []);
+        assert_eq!(saw(&[(Token::Agent, true)]), [(1, true)]);
     }
 }

@@ -704,10 +704,11 @@ fn hosts_line(out: &mut String, sum: &Summary) {
         .hosts
         .iter()
         .map(|h| {
-            let (mut sent, mut got, mut refused, mut cut) = (0, 0, 0, 0);
+            let (mut sent, mut got, mut refused, mut cut, mut full) = (0, 0, 0, 0, 0);
             for l in &h.links {
                 let c = l.counters;
                 cut += c.dropped_cut;
+                full += c.dropped_full;
                 match l.direction.as_str() {
                     "out" => sent += c.forwarded,
                     _ => got += c.forwarded,
@@ -719,6 +720,9 @@ fn hosts_line(out: &mut String, sum: &Summary) {
             } else {
                 String::new()
             };
+            if full > 0 {
+                cut += &format!(", {full} bundles dropped that a peer did not take");
+            }
             for e in h.links_closed() {
                 cut += &format!(", link to {} closed at {:.1} s", e.peer, e.at_s);
             }

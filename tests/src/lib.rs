@@ -196,6 +196,26 @@ pub fn spawn_run(scenario: &Path, run_dir: &Path, args: &[&str]) -> std::process
         .expect("start ringleader")
 }
 
+/// The simulated time of the last logged step of a running run.
+pub fn logged_until(run: &Path) -> f64 {
+    let text = std::fs::read_to_string(run.join("trajectory.csv")).unwrap_or_default();
+    text.lines()
+        .rev()
+        .find_map(|l| l.split(',').next()?.parse().ok())
+        .unwrap_or(0.0)
+}
+
+pub fn wait_until_logged(run: &Path, t: f64) {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while logged_until(run) < t {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the run never reached {t} s"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 pub fn summary(run_dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(run_dir.join("summary.json")).expect("summary.json exists");
     let sum: serde_json::Value = serde_json::from_str(&text).expect("summary.json is JSON");

@@ -5,7 +5,6 @@
 use common::messages::status::{BRAKING, PROCESS_DOWN, WAITING};
 use common::trajectory::{Row, Trajectory};
 use std::path::Path;
-use std::time::{Duration, Instant};
 use tests::*;
 
 const PARTITIONED: [usize; 3] = [1, 2, 3];
@@ -239,23 +238,6 @@ fn a_partition_and_a_host_kill_in_one_lockstep_run() {
     check_trajectory(&run, (PARTITION, KILL, HEAL));
     check_reports(&run, "scenario");
     assert_clean(&run);
-}
-
-/// The simulated time of the last logged step of a running run.
-fn logged_until(run: &Path) -> f64 {
-    let text = std::fs::read_to_string(run.join("trajectory.csv")).unwrap_or_default();
-    text.lines()
-        .rev()
-        .find_map(|l| l.split(',').next()?.parse().ok())
-        .unwrap_or(0.0)
-}
-
-fn wait_until_logged(run: &Path, t: f64) {
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while logged_until(run) < t {
-        assert!(Instant::now() < deadline, "the run never reached {t} s");
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 fn by_hand(run: &Path, action: &str, target: &str) -> Ran {

@@ -345,3 +345,143 @@ fn a_killed_station_or_a_lost_host_leaves_nothing() {
     wait_until_empty(&a.work);
     assert_clean(&lost);
 }
+
+/// A process stopped with SIGSTOP, continued when dropped (also when a check panics, so that a
+/// failing test leaves no frozen process behind).
+struct Frozen(i32);
+
+impl Frozen {
+    fn new(pid: i32) -> Self {
+        // SAFETY: signals a process of this test's own tree.
+        unsafe { libc::kill(pid, libc::SIGSTOP) };
+        Frozen(pid)
+    }
+}
+
+impl Drop for Frozen {
+    fn drop(&mut self) {
+        // SAFETY: as above.
+        unsafe { libc::kill(self.0, libc::SIGCONT) };
+    }
+}
+
+/// The pid of the run agent a standing-by agent started (its only child while it runs one).
+fn run_agent_of(standby: &Standby) -> i32 {
+    let tasks = PathBuf::from(format!("/proc/{}/task", standby.child.id()));
+    let children = || -> Vec<i32> {
+        let entries = std::fs::read_dir(&tasks).into_iter().flatten().flatten();
+        entries
+            .filter_map(|t| std::fs::read_to_string(t.path().join("children")).ok())
+            .flat_map(|c| {
+                c.split_whitespace()
+                    .filter_map(|p| p.parse().ok())
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    };
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        if let [pid] = children()[..] {
+            return pid;
+        }
+        assert!(Instant::now() < deadline, "no run agent under the standby");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The robots of shelf-a and shelf-b in the three-host preset.
+const SHELF_A: [usize; 4] = [1, 2, 3, 4];
+const SHELF_B: [usize; 4] = [5, 6, 7, 8];
+
+/// Contract: a host whose machine freezes (its agent SIGSTOPped: it reads nothing, sends
+/// nothing, and its link gives no TCP reset) holds nobody else in a realtime run. The other
+/// shelf's followers are commanded at every step throughout; the frozen host, which takes none
+/// of its bundles, is an unplanned partition while it lasts: its robots brake and come to rest.
+/// When it takes them again it is a heal, and its robots rejoin the ring within 5 s.
+#[test]
+fn a_frozen_host_holds_nobody_else_and_heals() {
+    use common::messages::status::{BRAKING, PROCESS_DOWN, WAITING};
+    let dir = TestDir::new("remote-frozen");
+    let key = keygen(&dir, "fleet.key");
+    let port = free_port();
+    let a = Standby::start(&dir, "shelf-a", port, &key);
+    let b = Standby::start(&dir, "shelf-b", port, &key);
+    let args = realtime_args(port, &key);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let run = dir.run_dir("frozen");
+    let station = spawn_run(&realtime(&dir, "frozen.toml", 20.0), &run, &args);
+    wait_until_logged(&run, 3.0);
+    let frozen = Frozen::new(run_agent_of(&a));
+    let freeze = logged_until(&run);
+    std::thread::sleep(Duration::from_secs(7));
+    let resume = logged_until(&run);
+    drop(frozen);
+    let out = station.wait_with_output().expect("the run ends");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let faults = host_faults(&run);
+    let kinds: Vec<_> = faults.iter().map(|f| (&*f.0, &*f.1, &*f.2)).collect();
+    assert_eq!(
+        kinds,
+        [
+            ("shelf-a", "partition", "unplanned"),
+            ("shelf-a", "heal", "unplanned")
+        ],
+        "{faults:?}"
+    );
+    let at = |k: usize| faults[k].3["injected_at"].as_f64().unwrap_or(f64::NAN);
+    let (cut, heal) = (at(0), at(1));
+    assert!(
+        cut > freeze && cut < resume,
+        "frozen from {freeze} s to {resume} s, cut off at {cut} s"
+    );
+    assert!(
+        heal > resume,
+        "running again at {resume} s, healed at {heal} s"
+    );
+    let s = scenario_of_run(&run);
+    let traj = trajectory(&run);
+    let ring = s.ring.r_inner..=s.ring.r_outer;
+    let rho = |st: &[common::trajectory::Row], r: usize| {
+        (st[r].q[0] - st[0].q[0]).hypot(st[r].q[1] - st[0].q[1])
+    };
+    let during = |from: f64, to: f64| {
+        traj.steps
+            .iter()
+            .filter(move |st| st[0].t > from && st[0].t < to)
+    };
+    for st in during(freeze, heal + 2.0) {
+        for r in SHELF_B {
+            assert_eq!(
+                st[r].status & (BRAKING | WAITING | PROCESS_DOWN),
+                0,
+                "follower-{r} of shelf-b at {} s, shelf-a frozen from {freeze} s to {resume} s",
+                st[0].t
+            );
+        }
+    }
+    for st in during(freeze + s.plant.command_timeout + 0.15, resume) {
+        for r in SHELF_A {
+            assert_ne!(st[r].status & BRAKING, 0, "follower-{r} at {} s", st[0].t);
+        }
+    }
+    let last = during(freeze, resume).last().expect("steps while frozen");
+    for r in SHELF_A {
+        let v = last[r].v[0].hypot(last[r].v[1]);
+        assert!(v < 0.5, "follower-{r} moves at {v} cm/s at {} s", last[0].t);
+        let back = during(heal, f64::INFINITY)
+            .find(|st| {
+                st[r].status & (BRAKING | WAITING | PROCESS_DOWN) == 0 && ring.contains(&rho(st, r))
+            })
+            .map(|st| st[0].t);
+        assert!(
+            back.is_some_and(|t| t - heal <= 5.0),
+            "follower-{r} back in the ring at {back:?}, healed at {heal} s"
+        );
+    }
+    drop((a, b));
+    assert_clean(&run);
+}

@@ -468,7 +468,9 @@ fn a_frozen_host_holds_nobody_else_and_heals() {
             assert_ne!(st[r].status & BRAKING, 0, "follower-{r} at {} s", st[0].t);
         }
     }
-    let last = during(freeze, resume).last().expect("steps while frozen");
+    let last = during(freeze, resume)
+        .next_back()
+        .expect("steps while frozen");
     for r in SHELF_A {
         let v = last[r].v[0].hypot(last[r].v[1]);
         assert!(v < 0.5, "follower-{r} moves at {v} cm/s at {} s", last[0].t);

@@ -110,10 +110,13 @@ impl Courier {
         stalled_at(self.busy_since.load(Ordering::Relaxed), monotonic_ns())
     }
 
-    /// Puts what is queued, then ends the thread. A put blocked on a peer that is gone returns
-    /// once Zenoh closes its link (the lease).
+    /// Puts what is queued, then ends the thread; a courier held by a stalled peer is left to
+    /// end with the process, since its put returns only when the peer reads again.
     pub fn finish(&mut self) {
         drop(self.queue.take());
+        if self.stalled() {
+            return;
+        }
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }

@@ -57,7 +57,9 @@ impl Courier {
         let thread = std::thread::Builder::new()
             .name(format!("to-{peer}"))
             .spawn(move || {
-                for bundle in bundles {
+                let mut carry = None;
+                while let Some(bundle) = carry.take().or_else(|| bundles.recv().ok()) {
+                    let bundle = coalesce(bundle, &bundles, &mut carry);
                     busy.store(monotonic_ns().max(1), Ordering::Relaxed);
                     let done = publisher.put(bundle).wait();
                     busy.store(0, Ordering::Relaxed);
@@ -129,6 +131,29 @@ impl Drop for Courier {
     }
 }
 
+/// What one put may carry: bundles queued behind `first` go with it up to this size, under the
+/// low-latency transport's 64 KiB, so that a courier that fell behind catches up in a few puts
+/// rather than one per bundle (the agent's own thread, putting directly, gathered a larger
+/// bundle whenever it was late).
+const COALESCE_UP_TO: usize = 48 * 1024;
+
+/// `first` and the bundles queued behind it that fit, one after the other (each message in a
+/// bundle delimits itself); the first that does not fit is left in `carry`.
+fn coalesce(
+    mut first: Vec<u8>,
+    queued: &std::sync::mpsc::Receiver<Vec<u8>>,
+    carry: &mut Option<Vec<u8>>,
+) -> Vec<u8> {
+    while let Ok(next) = queued.try_recv() {
+        if first.len() + next.len() > COALESCE_UP_TO {
+            *carry = Some(next);
+            break;
+        }
+        first.extend_from_slice(&next);
+    }
+    first
+}
+
 fn stalled_at(busy_since: u64, now: u64) -> bool {
     busy_since != 0 && now.saturating_sub(busy_since) >= STALLED_AFTER.as_nanos() as u64
 }
@@ -147,12 +172,25 @@ mod tests {
         let session = zenoh::open(bridge::config(&[], &[]).expect("config"))
             .wait()
             .expect("session");
+        let got = Arc::new(Mutex::new(Vec::new()));
+        let sink = got.clone();
+        let _sub = session
+            .declare_subscriber("ringleader/test/courier")
+            .callback(move |s| {
+                sink.lock()
+                    .expect("sink")
+                    .extend(s.payload().to_bytes().iter().copied())
+            })
+            .wait()
+            .expect("subscriber");
         let mut c = Courier::start(publisher(&session), "nobody").expect("courier");
         for k in 0..10u8 {
             assert_eq!(c.hand(vec![k]), Ok(Handed::Queued));
         }
         c.finish();
-        assert_eq!((c.put(), c.dropped()), (10, 0));
+        assert_eq!(*got.lock().expect("got"), (0..10u8).collect::<Vec<_>>());
+        assert!((1..=10).contains(&c.put()), "{} puts", c.put());
+        assert_eq!(c.dropped(), 0);
         assert!(c.hand(vec![0]).is_err(), "a finished courier takes nothing");
     }
 
@@ -173,6 +211,33 @@ mod tests {
         assert_eq!(c.hand(vec![0; 8]), Ok(Handed::Dropped));
         assert_eq!(c.hand(vec![0; 8]), Ok(Handed::Dropped));
         assert_eq!(c.dropped(), 2);
+    }
+
+    #[test]
+    fn queued_bundles_go_together_up_to_the_limit_and_in_order() {
+        let (tx, rx) = sync_channel::<Vec<u8>>(QUEUE);
+        let big = COALESCE_UP_TO / 2;
+        for b in [
+            vec![1; 10],
+            vec![2; 20],
+            vec![3; big],
+            vec![4; big],
+            vec![5; 5],
+        ] {
+            tx.try_send(b).expect("room");
+        }
+        let mut carry = None;
+        let first = coalesce(vec![0; 1], &rx, &mut carry);
+        assert_eq!(first.len(), 1 + 10 + 20 + big);
+        assert_eq!((first[0], first[1], first[11], first[31]), (0, 1, 2, 3));
+        let next = coalesce(
+            carry.take().expect("the one that did not fit"),
+            &rx,
+            &mut carry,
+        );
+        assert_eq!(next.len(), big + 5);
+        assert_eq!((next[0], next[big]), (4, 5));
+        assert!(carry.is_none());
     }
 
     #[test]

@@ -26,9 +26,8 @@ pub struct Remote {
     keys: Vec<HostKey>,
     fleet: FleetKey,
     _handovers: Vec<zenoh::query::Queryable<()>>,
-    /// Every appearance and going of a run agent's liveliness token, and of the first host's
-    /// agent's token that a host takes none of its bundles, in order: a link that flaps between
-    /// two looks is still seen.
+    /// Every appearance and going of a run agent's liveliness token, and every stall notice of
+    /// the first host's agent, in order: a link that flaps between two looks is still seen.
     changes: Arc<Mutex<Vec<Seen>>>,
     _presence: [zenoh::pubsub::Subscriber<()>; 2],
     /// Hosts killed by a fault: their token's going is no failure.
@@ -192,9 +191,10 @@ impl Remote {
         Ok(there)
     }
 
-    /// The hosts whose run token went or came back since the last call, as (host, up); a host
-    /// killed by a fault is not one. A token goes when the agent's session closes or its link
-    /// breaks (Zenoh's lease, 10 s, without a keep-alive), and comes back when it reconnects.
+    /// The hosts whose link went or came back since the last call, as (host, up); a host
+    /// killed by a fault is not one. A link goes when the agent's token goes (its session
+    /// closes, or its link breaks: Zenoh's lease, 10 s, without a keep-alive) or the first
+    /// host's agent says the host takes none of its bundles, and comes back when both are over.
     pub fn link_changes(&mut self) -> Vec<(usize, bool)> {
         let seen = match self.changes.lock() {
             Ok(mut q) => std::mem::take(&mut *q),

@@ -503,6 +503,12 @@ fn where_stuck(pid: u32) -> String {
     )
 }
 
+/// How long a process may take from its start to its ready announcement. Generous: a machine
+/// whose page cache was just dropped pages every binary in again, and a CI run once saw the
+/// plant and the tracker wait over 30 s in disk reads (`submit_bio_wait`) before their first
+/// line. A process that is truly hung is still named, with where it waits.
+const READY_WITHIN: Duration = Duration::from_secs(90);
+
 /// Waits for one member's ready announcement (its ready id is its member index).
 fn wait_ready(
     waker: &mut Waker,
@@ -510,7 +516,7 @@ fn wait_ready(
     fleet: &mut Fleet,
     member: usize,
 ) -> Result<(), RunError> {
-    let deadline = Instant::now() + Duration::from_secs(30);
+    let deadline = Instant::now() + READY_WITHIN;
     loop {
         if rang.has(source::ready(member)) {
             rang.clear(source::ready(member));
@@ -524,8 +530,9 @@ fn wait_ready(
         }
         if Instant::now() > deadline || ipc::termination_requested() {
             return Err(RunError::ChildFailed(format!(
-                "{} was not ready within 30 s of its restart",
-                fleet.members[member].id
+                "{} was not ready within {} s of its restart",
+                fleet.members[member].id,
+                READY_WITHIN.as_secs()
             )));
         }
         waker.wait(1, Some(monotonic_ns() + 100_000_000), rang)?;
@@ -653,8 +660,7 @@ impl State<'_, '_, '_> {
         }
         self.write_pids();
         let expected = self.fleet.members.len();
-        let deadline =
-            Instant::now() + Duration::from_secs(30) + Duration::from_millis(200 * expected as u64);
+        let deadline = Instant::now() + READY_WITHIN + Duration::from_millis(200 * expected as u64);
         loop {
             let missing: Vec<usize> = (0..expected)
                 .filter(|i| !self.rang.has(source::ready(*i)))

@@ -216,6 +216,43 @@ pub fn wait_until_logged(run: &Path, t: f64) {
     }
 }
 
+/// A robot's speed in one logged row (cm/s).
+pub fn speed(r: &common::trajectory::Row) -> f64 {
+    r.v[0].hypot(r.v[1])
+}
+
+/// Robot `r`'s distance from the leader (robot 0) at one logged step (cm).
+pub fn rho(st: &[common::trajectory::Row], r: usize) -> f64 {
+    (st[r].q[0] - st[0].q[0]).hypot(st[r].q[1] - st[0].q[1])
+}
+
+/// The logged steps with `from < t < to`.
+pub fn steps(
+    traj: &common::trajectory::Trajectory,
+    from: f64,
+    to: f64,
+) -> impl DoubleEndedIterator<Item = &Vec<common::trajectory::Row>> {
+    traj.steps
+        .iter()
+        .filter(move |st| st[0].t > from + 1e-9 && st[0].t < to - 1e-9)
+}
+
+/// The first logged time in `from < t < to` at which follower `r` is commanded (no waiting,
+/// braking or down bit) and within `ring` of the leader: back after a fault.
+pub fn back_in_ring(
+    traj: &common::trajectory::Trajectory,
+    r: usize,
+    (from, to): (f64, f64),
+    ring: &std::ops::RangeInclusive<f64>,
+) -> Option<f64> {
+    use common::messages::status::{BRAKING, PROCESS_DOWN, WAITING};
+    steps(traj, from, to)
+        .find(|st| {
+            st[r].status & (BRAKING | WAITING | PROCESS_DOWN) == 0 && ring.contains(&rho(st, r))
+        })
+        .map(|st| st[0].t)
+}
+
 pub fn summary(run_dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(run_dir.join("summary.json")).expect("summary.json exists");
     let sum: serde_json::Value = serde_json::from_str(&text).expect("summary.json is JSON");

@@ -24,14 +24,6 @@ fn faults_of(sum: &serde_json::Value) -> Vec<serde_json::Value> {
     sum["faults"].as_array().cloned().unwrap_or_default()
 }
 
-fn speed(r: &common::trajectory::Row) -> f64 {
-    (r.v[0] * r.v[0] + r.v[1] * r.v[1]).sqrt()
-}
-
-fn rho(st: &[common::trajectory::Row], i: usize) -> f64 {
-    ((st[i].q[0] - st[0].q[0]).powi(2) + (st[i].q[1] - st[0].q[1]).powi(2)).sqrt()
-}
-
 fn run_ok(dir: &TestDir, name: &str, text: &str) -> std::path::PathBuf {
     let sc = dir.file(&format!("{name}.toml"), text);
     let run = dir.run_dir(name);

@@ -3,7 +3,7 @@
 //! the robots did in trajectory.csv, from the agents' reports and from what is left.
 
 use common::messages::status::{BRAKING, PROCESS_DOWN, WAITING};
-use common::trajectory::{Row, Trajectory};
+use common::trajectory::Row;
 use std::path::Path;
 use tests::*;
 
@@ -58,21 +58,6 @@ fn scheduled_faults() -> String {
     .collect()
 }
 
-fn speed(r: &Row) -> f64 {
-    r.v[0].hypot(r.v[1])
-}
-
-fn rho(st: &[Row], r: usize) -> f64 {
-    (st[r].q[0] - st[0].q[0]).hypot(st[r].q[1] - st[0].q[1])
-}
-
-/// The logged steps with `from < t < to`.
-fn steps(traj: &Trajectory, from: f64, to: f64) -> impl Iterator<Item = &Vec<Row>> {
-    traj.steps
-        .iter()
-        .filter(move |st| st[0].t > from + 1e-9 && st[0].t < to - 1e-9)
-}
-
 /// What a run with a partition of shelf-a at `partition`, a heal at `heal` and a kill of
 /// shelf-b at `kill` must show in its trajectory, whatever the clock.
 fn check_trajectory(run: &Path, (partition, kill, heal): (f64, f64, f64)) {
@@ -104,11 +89,7 @@ fn check_trajectory(run: &Path, (partition, kill, heal): (f64, f64, f64)) {
     }
     // The healed robots are commanded again and back in the ring within 5 s of the heal.
     for r in PARTITIONED {
-        let back = steps(&traj, heal, DURATION)
-            .find(|st| {
-                st[r].status & (BRAKING | WAITING | PROCESS_DOWN) == 0 && ring.contains(&rho(st, r))
-            })
-            .map(|st| st[0].t);
+        let back = back_in_ring(&traj, r, (heal, DURATION), &ring);
         assert!(
             back.is_some_and(|t| t - heal <= REJOIN_WITHIN),
             "follower-{r} back in the ring at {back:?}, heal at {heal} s"

@@ -445,15 +445,7 @@ fn a_frozen_host_holds_nobody_else_and_heals() {
     let s = scenario_of_run(&run);
     let traj = trajectory(&run);
     let ring = s.ring.r_inner..=s.ring.r_outer;
-    let rho = |st: &[common::trajectory::Row], r: usize| {
-        (st[r].q[0] - st[0].q[0]).hypot(st[r].q[1] - st[0].q[1])
-    };
-    let during = |from: f64, to: f64| {
-        traj.steps
-            .iter()
-            .filter(move |st| st[0].t > from && st[0].t < to)
-    };
-    for st in during(freeze, heal + 2.0) {
+    for st in steps(&traj, freeze, heal + 2.0) {
         for r in SHELF_B {
             assert_eq!(
                 st[r].status & (BRAKING | WAITING | PROCESS_DOWN),
@@ -463,22 +455,18 @@ fn a_frozen_host_holds_nobody_else_and_heals() {
             );
         }
     }
-    for st in during(freeze + s.plant.command_timeout + 0.15, resume) {
+    for st in steps(&traj, freeze + s.plant.command_timeout + 0.15, resume) {
         for r in SHELF_A {
             assert_ne!(st[r].status & BRAKING, 0, "follower-{r} at {} s", st[0].t);
         }
     }
-    let last = during(freeze, resume)
+    let last = steps(&traj, freeze, resume)
         .next_back()
         .expect("steps while frozen");
     for r in SHELF_A {
-        let v = last[r].v[0].hypot(last[r].v[1]);
+        let v = speed(&last[r]);
         assert!(v < 0.5, "follower-{r} moves at {v} cm/s at {} s", last[0].t);
-        let back = during(heal, f64::INFINITY)
-            .find(|st| {
-                st[r].status & (BRAKING | WAITING | PROCESS_DOWN) == 0 && ring.contains(&rho(st, r))
-            })
-            .map(|st| st[0].t);
+        let back = back_in_ring(&traj, r, (heal, f64::INFINITY), &ring);
         assert!(
             back.is_some_and(|t| t - heal <= 5.0),
             "follower-{r} back in the ring at {back:?}, healed at {heal} s"

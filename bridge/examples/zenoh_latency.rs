@@ -4,12 +4,15 @@
 //! cargo run --release -p bridge --example zenoh_latency -- [RATE_HZ] [SECONDS] [N…]
 //! ```
 //!
-//! Defaults: 1000 Hz for 2 s, N = 1 and 4, over `tcp/127.0.0.1:<free port>`.
+//! Defaults: 1000 Hz for 2 s, N = 1 and 4, over `tcp/127.0.0.1:<free port>`. Zenoh runs on one
+//! thread, as in every ringleader process (`bridge::runtime`), unless `ZENOH_RUNTIME` is set:
+//! `ZENOH_RUNTIME='(rx: (worker_threads: 2))'` gives Zenoh's own default pools.
 
 use bridge::latency::one_to_n;
 use std::time::Duration;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    bridge::runtime::fold_into_one_thread();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let rate: u32 = args.first().map_or(Ok(1000), |a| a.parse())?;
     let seconds: f64 = args.get(1).map_or(Ok(2.0), |a| a.parse())?;

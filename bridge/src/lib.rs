@@ -8,6 +8,7 @@
 //! - [`route`]: which services cross between which hosts, from the scenario's `[[hosts]]`.
 //! - [`link`]: iceoryx2 → Zenoh ([`link::Outbound`]) and Zenoh → iceoryx2 ([`link::Inbound`]),
 //!   with the checks and their counters.
+//! - [`runtime`]: Zenoh's thread pools folded into one thread for an agent.
 //! - [`latency`]: bare Zenoh 1 → N latency, the baseline of a bridged hop.
 
 pub mod config;
@@ -17,6 +18,7 @@ pub mod keys;
 pub mod latency;
 pub mod link;
 pub mod route;
+pub mod runtime;
 pub mod wire;
 
 pub use config::{config, free_tcp_endpoint};

@@ -73,6 +73,9 @@ fn ok<E>(r: Result<(), E>) -> Result<i32, E> {
 }
 
 fn main() {
+    // Before any thread starts: Zenoh reads it once, and the environment is not guarded. Every
+    // subcommand that opens Zenoh (agents, the station, the bench's bare baseline) runs it alike.
+    bridge::runtime::fold_into_one_thread();
     let cli = Cli::parse();
     common::process::init_tracing();
     let code = match cli.command {

@@ -71,6 +71,25 @@ fn keygen(dir: &TestDir, name: &str) -> PathBuf {
     key
 }
 
+/// The fleet key, the station's port and the two shelves of the three-host preset standing by
+/// with that key, as each machine of a fleet would be set up.
+struct Shelves {
+    key: PathBuf,
+    port: u16,
+    a: Standby,
+    b: Standby,
+}
+
+impl Shelves {
+    fn stand_by(dir: &TestDir) -> Self {
+        let key = keygen(dir, "fleet.key");
+        let port = free_port();
+        let a = Standby::start(dir, "shelf-a", port, &key);
+        let b = Standby::start(dir, "shelf-b", port, &key);
+        Shelves { key, port, a, b }
+    }
+}
+
 fn remote_args(port: u16, key: &Path) -> Vec<String> {
     vec![
         "--agents".into(),
@@ -124,10 +143,12 @@ fn files_in(dir: &Path) -> Vec<String> {
 #[test]
 fn agents_standing_by_take_runs_and_hand_back_what_their_hosts_wrote() {
     let dir = TestDir::new("remote-runs");
-    let key = keygen(&dir, "fleet.key");
-    let port = free_port();
-    let mut a = Standby::start(&dir, "shelf-a", port, &key);
-    let mut b = Standby::start(&dir, "shelf-b", port, &key);
+    let Shelves {
+        key,
+        port,
+        mut a,
+        mut b,
+    } = Shelves::stand_by(&dir);
     let scenario = dir.file("faults.toml", &with_host_faults());
     let (remote, emulated) = (dir.run_dir("remote"), dir.run_dir("emulated"));
     let ran = run_remote(&scenario, &remote, port, &key, &[]).expect_success();
@@ -305,10 +326,12 @@ fn host_faults(run: &Path) -> Vec<(String, String, String, serde_json::Value)> {
 #[test]
 fn a_killed_station_or_a_lost_host_leaves_nothing() {
     let dir = TestDir::new("remote-killed");
-    let key = keygen(&dir, "fleet.key");
-    let port = free_port();
-    let a = Standby::start(&dir, "shelf-a", port, &key);
-    let mut b = Standby::start(&dir, "shelf-b", port, &key);
+    let Shelves {
+        key,
+        port,
+        a,
+        mut b,
+    } = Shelves::stand_by(&dir);
     let args = realtime_args(port, &key);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let killed = dir.run_dir("killed");
@@ -402,10 +425,7 @@ const SHELF_B: [usize; 4] = [5, 6, 7, 8];
 fn a_frozen_host_holds_nobody_else_and_heals() {
     use common::messages::status::{BRAKING, PROCESS_DOWN, WAITING};
     let dir = TestDir::new("remote-frozen");
-    let key = keygen(&dir, "fleet.key");
-    let port = free_port();
-    let a = Standby::start(&dir, "shelf-a", port, &key);
-    let b = Standby::start(&dir, "shelf-b", port, &key);
+    let Shelves { key, port, a, b } = Shelves::stand_by(&dir);
     let args = realtime_args(port, &key);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let run = dir.run_dir("frozen");

@@ -64,9 +64,10 @@ struct Dest {
     stalled: bool,
 }
 
-/// How a peer's bundles are put: on the agent's thread in lockstep, where every frame waits for
-/// every robot anyway and a hand-over would cost a wake-up per hop; by a courier in realtime,
-/// so that a peer that takes nothing holds no one else.
+/// How a peer's bundles are put: by a courier, so that a peer that takes nothing holds no one
+/// else, in realtime and at the first host, which every other host exchanges with; on the
+/// agent's thread at the other hosts in lockstep, where a frame waits for the first host anyway
+/// and a hand-over would cost a wake-up per hop.
 enum Put {
     Direct(Publisher<'static>),
     Courier(courier::Courier),
@@ -155,7 +156,7 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
         subscribers.push(zctx(sub, || format!("subscribing to {key}"))?);
     }
     wait_for_peers(&dests, &hosts, o.timeout)?;
-    if s.clock == common::scenario::ClockMode::Realtime {
+    if s.clock == common::scenario::ClockMode::Realtime || here == 0 {
         dests = dests
             .into_iter()
             .map(|d| d.by_courier(&hosts))

@@ -431,6 +431,15 @@ impl<K: MemberId> Fleet<K> {
         }
     }
 
+    /// Member `index` runs on a host on another machine that is lost to the run (its link
+    /// gone, or frozen): taken as gone, with no order sent there (none would be answered).
+    pub fn lost_far_away(&mut self, index: usize) {
+        let m = &mut self.members[index];
+        if m.alive() {
+            m.finish(ExitStatus::from_raw(libc::SIGKILL), Used::default());
+        }
+    }
+
     /// Member `index` died with its host's agent: it is taken as gone, and reaped if it can be.
     pub fn lost_with_host(&mut self, index: usize) {
         if self.members[index].alive() {

@@ -237,6 +237,12 @@ impl Remote {
                 tracing::warn!(host = %name, "the host's agent is gone: its files stay there");
                 continue;
             }
+            if !self.linked[h].up() {
+                // Frozen, or cut off: it would not answer; its agent ends its part when the
+                // first host's is gone.
+                tracing::warn!(host = %name, "the host is lost to the run: its files stay there");
+                continue;
+            }
             match self.finish(h, false) {
                 Ok(back) => write_back(run_dir, name, &back),
                 Err(e) => tracing::warn!(

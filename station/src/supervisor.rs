@@ -423,8 +423,15 @@ impl State<'_, '_, '_> {
                 if up {
                     continue;
                 }
+                for m in 0..self.fleet.members.len() {
+                    if self.s.host_index_of(self.fleet.members[m].id) == Some(h) {
+                        self.fleet.lost_far_away(m);
+                    }
+                }
                 return Err(RunError::PeerLost(format!(
-                    "host {name}'s agent left the run (its Zenoh liveliness token is gone); see its log there"
+                    "host {name} is lost to this lockstep run: its agent's Zenoh liveliness token \
+                     is gone, or it has taken no bundle for a second (a frozen machine or a \
+                     pulled cable); see its agent's log there"
                 )));
             }
             tracing::warn!(host = %name, up, t = self.sim_t, "the link to a remote host changed");

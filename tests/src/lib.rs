@@ -216,6 +216,25 @@ pub fn wait_until_logged(run: &Path, t: f64) {
     }
 }
 
+/// A process stopped with SIGSTOP, continued when dropped (also when a check panics, so that a
+/// failing test leaves no frozen process behind).
+pub struct Frozen(i32);
+
+impl Frozen {
+    pub fn new(pid: i32) -> Self {
+        // SAFETY: signals a process of this test's own tree.
+        unsafe { libc::kill(pid, libc::SIGSTOP) };
+        Frozen(pid)
+    }
+}
+
+impl Drop for Frozen {
+    fn drop(&mut self) {
+        // SAFETY: as above.
+        unsafe { libc::kill(self.0, libc::SIGCONT) };
+    }
+}
+
 /// A robot's speed in one logged row (cm/s).
 pub fn speed(r: &common::trajectory::Row) -> f64 {
     r.v[0].hypot(r.v[1])

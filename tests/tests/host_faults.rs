@@ -282,3 +282,94 @@ fn host_faults_by_hand_in_a_realtime_run() {
     check_reports(&run, "hand");
     assert_clean(&run);
 }
+
+/// The pid of the agent of emulated host `host` of the run in `run`, found by its command line.
+fn emulated_agent(run: &Path, host: &str) -> i32 {
+    let run = run.to_string_lossy();
+    let wanted = ["agent", "--run", &run, "--host", host];
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    loop {
+        let found = std::fs::read_dir("/proc")
+            .into_iter()
+            .flatten()
+            .flatten()
+            .find_map(|e| {
+                let pid: i32 = e.file_name().to_str()?.parse().ok()?;
+                let cmdline = std::fs::read(e.path().join("cmdline")).ok()?;
+                let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+                let has = wanted.windows(2).all(|w| {
+                    args.windows(2)
+                        .any(|a| a[0] == w[0].as_bytes() && a[1] == w[1].as_bytes())
+                });
+                has.then_some(pid)
+            });
+        if let Some(pid) = found {
+            return pid;
+        }
+        assert!(std::time::Instant::now() < deadline, "no agent of {host}");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+/// Contract: in lockstep a host that freezes (its agent SIGSTOPped: it reads and sends nothing)
+/// holds nobody else. The first host's agent puts each host's bundles by a courier, so the other
+/// shelf's followers are commanded at every step throughout; the frozen host's robots cost the
+/// fleet one `clock.lockstep_timeout`, as a frozen process does on one host, and are braked
+/// while the run goes on; once the host runs again they answer, are waited for again and rejoin
+/// the ring within 5 s. Before, the first host's agent was held in its put to the frozen host,
+/// the other shelf's robots were starved with it, and the run raced to its end without any.
+#[test]
+fn a_frozen_host_holds_nobody_else_in_lockstep() {
+    let dir = TestDir::new("host-frozen-lockstep");
+    let s = set(
+        &preset("paper-simulation-3-hosts.toml"),
+        "",
+        "duration",
+        "40.0",
+    );
+    let s = set(&s, "summary", "settle_after", "5.0");
+    let run = dir.run_dir("frozen");
+    let station = spawn_run(&dir.file("frozen.toml", &s), &run, &[]);
+    wait_until_logged(&run, 5.0);
+    let frozen = Frozen::new(emulated_agent(&run, "shelf-a"));
+    let freeze = logged_until(&run);
+    std::thread::sleep(std::time::Duration::from_secs(8));
+    let resume = logged_until(&run);
+    drop(frozen);
+    let out = station.wait_with_output().expect("the run ends");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let sc = scenario_of_run(&run);
+    // The frame after the freeze waits one lockstep_timeout (2 s), and the next one again for a
+    // robot that had still answered it (its agent stopped between two of its deliveries); from
+    // then on the run goes on without the frozen host's robots.
+    assert!(
+        resume > freeze + 1.0,
+        "the run stood still while shelf-a was frozen ({freeze} s to {resume} s)"
+    );
+    let traj = trajectory(&run);
+    for st in steps(&traj, freeze, f64::INFINITY) {
+        for r in [5, 6, 7, 8] {
+            assert_eq!(
+                st[r].status & (BRAKING | WAITING | PROCESS_DOWN),
+                0,
+                "follower-{r} of shelf-b at {} s, shelf-a frozen from {freeze} s to {resume} s",
+                st[0].t
+            );
+        }
+    }
+    for st in steps(&traj, freeze + sc.plant.command_timeout + 0.15, resume) {
+        for r in [1, 2, 3, 4] {
+            assert_ne!(st[r].status & BRAKING, 0, "follower-{r} at {} s", st[0].t);
+        }
+    }
+    let ring = sc.ring.r_inner..=sc.ring.r_outer;
+    for r in [1, 2, 3, 4] {
+        let back = back_in_ring(&traj, r, (resume, f64::INFINITY), &ring);
+        assert!(
+            back.is_some_and(|t| t - resume <= REJOIN_WITHIN),
+            "follower-{r} back in the ring at {back:?}, running again at {resume} s"
+        );
+    }
+    assert_clean(&run);
+}

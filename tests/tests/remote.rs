@@ -369,25 +369,6 @@ fn a_killed_station_or_a_lost_host_leaves_nothing() {
     assert_clean(&lost);
 }
 
-/// A process stopped with SIGSTOP, continued when dropped (also when a check panics, so that a
-/// failing test leaves no frozen process behind).
-struct Frozen(i32);
-
-impl Frozen {
-    fn new(pid: i32) -> Self {
-        // SAFETY: signals a process of this test's own tree.
-        unsafe { libc::kill(pid, libc::SIGSTOP) };
-        Frozen(pid)
-    }
-}
-
-impl Drop for Frozen {
-    fn drop(&mut self) {
-        // SAFETY: as above.
-        unsafe { libc::kill(self.0, libc::SIGCONT) };
-    }
-}
-
 /// The pid of the run agent a standing-by agent started (its only child while it runs one).
 fn run_agent_of(standby: &Standby) -> i32 {
     let tasks = PathBuf::from(format!("/proc/{}/task", standby.child.id()));
@@ -494,4 +475,64 @@ fn a_frozen_host_holds_nobody_else_and_heals() {
     }
     drop((a, b));
     assert_clean(&run);
+}
+
+/// Contract: in lockstep, where every frame waits for every robot, a remote host that freezes
+/// ends the run, naming it (exit 4), while it is still frozen: the first host's agent, held by
+/// no put (its courier is), tells the station that the host takes nothing, rather than the run
+/// going on without the host's robots (or, as before, without anybody's: the agent's own put
+/// held every host's bundles and the run raced to its end, exit 0). Once the host runs again
+/// and the agents are ended, nothing is left on any host.
+#[test]
+fn a_frozen_host_ends_a_lockstep_run_naming_it() {
+    let dir = TestDir::new("remote-frozen-lockstep");
+    let Shelves {
+        key,
+        port,
+        mut a,
+        mut b,
+    } = Shelves::stand_by(&dir);
+    let args = remote_args(port, &key);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let s = set(
+        &preset("paper-simulation-3-hosts.toml"),
+        "",
+        "duration",
+        "120.0",
+    );
+    let s = set(&s, "summary", "settle_after", "1.0");
+    let run = dir.run_dir("frozen");
+    let mut station = spawn_run(&dir.file("frozen.toml", &s), &run, &args);
+    wait_until_logged(&run, 3.0);
+    let frozen = Frozen::new(run_agent_of(&a));
+    let ended = exits_within(&mut station, Duration::from_secs(60));
+    drop(frozen);
+    let out = station.wait_with_output().expect("the run ends");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(ended, "the run did not end while shelf-a was frozen\n{err}");
+    assert_eq!(out.status.code(), Some(4), "{err}");
+    assert!(err.contains("host shelf-a is lost"), "{err}");
+    for s in [&mut a, &mut b] {
+        let status = s.stop();
+        assert!(status.is_some(), "a standing-by agent did not end");
+        assert_eq!(
+            files_in(&s.work),
+            Vec::<String>::new(),
+            "left in {:?}",
+            s.work
+        );
+    }
+    assert_clean(&run);
+}
+
+/// Whether `child` exits within `limit` (it is not reaped).
+fn exits_within(child: &mut Child, limit: Duration) -> bool {
+    let deadline = Instant::now() + limit;
+    while Instant::now() < deadline {
+        if let Ok(Some(_)) = child.try_wait() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    false
 }

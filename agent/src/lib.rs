@@ -187,14 +187,16 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
             }
         }
     });
-    // Undeclared: no callback runs after this, and the inbound half is the main thread's again.
-    drop(subscribers);
+    // Taken back under its mutex: a callback still to come finds nothing to deliver to.
+    let mut received = inbound.take();
+    let stalled = dests
+        .iter()
+        .any(|d| matches!(&d.put, Put::Courier(c) if c.stalled()));
     for d in &mut dests {
         if let Put::Courier(c) = &mut d.put {
             c.finish();
         }
     }
-    let mut received = inbound.take();
     let failure = received.as_mut().and_then(inbound::Inbound::take_failure);
     let mut links_in = received
         .as_ref()
@@ -212,6 +214,13 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
     }
     let events = presence.events();
     write_report(&o.run_dir, &hosts, (&outs, &dests), (links_in, events))?;
+    drop(launcher);
+    if stalled {
+        // Every undeclaration and the session's close are sent to each peer, the stalled one
+        // too, and would wait there for as long as it takes nothing (found: the report was
+        // never written, the station SIGKILLed the agent). The process is about to end.
+        std::mem::forget((subscribers, presence, dests, session));
+    }
     looped??;
     failure.map_or(Ok(()), Err)
 }

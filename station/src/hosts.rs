@@ -132,6 +132,13 @@ impl Agents {
         remote.hand_over(r.wait, AGENT_TIMEOUT, &r.listen)
     }
 
+    /// Remote hosts that took the run and whose link is down now (cut off, or frozen).
+    pub fn lost_hosts(&mut self) -> Vec<usize> {
+        self.remote_line()
+            .map(|r| r.lost_hosts())
+            .unwrap_or_default()
+    }
+
     /// Remote hosts whose link went or came back since the last call, as (host, up).
     pub fn link_changes(&mut self) -> Vec<(usize, bool)> {
         self.remote_line()

@@ -203,6 +203,13 @@ impl Remote {
         transitions(seen, &self.names, &self.killed, &mut self.linked)
     }
 
+    /// The hosts that took the run and whose link is down at the last `link_changes`.
+    pub fn lost_hosts(&self) -> Vec<usize> {
+        (1..self.names.len())
+            .filter(|&h| self.took[h] && !self.killed[h] && !self.linked[h].up())
+            .collect()
+    }
+
     /// A `kill` of host `h`: its agent kills its host's agent and processes at once.
     pub fn kill(&mut self, h: usize) {
         self.killed[h] = true;

@@ -423,11 +423,7 @@ impl State<'_, '_, '_> {
                 if up {
                     continue;
                 }
-                for m in 0..self.fleet.members.len() {
-                    if self.s.host_index_of(self.fleet.members[m].id) == Some(h) {
-                        self.fleet.lost_far_away(m);
-                    }
-                }
+                self.forget_lost_hosts();
                 return Err(RunError::PeerLost(format!(
                     "host {name} is lost to this lockstep run: its agent's Zenoh liveliness token \
                      is gone, or it has taken no bundle for a second (a frozen machine or a \
@@ -447,6 +443,18 @@ impl State<'_, '_, '_> {
             self.publish_fleet(ports)?;
         }
         Ok(())
+    }
+
+    /// The processes of remote hosts lost at the end of the run are taken as gone: an order to
+    /// a frozen host would wait for an answer that does not come, once per order.
+    fn forget_lost_hosts(&mut self) {
+        for h in self.agents.lost_hosts() {
+            for m in 0..self.fleet.members.len() {
+                if self.s.host_index_of(self.fleet.members[m].id) == Some(h) {
+                    self.fleet.lost_far_away(m);
+                }
+            }
+        }
     }
 
     /// A process that exited without the station asking: a fault too, unless it is the plant.
@@ -750,6 +758,7 @@ impl State<'_, '_, '_> {
                     ports.answer(&r, self.sim_t, REFUSED)?;
                 }
                 bar.finish_and_clear();
+                self.forget_lost_hosts();
                 self.fleet.stop_all(Duration::from_secs(3));
                 return Ok(());
             }

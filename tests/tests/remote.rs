@@ -536,3 +536,51 @@ fn exits_within(child: &mut Child, limit: Duration) -> bool {
     }
     false
 }
+
+/// Contract: a host still frozen when a realtime run ends holds up neither the end nor what the
+/// other hosts hand back: the station sends the lost host no orders (none would be answered)
+/// and the first host's agent writes its report without waiting on it. Before, each of the
+/// host's processes cost two orders of 10 s, and the first host's agent, waiting in an
+/// undeclaration to the frozen peer, was SIGKILLed before it wrote its report.
+#[test]
+fn a_host_frozen_at_the_end_holds_up_nothing() {
+    let dir = TestDir::new("remote-frozen-end");
+    let Shelves {
+        key,
+        port,
+        mut a,
+        mut b,
+    } = Shelves::stand_by(&dir);
+    let args = realtime_args(port, &key);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let run = dir.run_dir("frozen-end");
+    let mut station = spawn_run(&realtime(&dir, "frozen-end.toml", 10.0), &run, &args);
+    wait_until_logged(&run, 3.0);
+    let frozen = Frozen::new(run_agent_of(&a));
+    // A liveness bound, not a speed one: the run has 7 s left, the old end took minutes.
+    let ended = exits_within(&mut station, Duration::from_secs(45));
+    drop(frozen);
+    let out = station.wait_with_output().expect("the run ends");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(ended, "the run's end waited on the frozen host\n{err}");
+    assert!(out.status.success(), "{err}");
+    let faults = host_faults(&run);
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert_eq!(
+        (&*faults[0].0, &*faults[0].1, &*faults[0].2),
+        ("shelf-a", "partition", "unplanned")
+    );
+    for f in ["bridge/base.json", "bridge/shelf-b.json"] {
+        assert!(run.join(f).exists(), "{f} did not come back\n{err}");
+    }
+    for s in [&mut a, &mut b] {
+        assert!(s.stop().is_some(), "a standing-by agent did not end");
+        assert_eq!(
+            files_in(&s.work),
+            Vec::<String>::new(),
+            "left in {:?}",
+            s.work
+        );
+    }
+    assert_clean(&run);
+}

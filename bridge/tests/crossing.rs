@@ -3,15 +3,18 @@
 //! nothing waits on a sleep: the sessions' readiness is Zenoh's matching status, and "did not
 //! arrive" is shown by a later message on the same link arriving first.
 
+mod support;
+
 use bridge::wire::{Header, VERSION};
 use bridge::Count as _;
-use bridge::{config, free_tcp_endpoint, HostKey, Inbound, Opener, Outbound, RunKeys, Sealer};
+use bridge::{free_tcp_endpoint, HostKey, Inbound, Opener, Outbound, RunKeys, Sealer};
 use common::domain::Domain;
 use common::ipc::{self, Limits, Svc};
 use common::messages::Command;
 use common::services;
 use iceoryx2::node::Node;
 use std::time::Duration;
+use support::sessions;
 use zenoh::{Session, Wait};
 
 const WAIT: Duration = Duration::from_secs(10);
@@ -47,18 +50,6 @@ impl Drop for IoxHost {
         drop(self.node.take());
         self.domain.remove_all(&self.config);
     }
-}
-
-/// Session `a` listens, `b` connects to it; nothing else is reachable.
-fn sessions() -> (Session, Session) {
-    let ep = free_tcp_endpoint().expect("free port");
-    let a = zenoh::open(config(std::slice::from_ref(&ep), &[]).expect("config"))
-        .wait()
-        .expect("listening session");
-    let b = zenoh::open(config(&[], std::slice::from_ref(&ep)).expect("config"))
-        .wait()
-        .expect("connecting session");
-    (a, b)
 }
 
 fn command(robot: u32, seq: u64) -> Command {

@@ -2,7 +2,9 @@
 //! session with a live link has no threads of the other pools. A process of its own (this test
 //! file), since Zenoh reads the variable once per process.
 
-use bridge::{config, free_tcp_endpoint, runtime};
+mod support;
+
+use bridge::runtime;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -24,13 +26,7 @@ fn zenoh_takes_the_one_thread_setting_and_starts_no_other_pool() {
         std::env::var(runtime::ENV).ok().as_deref(),
         Some(runtime::ONE_THREAD)
     );
-    let ep = free_tcp_endpoint().expect("a free port");
-    let a = zenoh::open(config(std::slice::from_ref(&ep), &[]).expect("config"))
-        .wait()
-        .expect("listening session");
-    let b = zenoh::open(config(&[], std::slice::from_ref(&ep)).expect("config"))
-        .wait()
-        .expect("connecting session");
+    let (a, b) = support::sessions();
     let sub = b.declare_subscriber("t/one").wait().expect("subscriber");
     // A message that arrives has crossed a link read by a task of the folded runtime.
     let until = Instant::now() + Duration::from_secs(10);

@@ -205,9 +205,11 @@ impl Remote {
 
     /// The hosts that took the run and whose link is down at the last `link_changes`.
     pub fn lost_hosts(&self) -> Vec<usize> {
-        (1..self.names.len())
-            .filter(|&h| self.took[h] && !self.killed[h] && !self.linked[h].up())
-            .collect()
+        (1..self.names.len()).filter(|&h| self.is_lost(h)).collect()
+    }
+
+    fn is_lost(&self, h: usize) -> bool {
+        self.took[h] && !self.killed[h] && !self.linked[h].up()
     }
 
     /// A `kill` of host `h`: its agent kills its host's agent and processes at once.
@@ -244,7 +246,7 @@ impl Remote {
                 tracing::warn!(host = %name, "the host's agent is gone: its files stay there");
                 continue;
             }
-            if !self.linked[h].up() {
+            if self.is_lost(h) {
                 // Frozen, or cut off: it would not answer; its agent ends its part when the
                 // first host's is gone.
                 tracing::warn!(host = %name, "the host is lost to the run: its files stay there");

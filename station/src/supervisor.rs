@@ -345,9 +345,7 @@ impl State<'_, '_, '_> {
     ) -> Result<(), RunError> {
         let started = Instant::now();
         let name = self.s.hosts[h].name.clone();
-        let members: Vec<usize> = (0..self.fleet.members.len())
-            .filter(|&m| self.s.host_index_of(self.fleet.members[m].id) == Some(h))
-            .collect();
+        let members = self.members_of(h);
         let alive: Vec<usize> = members
             .iter()
             .copied()
@@ -445,14 +443,20 @@ impl State<'_, '_, '_> {
         Ok(())
     }
 
-    /// The processes of remote hosts lost at the end of the run are taken as gone: an order to
-    /// a frozen host would wait for an answer that does not come, once per order.
+    /// The members that host `h` runs.
+    fn members_of(&self, h: usize) -> Vec<usize> {
+        (0..self.fleet.members.len())
+            .filter(|&m| self.s.host_index_of(self.fleet.members[m].id) == Some(h))
+            .collect()
+    }
+
+    /// The processes of remote hosts whose link is down are taken as gone before the run ends
+    /// (normally, or because such a host is lost to a lockstep run): an order to a frozen host
+    /// would wait for an answer that does not come, once per order.
     fn forget_lost_hosts(&mut self) {
         for h in self.agents.lost_hosts() {
-            for m in 0..self.fleet.members.len() {
-                if self.s.host_index_of(self.fleet.members[m].id) == Some(h) {
-                    self.fleet.lost_far_away(m);
-                }
+            for m in self.members_of(h) {
+                self.fleet.lost_far_away(m);
             }
         }
     }

@@ -455,6 +455,18 @@ pub fn max_position_difference(
     worst
 }
 
+/// The three-host preset (scenarios/paper-simulation-3-hosts.toml) for `duration` simulated
+/// seconds, its checks after settling from `settle_after`.
+pub fn three_hosts(duration: f64, settle_after: f64) -> String {
+    let s = set(
+        &preset("paper-simulation-3-hosts.toml"),
+        "",
+        "duration",
+        &format!("{duration:?}"),
+    );
+    set(&s, "summary", "settle_after", &format!("{settle_after:?}"))
+}
+
 /// Test scenarios derive from the shipped presets, with some lines replaced.
 pub fn preset(name: &str) -> String {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -321,15 +321,8 @@ fn emulated_agent(run: &Path, host: &str) -> i32 {
 #[test]
 fn a_frozen_host_holds_nobody_else_in_lockstep() {
     let dir = TestDir::new("host-frozen-lockstep");
-    let s = set(
-        &preset("paper-simulation-3-hosts.toml"),
-        "",
-        "duration",
-        "40.0",
-    );
-    let s = set(&s, "summary", "settle_after", "5.0");
     let run = dir.run_dir("frozen");
-    let station = spawn_run(&dir.file("frozen.toml", &s), &run, &[]);
+    let station = spawn_run(&dir.file("frozen.toml", &three_hosts(40.0, 5.0)), &run, &[]);
     wait_until_logged(&run, 5.0);
     let frozen = Frozen::new(emulated_agent(&run, "shelf-a"));
     let freeze = logged_until(&run);

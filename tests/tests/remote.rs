@@ -101,22 +101,29 @@ fn remote_args(port: u16, key: &Path) -> Vec<String> {
     ]
 }
 
-fn run_remote(scenario: &Path, run: &Path, port: u16, key: &Path, extra: &[&str]) -> Ran {
+/// `f` with the station's arguments for a run on the standing-by agents, and `extra`.
+fn with_remote_args<T>(port: u16, key: &Path, extra: &[&str], f: impl FnOnce(&[&str]) -> T) -> T {
     let mut args = remote_args(port, key);
     args.extend(extra.iter().map(|s| s.to_string()));
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    run_scenario(scenario, run, &args)
+    f(&args)
 }
+
+fn run_remote(scenario: &Path, run: &Path, port: u16, key: &Path, extra: &[&str]) -> Ran {
+    with_remote_args(port, key, extra, |args| run_scenario(scenario, run, args))
+}
+
+/// As `run_remote`, without waiting for the run's end.
+fn spawn_remote(scenario: &Path, run: &Path, port: u16, key: &Path, extra: &[&str]) -> Child {
+    with_remote_args(port, key, extra, |args| spawn_run(scenario, run, args))
+}
+
+/// What makes a run of the station realtime.
+const REALTIME: &[&str] = &["--clock", "realtime"];
 
 /// The three-host preset with a partition of shelf-a from 2 to 5 s and a kill of shelf-b at 3 s.
 fn with_host_faults() -> String {
-    let mut s = set(
-        &preset("paper-simulation-3-hosts.toml"),
-        "",
-        "duration",
-        "9.0",
-    );
-    s = set(&s, "summary", "settle_after", "1.0");
+    let mut s = three_hosts(9.0, 1.0);
     for (at, target, action) in [
         (2.0, "host:shelf-a", "partition"),
         (3.0, "host:shelf-b", "kill"),
@@ -193,13 +200,7 @@ fn agents_standing_by_take_runs_and_hand_back_what_their_hosts_wrote() {
         );
     }
     // The same agents take the next run.
-    let again = set(
-        &preset("paper-simulation-3-hosts.toml"),
-        "",
-        "duration",
-        "2.0",
-    );
-    let again = set(&again, "summary", "settle_after", "1.0");
+    let again = three_hosts(2.0, 1.0);
     let second = dir.run_dir("second");
     run_remote(&dir.file("again.toml", &again), &second, port, &key, &[]).expect_success();
     assert!(second.join("latency/follower-8.json").exists());
@@ -288,21 +289,9 @@ fn wait_until_empty(work: &Path) {
     }
 }
 
-/// A realtime run of the three-host preset for `duration` simulated seconds, at `port`.
-fn realtime(dir: &TestDir, name: &str, duration: f64) -> PathBuf {
-    let s = set(
-        &preset("paper-simulation-3-hosts.toml"),
-        "",
-        "duration",
-        &format!("{duration:?}"),
-    );
-    dir.file(name, &set(&s, "summary", "settle_after", "1.0"))
-}
-
-fn realtime_args(port: u16, key: &Path) -> Vec<String> {
-    let mut args = remote_args(port, key);
-    args.extend(["--clock".into(), "realtime".into()]);
-    args
+/// The three-host preset for `duration` simulated seconds, written to `name`.
+fn preset_file(dir: &TestDir, name: &str, duration: f64) -> PathBuf {
+    dir.file(name, &three_hosts(duration, 1.0))
 }
 
 /// The host faults of a finished run: (host, action, origin) and each record.
@@ -332,10 +321,9 @@ fn a_killed_station_or_a_lost_host_leaves_nothing() {
         a,
         mut b,
     } = Shelves::stand_by(&dir);
-    let args = realtime_args(port, &key);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let killed = dir.run_dir("killed");
-    let mut station = spawn_run(&realtime(&dir, "long.toml", 60.0), &killed, &args);
+    let long = preset_file(&dir, "long.toml", 60.0);
+    let mut station = spawn_remote(&long, &killed, port, &key, REALTIME);
     wait_until_running(&killed);
     station.kill().expect("SIGKILL the station");
     station.wait().expect("the station is reaped");
@@ -348,7 +336,8 @@ fn a_killed_station_or_a_lost_host_leaves_nothing() {
     assert_clean(&killed);
     // A host lost in a run.
     let lost = dir.run_dir("lost");
-    let station = spawn_run(&realtime(&dir, "short.toml", 12.0), &lost, &args);
+    let short = preset_file(&dir, "short.toml", 12.0);
+    let station = spawn_remote(&short, &lost, port, &key, REALTIME);
     wait_until_running(&lost);
     b.child.kill().expect("SIGKILL shelf-b's agent");
     let out = station.wait_with_output().expect("the run ends");
@@ -407,10 +396,9 @@ fn a_frozen_host_holds_nobody_else_and_heals() {
     use common::messages::status::{BRAKING, PROCESS_DOWN, WAITING};
     let dir = TestDir::new("remote-frozen");
     let Shelves { key, port, a, b } = Shelves::stand_by(&dir);
-    let args = realtime_args(port, &key);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let run = dir.run_dir("frozen");
-    let station = spawn_run(&realtime(&dir, "frozen.toml", 20.0), &run, &args);
+    let scenario = preset_file(&dir, "frozen.toml", 20.0);
+    let station = spawn_remote(&scenario, &run, port, &key, REALTIME);
     wait_until_logged(&run, 3.0);
     let frozen = Frozen::new(run_agent_of(&a));
     let freeze = logged_until(&run);
@@ -492,17 +480,9 @@ fn a_frozen_host_ends_a_lockstep_run_naming_it() {
         mut a,
         mut b,
     } = Shelves::stand_by(&dir);
-    let args = remote_args(port, &key);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let s = set(
-        &preset("paper-simulation-3-hosts.toml"),
-        "",
-        "duration",
-        "120.0",
-    );
-    let s = set(&s, "summary", "settle_after", "1.0");
     let run = dir.run_dir("frozen");
-    let mut station = spawn_run(&dir.file("frozen.toml", &s), &run, &args);
+    let scenario = preset_file(&dir, "frozen.toml", 120.0);
+    let mut station = spawn_remote(&scenario, &run, port, &key, &[]);
     wait_until_logged(&run, 3.0);
     let frozen = Frozen::new(run_agent_of(&a));
     let ended = exits_within(&mut station, Duration::from_secs(60));
@@ -551,10 +531,9 @@ fn a_host_frozen_at_the_end_holds_up_nothing() {
         mut a,
         mut b,
     } = Shelves::stand_by(&dir);
-    let args = realtime_args(port, &key);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let run = dir.run_dir("frozen-end");
-    let mut station = spawn_run(&realtime(&dir, "frozen-end.toml", 10.0), &run, &args);
+    let scenario = preset_file(&dir, "frozen-end.toml", 10.0);
+    let mut station = spawn_remote(&scenario, &run, port, &key, REALTIME);
     wait_until_logged(&run, 3.0);
     let frozen = Frozen::new(run_agent_of(&a));
     // A liveness bound, not a speed one: the run has 7 s left, the old end took minutes.

@@ -204,7 +204,8 @@ wait = "{wait}"
     )
 }
 
-/// Runs the fleet, then the baselines, the floor and the timer loop, and writes
+/// Runs the fleet with the bare timer loop (and, over hosts, bare Zenoh) beside it, then the
+/// other baselines, the floor and the timer loop and Zenoh on their own, and writes
 /// `OUT/bench.json`. Every process of all of them runs on the CPUs of one placement.
 pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
     o.check()?;
@@ -220,19 +221,27 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
     // Held until the report is written, so that no other run takes these CPUs meanwhile.
     let claim = station::placement::plan(&placement, &format!("bench-{}", std::process::id()))?;
     let plan = claim.plan.clone();
-    let fleet = run_fleet(o, &plan)?;
+    let beside = Beside::start(o, &plan)?;
+    let fleet = run_fleet(o, &plan);
+    let (timer, zenoh) = beside.finish(fleet.as_ref().ok())?;
+    let fleet = fleet?;
     let baselines = run_baselines(o, &plan)?;
     interrupted()?;
-    let zenoh = run_zenoh(o)?;
+    let zenoh_apart = run_zenoh(o)?;
     if o.progress {
-        eprintln!("bench: the floor (a hand-off 1→1) and the bare timer loop");
+        eprintln!("bench: the floor (a hand-off 1→1) and the bare timer loop on its own");
     }
     let floor = run_floor(o, &plan)?;
-    let timer = run_timer(o, &plan)?;
+    let timer_apart = run_timer(o, &plan)?;
     let mut report = assemble(o, &plan, fleet, baselines, floor, timer);
+    report.timer_apart = Some(timer_apart);
     if let Some(z) = zenoh {
-        zenoh_ratios(&mut report.ratios, &report.hops, &z.latency);
+        zenoh_ratios(&mut report.ratios, &report.hops, &z.latency, "zenoh");
         report.zenoh = Some(z);
+    }
+    if let Some(z) = zenoh_apart {
+        zenoh_ratios(&mut report.ratios, &report.hops, &z.latency, "zenoh_apart");
+        report.zenoh_apart = Some(z);
     }
     report::write(&report, &o.out.join("bench.json"))?;
     drop(claim);
@@ -246,7 +255,22 @@ struct FleetFigures {
     deadline_misses: u64,
     ticks: u64,
     tick_lateness: Option<Percentiles>,
+    /// The plant's ticks on CLOCK_MONOTONIC: tick 0's deadline and the period, in ns.
+    tick_start_ns: Option<u64>,
+    period_ns: u64,
     run_dir: String,
+}
+
+impl FleetFigures {
+    /// `[from, to)` in CLOCK_MONOTONIC ns: the deadlines of the plant's ticks.
+    fn window(&self) -> Result<(u64, u64), RunError> {
+        let from = self.tick_start_ns.ok_or_else(|| {
+            RunError::ChildFailed(
+                "the fleet's plant reported no tick_start_ns: nothing to measure beside it".into(),
+            )
+        })?;
+        Ok((from, from + self.ticks * self.period_ns))
+    }
 }
 
 /// The realtime fleet, run as `ringleader run` does into `OUT/fleet/`.
@@ -288,13 +312,14 @@ fn run_fleet(o: &BenchOptions, plan: &common::placement::Plan) -> Result<FleetFi
         deadline_misses: sum.plant.report.deadline_misses,
         ticks: sum.plant.report.ticks,
         tick_lateness: sum.plant.report.tick_lateness.clone(),
+        tick_start_ns: sum.plant.report.tick_start_ns,
+        period_ns: 1_000_000_000 / u64::from(o.plant_hz),
         run_dir: outcome.run_dir.display().to_string(),
     })
 }
 
 /// Over hosts: bare Zenoh, one session publishing at the camera's rate to one session per
-/// other host, over TCP on 127.0.0.1 as the agents are linked; what a bridged hop adds to it is
-/// ringleader's.
+/// other host, over TCP on 127.0.0.1 as the agents are linked, on its own after the fleet.
 fn run_zenoh(o: &BenchOptions) -> Result<Option<report::ZenohBaseline>, RunError> {
     if o.hosts <= 1 {
         return Ok(None);
@@ -302,7 +327,7 @@ fn run_zenoh(o: &BenchOptions) -> Result<Option<report::ZenohBaseline>, RunError
     let receivers = o.hosts - 1;
     if o.progress {
         eprintln!(
-            "bench: baseline zenoh (1→{receivers}, {} s, {} Hz)",
+            "bench: baseline zenoh on its own (1→{receivers}, {} s, {} Hz)",
             o.baseline_duration, o.camera_hz
         );
     }
@@ -313,28 +338,34 @@ fn run_zenoh(o: &BenchOptions) -> Result<Option<report::ZenohBaseline>, RunError
         o.camera_hz,
         std::time::Duration::from_secs_f64(o.baseline_duration),
     )?;
-    Ok(Some(report::ZenohBaseline {
-        receivers,
+    Ok(Some(zenoh_baseline(&m)))
+}
+
+fn zenoh_baseline(m: &bridge::latency::OneToN) -> report::ZenohBaseline {
+    report::ZenohBaseline {
+        receivers: m.receivers,
         sent: m.sent,
         lost: m.lost(),
         latency: Percentiles::of(&m.histogram),
-    }))
+    }
 }
 
-/// A bridged hop's p50 and p99 over bare Zenoh's, for each hop that crossed hosts.
+/// A bridged hop's p50 and p99 over bare Zenoh's, for each hop that crossed hosts:
+/// `<hop>_bridged_p99_over_<which>_p99`.
 fn zenoh_ratios(
     r: &mut BTreeMap<String, f64>,
     hops: &BTreeMap<String, Percentiles>,
     zenoh: &Percentiles,
+    which: &str,
 ) {
     for hop in HOPS {
         if let Some(h) = hops.get(&format!("{hop}{}", latency::BRIDGED)) {
             r.insert(
-                format!("{hop}_bridged_p50_over_zenoh_p50"),
+                format!("{hop}_bridged_p50_over_{which}_p50"),
                 ratio(h.p50_us, zenoh.p50_us),
             );
             r.insert(
-                format!("{hop}_bridged_p99_over_zenoh_p99"),
+                format!("{hop}_bridged_p99_over_{which}_p99"),
                 ratio(h.p99_us, zenoh.p99_us),
             );
         }
@@ -410,6 +441,8 @@ fn assemble(
         tick_lateness: fleet.tick_lateness,
         fleet_run_dir: fleet.run_dir,
         zenoh: None,
+        timer_apart: None,
+        zenoh_apart: None,
     }
 }
 
@@ -445,29 +478,132 @@ fn run_floor(o: &BenchOptions, plan: &common::placement::Plan) -> Result<Percent
         .unwrap_or_default())
 }
 
-/// The bare timer loop, in a process of its own, for as long as the fleet ran.
+/// The bare timer loop on its own, after the fleet, for the baselines' seconds.
 fn run_timer(o: &BenchOptions, plan: &common::placement::Plan) -> Result<TimerReport, RunError> {
     let dir = o.out.join("baselines").join("timer");
     let (dir, domain, config) = baseline_domain(&dir)?;
-    let spec = PeerSpec {
+    let ticks = (o.baseline_duration * o.plant_hz as f64).round().max(1.0) as u64;
+    let spec = timer_spec(o, plan, &dir, ticks);
+    let result = run_specs(o, &[spec], &dir, "timer", o.baseline_duration);
+    domain.remove_checked(&config, "the timer loop");
+    result?;
+    TimerReport::load(&peer::timer_file(&dir))
+}
+
+/// The bare timer loop at the plant's rate, on the plant's CPUs, for `ticks` (or until stopped).
+fn timer_spec(
+    o: &BenchOptions,
+    plan: &common::placement::Plan,
+    dir: &Path,
+    ticks: u64,
+) -> PeerSpec {
+    PeerSpec {
         transport: Transport::Iceoryx2,
         pattern: Pattern::PlantState,
         role: Role::Timer,
         index: 0,
         peers: o.followers,
         rate_hz: o.plant_hz,
-        count: (o.duration * o.plant_hz as f64).round().max(1.0) as u64,
+        count: ticks,
         start_ns: 0,
-        dir: dir.clone(),
+        dir: dir.to_path_buf(),
         wait: o.wait.as_str().to_string(),
         spin_us: o.wait.spin_us().unwrap_or(0),
         targets: vec![],
         cpus: plan.cpus_of("plant"),
-    };
-    let result = run_specs(o, &[spec], &dir, "timer", o.duration);
-    domain.remove_checked(&config, "the timer loop");
-    result?;
-    TimerReport::load(&peer::timer_file(&dir))
+    }
+}
+
+/// The baselines that run beside the fleet, through the same seconds and the same noise of a
+/// shared machine: the bare timer loop and, over hosts, bare Zenoh 1 → hosts − 1. Both start
+/// before the fleet and stop after it; what they measured is cut to the plant's ticks.
+struct Beside {
+    dir: PathBuf,
+    timer: Fleet<String>,
+    domain: Option<(Domain, iceoryx2::config::Config)>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    zenoh: Option<ZenohThread>,
+}
+
+type ZenohThread = std::thread::JoinHandle<Result<bridge::latency::Series, bridge::BridgeError>>;
+
+impl Beside {
+    fn start(o: &BenchOptions, plan: &common::placement::Plan) -> Result<Self, RunError> {
+        let (dir, domain, config) = baseline_domain(&o.out.join("beside").join("timer"))?;
+        let mut timer = Fleet::<String>::new(&dir)?;
+        add_peer(&mut timer, &timer_spec(o, plan, &dir, u64::MAX))?;
+        station::write_pids(&dir, &timer);
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let mut beside = Beside {
+            dir,
+            timer,
+            domain: Some((domain, config)),
+            stop: stop.clone(),
+            zenoh: None,
+        };
+        if o.hosts > 1 {
+            let endpoint = bridge::free_tcp_endpoint()?;
+            let (receivers, rate) = (o.hosts - 1, o.camera_hz);
+            // Long enough for any fleet; stopped when the fleet has ended.
+            let limit = Duration::from_secs_f64(o.duration * 10.0 + 600.0);
+            beside.zenoh = Some(std::thread::spawn(move || {
+                bridge::latency::one_to_n_until(&endpoint, receivers, rate, &stop, limit)
+            }));
+        }
+        Ok(beside)
+    }
+
+    /// Stops both and cuts what they measured to the fleet's ticks.
+    fn finish(
+        mut self,
+        fleet: Option<&FleetFigures>,
+    ) -> Result<(TimerReport, Option<report::ZenohBaseline>), RunError> {
+        let series = self.stop_zenoh();
+        self.timer.stop_all(Duration::from_secs(10));
+        if let Some((domain, config)) = self.domain.take() {
+            domain.remove_checked(&config, "the timer loop beside the fleet");
+        }
+        let Some(fleet) = fleet else {
+            return Ok((TimerReport::default(), None));
+        };
+        let m = &self.timer.members[0];
+        if !m.exit.is_some_and(|s| s.success()) {
+            return Err(RunError::ChildFailed(format!(
+                "the timer loop beside the fleet ended with {}; see {}",
+                station::describe(m.exit),
+                self.dir.join("logs").display()
+            )));
+        }
+        let (from, to) = fleet.window()?;
+        let timer = peer::TimerTicks::load(&peer::timer_ticks_file(&self.dir))?
+            .within(from, fleet.ticks)?;
+        let zenoh = match series {
+            Some(s) => Some(zenoh_baseline(&s?.within(from, to)?)),
+            None => None,
+        };
+        Ok((timer, zenoh))
+    }
+
+    fn stop_zenoh(&mut self) -> Option<Result<bridge::latency::Series, RunError>> {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let joined = self.zenoh.take()?.join();
+        Some(match joined {
+            Ok(r) => r.map_err(RunError::from),
+            Err(_) => Err(RunError::ChildFailed(
+                "the bare Zenoh baseline beside the fleet panicked".into(),
+            )),
+        })
+    }
+}
+
+impl Drop for Beside {
+    fn drop(&mut self) {
+        let _ = self.stop_zenoh();
+        if let Some((domain, config)) = self.domain.take() {
+            self.timer.stop_all(Duration::from_secs(10));
+            domain.remove_checked(&config, "the timer loop beside the fleet");
+        }
+    }
 }
 
 /// The folder of one baseline process group (created, absolute) and a fresh domain in it.
@@ -785,35 +921,40 @@ fn table_hops(r: &BenchReport) -> String {
     s + &row("floor: a hand-off 1→1", &r.floor)
 }
 
-/// Over hosts: each bridged hop against the bare Zenoh baseline of the same invocation.
+/// Over hosts: each bridged hop against bare Zenoh beside the fleet, and on its own.
 fn table_zenoh(r: &BenchReport) -> String {
     let Some(z) = &r.zenoh else {
         return String::new();
     };
     let mut s = row(&format!("zenoh 1→{} (bare)", z.receivers), &z.latency);
+    if let Some(a) = &r.zenoh_apart {
+        s += &row(&format!("zenoh 1→{} on its own", a.receivers), &a.latency);
+    }
+    let get = |k: String| r.ratios.get(&k).copied().unwrap_or(f64::NAN);
     for hop in HOPS {
         let bridged = format!("{hop}{}", latency::BRIDGED);
         if let Some(p) = r.hops.get(&bridged) {
-            let get = |q: &str| {
-                r.ratios
-                    .get(&format!("{hop}_bridged_{q}_over_zenoh_{q}"))
-                    .copied()
-                    .unwrap_or(f64::NAN)
-            };
             s += row(&bridged, p).trim_end();
             s += &format!(
-                "   over zenoh p50 {:.1}×, p99 {:.1}×\n",
-                get("p50"),
-                get("p99")
+                "   over zenoh p50 {:.1}×, p99 {:.1}× (on its own: {:.1}×, {:.1}×)\n",
+                get(format!("{hop}_bridged_p50_over_zenoh_p50")),
+                get(format!("{hop}_bridged_p99_over_zenoh_p99")),
+                get(format!("{hop}_bridged_p50_over_zenoh_apart_p50")),
+                get(format!("{hop}_bridged_p99_over_zenoh_apart_p99")),
             );
         }
     }
-    if z.lost > 0 {
-        s += &format!(
-            "zenoh baseline: {} of {} messages not received\n",
-            z.lost,
-            z.sent * z.receivers as u64
-        );
+    for (what, z) in [
+        ("beside the fleet", Some(z)),
+        ("on its own", r.zenoh_apart.as_ref()),
+    ] {
+        if let Some(z) = z.filter(|z| z.lost > 0) {
+            s += &format!(
+                "zenoh baseline {what}: {} of {} messages not received\n",
+                z.lost,
+                z.sent * z.receivers as u64
+            );
+        }
     }
     s
 }
@@ -889,7 +1030,7 @@ fn table_deadlines(r: &BenchReport) -> String {
             .unwrap_or_default()
     );
     s += &format!(
-        "           bare timer loop on the plant's CPU{}: {} of {} ticks missed, lateness p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; the fleet missed {:.2}× as many\n",
+        "           bare timer loop on the plant's CPU{}, beside the fleet in its ticks: {} of {} ticks missed, lateness p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; the fleet missed {:.2}× as many\n",
         if r.timer.sched_fifo { ", SCHED_FIFO" } else { "" },
         r.timer.deadline_misses,
         r.timer.ticks,
@@ -898,6 +1039,16 @@ fn table_deadlines(r: &BenchReport) -> String {
         r.timer.tick_lateness.max_us,
         r.deadline_misses_over_timer
     );
+    if let Some(t) = &r.timer_apart {
+        s += &format!(
+            "           the same loop on its own afterwards: {} of {} ticks missed, lateness p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs\n",
+            t.deadline_misses,
+            t.ticks,
+            t.tick_lateness.p50_us,
+            t.tick_lateness.p99_us,
+            t.tick_lateness.max_us,
+        );
+    }
     s
 }
 

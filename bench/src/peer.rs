@@ -13,7 +13,7 @@ use common::wake::{self, source, Ringer, WakeCtx};
 use iceoryx2::prelude::Node;
 use serde::{Deserialize, Serialize};
 
-pub use crate::report::TimerReport;
+pub use crate::report::{TimerReport, TimerTicks};
 use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -181,6 +181,11 @@ pub fn timer_file(dir: &Path) -> PathBuf {
     dir.join("timer.json")
 }
 
+/// Where the timer loop writes its `TimerTicks`.
+pub fn timer_ticks_file(dir: &Path) -> PathBuf {
+    dir.join("timer-ticks.json")
+}
+
 /// The frame number that tells receivers a sender is done.
 const END: u64 = u64::MAX;
 /// A receiver gives up when nothing arrives for this long.
@@ -244,7 +249,7 @@ pub fn run(spec: &PeerSpec) -> Result<(), RunError> {
     std::fs::create_dir_all(spec.dir.join("ready"))
         .map_err(RunError::io("creating the ready folder"))?;
     match (spec.transport, spec.role) {
-        (_, Role::Timer) => crate::report::write(&timer_loop(spec)?, &timer_file(&spec.dir)),
+        (_, Role::Timer) => timer(spec),
         (Transport::Iceoryx2, Role::Sender) => iceoryx2_sender(spec),
         (Transport::Iceoryx2, Role::Receiver) => iceoryx2_receiver(spec),
         (_, Role::Sender) => socket_sender(spec),
@@ -473,44 +478,46 @@ fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
     finish(spec, &tally.hops)
 }
 
-/// The machine's own timer floor beside the fleet: a loop on absolute CLOCK_MONOTONIC deadlines
-/// at the plant's rate, sleeping as the realtime plant does (its doorbell with a deadline, or
-/// the WaitSet with a timerfd), at its priority and on its CPU, with nothing to do.
-pub fn timer_loop(spec: &PeerSpec) -> Result<TimerReport, RunError> {
+/// The machine's own timer floor: a loop on absolute CLOCK_MONOTONIC deadlines at the plant's
+/// rate, sleeping as the realtime plant does (its doorbell with a deadline, or the WaitSet with
+/// a timerfd), at its priority and on its CPU, with nothing to do. It runs `count` ticks, or
+/// until SIGTERM (beside the fleet, where the bench stops it when the fleet has ended).
+pub fn timer_loop(spec: &PeerSpec) -> Result<TimerTicks, RunError> {
     let (node, wake) = wake_ctx(spec)?;
     let period = 1_000_000_000 / spec.rate_hz.max(1) as u64;
-    let fifo = common::process::realtime_priority();
-    let mut lateness = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
-        .map_err(|source| RunError::Histogram {
-            what: "a latency histogram",
-            source,
-        })?;
-    let mut misses = 0;
+    let sched_fifo = common::process::realtime_priority();
+    let first_deadline_ns = monotonic_ns() + period;
+    // A tick is 8 bytes: an hour at 1 kHz is 29 MB, reserved as the loop goes.
+    let mut lateness_ns = Vec::with_capacity(spec.count.min(1 << 16) as usize);
     wake::with_waker(&wake, &node, "timer", |waker| {
         let mut rang = common::doorbell::Rang::default();
-        let start = monotonic_ns() + period;
         for k in 0..spec.count {
-            let deadline = start + k * period;
+            let deadline = first_deadline_ns + k * period;
             while monotonic_ns() < deadline {
                 waker.wait(1, Some(deadline), &mut rang)?;
                 if ipc::termination_requested() {
                     return Ok(());
                 }
             }
-            let late = monotonic_ns() - deadline;
-            let _ = lateness.record(late.max(1));
-            if late > period {
-                misses += 1;
-            }
+            lateness_ns.push(monotonic_ns() - deadline);
         }
         Ok::<_, RunError>(())
     })??;
-    Ok(TimerReport {
-        ticks: spec.count,
-        deadline_misses: misses,
-        tick_lateness: common::latency::Percentiles::of(&lateness),
-        sched_fifo: fifo,
+    Ok(TimerTicks {
+        first_deadline_ns,
+        period_ns: period,
+        lateness_ns,
+        sched_fifo,
     })
+}
+
+/// Runs the timer loop and writes what it measured: `timer.json` (every tick) and
+/// `timer-ticks.json` (each tick's lateness, for a window).
+fn timer(spec: &PeerSpec) -> Result<(), RunError> {
+    let ticks = timer_loop(spec)?;
+    let all = ticks.within(ticks.first_deadline_ns, ticks.lateness_ns.len() as u64)?;
+    crate::report::write(&ticks, &timer_ticks_file(&spec.dir))?;
+    crate::report::write(&all, &timer_file(&spec.dir))
 }
 
 enum Socket {

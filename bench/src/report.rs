@@ -21,8 +21,12 @@ pub struct BenchReport {
     /// Every hop over the floor: `<hop>_p50` and `<hop>_p99`.
     #[serde(deserialize_with = "nan_map")]
     pub over_floor: BTreeMap<String, f64>,
-    /// The bare timer loop at the plant's rate, on the plant's CPU, for as long as the fleet.
+    /// The bare timer loop at the plant's rate, on the plant's CPU, run beside the fleet and
+    /// cut to the plant's ticks: the same seconds, the same machine.
     pub timer: TimerReport,
+    /// The same loop on its own after the fleet, for the baselines' seconds.
+    #[serde(default)]
+    pub timer_apart: Option<TimerReport>,
     /// The fleet's deadline misses over the timer loop's (NaN when the loop missed none).
     #[serde(deserialize_with = "nan")]
     pub deadline_misses_over_timer: f64,
@@ -38,8 +42,11 @@ pub struct BenchReport {
     pub ticks: u64,
     pub tick_lateness: Option<Percentiles>,
     pub fleet_run_dir: String,
-    /// `--hosts` > 1: bare Zenoh 1 → hosts − 1 in this invocation.
+    /// `--hosts` > 1: bare Zenoh 1 → hosts − 1 beside the fleet, cut to the plant's ticks.
     pub zenoh: Option<ZenohBaseline>,
+    /// The same on its own after the fleet, for the baselines' seconds.
+    #[serde(default)]
+    pub zenoh_apart: Option<ZenohBaseline>,
 }
 
 /// Bare Zenoh pub-sub, one publisher session to one session per other host, over TCP on
@@ -139,6 +146,55 @@ impl TimerReport {
     }
 }
 
+/// Every tick of the bare timer loop (`timer-ticks.json`): tick k's deadline is
+/// `first_deadline_ns + k × period_ns`, and it woke `lateness_ns[k]` after it. Beside the
+/// fleet, the bench keeps only the ticks within the plant's own.
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+pub struct TimerTicks {
+    pub first_deadline_ns: u64,
+    pub period_ns: u64,
+    pub lateness_ns: Vec<u64>,
+    pub sched_fifo: bool,
+}
+
+impl TimerTicks {
+    pub fn load(path: &Path) -> Result<Self, RunError> {
+        load(path)
+    }
+
+    /// The ticks whose deadline is in `[from_ns, from_ns + ticks × period)`, as a report; a
+    /// loop that did not cover all of the window reports the ticks it did.
+    pub fn within(&self, from_ns: u64, ticks: u64) -> Result<TimerReport, RunError> {
+        let p = self.period_ns.max(1);
+        let skip = from_ns.saturating_sub(self.first_deadline_ns).div_ceil(p);
+        let end = from_ns.saturating_add(ticks.saturating_mul(p));
+        let kept = self
+            .lateness_ns
+            .iter()
+            .enumerate()
+            .skip(usize::try_from(skip).unwrap_or(usize::MAX))
+            .take_while(|(k, _)| self.first_deadline_ns + *k as u64 * p < end)
+            .map(|(_, &late)| late);
+        let mut h = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).map_err(
+            |source| RunError::Histogram {
+                what: "the timer's lateness",
+                source,
+            },
+        )?;
+        let mut misses = 0;
+        for late in kept {
+            let _ = h.record(late.max(1));
+            misses += u64::from(late > p);
+        }
+        Ok(TimerReport {
+            ticks: h.len(),
+            deadline_misses: misses,
+            tick_lateness: Percentiles::of(&h),
+            sched_fifo: self.sched_fifo,
+        })
+    }
+}
+
 /// `sweep.json`: the fleet sizes measured so far and the `bench.json` of each.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SweepReport {
@@ -174,4 +230,29 @@ fn nan_map<'de, D: Deserializer<'de>>(d: D) -> Result<BTreeMap<String, f64>, D::
     Ok(m.into_iter()
         .map(|(k, v)| (k, v.unwrap_or(f64::NAN)))
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_timer_window_keeps_the_ticks_due_within_it() {
+        // Deadlines 1000, 1010, … 1040 ns; a 10 ns period, so 30 ns late is a miss.
+        let t = TimerTicks {
+            first_deadline_ns: 1000,
+            period_ns: 10,
+            lateness_ns: vec![100, 2, 30, 4, 500],
+            sched_fifo: true,
+        };
+        // [1015, 1035): the ticks due at 1020 and 1030.
+        let r = t.within(1015, 2).expect("window");
+        assert_eq!((r.ticks, r.deadline_misses), (2, 1));
+        assert_eq!(r.tick_lateness.max_us, 0.030);
+        assert!(r.sched_fifo);
+        // A window past the loop's last tick keeps what the loop covered.
+        assert_eq!(t.within(1030, 10).expect("window").ticks, 2);
+        let all = t.within(1000, 5).expect("window");
+        assert_eq!((all.ticks, all.deadline_misses), (5, 3));
+    }
 }

@@ -189,6 +189,8 @@ mod tests {
             tick_lateness: None,
             fleet_run_dir: String::new(),
             zenoh: None,
+            timer_apart: None,
+            zenoh_apart: None,
         }
     }
 

@@ -8,6 +8,7 @@ use crate::link::declare_publisher;
 use crate::{config, zctx, BridgeError, RunKeys};
 use common::messages::{monotonic_ns, sleep_until_ns};
 use hdrhistogram::Histogram;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use zenoh::config::EndPoint;
@@ -40,7 +41,8 @@ struct Seen {
 }
 
 struct Shared {
-    histogram: Mutex<Histogram<u64>>,
+    /// (sequence number, one-way latency in ns) of every message every receiver got.
+    samples: Mutex<Vec<(u64, u64)>>,
     seen: Mutex<Seen>,
     changed: Condvar,
 }
@@ -66,7 +68,7 @@ impl Shared {
         } else {
             // A stamp from the future cannot happen on one clock; it is skipped, not recorded as 0.
             if let Some(age) = now.checked_sub(stamp) {
-                let _ = lock(&self.histogram).record(age.max(1));
+                lock(&self.samples).push((seq, age.max(1)));
             }
             seen.received += 1;
         }
@@ -97,6 +99,38 @@ fn message(stamp: u64, seq: u64) -> Vec<u8> {
     m
 }
 
+/// Every message of a measurement: message k was due at `first_due_ns + k × period_ns`.
+#[derive(Debug, Clone)]
+pub struct Series {
+    pub first_due_ns: u64,
+    pub period_ns: u64,
+    pub sent: u64,
+    pub receivers: usize,
+    /// (k, one-way latency in ns) of every message every receiver got.
+    pub samples: Vec<(u64, u64)>,
+}
+
+impl Series {
+    /// The messages due in `[from_ns, to_ns)`, as a measurement of their own.
+    pub fn within(&self, from_ns: u64, to_ns: u64) -> Result<OneToN, BridgeError> {
+        let due = |k: u64| self.first_due_ns + k * self.period_ns;
+        let inside = |k: u64| (from_ns..to_ns).contains(&due(k));
+        let mut histogram = Histogram::new_with_bounds(1, 60_000_000_000, 3)?;
+        for &(_, age) in self.samples.iter().filter(|(k, _)| inside(*k)) {
+            let _ = histogram.record(age);
+        }
+        Ok(OneToN {
+            histogram,
+            sent: (0..self.sent).filter(|&k| inside(k)).count() as u64,
+            receivers: self.receivers,
+        })
+    }
+
+    fn whole(&self) -> Result<OneToN, BridgeError> {
+        self.within(0, u64::MAX)
+    }
+}
+
 /// Publishes at `rate_hz` for `duration` to `receivers` sessions over `endpoint` and returns
 /// every one-way latency. Sessions are set up and warmed up (each receiver has seen a message)
 /// before the clock starts; a set-up that does not complete within 10 s is an error.
@@ -106,8 +140,37 @@ pub fn one_to_n(
     rate_hz: u32,
     duration: Duration,
 ) -> Result<OneToN, BridgeError> {
+    let period = 1_000_000_000 / u64::from(rate_hz.max(1));
+    let count = (duration.as_nanos() as u64 / period).max(1);
+    measure(endpoint, receivers, rate_hz, |k| k < count)?.whole()
+}
+
+/// As [`one_to_n`], from when the sessions are warm until `stop` is set (or `limit` has
+/// passed): a baseline that runs beside something else, windowed afterwards
+/// ([`Series::within`]).
+pub fn one_to_n_until(
+    endpoint: &EndPoint,
+    receivers: usize,
+    rate_hz: u32,
+    stop: &AtomicBool,
+    limit: Duration,
+) -> Result<Series, BridgeError> {
+    let period = 1_000_000_000 / u64::from(rate_hz.max(1));
+    let count = (limit.as_nanos() as u64 / period).max(1);
+    measure(endpoint, receivers, rate_hz, |k| {
+        k < count && !stop.load(Ordering::Relaxed)
+    })
+}
+
+/// Publishes message k at its due time while `go_on(k)`, to `receivers` warmed-up sessions.
+fn measure(
+    endpoint: &EndPoint,
+    receivers: usize,
+    rate_hz: u32,
+    go_on: impl Fn(u64) -> bool,
+) -> Result<Series, BridgeError> {
     let shared = std::sync::Arc::new(Shared {
-        histogram: Mutex::new(Histogram::new_with_bounds(1, 60_000_000_000, 3)?),
+        samples: Mutex::new(Vec::new()),
         seen: Mutex::new(Seen {
             ready: vec![false; receivers],
             received: 0,
@@ -140,23 +203,26 @@ pub fn one_to_n(
     let publisher = declare_publisher(&source, key)?;
     warm_up(&shared, &publisher)?;
     let period = 1_000_000_000 / u64::from(rate_hz.max(1));
-    let count = (duration.as_nanos() as u64 / period).max(1);
-    let start = monotonic_ns() + period;
-    for seq in 0..count {
-        sleep_until_ns(start + seq * period);
-        let put = publisher.put(message(monotonic_ns(), seq)).wait();
+    let first_due_ns = monotonic_ns() + period;
+    let mut sent = 0;
+    while go_on(sent) {
+        sleep_until_ns(first_due_ns + sent * period);
+        let put = publisher.put(message(monotonic_ns(), sent)).wait();
         zctx(put, || "putting a latency sample".into())?;
+        sent += 1;
     }
-    let all = count * receivers as u64;
+    let all = sent * receivers as u64;
     shared.wait_for(Instant::now() + Duration::from_secs(1), |s| {
         s.received >= all
     });
     drop(sinks);
-    let histogram = lock(&shared.histogram).clone();
-    Ok(OneToN {
-        histogram,
-        sent: count,
+    let samples = std::mem::take(&mut *lock(&shared.samples));
+    Ok(Series {
+        first_due_ns,
+        period_ns: period,
+        sent,
         receivers,
+        samples,
     })
 }
 
@@ -176,5 +242,35 @@ fn warm_up(shared: &Shared, publisher: &zenoh::pubsub::Publisher<'_>) -> Result<
                 "latency receivers not all reached within 10 s".into(),
             ));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_window_keeps_the_messages_due_within_it() {
+        // Messages due at 100, 110, … 140 ns, two receivers; one missed messages 1 and 3.
+        let s = Series {
+            first_due_ns: 100,
+            period_ns: 10,
+            sent: 5,
+            receivers: 2,
+            samples: vec![
+                (0, 7),
+                (0, 8),
+                (1, 70),
+                (2, 9),
+                (2, 9),
+                (3, 900),
+                (4, 5),
+                (4, 6),
+            ],
+        };
+        let w = s.within(110, 140).expect("window");
+        assert_eq!((w.sent, w.histogram.len(), w.lost()), (3, 4, 2));
+        assert_eq!(w.histogram.max(), 900);
+        assert_eq!(s.whole().expect("all").histogram.len(), 8);
     }
 }

@@ -93,6 +93,11 @@ pub struct PlantReport {
     pub speedup: f64,
     pub deadline_misses: u64,
     pub tick_lateness: Option<Percentiles>,
+    /// Realtime: CLOCK_MONOTONIC (ns) of tick 0's deadline; tick k's is this plus k periods.
+    /// What lets a baseline measured beside the fleet (`ringleader bench`) take the plant's
+    /// ticks' window.
+    #[serde(default)]
+    pub tick_start_ns: Option<u64>,
     pub frames_published: u64,
     pub min_pairwise: Option<MinPair>,
     pub min_pairwise_after_settle: Option<MinPair>,

@@ -199,6 +199,7 @@ impl Plant<'_, '_, '_> {
         }
         let t0 = Instant::now();
         let t0_ns = monotonic_ns();
+        sim.report.tick_start_ns = (s.clock == ClockMode::Realtime).then_some(t0_ns);
         let mut tick: u64 = 0;
         loop {
             if ipc::termination_requested() {

@@ -25,7 +25,7 @@ fn assert_percentiles(v: &serde_json::Value, what: &str) {
 }
 
 fn bench_dirs(out: &Path) -> Vec<std::path::PathBuf> {
-    let mut dirs = vec![out.join("fleet")];
+    let mut dirs = vec![out.join("fleet"), out.join("beside").join("timer")];
     for t in ["iceoryx2", "unix_socket", "udp"] {
         for p in ["one_to_many", "many_to_one"] {
             dirs.push(out.join("baselines").join(t).join(p));
@@ -192,12 +192,19 @@ fn bench_over_hosts_sets_bridged_hops_against_bare_zenoh() {
     );
     let text = std::fs::read_to_string(out.join("bench.json")).expect("bench.json");
     let b: serde_json::Value = serde_json::from_str(&text).expect("bench.json is JSON");
+    // Beside the fleet, cut to the plant's second of ticks; then on its own for half a second.
     let z = &b["zenoh"];
     assert_eq!(z["receivers"], 2);
-    assert_eq!(z["sent"], 25, "0.5 s at 50 Hz");
+    assert_eq!(z["sent"], 50, "the fleet's 1 s at 50 Hz");
     assert_eq!(z["lost"], 0);
-    assert_eq!(z["latency"]["count"], 50, "25 messages × 2 receivers");
+    assert_eq!(z["latency"]["count"], 100, "50 messages × 2 receivers");
     assert_percentiles(&z["latency"], "zenoh");
+    let apart = &b["zenoh_apart"];
+    assert_eq!(apart["receivers"], 2);
+    assert_eq!(apart["sent"], 25, "0.5 s at 50 Hz");
+    assert_eq!(apart["lost"], 0);
+    assert_eq!(apart["latency"]["count"], 50, "25 messages × 2 receivers");
+    assert_percentiles(&apart["latency"], "zenoh on its own");
     // Followers 1–3 are all on shelves: their leader_to_follower is bridged, and the leader's
     // own tracker_to_robot is local.
     let hops = &b["hops"];
@@ -212,17 +219,19 @@ fn bench_over_hosts_sets_bridged_hops_against_bare_zenoh() {
         count("tracker_to_robot"),
         count("tracker_to_robot.local") + count("tracker_to_robot.bridged")
     );
-    let ratio = b["ratios"]["leader_to_follower_bridged_p99_over_zenoh_p99"]
-        .as_f64()
-        .expect("ratio");
     let bridged = hops["leader_to_follower.bridged"]["p99_us"]
         .as_f64()
         .expect("p99");
-    let bare = z["latency"]["p99_us"].as_f64().expect("zenoh p99");
-    assert!(
-        (ratio - bridged / bare).abs() <= 1e-12 * ratio,
-        "{ratio} vs {bridged} / {bare}"
-    );
+    for (key, zenoh) in [("zenoh", z), ("zenoh_apart", apart)] {
+        let ratio = b["ratios"][format!("leader_to_follower_bridged_p99_over_{key}_p99")]
+            .as_f64()
+            .expect("ratio");
+        let bare = zenoh["latency"]["p99_us"].as_f64().expect("zenoh p99");
+        assert!(
+            (ratio - bridged / bare).abs() <= 1e-12 * ratio,
+            "{key}: {ratio} vs {bridged} / {bare}"
+        );
+    }
     for d in bench_dirs(&out) {
         assert_clean(&d);
     }
@@ -412,7 +421,12 @@ fn bench_measures_the_floor_and_the_timer_loop_beside_the_fleet() {
     assert_eq!(b["config"]["cpus"], "");
     assert_percentiles(&b["floor"], "floor");
     assert_eq!(b["floor"]["count"], 25, "0.5 s at 50 Hz, one receiver");
-    assert_eq!(b["timer"]["ticks"], 1000, "1 s at the plant's 1 kHz");
+    // The timer loop ran beside the fleet and is cut to the plant's ticks; then on its own.
+    assert_eq!(b["ticks"], 1000, "1 s at the plant's 1 kHz");
+    assert_eq!(b["timer"]["ticks"], 1000, "the plant's ticks");
+    assert_eq!(b["timer_apart"]["ticks"], 500, "0.5 s at 1 kHz");
+    assert_percentiles(&b["timer"]["tick_lateness"], "timer");
+    assert!(out.join("beside/timer/timer-ticks.json").is_file());
     let num = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
     for hop in ["leader_to_follower", "sensor_to_actuation"] {
         for q in ["p50", "p99"] {

@@ -480,12 +480,14 @@ fn iceoryx2_receiver(spec: &PeerSpec) -> Result<(), RunError> {
 
 /// The machine's own timer floor: a loop on absolute CLOCK_MONOTONIC deadlines at the plant's
 /// rate, sleeping as the realtime plant does (its doorbell with a deadline, or the WaitSet with
-/// a timerfd), at its priority and on its CPU, with nothing to do. It runs `count` ticks, or
+/// a timerfd), on its CPU and SCHED_FIFO as it is, with nothing to do. It runs `count` ticks, or
 /// until SIGTERM (beside the fleet, where the bench stops it when the fleet has ended).
 pub fn timer_loop(spec: &PeerSpec) -> Result<TimerTicks, RunError> {
     let (node, wake) = wake_ctx(spec)?;
     let period = 1_000_000_000 / spec.rate_hz.max(1) as u64;
-    let sched_fifo = common::process::realtime_priority();
+    // One above the plant: beside the fleet, on the plant's CPU, the plant's own ticks must
+    // not delay the loop that measures what the machine allows.
+    let sched_fifo = common::process::realtime_priority_at(common::process::FIFO_PRIORITY + 1);
     let first_deadline_ns = monotonic_ns() + period;
     // A tick is 8 bytes: an hour at 1 kHz is 29 MB, reserved as the loop goes.
     let mut lateness_ns = Vec::with_capacity(spec.count.min(1 << 16) as usize);

@@ -218,17 +218,28 @@ pub fn fds_needed(robots: usize) -> u64 {
     16 * robots as u64 + 64
 }
 
+/// The SCHED_FIFO priority of the realtime plant.
+pub const FIFO_PRIORITY: i32 = 10;
+
 /// Tightens a realtime loop's wake-ups: no timer slack (50 µs by default), and SCHED_FIFO
-/// priority 10 when the system allows it, so that the fleet's other processes never delay a
-/// tick. The caller sleeps between ticks, so it cannot starve them. True when FIFO was granted.
+/// priority [`FIFO_PRIORITY`] when the system allows it, so that the fleet's other processes
+/// never delay a tick. The caller sleeps between ticks, so it cannot starve them. True when
+/// FIFO was granted.
 pub fn realtime_priority() -> bool {
+    realtime_priority_at(FIFO_PRIORITY)
+}
+
+/// As [`realtime_priority`], at `priority`.
+pub fn realtime_priority_at(priority: i32) -> bool {
     // SAFETY: plain syscalls on this process with valid arguments.
     unsafe {
         libc::prctl(libc::PR_SET_TIMERSLACK, 1, 0, 0, 0);
-        let param = libc::sched_param { sched_priority: 10 };
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
         let fifo = libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0;
         if fifo {
-            tracing::info!("SCHED_FIFO priority 10");
+            tracing::info!("SCHED_FIFO priority {priority}");
         } else {
             tracing::info!("SCHED_FIFO not permitted; normal priority");
         }

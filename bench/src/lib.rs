@@ -97,6 +97,10 @@ pub const DORA_P50_ONE_VCPU_US: f64 = 32.6;
 /// The most hosts `--hosts` takes.
 pub const MAX_HOSTS: usize = 16;
 
+/// The realtime goal: the fleet misses no more than this many times the plant ticks of a bare
+/// timer loop beside it.
+pub const DEADLINE_MISSES_GOAL: f64 = 1.2;
+
 /// `[[hosts]]` for `--hosts`: the first runs the plant, the tracker and the leader, and the
 /// followers are dealt out over the others in order, as evenly as they go.
 fn hosts_toml(followers: usize, hosts: usize) -> String {
@@ -426,6 +430,8 @@ fn assemble(
             fleet.deadline_misses as f64,
             timer.deadline_misses as f64,
         ),
+        deadline_misses_goal_met: fleet.deadline_misses as f64
+            <= DEADLINE_MISSES_GOAL * timer.deadline_misses as f64,
         timer,
         dora: DoraComparison {
             leader_to_follower_p50_us: l2f,
@@ -1030,14 +1036,20 @@ fn table_deadlines(r: &BenchReport) -> String {
             .unwrap_or_default()
     );
     s += &format!(
-        "           bare timer loop on the plant's CPU{}, beside the fleet in its ticks: {} of {} ticks missed, lateness p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; the fleet missed {:.2}× as many\n",
+        "           bare timer loop on the plant's CPU{}, beside the fleet in its ticks: {} of {} ticks missed, lateness p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; the fleet missed {}, {} ({} {DEADLINE_MISSES_GOAL}× the loop's)\n",
         if r.timer.sched_fifo { ", SCHED_FIFO" } else { "" },
         r.timer.deadline_misses,
         r.timer.ticks,
         r.timer.tick_lateness.p50_us,
         r.timer.tick_lateness.p99_us,
         r.timer.tick_lateness.max_us,
-        r.deadline_misses_over_timer
+        r.deadline_misses,
+        if r.deadline_misses_over_timer.is_finite() {
+            format!("{:.2}× as many", r.deadline_misses_over_timer)
+        } else {
+            "no ratio: the loop missed none".into()
+        },
+        if r.deadline_misses_goal_met { "within" } else { "more than" },
     );
     if let Some(t) = &r.timer_apart {
         s += &format!(

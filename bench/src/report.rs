@@ -30,6 +30,10 @@ pub struct BenchReport {
     /// The fleet's deadline misses over the timer loop's (NaN when the loop missed none).
     #[serde(deserialize_with = "nan")]
     pub deadline_misses_over_timer: f64,
+    /// The goal: the fleet missed no more than [`crate::DEADLINE_MISSES_GOAL`] times as many ticks as
+    /// the loop beside it (none, when the loop missed none).
+    #[serde(default)]
+    pub deadline_misses_goal_met: bool,
     /// leader_to_follower p50 against dora-rs's (a reference figure, see `DORA_*`).
     pub dora: DoraComparison,
     /// Per transport: both fan-outs together, then each alone.

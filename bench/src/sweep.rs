@@ -159,6 +159,7 @@ mod tests {
             over_floor: Default::default(),
             timer: Default::default(),
             deadline_misses_over_timer: 1.0,
+            deadline_misses_goal_met: true,
             dora: super::super::DoraComparison {
                 leader_to_follower_p50_us: 50.0 * f.sqrt(),
                 dora_p50_free_us: super::super::DORA_P50_FREE_US,

@@ -452,6 +452,11 @@ fn bench_measures_the_floor_and_the_timer_loop_beside_the_fleet() {
         (timer == 0.0 && over.is_nan()) || (over - fleet / timer).abs() <= 1e-9 * over,
         "{over} vs {fleet} / {timer}"
     );
+    assert_eq!(
+        b["deadline_misses_goal_met"].as_bool(),
+        Some(fleet <= 1.2 * timer),
+        "{fleet} against {timer}"
+    );
     for p in b["processes"].as_array().expect("processes") {
         assert!(
             p["wakeups_per_frame"].as_f64().is_some_and(|w| w > 0.0),

@@ -26,6 +26,12 @@ use std::time::{Duration, Instant};
 use world::CommandGate;
 use world::World;
 
+/// Realtime: how often the plant reads every robot's commands, not only the robots that rang,
+/// so that what came without a ring (a foreign publisher on a dead robot's service) is read and
+/// refused. At every tick, as before, the 200 reads of a 200-follower fleet made each tick start
+/// 68 µs late (p50) instead of 7 µs (docs/hosts.md, "Speed").
+const SWEEP_PERIOD_S: f64 = 0.01;
+
 struct Ports {
     state: Publisher<Svc, [RobotState], PlantStateHeader>,
     /// Wakes observers of `plant/state` (external clients, the recorder); the fleet does not
@@ -210,7 +216,7 @@ impl Plant<'_, '_, '_> {
             }
             if s.clock == ClockMode::Realtime {
                 let deadline_ns = t0_ns + (period_ns * tick as f64) as u64;
-                if !self.await_tick(&mut sim, deadline_ns)? {
+                if !self.await_tick(&mut sim, deadline_ns, tick)? {
                     continue;
                 }
                 let late = monotonic_ns().saturating_sub(deadline_ns);
@@ -321,7 +327,9 @@ impl Plant<'_, '_, '_> {
 
     /// Realtime: sleeps until the tick's absolute CLOCK_MONOTONIC deadline, taking each command
     /// as it arrives meanwhile. Returns false when woken by SIGTERM before the deadline.
-    fn await_tick(&mut self, sim: &mut Sim, deadline_ns: u64) -> Result<bool, RunError> {
+    fn await_tick(&mut self, sim: &mut Sim, deadline_ns: u64, tick: u64) -> Result<bool, RunError> {
+        let sweep_every = (self.rc.scenario.plant.rate_hz as f64 * SWEEP_PERIOD_S).round() as u64;
+        let sweep = tick.is_multiple_of(sweep_every.max(1));
         loop {
             // Each command wakes the plant (docs/hot-path.md: waiting for all of
             // them saved nothing measurable and made robot_to_plant report the last one's time).
@@ -329,8 +337,9 @@ impl Plant<'_, '_, '_> {
             // A restarted robot's new pid comes in the station's news, before its commands.
             self.station_news()?;
             let due = woke == Woke::TimedOut || monotonic_ns() >= deadline_ns;
-            // Every command rings: read the robots that rang, and every robot at the tick.
-            let all = due || self.rang.urgent || self.rang.has(common::doorbell::OVERFLOW);
+            // Every command rings: read the robots that rang, and every robot at a sweep.
+            let all =
+                (due && sweep) || self.rang.urgent || self.rang.has(common::doorbell::OVERFLOW);
             for i in 0..self.ports.cmds.len() {
                 if self.rang.take(source::robot(i)) || all {
                     self.receive_from(sim, i)?;

@@ -29,7 +29,8 @@ use world::World;
 /// Realtime: how often the plant reads every robot's commands, not only the robots that rang,
 /// so that what came without a ring (a foreign publisher on a dead robot's service) is read and
 /// refused. At every tick, as before, the 200 reads of a 200-follower fleet made each tick start
-/// 68 µs late (p50) instead of 7 µs (docs/hosts.md, "Speed").
+/// 68 µs late (p50) instead of 7 µs, and took half of the plant's CPU left by the collision
+/// check (docs/hosts.md, "Speed").
 const SWEEP_PERIOD_S: f64 = 0.01;
 
 struct Ports {
@@ -295,7 +296,9 @@ impl Plant<'_, '_, '_> {
                 }
             }
             ClockMode::Realtime => {
-                self.receive_all(sim)?;
+                // What rang since the tick began; the rest waits for its ring or the sweep.
+                self.waker.take(&mut self.rang)?;
+                self.receive_rang(sim, false)?;
                 sim.apply_accepted(tick);
                 if frame.is_some() {
                     sim.report.frames_published += 1;
@@ -305,10 +308,14 @@ impl Plant<'_, '_, '_> {
         Ok(())
     }
 
-    /// Reads every robot's command service.
-    fn receive_all(&mut self, sim: &mut Sim) -> Result<(), RunError> {
+    /// Reads the robots that rang, or every robot when `all`, after an urgent ring (the
+    /// station's news may change who runs) or when the bell overflowed.
+    fn receive_rang(&mut self, sim: &mut Sim, all: bool) -> Result<(), RunError> {
+        let all = all || self.rang.urgent || self.rang.has(common::doorbell::OVERFLOW);
         for i in 0..self.ports.cmds.len() {
-            self.receive_from(sim, i)?;
+            if self.rang.take(source::robot(i)) || all {
+                self.receive_from(sim, i)?;
+            }
         }
         Ok(())
     }
@@ -338,13 +345,7 @@ impl Plant<'_, '_, '_> {
             self.station_news()?;
             let due = woke == Woke::TimedOut || monotonic_ns() >= deadline_ns;
             // Every command rings: read the robots that rang, and every robot at a sweep.
-            let all =
-                (due && sweep) || self.rang.urgent || self.rang.has(common::doorbell::OVERFLOW);
-            for i in 0..self.ports.cmds.len() {
-                if self.rang.take(source::robot(i)) || all {
-                    self.receive_from(sim, i)?;
-                }
-            }
+            self.receive_rang(sim, due && sweep)?;
             self.forget_rings();
             if !running {
                 return Ok(false);

@@ -12,7 +12,9 @@ pub use common::report::{
 pub struct Safety {
     safe_distance: f64,
     settle_after: f64,
-    open: std::collections::HashMap<(usize, usize), BelowSafeDistance>,
+    /// The pairs below r_d at the last pass, each with the pass that last saw it there.
+    open: std::collections::HashMap<(usize, usize), (BelowSafeDistance, u64)>,
+    pass: u64,
     pub events: Vec<BelowSafeDistance>,
     pub steps_below: u64,
     pub min: Option<MinPair>,
@@ -25,6 +27,7 @@ impl Safety {
             safe_distance,
             settle_after,
             open: Default::default(),
+            pass: 0,
             events: vec![],
             steps_below: 0,
             min: None,
@@ -35,6 +38,7 @@ impl Safety {
     /// Followers are robots 1..; the leader is not part of the avoidance law (eq. 9).
     pub fn observe(&mut self, t: f64, q: &[[f64; 2]]) {
         let sd2 = self.safe_distance * self.safe_distance;
+        self.pass += 1;
         let mut best = (f64::INFINITY, 0, 0);
         for a in 1..q.len() {
             for b in (a + 1)..q.len() {
@@ -45,26 +49,15 @@ impl Safety {
                     best = (d2, a, b);
                 }
                 if d2 < sd2 {
-                    let d = d2.sqrt();
-                    self.steps_below += 1;
-                    let e = self.open.entry((a, b)).or_insert(BelowSafeDistance {
-                        a,
-                        b,
-                        t_start: t,
-                        t_end: t,
-                        steps: 0,
-                        min_distance: d,
-                    });
-                    e.t_end = t;
-                    e.steps += 1;
-                    e.min_distance = e.min_distance.min(d);
-                } else if self.open.is_empty() {
-                    // The common case: no pair is below r_d, and no map lookup is needed.
-                } else if let Some(e) = self.open.remove(&(a, b)) {
-                    self.events.push(e);
+                    self.below(a, b, t, d2.sqrt());
                 }
             }
         }
+        // Only the pairs below r_d touch the map: a lookup for each of the 19 900 pairs of 200
+        // followers, while any pair was below, was 80% of the plant's CPU (docs/hosts.md).
+        let pass = self.pass;
+        let closed = self.open.extract_if(|_, e| e.1 != pass);
+        self.events.extend(closed.map(|(_, e)| e.0));
         if best.0.is_finite() {
             let m = MinPair {
                 distance: best.0.sqrt(),
@@ -86,8 +79,28 @@ impl Safety {
         }
     }
 
+    /// Pair (a, b) is `d` apart, below r_d, at time `t`.
+    fn below(&mut self, a: usize, b: usize, t: f64, d: f64) {
+        self.steps_below += 1;
+        let (e, seen) = self.open.entry((a, b)).or_insert((
+            BelowSafeDistance {
+                a,
+                b,
+                t_start: t,
+                t_end: t,
+                steps: 0,
+                min_distance: d,
+            },
+            0,
+        ));
+        *seen = self.pass;
+        e.t_end = t;
+        e.steps += 1;
+        e.min_distance = e.min_distance.min(d);
+    }
+
     pub fn finish(&mut self) {
-        let mut rest: Vec<_> = self.open.drain().map(|(_, e)| e).collect();
+        let mut rest: Vec<_> = self.open.drain().map(|(_, e)| e.0).collect();
         self.events.append(&mut rest);
         self.events.sort_by(|x, y| {
             x.t_start
@@ -133,5 +146,39 @@ mod tests {
         assert_eq!(s.events[0].min_distance, 4.0);
         assert_eq!(s.min.as_ref().map(|m| m.distance), Some(4.0));
         assert_eq!(s.min_after_settle.as_ref().map(|m| m.distance), Some(4.0));
+    }
+
+    #[test]
+    fn a_pair_that_parts_closes_while_another_stays_below() {
+        let mut s = Safety::new(10.0, 0.0);
+        // Followers 1 and 2 are 3 apart for two passes, 1 and 3 are 6 apart for all four,
+        // 2 and 3 are 9 apart while 2 is close, and then 2 leaves; robot 0 is the leader.
+        let near = [[500.0, 0.0], [0.0, 0.0], [3.0, 0.0], [-6.0, 0.0]];
+        let far = [[500.0, 0.0], [0.0, 0.0], [300.0, 0.0], [-6.0, 0.0]];
+        for (t, q) in [(0.0, near), (0.1, near), (0.2, far), (0.3, far)] {
+            s.observe(t, &q);
+        }
+        s.observe(0.4, &near);
+        s.finish();
+        let got: Vec<_> = s
+            .events
+            .iter()
+            .map(|e| (e.a, e.b, e.t_start, e.t_end, e.steps, e.min_distance))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                (1, 2, 0.0, 0.1, 2, 3.0),
+                (1, 3, 0.0, 0.4, 5, 6.0),
+                (2, 3, 0.0, 0.1, 2, 9.0),
+                (1, 2, 0.4, 0.4, 1, 3.0),
+                (2, 3, 0.4, 0.4, 1, 9.0),
+            ]
+        );
+        assert_eq!(s.steps_below, 2 * 3 + 2 + 3);
+        assert_eq!(
+            s.min.as_ref().map(|m| (m.a, m.b, m.distance)),
+            Some((1, 2, 3.0))
+        );
     }
 }

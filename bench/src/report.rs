@@ -179,12 +179,10 @@ impl TimerTicks {
             .skip(usize::try_from(skip).unwrap_or(usize::MAX))
             .take_while(|(k, _)| self.first_deadline_ns + *k as u64 * p < end)
             .map(|(_, &late)| late);
-        let mut h = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).map_err(
-            |source| RunError::Histogram {
-                what: "the timer's lateness",
-                source,
-            },
-        )?;
+        let mut h = common::latency::new_histogram().map_err(|source| RunError::Histogram {
+            what: "the timer's lateness",
+            source,
+        })?;
         let mut misses = 0;
         for late in kept {
             let _ = h.record(late.max(1));

@@ -115,7 +115,7 @@ impl Series {
     pub fn within(&self, from_ns: u64, to_ns: u64) -> Result<OneToN, BridgeError> {
         let due = |k: u64| self.first_due_ns + k * self.period_ns;
         let inside = |k: u64| (from_ns..to_ns).contains(&due(k));
-        let mut histogram = Histogram::new_with_bounds(1, 60_000_000_000, 3)?;
+        let mut histogram = common::latency::new_histogram()?;
         for &(_, age) in self.samples.iter().filter(|(k, _)| inside(*k)) {
             let _ = histogram.record(age);
         }

@@ -63,9 +63,13 @@ impl Percentiles {
     }
 }
 
+/// A latency histogram as every report keeps one: 1 ns … 60 s, 3 significant digits.
+pub fn new_histogram() -> Result<Histogram<u64>, hdrhistogram::CreationError> {
+    Histogram::new_with_bounds(1, 60_000_000_000, 3)
+}
+
 fn histogram() -> Option<Histogram<u64>> {
-    // 1 ns … 60 s, 3 significant digits.
-    Histogram::new_with_bounds(1, 60_000_000_000, 3).ok()
+    new_histogram().ok()
 }
 
 #[derive(Default)]

@@ -191,8 +191,8 @@ impl Plant<'_, '_, '_> {
         let mut sim = Sim::new(self.rc)?;
         let total = s.total_ticks();
         let period_ns = 1e9 * s.dt() / s.speed;
-        let mut lateness = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
-            .map_err(|source| RunError::Histogram {
+        let mut lateness =
+            common::latency::new_histogram().map_err(|source| RunError::Histogram {
                 what: "the lateness histogram",
                 source,
             })?;

@@ -54,7 +54,7 @@ impl Safety {
             }
         }
         // Only the pairs below r_d touch the map: a lookup for each of the 19 900 pairs of 200
-        // followers, while any pair was below, was 80% of the plant's CPU (docs/hosts.md).
+        // followers, while any pair was below, was 79% of the plant's CPU (docs/hosts.md).
         let pass = self.pass;
         let closed = self.open.extract_if(|_, e| e.1 != pass);
         self.events.extend(closed.map(|(_, e)| e.0));

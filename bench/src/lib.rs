@@ -564,11 +564,7 @@ impl Beside {
         mut self,
         fleet: Option<&FleetFigures>,
     ) -> Result<(TimerReport, Option<report::ZenohBaseline>), RunError> {
-        let series = self.stop_zenoh();
-        self.timer.stop_all(Duration::from_secs(10));
-        if let Some((domain, config)) = self.domain.take() {
-            domain.remove_checked(&config, "the timer loop beside the fleet");
-        }
+        let series = self.shut_down();
         let Some(fleet) = fleet else {
             return Ok((TimerReport::default(), None));
         };
@@ -590,25 +586,27 @@ impl Beside {
         Ok((timer, zenoh))
     }
 
-    fn stop_zenoh(&mut self) -> Option<Result<bridge::latency::Series, RunError>> {
+    /// Stops both, once, and returns what Zenoh measured (None when it was not run or was
+    /// already stopped).
+    fn shut_down(&mut self) -> Option<Result<bridge::latency::Series, RunError>> {
         self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        let joined = self.zenoh.take()?.join();
-        Some(match joined {
+        let series = self.zenoh.take().map(|z| match z.join() {
             Ok(r) => r.map_err(RunError::from),
             Err(_) => Err(RunError::ChildFailed(
                 "the bare Zenoh baseline beside the fleet panicked".into(),
             )),
-        })
+        });
+        if let Some((domain, config)) = self.domain.take() {
+            self.timer.stop_all(Duration::from_secs(10));
+            domain.remove_checked(&config, "the timer loop beside the fleet");
+        }
+        series
     }
 }
 
 impl Drop for Beside {
     fn drop(&mut self) {
-        let _ = self.stop_zenoh();
-        if let Some((domain, config)) = self.domain.take() {
-            self.timer.stop_all(Duration::from_secs(10));
-            domain.remove_checked(&config, "the timer loop beside the fleet");
-        }
+        let _ = self.shut_down();
     }
 }
 

@@ -192,19 +192,17 @@ fn bench_over_hosts_sets_bridged_hops_against_bare_zenoh() {
     );
     let text = std::fs::read_to_string(out.join("bench.json")).expect("bench.json");
     let b: serde_json::Value = serde_json::from_str(&text).expect("bench.json is JSON");
-    // Beside the fleet, cut to the plant's second of ticks; then on its own for half a second.
-    let z = &b["zenoh"];
-    assert_eq!(z["receivers"], 2);
-    assert_eq!(z["sent"], 50, "the fleet's 1 s at 50 Hz");
-    assert_eq!(z["lost"], 0);
-    assert_eq!(z["latency"]["count"], 100, "50 messages × 2 receivers");
-    assert_percentiles(&z["latency"], "zenoh");
-    let apart = &b["zenoh_apart"];
-    assert_eq!(apart["receivers"], 2);
-    assert_eq!(apart["sent"], 25, "0.5 s at 50 Hz");
-    assert_eq!(apart["lost"], 0);
-    assert_eq!(apart["latency"]["count"], 50, "25 messages × 2 receivers");
-    assert_percentiles(&apart["latency"], "zenoh on its own");
+    // Beside the fleet, cut to the plant's second of ticks (50 messages at 50 Hz); then on
+    // its own for half a second (25).
+    for (key, sent) in [("zenoh", 50), ("zenoh_apart", 25)] {
+        let z = &b[key];
+        assert_eq!(z["receivers"], 2, "{key}");
+        assert_eq!(z["sent"], sent, "{key}");
+        assert_eq!(z["lost"], 0, "{key}");
+        let count = 2 * sent;
+        assert_eq!(z["latency"]["count"], count, "{key}: {sent} × 2 receivers");
+        assert_percentiles(&z["latency"], key);
+    }
     // Followers 1–3 are all on shelves: their leader_to_follower is bridged, and the leader's
     // own tracker_to_robot is local.
     let hops = &b["hops"];
@@ -222,7 +220,8 @@ fn bench_over_hosts_sets_bridged_hops_against_bare_zenoh() {
     let bridged = hops["leader_to_follower.bridged"]["p99_us"]
         .as_f64()
         .expect("p99");
-    for (key, zenoh) in [("zenoh", z), ("zenoh_apart", apart)] {
+    for key in ["zenoh", "zenoh_apart"] {
+        let zenoh = &b[key];
         let ratio = b["ratios"][format!("leader_to_follower_bridged_p99_over_{key}_p99")]
             .as_f64()
             .expect("ratio");

@@ -199,6 +199,7 @@ impl Plant<'_, '_, '_> {
         // Scheduled faults happen at exact ticks: the plant pauses there for the station.
         let fault_ticks: std::collections::BTreeSet<u64> =
             s.faults.iter().map(|f| s.ticks(f.at)).collect();
+        let sweep_every = ((s.plant.rate_hz as f64 * SWEEP_PERIOD_S).round() as u64).max(1);
         self.alive = self.fleet.refresh()?;
         // A SCHED_FIFO process that spins would take a core from the fleet.
         if s.clock == ClockMode::Realtime && s.wait.spin_within(Duration::MAX).is_zero() {
@@ -217,10 +218,10 @@ impl Plant<'_, '_, '_> {
             }
             if s.clock == ClockMode::Realtime {
                 let deadline_ns = t0_ns + (period_ns * tick as f64) as u64;
-                if !self.await_tick(&mut sim, deadline_ns, tick)? {
+                let Some(started_ns) = self.await_tick(&mut sim, deadline_ns)? else {
                     continue;
-                }
-                let late = monotonic_ns().saturating_sub(deadline_ns);
+                };
+                let late = started_ns.saturating_sub(deadline_ns);
                 let _ = lateness.record(late.max(1));
                 if late as f64 > period_ns {
                     sim.report.deadline_misses += 1;
@@ -248,7 +249,7 @@ impl Plant<'_, '_, '_> {
                 sim.log(tick)?;
                 break;
             }
-            self.exchange(&mut sim, tick)?;
+            self.exchange(&mut sim, tick, tick.is_multiple_of(sweep_every))?;
             sim.world.inputs(tick);
             sim.observe(tick);
             sim.log(tick)?;
@@ -271,8 +272,9 @@ impl Plant<'_, '_, '_> {
     }
 
     /// The camera's part of tick `tick`: the tracker captures and publishes, and in lockstep the
-    /// plant waits for the answers to the frame published now.
-    fn exchange(&mut self, sim: &mut Sim, tick: u64) -> Result<(), RunError> {
+    /// plant waits for the answers to the frame published now. In realtime, `sweep` reads every
+    /// robot's commands, not only the ones that rang.
+    fn exchange(&mut self, sim: &mut Sim, tick: u64, sweep: bool) -> Result<(), RunError> {
         let schedule: CameraSchedule = self.rc.scenario.camera();
         let tracker_up = self.tracker_up();
         if tracker_up && schedule.needs_tracker(tick) {
@@ -296,9 +298,11 @@ impl Plant<'_, '_, '_> {
                 }
             }
             ClockMode::Realtime => {
-                // What rang since the tick began; the rest waits for its ring or the sweep.
+                // What rang since the plant last read, and at a sweep every robot: both after
+                // the tick's state is out, not between its deadline and its publication.
                 self.waker.take(&mut self.rang)?;
-                self.receive_rang(sim, false)?;
+                self.receive_rang(sim, sweep)?;
+                self.forget_rings();
                 sim.apply_accepted(tick);
                 if frame.is_some() {
                     sim.report.frames_published += 1;
@@ -333,26 +337,26 @@ impl Plant<'_, '_, '_> {
     }
 
     /// Realtime: sleeps until the tick's absolute CLOCK_MONOTONIC deadline, taking each command
-    /// as it arrives meanwhile. Returns false when woken by SIGTERM before the deadline.
-    fn await_tick(&mut self, sim: &mut Sim, deadline_ns: u64, tick: u64) -> Result<bool, RunError> {
-        let sweep_every = (self.rc.scenario.plant.rate_hz as f64 * SWEEP_PERIOD_S).round() as u64;
-        let sweep = tick.is_multiple_of(sweep_every.max(1));
+    /// as it arrives meanwhile. Returns when it woke for the deadline (the tick's start), or
+    /// None when woken by SIGTERM before it.
+    fn await_tick(&mut self, sim: &mut Sim, deadline_ns: u64) -> Result<Option<u64>, RunError> {
         loop {
             // Each command wakes the plant (docs/hot-path.md: waiting for all of
             // them saved nothing measurable and made robot_to_plant report the last one's time).
             let (running, woke) = self.sleep(1, Some(deadline_ns))?;
+            let now = monotonic_ns();
+            if !running {
+                return Ok(None);
+            }
+            if woke == Woke::TimedOut || now >= deadline_ns {
+                // What rang meanwhile is read in `exchange`, after the tick's state is out: a
+                // plant that woke late behind a backlog of commands publishes first.
+                return Ok(Some(now));
+            }
             // A restarted robot's new pid comes in the station's news, before its commands.
             self.station_news()?;
-            let due = woke == Woke::TimedOut || monotonic_ns() >= deadline_ns;
-            // Every command rings: read the robots that rang, and every robot at a sweep.
-            self.receive_rang(sim, due && sweep)?;
+            self.receive_rang(sim, false)?;
             self.forget_rings();
-            if !running {
-                return Ok(false);
-            }
-            if due {
-                return Ok(true);
-            }
         }
     }
 

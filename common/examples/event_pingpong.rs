@@ -248,7 +248,7 @@ fn spent_since(before: &Usage) -> [u64; 3] {
 }
 
 fn histogram() -> Res<Histogram<u64>> {
-    Histogram::new_with_bounds(1, 60_000_000_000, 3).map_err(|e| format!("histogram: {e}"))
+    common::latency::new_histogram().map_err(|e| format!("histogram: {e}"))
 }
 
 fn ping(args: &Args) -> Res<()> {

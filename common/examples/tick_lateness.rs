@@ -26,8 +26,7 @@ fn main() {
     };
     let ticks = seconds * 1000;
     let t0 = monotonic_ns();
-    let mut h = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
-        .unwrap_or_else(|_| std::process::exit(1));
+    let mut h = common::latency::new_histogram().unwrap_or_else(|_| std::process::exit(1));
     let mut late_1ms = 0;
     for k in 1..=ticks {
         let deadline = t0 + k * 1_000_000;

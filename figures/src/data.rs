@@ -640,7 +640,7 @@ pub(crate) mod tests {
 
     #[test]
     fn latency_bins_count_every_message() {
-        let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("histogram");
+        let mut h = common::latency::new_histogram().expect("histogram");
         for ns in [10_000u64, 11_000, 12_000, 100_000, 5_000_000] {
             h.record(ns).expect("record");
         }

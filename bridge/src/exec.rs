@@ -72,6 +72,11 @@ pub struct ExecClient {
 }
 
 impl ExecClient {
+    /// The station's session through the first host's agent, for what else it follows there.
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
     /// Connects to `endpoint` (the first host's agent). `on_exit` runs in Zenoh's thread after
     /// each exit report is queued: the station rings its own doorbell there.
     pub fn open(

@@ -35,6 +35,8 @@ pub struct Agents {
     netns_of: Option<std::path::PathBuf>,
     /// Hosts on other machines: how to reach them, then the line to them once handed over.
     remote: Option<(RemoteHosts, Option<crate::remote::Remote>)>,
+    /// Emulated hosts' links, followed in realtime runs (`watch_emulated`).
+    emulated: Option<crate::remote::LinkWatch>,
 }
 
 impl Drop for Agents {
@@ -66,6 +68,7 @@ impl Agents {
                 endpoint,
                 netns_of: None,
                 remote: None,
+                emulated: None,
             });
         }
         let names = s.hosts.iter().map(|h| h.name.as_str());
@@ -106,6 +109,7 @@ impl Agents {
             endpoint,
             netns_of,
             remote: remote.map(|r| (r.clone(), None)),
+            emulated: None,
         })
     }
 
@@ -139,11 +143,41 @@ impl Agents {
             .unwrap_or_default()
     }
 
-    /// Remote hosts whose link went or came back since the last call, as (host, up).
+    /// Hosts whose link went or came back since the last call, as (host, up): remote hosts,
+    /// and emulated ones once `watch_emulated`.
     pub fn link_changes(&mut self) -> Vec<(usize, bool)> {
+        if let Some(w) = self.emulated.as_mut() {
+            return w.changes();
+        }
         self.remote_line()
             .map(crate::remote::Remote::link_changes)
             .unwrap_or_default()
+    }
+
+    /// Follows the links of emulated hosts through `client`'s session, as those of remote
+    /// hosts are followed: a host that takes none of its bundles, or whose agent's token goes,
+    /// is cut off until it is back (docs/hosts.md, "A frozen peer"). Only in realtime: a
+    /// lockstep run goes on without a frozen emulated host's robots after one timeout.
+    pub fn watch_emulated(
+        &mut self,
+        client: &bridge::exec::ExecClient,
+        s: &Scenario,
+        run_dir: &Path,
+    ) -> Result<(), RunError> {
+        if self.remote.is_some() || s.clock != common::scenario::ClockMode::Realtime {
+            return Ok(());
+        }
+        let run = bridge::RunKeys::new(&Domain::of_run(run_dir)?.id())?;
+        let first = common::run_folder::read_host_key(run_dir, &s.hosts[0].name)?;
+        let names = s.hosts.iter().map(|h| h.name.clone()).collect();
+        let w = crate::remote::LinkWatch::open(
+            client.session(),
+            &run,
+            bridge::HostKey::from_bytes(first),
+            names,
+        )?;
+        self.emulated = Some(w);
+        Ok(())
     }
 
     fn remote_line(&mut self) -> Option<&mut crate::remote::Remote> {
@@ -233,6 +267,9 @@ impl Agents {
 
     /// A `kill` of host `h`: its agent dies at once, as the machine would.
     pub fn kill(&mut self, h: usize) {
+        if let Some(w) = self.emulated.as_mut() {
+            w.killed(h);
+        }
         if let Some(r) = self.remote_line().filter(|_| h > 0) {
             r.kill(h);
         } else if h < self.fleet.members.len() {

@@ -26,16 +26,81 @@ pub struct Remote {
     keys: Vec<HostKey>,
     fleet: FleetKey,
     _handovers: Vec<zenoh::query::Queryable<()>>,
+    links: LinkWatch,
+    /// The hosts whose agents took the run.
+    took: Vec<bool>,
+}
+
+/// The links of a run's hosts as the station sees them: each run agent's liveliness token and
+/// the first host's agent's word that a host takes none of its bundles. Followed for hosts on
+/// other machines, and for emulated hosts in realtime (docs/hosts.md, "A frozen peer").
+pub struct LinkWatch {
+    names: Vec<String>,
     /// Every appearance and going of a run agent's liveliness token, and every stall notice of
     /// the first host's agent, in order: a link that flaps between two looks is still seen.
     changes: Arc<Mutex<Vec<Seen>>>,
     _presence: [zenoh::pubsub::Subscriber<()>; 2],
     /// Hosts killed by a fault: their token's going is no failure.
     killed: Vec<bool>,
-    /// Each host's link at the last `link_changes`.
+    /// Each host's link at the last `changes`.
     linked: Vec<Link>,
-    /// The hosts whose agents took the run.
-    took: Vec<bool>,
+}
+
+impl LinkWatch {
+    /// Watches the hosts `names` of run `run` on `session`; `first` is the first host's key,
+    /// under which its agent seals its stall notices.
+    pub fn open(
+        session: &zenoh::Session,
+        run: &RunKeys,
+        first: HostKey,
+        names: Vec<String>,
+    ) -> Result<Self, RunError> {
+        let changes: Arc<Mutex<Vec<Seen>>> = Default::default();
+        let queue = |token: Token| {
+            let q = changes.clone();
+            move |host: &str, there: bool| {
+                if let Ok(mut q) = q.lock() {
+                    q.push((host.to_string(), token, there));
+                }
+            }
+        };
+        let presence = [
+            bridge::exec::watch_agents(session, run, queue(Token::Agent))?,
+            join::watch_stalls(session, run, first, queue(Token::Stalled))?,
+        ];
+        let n = names.len();
+        Ok(LinkWatch {
+            names,
+            changes,
+            _presence: presence,
+            killed: vec![false; n],
+            linked: vec![Link::default(); n],
+        })
+    }
+
+    /// The hosts whose link went or came back since the last call, as (host, up); a host
+    /// killed by a fault is not one. A link goes when the agent's token goes (its session
+    /// closes, or its link breaks: Zenoh's lease, 10 s, without a keep-alive) or the first
+    /// host's agent says the host takes none of its bundles, and comes back when both are over.
+    pub fn changes(&mut self) -> Vec<(usize, bool)> {
+        let seen = match self.changes.lock() {
+            Ok(mut q) => std::mem::take(&mut *q),
+            Err(_) => return vec![],
+        };
+        transitions(seen, &self.names, &self.killed, &mut self.linked)
+    }
+
+    /// Host `h` is killed by a fault: its token's going is the kill's.
+    pub fn killed(&mut self, h: usize) {
+        if let Some(k) = self.killed.get_mut(h) {
+            *k = true;
+        }
+    }
+
+    /// Whether host `h`, not killed, had its link down at the last `changes`.
+    fn is_down(&self, h: usize) -> bool {
+        !self.killed[h] && !self.linked[h].up()
+    }
 }
 
 impl Remote {
@@ -73,21 +138,7 @@ impl Remote {
                 .wait();
             handovers.push(zctx(q, || format!("declaring {ke}"))?);
         }
-        let changes: Arc<Mutex<Vec<Seen>>> = Default::default();
-        let queue = |token: Token| {
-            let q = changes.clone();
-            move |host: &str, there: bool| {
-                if let Ok(mut q) = q.lock() {
-                    q.push((host.to_string(), token, there));
-                }
-            }
-        };
-        let presence = [
-            bridge::exec::watch_agents(&session, &run, queue(Token::Agent))?,
-            join::watch_stalls(&session, &run, keys[0].clone(), queue(Token::Stalled))?,
-        ];
-        let killed = vec![false; names.len()];
-        let linked = vec![Link::default(); names.len()];
+        let links = LinkWatch::open(&session, &run, keys[0].clone(), names.clone())?;
         let took = vec![false; names.len()];
         Ok(Remote {
             session,
@@ -96,10 +147,7 @@ impl Remote {
             keys,
             fleet,
             _handovers: handovers,
-            changes,
-            _presence: presence,
-            killed,
-            linked,
+            links,
             took,
         })
     }
@@ -191,30 +239,22 @@ impl Remote {
         Ok(there)
     }
 
-    /// The hosts whose link went or came back since the last call, as (host, up); a host
-    /// killed by a fault is not one. A link goes when the agent's token goes (its session
-    /// closes, or its link breaks: Zenoh's lease, 10 s, without a keep-alive) or the first
-    /// host's agent says the host takes none of its bundles, and comes back when both are over.
+    /// The remote hosts whose link went or came back since the last call
+    /// ([`LinkWatch::changes`]).
     pub fn link_changes(&mut self) -> Vec<(usize, bool)> {
-        let seen = match self.changes.lock() {
-            Ok(mut q) => std::mem::take(&mut *q),
-            Err(_) => return vec![],
-        };
-        transitions(seen, &self.names, &self.killed, &mut self.linked)
+        self.links.changes()
     }
 
     /// The hosts that took the run and whose link is down at the last `link_changes`.
     pub fn lost_hosts(&self) -> Vec<usize> {
-        (1..self.names.len()).filter(|&h| self.is_lost(h)).collect()
-    }
-
-    fn is_lost(&self, h: usize) -> bool {
-        self.took[h] && !self.killed[h] && !self.linked[h].up()
+        (1..self.names.len())
+            .filter(|&h| self.took[h] && self.links.is_down(h))
+            .collect()
     }
 
     /// A `kill` of host `h`: its agent kills its host's agent and processes at once.
     pub fn kill(&mut self, h: usize) {
-        self.killed[h] = true;
+        self.links.killed(h);
         if let Err(e) = self.finish(h, true) {
             tracing::warn!(host = %self.names[h], "the kill of a remote host: {}", common::process::chain(&e));
         }
@@ -246,7 +286,7 @@ impl Remote {
                 tracing::warn!(host = %name, "the host's agent is gone: its files stay there");
                 continue;
             }
-            if self.is_lost(h) {
+            if self.links.is_down(h) {
                 // Frozen, or cut off: it would not answer; its agent ends its part when the
                 // first host's is gone.
                 tracing::warn!(host = %name, "the host is lost to the run: its files stay there");

@@ -410,9 +410,10 @@ impl State<'_, '_, '_> {
         Some((target, action))
     }
 
-    /// A remote host whose link was lost: in realtime a partition of it, healed when the link
-    /// comes back (its robots brake, then rejoin, as after a scheduled one); in lockstep, where
-    /// a frame would wait for it, the end of the run, naming it.
+    /// A host whose link was lost (remote, or emulated in realtime): in realtime a partition of
+    /// it, healed when the link comes back (its robots brake, then rejoin, as after a scheduled
+    /// one); in lockstep, where a frame would wait for a remote host, the end of the run, naming
+    /// it.
     fn observe_links(&mut self, ports: &Ports) -> Result<(), RunError> {
         let mut changed = false;
         for (h, up) in self.agents.link_changes() {
@@ -660,6 +661,7 @@ impl State<'_, '_, '_> {
         let Some(client) = self.agents.exec_client(self.s, self.run_dir)? else {
             return Ok(());
         };
+        self.agents.watch_emulated(&client, self.s, self.run_dir)?;
         // SAFETY: prctl with an integer argument has no memory effects.
         unsafe { libc::prctl(libc::PR_SET_CHILD_SUBREAPER, 1) };
         let s = self.s;

@@ -235,6 +235,17 @@ impl Drop for Frozen {
     }
 }
 
+/// Freezes process `pid` (SIGSTOP) for `secs` of wall time, then lets it go on: the simulated
+/// times logged when it was frozen and when it was continued.
+pub fn frozen_for(run: &Path, pid: i32, secs: u64) -> (f64, f64) {
+    let frozen = Frozen::new(pid);
+    let freeze = logged_until(run);
+    std::thread::sleep(std::time::Duration::from_secs(secs));
+    let resume = logged_until(run);
+    drop(frozen);
+    (freeze, resume)
+}
+
 /// A robot's speed in one logged row (cm/s).
 pub fn speed(r: &common::trajectory::Row) -> f64 {
     r.v[0].hypot(r.v[1])
@@ -270,6 +281,81 @@ pub fn back_in_ring(
             st[r].status & (BRAKING | WAITING | PROCESS_DOWN) == 0 && ring.contains(&rho(st, r))
         })
         .map(|st| st[0].t)
+}
+
+/// The host faults of a finished run: (host, action, origin) and each record.
+pub fn host_faults(run: &Path) -> Vec<(String, String, String, serde_json::Value)> {
+    summary(run)["host_faults"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|h| {
+            let f = |k: &str| h[k].as_str().unwrap_or("").to_string();
+            (f("host"), f("action"), f("origin"), h.clone())
+        })
+        .collect()
+}
+
+/// What a realtime run whose shelf-a was frozen (its agent SIGSTOPped) from `freeze` to
+/// `resume` s of simulated time must show: shelf-a cut off while frozen and healed after (an
+/// unplanned partition and heal), `frozen` robots braked to rest while cut off and back in the
+/// ring within 5 s of the heal, and `others` commanded at every logged step throughout.
+pub fn check_cut_off_while_frozen(
+    run: &Path,
+    (freeze, resume): (f64, f64),
+    (frozen, others): (&[usize], &[usize]),
+) {
+    use common::messages::status::{BRAKING, PROCESS_DOWN, WAITING};
+    let faults = host_faults(run);
+    let kinds: Vec<_> = faults.iter().map(|f| (&*f.0, &*f.1, &*f.2)).collect();
+    assert_eq!(
+        kinds,
+        [
+            ("shelf-a", "partition", "unplanned"),
+            ("shelf-a", "heal", "unplanned")
+        ],
+        "{faults:?}"
+    );
+    let at = |k: usize| faults[k].3["injected_at"].as_f64().unwrap_or(f64::NAN);
+    let (cut, heal) = (at(0), at(1));
+    assert!(
+        cut > freeze && cut < resume,
+        "frozen from {freeze} s to {resume} s, cut off at {cut} s"
+    );
+    assert!(
+        heal > resume,
+        "running again at {resume} s, healed at {heal} s"
+    );
+    let s = scenario_of_run(run);
+    let traj = trajectory(run);
+    let ring = s.ring.r_inner..=s.ring.r_outer;
+    for st in steps(&traj, freeze, heal + 2.0) {
+        for &r in others {
+            assert_eq!(
+                st[r].status & (BRAKING | WAITING | PROCESS_DOWN),
+                0,
+                "follower-{r} of shelf-b at {} s, shelf-a frozen from {freeze} s to {resume} s",
+                st[0].t
+            );
+        }
+    }
+    for st in steps(&traj, freeze + s.plant.command_timeout + 0.15, resume) {
+        for &r in frozen {
+            assert_ne!(st[r].status & BRAKING, 0, "follower-{r} at {} s", st[0].t);
+        }
+    }
+    let last = steps(&traj, freeze, resume)
+        .next_back()
+        .expect("steps while frozen");
+    for &r in frozen {
+        let v = speed(&last[r]);
+        assert!(v < 0.5, "follower-{r} moves at {v} cm/s at {} s", last[0].t);
+        let back = back_in_ring(&traj, r, (heal, f64::INFINITY), &ring);
+        assert!(
+            back.is_some_and(|t| t - heal <= 5.0),
+            "follower-{r} back in the ring at {back:?}, healed at {heal} s"
+        );
+    }
 }
 
 pub fn summary(run_dir: &Path) -> serde_json::Value {

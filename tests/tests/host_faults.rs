@@ -283,6 +283,29 @@ fn host_faults_by_hand_in_a_realtime_run() {
     assert_clean(&run);
 }
 
+/// Contract: in realtime an emulated host that freezes (its agent SIGSTOPped) is cut off as a
+/// remote one is: the first host's agent tells the station that the host takes none of its
+/// bundles, the station reports an unplanned partition of it, its robots brake and come to rest
+/// while the other shelf's are commanded at every step, and once it runs again it heals and its
+/// robots rejoin the ring within 5 s. Before, the stall was only counted (`dropped_full`).
+#[test]
+fn a_frozen_emulated_host_is_cut_off_in_realtime_and_heals() {
+    let dir = TestDir::new("host-frozen-realtime");
+    let run = dir.run_dir("frozen");
+    let scenario = dir.file("frozen.toml", &three_hosts(20.0, 1.0));
+    let station = spawn_run(&scenario, &run, &["--clock", "realtime"]);
+    wait_until_logged(&run, 3.0);
+    let (freeze, resume) = frozen_for(&run, emulated_agent(&run, "shelf-a"), 7);
+    let out = station.wait_with_output().expect("the run ends");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    check_cut_off_while_frozen(&run, (freeze, resume), (&[1, 2, 3, 4], &[5, 6, 7, 8]));
+    assert_clean(&run);
+}
+
 /// The pid of the agent of emulated host `host` of the run in `run`, found by its command line.
 fn emulated_agent(run: &Path, host: &str) -> i32 {
     let run = run.to_string_lossy();
@@ -324,11 +347,7 @@ fn a_frozen_host_holds_nobody_else_in_lockstep() {
     let run = dir.run_dir("frozen");
     let station = spawn_run(&dir.file("frozen.toml", &three_hosts(40.0, 5.0)), &run, &[]);
     wait_until_logged(&run, 5.0);
-    let frozen = Frozen::new(emulated_agent(&run, "shelf-a"));
-    let freeze = logged_until(&run);
-    std::thread::sleep(std::time::Duration::from_secs(8));
-    let resume = logged_until(&run);
-    drop(frozen);
+    let (freeze, resume) = frozen_for(&run, emulated_agent(&run, "shelf-a"), 8);
     let out = station.wait_with_output().expect("the run ends");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");

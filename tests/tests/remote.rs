@@ -294,19 +294,6 @@ fn preset_file(dir: &TestDir, name: &str, duration: f64) -> PathBuf {
     dir.file(name, &three_hosts(duration, 1.0))
 }
 
-/// The host faults of a finished run: (host, action, origin) and each record.
-fn host_faults(run: &Path) -> Vec<(String, String, String, serde_json::Value)> {
-    summary(run)["host_faults"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .map(|h| {
-            let f = |k: &str| h[k].as_str().unwrap_or("").to_string();
-            (f("host"), f("action"), f("origin"), h.clone())
-        })
-        .collect()
-}
-
 /// Contract: a SIGKILLed station leaves nothing on the hosts that stood by: their agents see
 /// its first host go, give it their grace, end their part, remove it; `clean` removes the
 /// station's part. A host lost in a realtime run (its agent SIGKILLed) is a partition of it
@@ -393,74 +380,20 @@ const SHELF_B: [usize; 4] = [5, 6, 7, 8];
 /// When it takes them again it is a heal, and its robots rejoin the ring within 5 s.
 #[test]
 fn a_frozen_host_holds_nobody_else_and_heals() {
-    use common::messages::status::{BRAKING, PROCESS_DOWN, WAITING};
     let dir = TestDir::new("remote-frozen");
     let Shelves { key, port, a, b } = Shelves::stand_by(&dir);
     let run = dir.run_dir("frozen");
     let scenario = preset_file(&dir, "frozen.toml", 20.0);
     let station = spawn_remote(&scenario, &run, port, &key, REALTIME);
     wait_until_logged(&run, 3.0);
-    let frozen = Frozen::new(run_agent_of(&a));
-    let freeze = logged_until(&run);
-    std::thread::sleep(Duration::from_secs(7));
-    let resume = logged_until(&run);
-    drop(frozen);
+    let (freeze, resume) = frozen_for(&run, run_agent_of(&a), 7);
     let out = station.wait_with_output().expect("the run ends");
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let faults = host_faults(&run);
-    let kinds: Vec<_> = faults.iter().map(|f| (&*f.0, &*f.1, &*f.2)).collect();
-    assert_eq!(
-        kinds,
-        [
-            ("shelf-a", "partition", "unplanned"),
-            ("shelf-a", "heal", "unplanned")
-        ],
-        "{faults:?}"
-    );
-    let at = |k: usize| faults[k].3["injected_at"].as_f64().unwrap_or(f64::NAN);
-    let (cut, heal) = (at(0), at(1));
-    assert!(
-        cut > freeze && cut < resume,
-        "frozen from {freeze} s to {resume} s, cut off at {cut} s"
-    );
-    assert!(
-        heal > resume,
-        "running again at {resume} s, healed at {heal} s"
-    );
-    let s = scenario_of_run(&run);
-    let traj = trajectory(&run);
-    let ring = s.ring.r_inner..=s.ring.r_outer;
-    for st in steps(&traj, freeze, heal + 2.0) {
-        for r in SHELF_B {
-            assert_eq!(
-                st[r].status & (BRAKING | WAITING | PROCESS_DOWN),
-                0,
-                "follower-{r} of shelf-b at {} s, shelf-a frozen from {freeze} s to {resume} s",
-                st[0].t
-            );
-        }
-    }
-    for st in steps(&traj, freeze + s.plant.command_timeout + 0.15, resume) {
-        for r in SHELF_A {
-            assert_ne!(st[r].status & BRAKING, 0, "follower-{r} at {} s", st[0].t);
-        }
-    }
-    let last = steps(&traj, freeze, resume)
-        .next_back()
-        .expect("steps while frozen");
-    for r in SHELF_A {
-        let v = speed(&last[r]);
-        assert!(v < 0.5, "follower-{r} moves at {v} cm/s at {} s", last[0].t);
-        let back = back_in_ring(&traj, r, (heal, f64::INFINITY), &ring);
-        assert!(
-            back.is_some_and(|t| t - heal <= 5.0),
-            "follower-{r} back in the ring at {back:?}, healed at {heal} s"
-        );
-    }
+    check_cut_off_while_frozen(&run, (freeze, resume), (&SHELF_A, &SHELF_B));
     drop((a, b));
     assert_clean(&run);
 }

@@ -185,8 +185,8 @@ fn summary_of(
     Ok(sum)
 }
 
-/// What each host's agent carried, in `[[hosts]]` order; none on one host, and none of a host
-/// that a fault killed (its agent died before it could write one).
+/// What each host's agent carried, in `[[hosts]]` order; none on one host, none of a host that
+/// a fault killed (its agent died before it could write one), nor of a lost host that wrote none.
 fn bridge_reports(
     s: &Scenario,
     run_dir: &Path,
@@ -196,24 +196,27 @@ fn bridge_reports(
         return Ok(vec![]);
     }
     use common::report::{FaultKind, FaultOrigin};
-    // A killed host wrote nothing, nor did one whose link was lost and never came back (its
-    // last fault an unplanned partition): its report stays on its machine.
-    let gone = |h: &str| {
-        faults
-            .iter()
-            .rfind(|f| f.host.as_deref() == Some(h))
-            .is_some_and(|f| {
-                f.action == FaultKind::Kill
-                    || (f.action == FaultKind::Partition && f.origin == FaultOrigin::Unplanned)
-            })
+    let last = |h: &str| faults.iter().rfind(|f| f.host.as_deref() == Some(h));
+    // A killed host wrote nothing. One whose link was lost and never came back (its last fault
+    // an unplanned partition) may have: a remote one's report stays on its machine, an emulated
+    // one frozen to the end was killed before it could write.
+    let lost = |h: &str| {
+        last(h)
+            .is_some_and(|f| f.action == FaultKind::Partition && f.origin == FaultOrigin::Unplanned)
     };
     s.hosts
         .iter()
-        .filter(|h| !gone(&h.name))
+        .filter(|h| last(&h.name).is_none_or(|f| f.action != FaultKind::Kill))
         .map(|h| {
-            let path = run_dir
-                .join(files::BRIDGE_DIR)
-                .join(format!("{}.json", h.name));
+            (
+                run_dir
+                    .join(files::BRIDGE_DIR)
+                    .join(format!("{}.json", h.name)),
+                lost(&h.name),
+            )
+        })
+        .filter(|(path, lost)| !lost || path.exists())
+        .map(|(path, _)| {
             let text = std::fs::read_to_string(&path)
                 .map_err(RunError::io(format!("reading {}", path.display())))?;
             serde_json::from_str(&text).map_err(RunError::json(path.display().to_string()))

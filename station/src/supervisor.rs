@@ -429,7 +429,7 @@ impl State<'_, '_, '_> {
                      pulled cable); see its agent's log there"
                 )));
             }
-            tracing::warn!(host = %name, up, t = self.sim_t, "the link to a remote host changed");
+            tracing::warn!(host = %name, up, t = self.sim_t, "the link to a host changed");
             let action = if up {
                 FaultAction::Heal
             } else {

@@ -244,6 +244,11 @@ impl Plant<'_, '_, '_> {
             let finished = tick == total;
             publish_state(self.ports, &sim.world, tick, t, finished)?;
             if finished {
+                if s.clock == ClockMode::Realtime {
+                    // What rang since the last read is counted, as at every other tick.
+                    self.waker.take(&mut self.rang)?;
+                    self.receive_rang(&mut sim, false)?;
+                }
                 // The final state is logged with the input that would be held over the next tick.
                 sim.world.inputs(tick);
                 sim.log(tick)?;

@@ -246,8 +246,7 @@ impl Plant<'_, '_, '_> {
             if finished {
                 if s.clock == ClockMode::Realtime {
                     // What rang since the last read is counted, as at every other tick.
-                    self.waker.take(&mut self.rang)?;
-                    self.receive_rang(&mut sim, false)?;
+                    self.read_rang(&mut sim, false)?;
                 }
                 // The final state is logged with the input that would be held over the next tick.
                 sim.world.inputs(tick);
@@ -305,15 +304,22 @@ impl Plant<'_, '_, '_> {
             ClockMode::Realtime => {
                 // What rang since the plant last read, and at a sweep every robot: both after
                 // the tick's state is out, not between its deadline and its publication.
-                self.waker.take(&mut self.rang)?;
-                self.receive_rang(sim, sweep)?;
-                self.forget_rings();
+                self.read_rang(sim, sweep)?;
                 sim.apply_accepted(tick);
                 if frame.is_some() {
                     sim.report.frames_published += 1;
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Realtime: reads what rang since the last read, from the bell too, and every robot at a
+    /// `sweep`; then forgets the rings but the station's.
+    fn read_rang(&mut self, sim: &mut Sim, sweep: bool) -> Result<(), RunError> {
+        self.waker.take(&mut self.rang)?;
+        self.receive_rang(sim, sweep)?;
+        self.forget_rings();
         Ok(())
     }
 

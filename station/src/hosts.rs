@@ -35,7 +35,7 @@ pub struct Agents {
     netns_of: Option<std::path::PathBuf>,
     /// Hosts on other machines: how to reach them, then the line to them once handed over.
     remote: Option<(RemoteHosts, Option<crate::remote::Remote>)>,
-    /// Emulated hosts' links, followed in realtime runs (`watch_emulated`).
+    /// Emulated hosts' links, followed in realtime runs (opened by `exec_client`).
     emulated: Option<crate::remote::LinkWatch>,
 }
 
@@ -144,7 +144,7 @@ impl Agents {
     }
 
     /// Hosts whose link went or came back since the last call, as (host, up): remote hosts,
-    /// and emulated ones once `watch_emulated`.
+    /// and emulated ones in realtime once `exec_client` has opened the line.
     pub fn link_changes(&mut self) -> Vec<(usize, bool)> {
         if let Some(w) = self.emulated.as_mut() {
             return w.changes();
@@ -152,32 +152,6 @@ impl Agents {
         self.remote_line()
             .map(crate::remote::Remote::link_changes)
             .unwrap_or_default()
-    }
-
-    /// Follows the links of emulated hosts through `client`'s session, as those of remote
-    /// hosts are followed: a host that takes none of its bundles, or whose agent's token goes,
-    /// is cut off until it is back (docs/hosts.md, "A frozen peer"). Only in realtime: a
-    /// lockstep run goes on without a frozen emulated host's robots after one timeout.
-    pub fn watch_emulated(
-        &mut self,
-        client: &bridge::exec::ExecClient,
-        s: &Scenario,
-        run_dir: &Path,
-    ) -> Result<(), RunError> {
-        if self.remote.is_some() || s.clock != common::scenario::ClockMode::Realtime {
-            return Ok(());
-        }
-        let run = bridge::RunKeys::new(&Domain::of_run(run_dir)?.id())?;
-        let first = common::run_folder::read_host_key(run_dir, &s.hosts[0].name)?;
-        let names = s.hosts.iter().map(|h| h.name.clone()).collect();
-        let w = crate::remote::LinkWatch::open(
-            client.session(),
-            &run,
-            bridge::HostKey::from_bytes(first),
-            names,
-        )?;
-        self.emulated = Some(w);
-        Ok(())
     }
 
     fn remote_line(&mut self) -> Option<&mut crate::remote::Remote> {
@@ -199,9 +173,13 @@ impl Agents {
     }
 
     /// The station's line to the agents, which launch the processes of their hosts; None on
-    /// one host. `on_exit` rings the station when an agent reports an exit.
+    /// one host. `on_exit` rings the station when an agent reports an exit. In a realtime run
+    /// over emulated hosts, their links are followed on the same session as remote hosts' are:
+    /// a host that takes none of its bundles, or whose agent's token goes, is cut off until it
+    /// is back (docs/hosts.md, "A frozen peer"). Not in lockstep: a run goes on without a
+    /// frozen emulated host's robots after one timeout.
     pub fn exec_client(
-        &self,
+        &mut self,
         s: &Scenario,
         run_dir: &Path,
     ) -> Result<Option<bridge::exec::ExecClient>, RunError> {
@@ -218,12 +196,14 @@ impl Agents {
             .collect::<Result<Vec<_>, RunError>>()?;
         let run = bridge::RunKeys::new(&Domain::of_run(run_dir)?.id())?;
         let ring = || common::doorbell::ring_own_bell(common::wake::source::CHILD);
-        Ok(Some(bridge::exec::ExecClient::open(
-            &self.endpoint,
-            &run,
-            &keys,
-            ring,
-        )?))
+        let client = bridge::exec::ExecClient::open(&self.endpoint, &run, &keys, ring)?;
+        if self.remote.is_none() && s.clock == common::scenario::ClockMode::Realtime {
+            let names = keys.iter().map(|(n, _)| n.clone()).collect();
+            let first = keys[0].1.clone();
+            let w = crate::remote::LinkWatch::open(client.session(), &run, first, names)?;
+            self.emulated = Some(w);
+        }
+        Ok(Some(client))
     }
 
     pub fn is_empty(&self) -> bool {

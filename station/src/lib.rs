@@ -207,16 +207,13 @@ fn bridge_reports(
     s.hosts
         .iter()
         .filter(|h| last(&h.name).is_none_or(|f| f.action != FaultKind::Kill))
-        .map(|h| {
-            (
-                run_dir
-                    .join(files::BRIDGE_DIR)
-                    .join(format!("{}.json", h.name)),
-                lost(&h.name),
-            )
+        .filter_map(|h| {
+            let path = run_dir
+                .join(files::BRIDGE_DIR)
+                .join(format!("{}.json", h.name));
+            (!lost(&h.name) || path.exists()).then_some(path)
         })
-        .filter(|(path, lost)| !lost || path.exists())
-        .map(|(path, _)| {
+        .map(|path| {
             let text = std::fs::read_to_string(&path)
                 .map_err(RunError::io(format!("reading {}", path.display())))?;
             serde_json::from_str(&text).map_err(RunError::json(path.display().to_string()))

@@ -661,7 +661,6 @@ impl State<'_, '_, '_> {
         let Some(client) = self.agents.exec_client(self.s, self.run_dir)? else {
             return Ok(());
         };
-        self.agents.watch_emulated(&client, self.s, self.run_dir)?;
         // SAFETY: prctl with an integer argument has no memory effects.
         unsafe { libc::prctl(libc::PR_SET_CHILD_SUBREAPER, 1) };
         let s = self.s;

@@ -126,7 +126,7 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
     };
     let crossings = bridge::route::crossings(&s);
     let session = open_session(o)?;
-    let presence = presence::Presence::declare(&session, &hosts.run, &o.host)?;
+    let mut presence = presence::Presence::declare(&session, &hosts.run, &o.host)?;
     // Declared before the peers are awaited: once the first host's agent is ready, the station
     // can launch this host's processes.
     let launcher =
@@ -211,6 +211,9 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
             hosts.names[0].as_str(),
             orders,
         ));
+    }
+    if !stalled && ipc::termination_requested() {
+        presence.leave(&session);
     }
     let events = presence.events();
     write_report(&o.run_dir, &hosts, (&outs, &dests), (links_in, events))?;

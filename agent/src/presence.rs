@@ -2,9 +2,15 @@
 //! every agent watches the tokens of the run's others. A token goes when its session closes or
 //! its link to this one breaks, so a link that Zenoh closed (a killed host, a message over the
 //! transport's limit) is noticed, logged and reported, not only felt as silence.
+//!
+//! An agent that ends its part of the run in order (asked to stop) says so first with a second
+//! token, `leaving/<host>`, so that its going is not reported as a closed link: a remote host
+//! is finished before the first host's agent is asked to stop, and every one of its runs would
+//! otherwise report the link to each remote host closed at its end.
 
 use bridge::{zctx, BridgeError, RunKeys};
 use common::report::LinkEvent;
+use std::collections::HashSet;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use zenoh::liveliness::LivelinessToken;
@@ -14,6 +20,9 @@ use zenoh::Wait;
 pub struct Presence {
     _token: LivelinessToken,
     _watch: Subscriber<()>,
+    _leaving_watch: Subscriber<()>,
+    leaving_token: Option<LivelinessToken>,
+    leaving_key: zenoh::key_expr::KeyExpr<'static>,
     events: Arc<Mutex<Vec<LinkEvent>>>,
 }
 
@@ -28,11 +37,25 @@ impl Presence {
         let token = zctx(token, || {
             format!("declaring the liveliness token {token_key}")
         })?;
+        let leaving: Arc<Mutex<HashSet<String>>> = Default::default();
+        let marked = leaving.clone();
+        let leaving_watch =
+            bridge::exec::watch_liveliness(session, run, "leaving", move |peer, up| {
+                if let Ok(mut l) = marked.lock() {
+                    if up {
+                        l.insert(peer.to_string());
+                    }
+                }
+            })?;
         let events = Arc::new(Mutex::new(vec![]));
         let (seen, started, me) = (events.clone(), Instant::now(), here.to_string());
         let watch = bridge::exec::watch_agents(session, run, move |peer, up| {
             // Once this agent is asked to stop the run is ending, and its peers go with it.
             if peer == me || common::ipc::termination_requested() {
+                return;
+            }
+            if !up && leaving.lock().is_ok_and(|l| l.contains(peer)) {
+                tracing::info!(peer, "the agent of host {peer} ended its part of the run");
                 return;
             }
             if up {
@@ -51,8 +74,24 @@ impl Presence {
         Ok(Presence {
             _token: token,
             _watch: watch,
+            _leaving_watch: leaving_watch,
+            leaving_token: None,
+            leaving_key: run.service(&format!("leaving/{here}"))?,
             events,
         })
+    }
+
+    /// Tells the peers that this agent ends its part in order, before its token goes (both go
+    /// over the same link, in this order).
+    pub fn leave(&mut self, session: &zenoh::Session) {
+        let token = session
+            .liveliness()
+            .declare_token(self.leaving_key.clone())
+            .wait();
+        match token {
+            Ok(t) => self.leaving_token = Some(t),
+            Err(e) => tracing::warn!("declaring {}: {e}", self.leaving_key),
+        }
     }
 
     /// Every appearance and disappearance of a peer so far, in order.

@@ -211,7 +211,17 @@ pub fn watch_agents(
     run: &RunKeys,
     on_change: impl Fn(&str, bool) + Send + Sync + 'static,
 ) -> Result<zenoh::pubsub::Subscriber<()>, BridgeError> {
-    let all = run.service("agents/*")?;
+    watch_liveliness(session, run, "agents", on_change)
+}
+
+/// As `watch_agents`, for the tokens `ringleader/<run>/<kind>/<host>`.
+pub fn watch_liveliness(
+    session: &zenoh::Session,
+    run: &RunKeys,
+    kind: &str,
+    on_change: impl Fn(&str, bool) + Send + Sync + 'static,
+) -> Result<zenoh::pubsub::Subscriber<()>, BridgeError> {
+    let all = run.service(&format!("{kind}/*"))?;
     let watch = session
         .liveliness()
         .declare_subscriber(all.clone())

@@ -296,6 +296,15 @@ pub fn host_faults(run: &Path) -> Vec<(String, String, String, serde_json::Value
         .collect()
 }
 
+/// The peers whose link `host`'s agent saw close, in order (`bridge/<host>.json`).
+pub fn links_closed(run: &Path, host: &str) -> Vec<String> {
+    let path = run.join(format!("bridge/{host}.json"));
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
+    let report: common::report::BridgeReport =
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path:?}: {e}"));
+    report.links_closed().map(|e| e.peer.clone()).collect()
+}
+
 /// What a realtime run whose shelf-a was frozen (its agent SIGSTOPped) from `freeze` to
 /// `resume` s of simulated time must show: shelf-a cut off while frozen and healed after (an
 /// unplanned partition and heal), `frozen` robots braked to rest while cut off and back in the

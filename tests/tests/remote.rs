@@ -191,6 +191,10 @@ fn agents_standing_by_take_runs_and_hand_back_what_their_hosts_wrote() {
     assert!(shelf_a.links.iter().any(|l| l.counters.forwarded > 0));
     let faults: Vec<String> = host_faults(&remote).into_iter().map(|f| f.1).collect();
     assert_eq!(faults, ["partition", "kill", "heal"]);
+    // A partition cuts bundles, not Zenoh's link; the end of the run closes none.
+    for run in [&remote, &emulated] {
+        assert_eq!(links_closed(run, "base"), ["shelf-b"], "in {run:?}");
+    }
     for s in [&a, &b] {
         assert_eq!(
             files_in(&s.work),

@@ -17,10 +17,25 @@ struct Standby {
 
 impl Standby {
     fn start(dir: &TestDir, name: &str, port: u16, key: &Path) -> Self {
+        Self::start_on(dir, name, &format!("tcp/127.0.0.1:{port}"), key, None)
+    }
+
+    /// Standing by for runs of the station at `connect`, on `machine` when given.
+    fn start_on(
+        dir: &TestDir,
+        name: &str,
+        connect: &str,
+        key: &Path,
+        machine: Option<&Machine>,
+    ) -> Self {
         let work = dir.run_dir(&format!("work-{name}"));
-        let child = ringleader()
-            .args(["agent", "--name", name, "--connect"])
-            .arg(format!("tcp/127.0.0.1:{port}"))
+        let mut c = match machine {
+            Some(m) => m.command(&bin_dir().join("ringleader")),
+            None => ringleader(),
+        };
+        let child = c
+            .env("RUST_LOG", "warn")
+            .args(["agent", "--name", name, "--connect", connect])
             .arg("--fleet-key")
             .arg(key)
             .arg("--work")
@@ -54,6 +69,90 @@ impl Drop for Standby {
             let _ = self.child.wait();
         }
     }
+}
+
+/// A machine of its own for a standing-by agent, as far as this one can be split: a network
+/// namespace whose one link to this machine is a veth pair with an address at each end, and,
+/// for what runs in it, a mount namespace with a private `/dev/shm`. Removed when dropped.
+struct Machine {
+    ns: String,
+    /// The station's address on the link, which the agent connects to.
+    station: String,
+}
+
+fn ip(args: &[&str]) {
+    let out = std::process::Command::new("ip")
+        .args(args)
+        .output()
+        .expect("ip runs");
+    assert!(
+        out.status.success(),
+        "ip {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+impl Machine {
+    /// Machine `k` (1 or 2) of this test process; None where namespaces are not allowed.
+    fn new(k: u32) -> Option<Self> {
+        if !namespaces_allowed() {
+            return None;
+        }
+        let pid = std::process::id();
+        // RFC 2544's network-testing block, by pid: parallel test runs take other links.
+        let net = format!("198.{}.{}", 18 + (pid / 256) % 2, pid % 256);
+        let m = Machine {
+            ns: format!("rlt{pid}m{k}"),
+            station: format!("{net}.{}", 4 * k + 1),
+        };
+        let (ns, out, inside) = (&m.ns, format!("{}o", m.ns), format!("{}i", m.ns));
+        ip(&["netns", "add", ns]);
+        ip(&["link", "add", &out, "type", "veth", "peer", "name", &inside]);
+        ip(&["link", "set", &inside, "netns", ns]);
+        ip(&["addr", "add", &format!("{}/30", m.station), "dev", &out]);
+        ip(&["link", "set", &out, "up"]);
+        let addr = format!("{net}.{}/30", 4 * k + 2);
+        ip(&["-n", ns, "addr", "add", &addr, "dev", &inside]);
+        ip(&["-n", ns, "link", "set", &inside, "up"]);
+        ip(&["-n", ns, "link", "set", "lo", "up"]);
+        Some(m)
+    }
+
+    /// `program` started on this machine.
+    fn command(&self, program: &Path) -> std::process::Command {
+        let mut c = std::process::Command::new("ip");
+        c.args([
+            "netns",
+            "exec",
+            &self.ns,
+            "unshare",
+            "--mount",
+            "--propagation",
+        ]);
+        c.args(["private", "--", "sh", "-c"]);
+        c.arg(r#"mount -t tmpfs tmpfs /dev/shm && exec "$@""#);
+        c.arg("sh").arg(program);
+        c
+    }
+}
+
+impl Drop for Machine {
+    fn drop(&mut self) {
+        // The veth pair goes with the namespace.
+        let _ = std::process::Command::new("ip")
+            .args(["netns", "del", &self.ns])
+            .status();
+    }
+}
+
+/// The namespaces of this test process's machines still named.
+fn machines_left() -> Vec<String> {
+    let prefix = format!("rlt{}m", std::process::id());
+    files_in(Path::new("/run/netns"))
+        .into_iter()
+        .filter(|n| n.starts_with(&prefix))
+        .collect()
 }
 
 fn free_port() -> u16 {
@@ -221,6 +320,94 @@ fn agents_standing_by_take_runs_and_hand_back_what_their_hosts_wrote() {
     for s in [&a, &b] {
         assert_eq!(files_in(&s.work), Vec::<String>::new());
     }
+}
+
+/// Contract: agents standing by on machines of their own (here each in a network namespace
+/// whose one link to the station's is a veth pair, with a private `/dev/shm`), connecting to
+/// the station at an address that is not loopback, the station listening on every address as
+/// the README's steps have it, take a lockstep run with host faults: the trajectory is
+/// byte-identical to the same scenario over emulated hosts, shelf-a's followers ran on its
+/// machine, what the hosts wrote came back, the kill closed the only link that closed, and
+/// nothing is left on any machine. Where namespaces are not allowed, the same on loopback.
+#[test]
+fn agents_on_machines_of_their_own_take_a_run() {
+    let dir = TestDir::new("remote-machines");
+    let key = keygen(&dir, "fleet.key");
+    let port = free_port();
+    let machines = [Machine::new(1), Machine::new(2)];
+    let on = |name: &str, m: &Option<Machine>| {
+        let at = m.as_ref().map_or("127.0.0.1", |m| &m.station);
+        let connect = format!("tcp/{at}:{port}");
+        Standby::start_on(&dir, name, &connect, &key, m.as_ref())
+    };
+    let (a, b) = (on("shelf-a", &machines[0]), on("shelf-b", &machines[1]));
+    let scenario = dir.file("faults.toml", &with_host_faults());
+    let (remote, emulated) = (dir.run_dir("remote"), dir.run_dir("emulated"));
+    let listen = format!("tcp/0.0.0.0:{port}");
+    let key_arg = key.display().to_string();
+    let args = [
+        "--agents",
+        "remote",
+        "--listen",
+        &listen,
+        "--fleet-key",
+        &key_arg,
+    ];
+    let station = spawn_run(&scenario, &remote, &args);
+    wait_until_running(&remote);
+    if machines[0].is_some() {
+        let ns = |pid: u32, kind: &str| std::fs::read_link(format!("/proc/{pid}/ns/{kind}")).ok();
+        let follower_1 = pid_of(&remote, "follower-1");
+        for kind in ["net", "mnt"] {
+            let (f, agent) = (ns(follower_1, kind), ns(a.child.id(), kind));
+            assert!(
+                f.is_some() && f == agent,
+                "{kind}: follower-1 {f:?}, shelf-a {agent:?}"
+            );
+            assert_ne!(
+                f,
+                ns(std::process::id(), kind),
+                "{kind}: follower-1 is in ours"
+            );
+        }
+    }
+    let out = station.wait_with_output().expect("the run ends");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    run_scenario(&scenario, &emulated, &[]).expect_success();
+    let tr = std::fs::read(remote.join("trajectory.csv")).expect("the remote run's trajectory");
+    let te = std::fs::read(emulated.join("trajectory.csv")).expect("the emulated run's");
+    assert!(tr == te, "remote and emulated hosts differ\n{err}");
+    let faults: Vec<String> = host_faults(&remote).into_iter().map(|f| f.1).collect();
+    assert_eq!(faults, ["partition", "kill", "heal"]);
+    assert_eq!(links_closed(&remote, "base"), ["shelf-b"]);
+    for f in [
+        "latency/follower-1.json",
+        "logs/follower-8.log",
+        "bridge/shelf-a.json",
+    ] {
+        assert!(remote.join(f).exists(), "{f} did not come back");
+    }
+    for s in [&a, &b] {
+        wait_until_empty(&s.work);
+        let shm = PathBuf::from(format!("/proc/{}/root/dev/shm", s.child.id()));
+        assert_eq!(files_in(&shm), Vec::<String>::new(), "left in {shm:?}");
+    }
+    drop((a, b, machines));
+    assert_eq!(machines_left(), Vec::<String>::new());
+    for run in [&remote, &emulated] {
+        assert_clean(run);
+    }
+}
+
+/// The pid of process `name` of a run, from `pids.json`.
+fn pid_of(run: &Path, name: &str) -> u32 {
+    let text = std::fs::read_to_string(run.join("pids.json")).expect("pids.json");
+    let v: serde_json::Value = serde_json::from_str(&text).expect("pids.json is JSON");
+    let p = v["processes"].as_array().into_iter().flatten();
+    p.filter(|p| p["name"] == name)
+        .find_map(|p| p["pid"].as_u64())
+        .unwrap_or_else(|| panic!("no pid of {name} in {text}")) as u32
 }
 
 /// Contract: a host whose agent holds another fleet key, or has no agent at all, fails the

@@ -7,13 +7,14 @@
 //! on. Nothing in what the robots do depends on a wall-clock timeout.
 
 use crate::fleet::{Fleet, Policy};
+use crate::host_faults::{Effect, HostCondition};
 use common::doorbell::Rang;
 use common::id::ProcessId;
 use common::ipc::{self, names, Outbox, Svc};
 use common::messages::*;
 use common::process::RunError;
 use common::scenario::{
-    check_action_fits, parse_fault_target, ClockMode, FaultAction, FaultTarget, HostState, Scenario,
+    check_action_fits, parse_fault_target, ClockMode, FaultAction, FaultTarget, Scenario,
 };
 use common::wake::{self, source, Ringer, WakeCtx, Waker};
 use iceoryx2::port::publisher::Publisher;
@@ -124,8 +125,8 @@ struct State<'a, 'w, 'x> {
     sim_t: f64,
     tick: u64,
     agents: &'a mut crate::hosts::Agents,
-    /// What faults left of each host.
-    host_states: Vec<HostState>,
+    /// What faults and the links left of each host.
+    host_states: Vec<HostCondition>,
     line: Option<crate::host_faults::AgentLine>,
 }
 
@@ -313,14 +314,23 @@ impl State<'_, '_, '_> {
             Ok(false)
         };
         match target {
-            FaultTarget::Host(h) => match self.host_states[h].after(action) {
-                Ok(next) => {
-                    self.apply_host(h, action, (origin, scheduled_at))?;
-                    self.host_states[h] = next;
-                    Ok(true)
+            FaultTarget::Host(h) => {
+                let unplanned = origin == FaultOrigin::Unplanned;
+                match self.host_states[h].after(action, unplanned) {
+                    Ok((next, Effect::Apply)) => {
+                        self.apply_host(h, action, (origin, scheduled_at))?;
+                        self.host_states[h] = next;
+                        Ok(true)
+                    }
+                    Ok((next, Effect::Held(why))) => {
+                        let name = &self.s.hosts[h].name;
+                        tracing::warn!(host = %name, %action, %origin, why, "the host stays cut off");
+                        self.host_states[h] = next;
+                        Ok(false)
+                    }
+                    Err(why) => refused(why),
                 }
-                Err(why) => refused(why),
-            },
+            }
             FaultTarget::Process(p) => {
                 let host = self.s.host_index_of(p).unwrap_or(0);
                 match self.fleet.by_id(p) {
@@ -605,7 +615,7 @@ pub fn supervise(
             sim_t: 0.0,
             tick: 0,
             agents,
-            host_states: vec![HostState::Up; s.hosts.len()],
+            host_states: vec![HostCondition::UP; s.hosts.len()],
             line: None,
         };
         st.start_agents()?;

@@ -309,22 +309,24 @@ pub fn links_closed(run: &Path, host: &str) -> Vec<String> {
 /// `resume` s of simulated time must show: shelf-a cut off while frozen and healed after (an
 /// unplanned partition and heal), `frozen` robots braked to rest while cut off and back in the
 /// ring within 5 s of the heal, and `others` commanded at every logged step throughout.
+/// `planned`: the actions of the scenario's faults the run must have recorded besides.
 pub fn check_cut_off_while_frozen(
     run: &Path,
     (freeze, resume): (f64, f64),
     (frozen, others): (&[usize], &[usize]),
+    planned: &[&str],
 ) {
     use common::messages::status::{BRAKING, PROCESS_DOWN, WAITING};
-    let faults = host_faults(run);
-    let kinds: Vec<_> = faults.iter().map(|f| (&*f.0, &*f.1, &*f.2)).collect();
+    let all = host_faults(run);
+    let (faults, scheduled): (Vec<_>, Vec<_>) = all.iter().partition(|f| f.2 == "unplanned");
+    let kinds: Vec<_> = faults.iter().map(|f| (&*f.0, &*f.1)).collect();
     assert_eq!(
         kinds,
-        [
-            ("shelf-a", "partition", "unplanned"),
-            ("shelf-a", "heal", "unplanned")
-        ],
-        "{faults:?}"
+        [("shelf-a", "partition"), ("shelf-a", "heal")],
+        "{all:?}"
     );
+    let actions: Vec<&str> = scheduled.iter().map(|f| &*f.1).collect();
+    assert_eq!(actions, planned, "{all:?}");
     let at = |k: usize| faults[k].3["injected_at"].as_f64().unwrap_or(f64::NAN);
     let (cut, heal) = (at(0), at(1));
     assert!(

@@ -302,7 +302,49 @@ fn a_frozen_emulated_host_is_cut_off_in_realtime_and_heals() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    check_cut_off_while_frozen(&run, (freeze, resume), (&[1, 2, 3, 4], &[5, 6, 7, 8]));
+    check_cut_off_while_frozen(&run, (freeze, resume), (&SHELF_A, &SHELF_B), &[]);
+    assert_clean(&run);
+}
+
+const SHELF_A: [usize; 4] = [1, 2, 3, 4];
+const SHELF_B: [usize; 4] = [5, 6, 7, 8];
+
+/// Contract: a host cut off because its link is lost (its agent frozen) stays cut off through
+/// a scheduled partition and the heal of it that come while it is still frozen, and heals when
+/// its link comes back, its robots then rejoining within 5 s. Before, the scheduled partition was
+/// refused (the host was cut off already), its heal showed the frozen host up again, and the
+/// link's return was refused (the host was not cut off).
+#[test]
+fn a_scheduled_heal_while_a_host_is_frozen_waits_for_its_link() {
+    let dir = TestDir::new("host-frozen-scheduled");
+    let run = dir.run_dir("frozen");
+    let mut text = three_hosts(20.0, 1.0);
+    for (at, action) in [(7.0, "partition"), (9.0, "heal")] {
+        text += &format!(
+            "\n[[faults]]\nat = {at:?}\ntarget = \"host:shelf-a\"\naction = \"{action}\"\n"
+        );
+    }
+    let scenario = dir.file("frozen.toml", &text);
+    let station = spawn_run(&scenario, &run, &["--clock", "realtime"]);
+    wait_until_logged(&run, 3.0);
+    let (freeze, resume) = frozen_for(&run, emulated_agent(&run, "shelf-a"), 9);
+    let out = station.wait_with_output().expect("the run ends");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        resume > 9.5,
+        "running again at {resume} s, before the scheduled heal"
+    );
+    let faults = host_faults(&run);
+    let lost = faults
+        .iter()
+        .find(|f| f.2 == "unplanned")
+        .map(|f| &f.3["injected_at"]);
+    assert!(
+        lost.and_then(|t| t.as_f64()).is_some_and(|t| t < 7.0),
+        "the link was to be lost before the scheduled partition: {faults:?}"
+    );
+    check_cut_off_while_frozen(&run, (freeze, resume), (&SHELF_A, &SHELF_B), &["partition"]);
     assert_clean(&run);
 }
 

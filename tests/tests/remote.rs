@@ -584,7 +584,7 @@ fn a_frozen_host_holds_nobody_else_and_heals() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    check_cut_off_while_frozen(&run, (freeze, resume), (&SHELF_A, &SHELF_B));
+    check_cut_off_while_frozen(&run, (freeze, resume), (&SHELF_A, &SHELF_B), &[]);
     drop((a, b));
     assert_clean(&run);
 }

@@ -50,10 +50,11 @@ fn with_mode(
 
 /// Parses `tcp/127.0.0.1:7447` and the like.
 pub fn endpoint(text: &str) -> Result<EndPoint, BridgeError> {
-    text.parse().map_err(|source| BridgeError::Endpoint {
-        endpoint: text.to_string(),
-        source,
-    })
+    text.parse()
+        .map_err(|source: zenoh::Error| BridgeError::Endpoint {
+            endpoint: text.to_string(),
+            source: source.into(),
+        })
 }
 
 /// `tcp/127.0.0.1:<port>` on a port the OS just handed out, for tests and benchmarks on one

@@ -63,7 +63,10 @@ pub fn default_fleet_key_path() -> PathBuf {
 }
 
 fn key(text: String) -> Result<KeyExpr<'static>, BridgeError> {
-    KeyExpr::try_from(text.clone()).map_err(|source| BridgeError::Key { key: text, source })
+    KeyExpr::try_from(text.clone()).map_err(|source| BridgeError::Key {
+        key: text,
+        source: source.into(),
+    })
 }
 
 /// Where host `name`'s agent stands by. A name that would widen the key is refused.

@@ -35,7 +35,10 @@ impl RunKeys {
     /// The key of the service named `service` in this run.
     pub fn service(&self, service: &str) -> Result<KeyExpr<'static>, BridgeError> {
         let key = format!("{ROOT}/{}/{service}", self.run);
-        KeyExpr::try_from(key.clone()).map_err(|source| BridgeError::Key { key, source })
+        KeyExpr::try_from(key.clone()).map_err(|source| BridgeError::Key {
+            key,
+            source: source.into(),
+        })
     }
 
     /// The key of the service named `service` as sent to host `host` alone: a service read on

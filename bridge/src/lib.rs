@@ -34,7 +34,7 @@ pub enum BridgeError {
     Zenoh {
         what: String,
         #[source]
-        source: zenoh::Error,
+        source: ZenohCause,
     },
     #[error(transparent)]
     Ipc(#[from] common::ipc::IpcError),
@@ -42,7 +42,7 @@ pub enum BridgeError {
     Endpoint {
         endpoint: String,
         #[source]
-        source: zenoh::Error,
+        source: ZenohCause,
     },
     #[error("run id \"{0}\" cannot be part of a Zenoh key: it needs 1 to 64 of a-z, A-Z, 0-9, '-' and '_'")]
     RunId(String),
@@ -50,7 +50,7 @@ pub enum BridgeError {
     Key {
         key: String,
         #[source]
-        source: zenoh::Error,
+        source: ZenohCause,
     },
     #[error("no free TCP port on 127.0.0.1")]
     FreePort(#[source] std::io::Error),
@@ -73,8 +73,53 @@ pub enum BridgeError {
 pub fn zctx<T>(r: zenoh::Result<T>, what: impl FnOnce() -> String) -> Result<T, BridgeError> {
     r.map_err(|source| BridgeError::Zenoh {
         what: what(),
-        source,
+        source: source.into(),
     })
+}
+
+/// A Zenoh error, shown by its message alone: Zenoh's own display ends with the file and line
+/// of its source that raised it (`… at /root/.cargo/registry/…/endpoint.rs:615.`), which tells
+/// a user nothing and names a path of the machine that built ringleader.
+#[derive(Debug)]
+pub struct ZenohCause(pub zenoh::Error);
+
+impl From<zenoh::Error> for ZenohCause {
+    fn from(e: zenoh::Error) -> Self {
+        ZenohCause(e)
+    }
+}
+
+impl std::fmt::Display for ZenohCause {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&without_location(&self.0.to_string()))
+    }
+}
+
+impl std::error::Error for ZenohCause {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.0.source()
+    }
+}
+
+/// `text` without Zenoh's ` at <file>.rs:<line>.`, wherever it stands (Zenoh nests the text of
+/// one error in another's, each with its place).
+fn without_location(text: &str) -> String {
+    let (mut out, mut rest) = (String::new(), text);
+    while let Some(i) = rest.find(" at ") {
+        let after = &rest[i + 4..];
+        let end = after
+            .find(|c: char| c.is_whitespace() || c == ']')
+            .unwrap_or(after.len());
+        let place = &after[..end];
+        let place = place.strip_suffix('.').unwrap_or(place);
+        let located = place
+            .rsplit_once(".rs:")
+            .is_some_and(|(_, line)| !line.is_empty() && line.bytes().all(|b| b.is_ascii_digit()));
+        let kept = if located { i } else { i + 4 };
+        out.push_str(&rest[..kept]);
+        rest = if located { &after[end..] } else { after };
+    }
+    out + rest
 }
 
 impl common::process::Failure for BridgeError {
@@ -93,5 +138,35 @@ impl common::process::Failure for BridgeError {
 impl From<BridgeError> for common::process::RunError {
     fn from(e: BridgeError) -> Self {
         common::process::RunError::Stage(common::process::StageError::new(e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_zenoh_error_is_shown_without_the_place_in_zenohs_source() {
+        let shown = config::endpoint("nonsense").expect_err("not an endpoint");
+        let text = common::process::chain(&shown);
+        assert!(
+            text.starts_with("\"nonsense\" is not a Zenoh endpoint: "),
+            "{text}"
+        );
+        assert!(text.contains("<protocol>/<address>"), "{text}");
+        assert!(!text.contains(".rs:"), "{text}");
+        let what = "Endpoints must be of the form <protocol>/<address>";
+        assert_eq!(
+            without_location(&format!("{what} at /a/b/endpoint.rs:615.")),
+            what
+        );
+        let nested =
+            "listener: [1.2.3.4:7: Cannot assign (os error 99) at /r/tcp.rs:61.] at /r/u.rs:287.";
+        assert_eq!(
+            without_location(nested),
+            "listener: [1.2.3.4:7: Cannot assign (os error 99)]"
+        );
+        assert_eq!(without_location("met at noon"), "met at noon");
+        assert_eq!(without_location("x at y.rs:12a."), "x at y.rs:12a.");
     }
 }

@@ -122,16 +122,24 @@ impl Agents {
 
     /// Hands the run to the agents standing by on other machines, if any; after `spawn`.
     pub fn hand_over(&mut self, s: &Scenario, run_dir: &Path) -> Result<(), RunError> {
-        let Some((r, line)) = self.remote.as_mut() else {
+        let Some((r, _)) = self.remote.as_ref() else {
             return Ok(());
         };
         let fleet_key = bridge::join::FleetKey::from_bytes(r.fleet_key);
-        let remote = line.insert(crate::remote::Remote::open(
-            &self.endpoint,
-            s,
-            run_dir,
-            fleet_key,
-        )?);
+        let fleet = &mut self.fleet;
+        let opened =
+            crate::remote::Remote::open(&self.endpoint, (s, run_dir), fleet_key, &mut || {
+                fleet.poll_one(0)
+            });
+        // An agent that could not listen where it was asked to says why in its log.
+        let opened = match opened {
+            Ok(o) => o,
+            Err(e) => return Err(self.failed(run_dir).unwrap_or(e)),
+        };
+        let Some((r, line)) = self.remote.as_mut() else {
+            return Ok(());
+        };
+        let remote = line.insert(opened);
         // Kept if a host refuses: those that took the run are finished at the stop.
         remote.hand_over(r.wait, AGENT_TIMEOUT, &r.listen)
     }
@@ -222,16 +230,17 @@ impl Agents {
         self.fleet.members.first().and_then(|m| m.pid)
     }
 
-    /// An agent that has exited, as an error naming its host and its log.
+    /// An agent that has exited, as an error naming its host, its log and the error it gave.
     pub fn failed(&mut self, run_dir: &Path) -> Option<RunError> {
         let i = self.fleet.poll().into_iter().next()?;
         let m = &self.fleet.members[i];
+        let log = run_dir.join(format!("logs/{}.log", m.id));
+        let said = last_error_in(&log).map_or(String::new(), |e| format!(": {e}"));
         Some(RunError::PeerLost(format!(
-            "{} exited ({}); see {}/logs/{}.log",
+            "{} exited ({}){said}; see {}",
             m.id,
             crate::describe(m.exit),
-            run_dir.display(),
-            m.id
+            log.display()
         )))
     }
 
@@ -288,6 +297,16 @@ impl Agents {
         }
         total
     }
+}
+
+/// The error a ringleader process printed last in its log (`ringleader: error: …`).
+fn last_error_in(log: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(log).ok()?;
+    let line = text
+        .lines()
+        .rev()
+        .find(|l| l.starts_with("ringleader: error: "))?;
+    Some(line.trim_start_matches("ringleader: error: ").to_string())
 }
 
 /// A free port on loopback for the first host's agent.

@@ -106,13 +106,14 @@ impl LinkWatch {
 impl Remote {
     /// A client session through the first host's agent at `endpoint`, serving each remote
     /// host the files of the run it needs.
+    /// `first_gone` says whether the first host's agent has exited (then it never listens).
     pub fn open(
         endpoint: &str,
-        s: &Scenario,
-        run_dir: &Path,
+        (s, run_dir): (&Scenario, &Path),
         fleet: FleetKey,
+        first_gone: &mut dyn FnMut() -> bool,
     ) -> Result<Self, RunError> {
-        let session = open_client(endpoint)?;
+        let session = open_client(endpoint, first_gone)?;
         let run = RunKeys::new(&Domain::of_run(run_dir)?.id())?;
         let names: Vec<String> = s.hosts.iter().map(|h| h.name.clone()).collect();
         let keys = names
@@ -366,9 +367,12 @@ fn transitions(
 }
 
 /// A client session of the first host's agent, which has just been started: its loopback port
-/// is tried every 20 ms until it listens, for up to `ANSWER_WITHIN`, so that Zenoh does not
-/// log a refused connection for each try.
-fn open_client(endpoint: &str) -> Result<zenoh::Session, RunError> {
+/// is tried every 20 ms until it listens, for up to `ANSWER_WITHIN` or until the agent has
+/// exited, so that Zenoh does not log a refused connection for each try.
+fn open_client(
+    endpoint: &str,
+    first_gone: &mut dyn FnMut() -> bool,
+) -> Result<zenoh::Session, RunError> {
     let addr = endpoint
         .strip_prefix("tcp/")
         .and_then(|a| a.parse::<std::net::SocketAddr>().ok());
@@ -378,6 +382,11 @@ fn open_client(endpoint: &str) -> Result<zenoh::Session, RunError> {
             || Instant::now() >= deadline
         {
             break;
+        }
+        if first_gone() {
+            return Err(RunError::PeerLost(
+                "the first host's agent has exited".into(),
+            ));
         }
         std::thread::sleep(Duration::from_millis(20));
     }

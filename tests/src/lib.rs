@@ -296,6 +296,15 @@ pub fn host_faults(run: &Path) -> Vec<(String, String, String, serde_json::Value
         .collect()
 }
 
+/// A fleet key made by `ringleader keygen` in the test's folder, as `name`.
+pub fn keygen(dir: &TestDir, name: &str) -> PathBuf {
+    let key = dir.run_dir(name);
+    let mut c = ringleader();
+    c.args(["keygen", "--out"]).arg(&key);
+    run_cmd(c, None).expect_success();
+    key
+}
+
 /// The peers whose link `host`'s agent saw close, in order (`bridge/<host>.json`).
 pub fn links_closed(run: &Path, host: &str) -> Vec<String> {
     let path = run.join(format!("bridge/{host}.json"));

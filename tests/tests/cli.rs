@@ -212,6 +212,41 @@ fn bad_remote_host_flags_are_refused() {
     }
 }
 
+/// Contract: a `--listen` address that the first host's agent cannot listen on (not one of this
+/// machine's) fails the run at once, with the agent's own error naming the address and why,
+/// not a session of the station's that could not connect; nothing is left.
+#[test]
+fn a_listen_address_not_of_this_machine_is_named() {
+    let dir = TestDir::new("listen-elsewhere");
+    let key = keygen(&dir, "fleet.key");
+    let hosts = dir.file("hosts.toml", &preset("paper-simulation-3-hosts.toml"));
+    let run = dir.run_dir("run");
+    let k = key.display().to_string();
+    // RFC 5737's documentation block: no machine's own address.
+    let listen = "tcp/192.0.2.1:7447";
+    let args = ["--agents", "remote", "--fleet-key", &k, "--listen", listen];
+    let started = std::time::Instant::now();
+    let ran = run_scenario(&hosts, &run, &args);
+    assert_eq!(ran.code(), Some(4), "{}", ran.describe());
+    let err = ran.stderr();
+    for said in [
+        "agent-base exited",
+        listen,
+        "Cannot assign requested address",
+    ] {
+        assert!(err.contains(said), "{said:?} not in {}", ran.describe());
+    }
+    let line = err.lines().find(|l| l.starts_with("ringleader: error:"));
+    assert!(
+        line.is_some_and(|l| !l.contains(".rs:")),
+        "Zenoh's source places in {line:?}"
+    );
+    assert!(!err.contains("station's Zenoh session"), "{err}");
+    let took = started.elapsed().as_secs_f64();
+    assert!(took < 8.0, "took {took} s to fail");
+    assert_clean(&run);
+}
+
 #[test]
 fn missing_scenario_file_is_named() {
     let dir = TestDir::new("missing");

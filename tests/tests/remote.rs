@@ -162,14 +162,6 @@ fn free_port() -> u16 {
         .port()
 }
 
-fn keygen(dir: &TestDir, name: &str) -> PathBuf {
-    let key = dir.run_dir(name);
-    let mut c = ringleader();
-    c.args(["keygen", "--out"]).arg(&key);
-    run_cmd(c, None).expect_success();
-    key
-}
-
 /// The fleet key, the station's port and the two shelves of the three-host preset standing by
 /// with that key, as each machine of a fleet would be set up.
 struct Shelves {

@@ -367,9 +367,11 @@ fn forge_orders(run: &Path, endpoint: &str, run_id: &str) {
     };
     let honest = seals.orders.clone();
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    // Refused ("not running") until shelf-a's agent has launched follower-1.
     let answered = loop {
         let got = ask(&honest, probe);
-        if !got.is_empty() || std::time::Instant::now() > deadline {
+        let signalled = got.iter().any(|r| r.kind == process_report::SIGNALLED);
+        if signalled || std::time::Instant::now() > deadline {
             break got;
         }
         std::thread::sleep(std::time::Duration::from_millis(50));

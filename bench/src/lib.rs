@@ -39,6 +39,8 @@ pub struct BenchOptions {
     /// Emulated hosts the fleet runs over (1: one host); with more, a bare Zenoh 1 → hosts − 1
     /// baseline runs in the same invocation.
     pub hosts: usize,
+    /// `--cpu-latency-us`: held for the whole bench, baselines included.
+    pub cpu_latency_us: Option<u32>,
 }
 
 impl BenchOptions {
@@ -213,6 +215,7 @@ wait = "{wait}"
 /// `OUT/bench.json`. Every process of all of them runs on the CPUs of one placement.
 pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
     o.check()?;
+    let _awake = station::hold_cpu_latency(o.cpu_latency_us)?;
     common::run_folder::prepare_run_dir(&o.out)?;
     let placement = common::placement::Placement {
         cpus: o
@@ -303,6 +306,7 @@ fn run_fleet(o: &BenchOptions, plan: &common::placement::Plan) -> Result<FleetFi
         },
         progress: o.progress,
         remote: None,
+        cpu_latency_us: o.cpu_latency_us,
     })?;
     let sum = &outcome.summary;
     Ok(FleetFigures {

@@ -318,3 +318,30 @@ mod tests {
         assert_eq!(one.cpus_of("plant"), Some(vec![1]));
     }
 }
+
+/// The kernel's CPU latency request (PM QoS, `/dev/cpu_dma_latency`), held while this lives:
+/// no CPU enters an idle state that takes longer than the request to wake from. At 0 an idle
+/// CPU polls instead of halting, so a wake-up of a process on it costs no halt's exit (on this
+/// project's machine type, a virtual machine whose idle vCPUs halt at once, tens of µs per
+/// wake-up; docs/hosts.md, "Speed"). The kernel drops the request when the file closes, also
+/// when the process is killed, so it never outlives the run.
+#[derive(Debug)]
+pub struct CpuLatency {
+    _file: std::fs::File,
+    pub us: u32,
+}
+
+/// Where the request is made.
+pub const CPU_LATENCY_FILE: &str = "/dev/cpu_dma_latency";
+
+impl CpuLatency {
+    pub fn hold(us: u32) -> Result<CpuLatency, std::io::Error> {
+        use std::io::Write;
+        let value = i32::try_from(us).map_err(|_| std::io::ErrorKind::InvalidInput)?;
+        let mut file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(CPU_LATENCY_FILE)?;
+        file.write_all(&value.to_ne_bytes())?;
+        Ok(CpuLatency { _file: file, us })
+    }
+}

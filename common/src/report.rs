@@ -420,6 +420,10 @@ pub struct Summary {
     /// refused (`bridge/<host>.json`); empty on one host.
     #[serde(default)]
     pub hosts: Vec<BridgeReport>,
+    /// `--cpu-latency-us`: the CPU latency request (µs) held while the run lasted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "u32")]
+    pub cpu_latency_us: Option<u32>,
     /// `--record`: `{path, bytes, messages, dropped, received}` of `recording.mcap`.
     #[serde(skip_serializing_if = "Option::is_none")]
     // Absent, never null: the schema does not require it, and has no null for it.

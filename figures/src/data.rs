@@ -587,6 +587,7 @@ pub(crate) mod tests {
             latency: Default::default(),
             cleanup: Default::default(),
             hosts: vec![],
+            cpu_latency_us: None,
             recording: None,
         }
     }

@@ -642,6 +642,7 @@ mod tests {
             latency: [("plant_to_tracker".to_string(), Default::default())].into(),
             cleanup: Default::default(),
             hosts: vec![],
+            cpu_latency_us: None,
             recording: Some(Default::default()),
         }
     }
@@ -785,13 +786,13 @@ mod tests {
     }
 
     #[test]
-    fn every_key_is_required_but_the_summary_s_recording() {
+    fn every_key_is_required_but_the_summary_s_options() {
         for t in Topic::all(3) {
             let mut optional = vec![];
             optional_keys(&t.schema(), "", &mut optional);
             let expected: &[&str] = match t {
-                // Written only with `--record`.
-                Topic::Summary => &[".recording"],
+                // Written only with `--cpu-latency-us`, and with `--record`.
+                Topic::Summary => &[".cpu_latency_us", ".recording"],
                 _ => &[],
             };
             assert_eq!(optional, expected, "{t:?}");

@@ -51,6 +51,10 @@ pub struct BenchArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Hold the kernel's CPU latency request (/dev/cpu_dma_latency, root) at this many µs for
+    /// the whole bench, as `run --cpu-latency-us` does.
+    #[arg(long)]
+    cpu_latency_us: Option<u32>,
 }
 
 #[derive(clap::Args)]
@@ -79,6 +83,7 @@ pub fn exec(a: BenchArgs) -> Result<(), RunError> {
         out: a.out.unwrap_or_else(|| station::default_run_dir("bench")),
         progress: !a.quiet,
         hosts: a.hosts,
+        cpu_latency_us: a.cpu_latency_us,
     };
     let table = if a.sweep {
         bench::sweep::table(&bench::sweep::sweep(&opts, &a.sizes)?)

@@ -49,6 +49,11 @@ pub struct RunArgs {
     /// With --agents remote: seconds to wait for every host's agent to stand by.
     #[arg(long, default_value_t = 60.0, value_parser = crate::agent::positive_seconds)]
     agents_timeout: f64,
+    /// Hold the kernel's CPU latency request (PM QoS, /dev/cpu_dma_latency; root) at this many
+    /// µs while the run lasts: no CPU of this machine idles in a state slower to wake from. 0:
+    /// idle CPUs poll rather than halt (docs/hosts.md, "Speed").
+    #[arg(long)]
+    cpu_latency_us: Option<u32>,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -72,6 +77,7 @@ pub fn exec(a: RunArgs) -> Result<(), RunError> {
         },
         progress: !a.quiet,
         remote,
+        cpu_latency_us: a.cpu_latency_us,
     };
     let o = station::run(&opts)?;
     print!("{}", o.table);

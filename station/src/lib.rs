@@ -26,6 +26,8 @@ pub struct RunOptions {
     pub progress: bool,
     /// Hosts on other machines (`--agents remote`); None: emulated hosts, on this one.
     pub remote: Option<hosts::RemoteHosts>,
+    /// `--cpu-latency-us`: the CPU latency request held while the run lasts.
+    pub cpu_latency_us: Option<u32>,
 }
 
 pub use common::run_folder::{default_run_dir, prepare_run_dir};
@@ -40,6 +42,7 @@ pub struct RunOutcome {
 }
 
 pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
+    let awake = hold_cpu_latency(opts.cpu_latency_us)?;
     let (s, run_dir) = open_run(opts)?;
     let (domain, config) = Domain::install(&run_dir)?;
     let mut agents = hosts::Agents::prepare(&s, &run_dir, &domain, opts.remote.as_ref())?;
@@ -80,6 +83,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     let mut sum = summary_of(&s, &run_dir, (&fleet, &agents.fleet), &outcome.faults)?;
     drop(fleet);
     sum.cleanup = cleanup;
+    sum.cpu_latency_us = awake.as_ref().map(|a| a.us);
     let writer = match recorded {
         Some((report, writer)) => {
             sum.recording = Some(recording_events(&s, &sum, &report, &writer)?);
@@ -92,7 +96,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         .map_err(RunError::io("writing summary.json"))?;
     let mut table = summary::table(&sum, &s)
         + &usage_table(&sum.plant.processes)
-        + &hand_off_table(&sum.plant.processes, &s, &claim.plan);
+        + &hand_off_table(&sum.plant.processes, &s, (&claim.plan, sum.cpu_latency_us));
     if let Some(writer) = writer {
         table += &finish_recording(&s, &run_dir, &sum, json.into_bytes(), writer)?;
     }
@@ -109,6 +113,22 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
         table,
         figures,
     })
+}
+
+/// `--cpu-latency-us`: asks the kernel before anything of the run exists, so that a refusal
+/// leaves nothing behind.
+pub fn hold_cpu_latency(
+    us: Option<u32>,
+) -> Result<Option<common::placement::CpuLatency>, RunError> {
+    let Some(us) = us else {
+        return Ok(None);
+    };
+    let file = common::placement::CPU_LATENCY_FILE;
+    common::placement::CpuLatency::hold(us)
+        .map(Some)
+        .map_err(RunError::io(format!(
+            "--cpu-latency-us {us}: writing the CPU latency request to {file} (only root may)"
+        )))
 }
 
 /// Loads the scenario and prepares its run folder, with the scenario as resolved and the fleet's
@@ -342,7 +362,11 @@ fn usage_table(u: &[ProcessUsage]) -> String {
 
 /// Where the processes ran, how often each was woken per frame, and the CPU the fleet spent
 /// per simulated second.
-fn hand_off_table(u: &[ProcessUsage], s: &Scenario, plan: &common::placement::Plan) -> String {
+fn hand_off_table(
+    u: &[ProcessUsage],
+    s: &Scenario,
+    (plan, cpu_latency_us): (&common::placement::Plan, Option<u32>),
+) -> String {
     let mut by_kind: Vec<(&str, f64)> = vec![];
     for p in u {
         let kind = if p.name.starts_with("follower-") {
@@ -358,7 +382,7 @@ fn hand_off_table(u: &[ProcessUsage], s: &Scenario, plan: &common::placement::Pl
     let all: f64 = u.iter().map(|p| p.wakeups_per_frame).sum();
     let cpu: f64 = u.iter().map(|p| p.cpu_seconds).sum();
     let parts: Vec<String> = by_kind.iter().map(|(k, w)| format!("{k} {w:.2}")).collect();
-    let placed = if plan.cpus.is_empty() {
+    let mut placed = if plan.cpus.is_empty() {
         "no affinity (layout free)".to_string()
     } else {
         format!(
@@ -367,6 +391,9 @@ fn hand_off_table(u: &[ProcessUsage], s: &Scenario, plan: &common::placement::Pl
             common::placement::format_cpu_list(&plan.cpus)
         )
     };
+    if let Some(us) = cpu_latency_us {
+        placed += &format!("; CPUs held to wake within {us} µs (--cpu-latency-us)");
+    }
     format!(
         "wake-ups   per frame: {}; {all:.1} in all; CPU {:.3} s per simulated second\nplacement  {placed}\n",
         parts.join(", "),

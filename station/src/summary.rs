@@ -429,6 +429,7 @@ pub fn summarise(
         latency: Default::default(),
         cleanup: Default::default(),
         hosts: vec![],
+        cpu_latency_us: None,
         recording: None,
     }
 }

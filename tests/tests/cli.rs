@@ -247,6 +247,55 @@ fn a_listen_address_not_of_this_machine_is_named() {
     assert_clean(&run);
 }
 
+/// The kernel's current CPU latency target (µs), the lowest of every request held.
+fn cpu_latency_target() -> i32 {
+    let bytes = std::fs::read("/dev/cpu_dma_latency").expect("reading /dev/cpu_dma_latency");
+    i32::from_ne_bytes(bytes[..4].try_into().expect("four bytes"))
+}
+
+/// Contract: `--cpu-latency-us N` holds the kernel's CPU latency request at N while the run
+/// lasts, says so in the table and `summary.json`, and the request goes with the run. Where the
+/// tests may not read the request (not root), the run must fail naming the file instead.
+#[test]
+fn the_cpu_latency_request_lasts_as_long_as_the_run() {
+    let dir = TestDir::new("cpu-latency");
+    let short = set(&preset("paper-simulation.toml"), "", "duration", "3.0");
+    let sc = dir.file("short.toml", &set(&short, "summary", "settle_after", "1.0"));
+    let run = dir.run_dir("run");
+    let args = ["--clock", "realtime", "--cpu-latency-us", "17"];
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        let ran = run_scenario(&sc, &run, &args);
+        assert!(
+            ran.stderr().contains("/dev/cpu_dma_latency"),
+            "{}",
+            ran.describe()
+        );
+        assert!(!run.exists(), "{}", ran.describe());
+        return;
+    }
+    let before = cpu_latency_target();
+    assert!(before > 17, "another request holds {before} µs");
+    let child = spawn_run(&sc, &run, &args);
+    wait_until_logged(&run, 1.0);
+    let during = cpu_latency_target();
+    let out = child.wait_with_output().expect("the run ends");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(during, 17, "while the run lasts");
+    assert_eq!(cpu_latency_target(), before, "after the run");
+    assert_eq!(summary(&run)["cpu_latency_us"], 17);
+    assert!(
+        stdout.contains("CPUs held to wake within 17 µs"),
+        "{stdout}"
+    );
+    assert_clean(&run);
+}
+
 #[test]
 fn missing_scenario_file_is_named() {
     let dir = TestDir::new("missing");

@@ -296,6 +296,20 @@ pub fn host_faults(run: &Path) -> Vec<(String, String, String, serde_json::Value
         .collect()
 }
 
+/// `[[faults]]` tables for a scenario, one per (at, target, action).
+pub fn faults_toml(faults: &[(f64, &str, &str)]) -> String {
+    faults
+        .iter()
+        .map(|(at, target, action)| {
+            format!("\n[[faults]]\nat = {at:?}\ntarget = \"{target}\"\naction = \"{action}\"\n")
+        })
+        .collect()
+}
+
+/// The robots of shelf-a and shelf-b in the three-host preset.
+pub const SHELF_A: [usize; 4] = [1, 2, 3, 4];
+pub const SHELF_B: [usize; 4] = [5, 6, 7, 8];
+
 /// A fleet key made by `ringleader keygen` in the test's folder, as `name`.
 pub fn keygen(dir: &TestDir, name: &str) -> PathBuf {
     let key = dir.run_dir(name);

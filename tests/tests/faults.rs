@@ -13,11 +13,7 @@ fn with_faults(duration: f64, settle: f64, faults: &[(f64, &str, &str)]) -> Stri
     let t = preset("paper-simulation.toml");
     let t = set(&t, "", "duration", &format!("{duration:?}"));
     let t = set(&t, "summary", "settle_after", &format!("{settle:?}"));
-    let mut t = set(&t, "tracker", "rate_hz", "100");
-    for (at, target, action) in faults {
-        t += &format!("\n[[faults]]\nat = {at:?}\ntarget = \"{target}\"\naction = \"{action}\"\n");
-    }
-    t
+    set(&t, "tracker", "rate_hz", "100") + &faults_toml(faults)
 }
 
 fn faults_of(sum: &serde_json::Value) -> Vec<serde_json::Value> {

@@ -46,16 +46,11 @@ fn four_hosts() -> String {
 }
 
 fn scheduled_faults() -> String {
-    [
+    faults_toml(&[
         (PARTITION, "host:shelf-a", "partition"),
         (KILL, "host:shelf-b", "kill"),
         (HEAL, "host:shelf-a", "heal"),
-    ]
-    .iter()
-    .map(|(at, target, action)| {
-        format!("\n[[faults]]\nat = {at:?}\ntarget = \"{target}\"\naction = \"{action}\"\n")
-    })
-    .collect()
+    ])
 }
 
 /// What a run with a partition of shelf-a at `partition`, a heal at `heal` and a kill of
@@ -306,9 +301,6 @@ fn a_frozen_emulated_host_is_cut_off_in_realtime_and_heals() {
     assert_clean(&run);
 }
 
-const SHELF_A: [usize; 4] = [1, 2, 3, 4];
-const SHELF_B: [usize; 4] = [5, 6, 7, 8];
-
 /// Contract: a host cut off because its link is lost (its agent frozen) stays cut off through
 /// a scheduled partition and the heal of it that come while it is still frozen, and heals when
 /// its link comes back, its robots then rejoining within 5 s. Before, the scheduled partition was
@@ -318,12 +310,11 @@ const SHELF_B: [usize; 4] = [5, 6, 7, 8];
 fn a_scheduled_heal_while_a_host_is_frozen_waits_for_its_link() {
     let dir = TestDir::new("host-frozen-scheduled");
     let run = dir.run_dir("frozen");
-    let mut text = three_hosts(20.0, 1.0);
-    for (at, action) in [(7.0, "partition"), (9.0, "heal")] {
-        text += &format!(
-            "\n[[faults]]\nat = {at:?}\ntarget = \"host:shelf-a\"\naction = \"{action}\"\n"
-        );
-    }
+    let text = three_hosts(20.0, 1.0)
+        + &faults_toml(&[
+            (7.0, "host:shelf-a", "partition"),
+            (9.0, "host:shelf-a", "heal"),
+        ]);
     let scenario = dir.file("frozen.toml", &text);
     let station = spawn_run(&scenario, &run, &["--clock", "realtime"]);
     wait_until_logged(&run, 3.0);

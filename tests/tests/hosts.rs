@@ -173,17 +173,14 @@ fn lockstep_faults_across_hosts_are_byte_identical_to_one_host() {
     let mut one = set(&base, "", "duration", "16.0");
     one = set(&one, "summary", "settle_after", "8.0");
     one = set(&one, "tracker", "rate_hz", "100");
-    for (at, target, action) in [
+    one += &faults_toml(&[
         (5.0, "follower-3", "kill"),
         (6.0, "follower-5", "stop"),
         (8.0, "follower-5", "continue"),
         (9.0, "follower-3", "restart"),
         (10.0, "leader", "kill"),
         (13.0, "leader", "restart"),
-    ] {
-        one +=
-            &format!("\n[[faults]]\nat = {at:?}\ntarget = \"{target}\"\naction = \"{action}\"\n");
-    }
+    ]);
     let split = format!("{one}\n{hosts}");
     let (a, b) = (dir.run_dir("one"), dir.run_dir("three"));
     run_scenario(&dir.file("one.toml", &one), &a, &[]).expect_success();

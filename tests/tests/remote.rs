@@ -214,15 +214,12 @@ const REALTIME: &[&str] = &["--clock", "realtime"];
 
 /// The three-host preset with a partition of shelf-a from 2 to 5 s and a kill of shelf-b at 3 s.
 fn with_host_faults() -> String {
-    let mut s = three_hosts(9.0, 1.0);
-    for (at, target, action) in [
-        (2.0, "host:shelf-a", "partition"),
-        (3.0, "host:shelf-b", "kill"),
-        (5.0, "host:shelf-a", "heal"),
-    ] {
-        s += &format!("\n[[faults]]\nat = {at:?}\ntarget = \"{target}\"\naction = \"{action}\"\n");
-    }
-    s
+    three_hosts(9.0, 1.0)
+        + &faults_toml(&[
+            (2.0, "host:shelf-a", "partition"),
+            (3.0, "host:shelf-b", "kill"),
+            (5.0, "host:shelf-a", "heal"),
+        ])
 }
 
 fn files_in(dir: &Path) -> Vec<String> {
@@ -551,10 +548,6 @@ fn run_agent_of(standby: &Standby) -> i32 {
         std::thread::sleep(Duration::from_millis(20));
     }
 }
-
-/// The robots of shelf-a and shelf-b in the three-host preset.
-const SHELF_A: [usize; 4] = [1, 2, 3, 4];
-const SHELF_B: [usize; 4] = [5, 6, 7, 8];
 
 /// Contract: a host whose machine freezes (its agent SIGSTOPped: it reads nothing, sends
 /// nothing, and its link gives no TCP reset) holds nobody else in a realtime run. The other

@@ -122,24 +122,24 @@ impl Agents {
 
     /// Hands the run to the agents standing by on other machines, if any; after `spawn`.
     pub fn hand_over(&mut self, s: &Scenario, run_dir: &Path) -> Result<(), RunError> {
-        let Some((r, _)) = self.remote.as_ref() else {
+        let Agents {
+            fleet,
+            endpoint,
+            remote,
+            ..
+        } = &mut *self;
+        let Some((r, line)) = remote.as_mut() else {
             return Ok(());
         };
         let fleet_key = bridge::join::FleetKey::from_bytes(r.fleet_key);
-        let fleet = &mut self.fleet;
-        let opened =
-            crate::remote::Remote::open(&self.endpoint, (s, run_dir), fleet_key, &mut || {
-                fleet.poll_one(0)
-            });
-        // An agent that could not listen where it was asked to says why in its log.
-        let opened = match opened {
-            Ok(o) => o,
+        let opened = crate::remote::Remote::open(endpoint, (s, run_dir), fleet_key, &mut || {
+            fleet.poll_one(0)
+        });
+        let remote = match opened {
+            Ok(o) => line.insert(o),
+            // An agent that could not listen where it was asked to says why in its log.
             Err(e) => return Err(self.failed(run_dir).unwrap_or(e)),
         };
-        let Some((r, line)) = self.remote.as_mut() else {
-            return Ok(());
-        };
-        let remote = line.insert(opened);
         // Kept if a host refuses: those that took the run are finished at the stop.
         remote.hand_over(r.wait, AGENT_TIMEOUT, &r.listen)
     }

@@ -199,6 +199,79 @@ fn lockstep_faults_across_hosts_are_byte_identical_to_one_host() {
     assert_clean(&b);
 }
 
+/// Contract: the leader may run on a robot of its own. Over three hosts (base: plant and
+/// tracker; the leader's with two followers; a shelf with six) a lockstep run with the leader
+/// killed and restarted and a follower killed and restarted writes the same trajectory.csv as
+/// one host; the mission reached the leader's host at its start and at its restart; the
+/// leader's broadcast went to the first host only, which sent it on to the shelf, with the rings
+/// it wakes; its followers tell local broadcasts from bridged ones; nothing was refused.
+#[test]
+fn a_leader_on_a_host_of_its_own_is_byte_identical_to_one_host() {
+    let dir = TestDir::new("hosts-leader-apart");
+    let mut one = set(&preset("paper-simulation.toml"), "", "duration", "12.0");
+    one = set(&one, "summary", "settle_after", "6.0");
+    one = set(&one, "tracker", "rate_hz", "100");
+    one += &faults_toml(&[
+        (3.0, "leader", "kill"),
+        (5.0, "leader", "restart"),
+        (6.0, "follower-4", "kill"),
+        (8.0, "follower-4", "restart"),
+    ]);
+    let hosts = "\n[[hosts]]\nname = \"base\"\nprocesses = [\"plant\", \"tracker\"]\n\
+        [[hosts]]\nname = \"leader-bot\"\nprocesses = [\"leader\", \"follower-1\", \"follower-2\"]\n\
+        [[hosts]]\nname = \"shelf\"\nprocesses = [\"follower-3\", \"follower-4\", \"follower-5\", \"follower-6\", \"follower-7\", \"follower-8\"]\n";
+    let split = format!("{one}{hosts}");
+    let (a, b) = (dir.run_dir("one"), dir.run_dir("apart"));
+    run_scenario(&dir.file("one.toml", &one), &a, &[]).expect_success();
+    run_scenario(&dir.file("apart.toml", &split), &b, &[]).expect_success();
+    let ta = std::fs::read(a.join("trajectory.csv")).expect("one host's trajectory");
+    let tb = std::fs::read(b.join("trajectory.csv")).expect("three hosts' trajectory");
+    assert!(ta.len() > 1000);
+    assert!(
+        ta == tb,
+        "the leader on a host of its own and one host differ"
+    );
+    let (base, bot, shelf) = (
+        bridge_report(&b, "base"),
+        bridge_report(&b, "leader-bot"),
+        bridge_report(&b, "shelf"),
+    );
+    assert_eq!(link(&bot, "mission", "in").counters.forwarded, 2);
+    let sent = link(&bot, "leader/state", "out").counters.forwarded;
+    let at_base = link(&base, "leader/state", "in").counters.forwarded;
+    let onward = link(&base, "leader/state", "out").counters.forwarded;
+    let at_shelf = link(&shelf, "leader/state", "in").counters.forwarded;
+    // 12 s at 100 Hz, less the two seconds the leader was dead.
+    assert!(sent > 900 && sent < 1100, "{sent} broadcasts");
+    assert_eq!((at_base, onward, at_shelf), (sent, sent, sent));
+    assert!(
+        !shelf.links.iter().any(|l| l.peer == "leader-bot"),
+        "the shelf exchanged with the leader's host directly: {:?}",
+        shelf.links
+    );
+    for r in [&base, &bot, &shelf] {
+        for l in &r.links {
+            let c = l.counters;
+            let refused = c.dropped_size
+                + c.dropped_version
+                + c.dropped_nan
+                + c.dropped_unknown_robot
+                + c.dropped_foreign;
+            assert_eq!(refused, 0, "{} refused messages: {l:?}", r.host);
+        }
+    }
+    let latency = &summary(&b)["latency"];
+    let count = |hop: &str| latency[hop]["count"].as_u64().unwrap_or(0);
+    assert!(count("leader_to_follower.local") > 0, "{latency}");
+    assert!(count("leader_to_follower.bridged") > 0, "{latency}");
+    assert_eq!(
+        count("leader_to_follower.local") + count("leader_to_follower.bridged"),
+        count("leader_to_follower")
+    );
+    assert_clean(&a);
+    assert_clean(&b);
+}
+
 /// The `--listen` endpoint of run `run`'s first host's agent, once it runs.
 fn base_endpoint(run: &Path) -> Option<String> {
     processes_of(run).iter().find_map(|p| {

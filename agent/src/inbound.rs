@@ -100,7 +100,10 @@ impl Inbound {
         if self.failed.is_some() {
             return false;
         }
-        match self.unbundle(from, bytes) {
+        match self
+            .unbundle(from, bytes)
+            .and_then(|()| self.wake_for_onward())
+        {
             Ok(()) => true,
             Err(e) => {
                 self.failed = Some(e);
@@ -147,8 +150,12 @@ impl Inbound {
                 None => origin.unrouted.dropped_unknown_robot += 1,
             }
         }
-        if self.onward_pending {
-            self.onward_pending = false;
+        Ok(())
+    }
+
+    /// Wakes this agent's sending side once per bundle that had rings to send on.
+    fn wake_for_onward(&mut self) -> Result<(), RunError> {
+        if std::mem::take(&mut self.onward_pending) {
             self.agent.ring(wake::source::RELAY)?;
         }
         Ok(())

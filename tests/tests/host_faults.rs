@@ -432,13 +432,16 @@ fn a_partition_of_the_leaders_host_cuts_it_off_from_every_host() {
     let dir = TestDir::new("host-faults-leader");
     let run = dir.run_dir("run");
     let mut text = set(
-        &preset("paper-simulation-leader-apart.toml"),
+        &preset("paper-simulation.toml"),
         "",
         "duration",
         &format!("{DURATION:?}"),
     );
     text = set(&text, "summary", "settle_after", "5.0");
     text = set(&text, "tracker", "rate_hz", "100");
+    text += "\n[[hosts]]\nname = \"base\"\nprocesses = [\"plant\", \"tracker\"]\n\
+        [[hosts]]\nname = \"leader-bot\"\nprocesses = [\"leader\", \"follower-1\", \"follower-2\"]\n\
+        [[hosts]]\nname = \"shelf\"\nprocesses = [\"follower-3\", \"follower-4\", \"follower-5\", \"follower-6\", \"follower-7\", \"follower-8\"]\n";
     text += &faults_toml(&[
         (PARTITION, "host:leader-bot", "partition"),
         (HEAL, "host:leader-bot", "heal"),

@@ -52,19 +52,14 @@ fn refused(l: &common::report::BridgeLink) -> u64 {
 }
 
 #[test]
-fn the_host_presets_are_paper_simulation_with_hosts() {
+fn the_three_host_preset_is_paper_simulation_with_hosts() {
     let base = preset("paper-simulation.toml");
-    for name in [
-        "paper-simulation-3-hosts.toml",
-        "paper-simulation-leader-apart.toml",
-    ] {
-        let split = preset(name);
-        assert!(
-            split.starts_with(&base),
-            "{name} must begin with paper-simulation.toml unchanged"
-        );
-        assert!(split[base.len()..].contains("[[hosts]]"), "{name}");
-    }
+    let split = three_hosts();
+    assert!(
+        split.starts_with(&base),
+        "paper-simulation-3-hosts.toml must begin with paper-simulation.toml unchanged"
+    );
+    assert!(split[base.len()..].contains("[[hosts]]"));
 }
 
 /// Contract: a lockstep run split over three hosts writes the same trajectory.csv, byte for
@@ -222,8 +217,9 @@ fn a_leader_on_a_host_of_its_own_is_byte_identical_to_one_host() {
         (6.0, "follower-4", "kill"),
         (8.0, "follower-4", "restart"),
     ]);
-    let base = preset("paper-simulation.toml");
-    let hosts = preset("paper-simulation-leader-apart.toml")[base.len()..].to_string();
+    let hosts = "\n[[hosts]]\nname = \"base\"\nprocesses = [\"plant\", \"tracker\"]\n\
+        [[hosts]]\nname = \"leader-bot\"\nprocesses = [\"leader\", \"follower-1\", \"follower-2\"]\n\
+        [[hosts]]\nname = \"shelf\"\nprocesses = [\"follower-3\", \"follower-4\", \"follower-5\", \"follower-6\", \"follower-7\", \"follower-8\"]\n";
     // The recorder runs with the station: the leader's broadcast must reach the first host.
     let split = set(&format!("{one}{hosts}"), "record", "mcap", "true");
     let (a, b) = same_trajectory(&dir, &one, &split);

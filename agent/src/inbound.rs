@@ -100,10 +100,7 @@ impl Inbound {
         if self.failed.is_some() {
             return false;
         }
-        match self
-            .unbundle(from, bytes)
-            .and_then(|()| self.wake_for_onward())
-        {
+        match self.unbundle(from, bytes) {
             Ok(()) => true,
             Err(e) => {
                 self.failed = Some(e);
@@ -150,12 +147,8 @@ impl Inbound {
                 None => origin.unrouted.dropped_unknown_robot += 1,
             }
         }
-        Ok(())
-    }
-
-    /// Wakes this agent's sending side once per bundle that had rings to send on.
-    fn wake_for_onward(&mut self) -> Result<(), RunError> {
-        if std::mem::take(&mut self.onward_pending) {
+        if self.onward_pending {
+            self.onward_pending = false;
             self.agent.ring(wake::source::RELAY)?;
         }
         Ok(())

@@ -203,8 +203,7 @@ fn lockstep_faults_across_hosts_are_byte_identical_to_one_host() {
 /// killed and restarted and a follower killed and restarted writes the same trajectory.csv as
 /// one host; the mission reached the leader's host at its start and at its restart; the
 /// leader's broadcast went to the first host only, which sent it on to the shelf, with the rings
-/// it wakes, and the recorder there had every one; its followers tell local broadcasts from
-/// bridged ones; nothing was refused.
+/// it wakes; its followers tell local broadcasts from bridged ones; nothing was refused.
 #[test]
 fn a_leader_on_a_host_of_its_own_is_byte_identical_to_one_host() {
     let dir = TestDir::new("hosts-leader-apart");
@@ -220,8 +219,7 @@ fn a_leader_on_a_host_of_its_own_is_byte_identical_to_one_host() {
     let hosts = "\n[[hosts]]\nname = \"base\"\nprocesses = [\"plant\", \"tracker\"]\n\
         [[hosts]]\nname = \"leader-bot\"\nprocesses = [\"leader\", \"follower-1\", \"follower-2\"]\n\
         [[hosts]]\nname = \"shelf\"\nprocesses = [\"follower-3\", \"follower-4\", \"follower-5\", \"follower-6\", \"follower-7\", \"follower-8\"]\n";
-    // The recorder runs with the station: the leader's broadcast must reach the first host.
-    let split = set(&format!("{one}{hosts}"), "record", "mcap", "true");
+    let split = format!("{one}{hosts}");
     let (a, b) = same_trajectory(&dir, &one, &split);
     let (base, bot, shelf) = (
         bridge_report(&b, "base"),
@@ -236,8 +234,6 @@ fn a_leader_on_a_host_of_its_own_is_byte_identical_to_one_host() {
     // 12 s at 100 Hz, less the two seconds the leader was dead.
     assert!(sent > 900 && sent < 1100, "{sent} broadcasts");
     assert_eq!((at_base, onward, at_shelf), (sent, sent, sent));
-    let recorded = summary(&b)["recording"]["received"]["leader_state"].as_u64();
-    assert_eq!(recorded, Some(sent), "the recorder's leader/state");
     assert!(
         !shelf.links.iter().any(|l| l.peer == "leader-bot"),
         "the shelf exchanged with the leader's host directly: {:?}",

@@ -2,7 +2,7 @@
 //! and its own agent, the hosts linked by Zenoh alone; checked from what the robots did and
 //! from what each agent carried.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use tests::*;
 
 /// The shipped three-host preset: paper-simulation.toml, then its `[[hosts]]`.
@@ -32,25 +32,6 @@ fn link<'a>(
         })
 }
 
-/// Runs `one` (one host) and `split` (the same over hosts) in `dir` and asserts that their
-/// trajectory.csv are byte-identical; returns the two run folders.
-fn same_trajectory(dir: &TestDir, one: &str, split: &str) -> (PathBuf, PathBuf) {
-    let (a, b) = (dir.run_dir("one"), dir.run_dir("split"));
-    run_scenario(&dir.file("one.toml", one), &a, &[]).expect_success();
-    run_scenario(&dir.file("split.toml", split), &b, &[]).expect_success();
-    let ta = std::fs::read(a.join("trajectory.csv")).expect("one host's trajectory");
-    let tb = std::fs::read(b.join("trajectory.csv")).expect("the split fleet's trajectory");
-    assert!(ta.len() > 1000);
-    assert!(ta == tb, "over hosts and on one host differ");
-    (a, b)
-}
-
-/// What a link refused, for any reason but a cut.
-fn refused(l: &common::report::BridgeLink) -> u64 {
-    let c = l.counters;
-    c.dropped_size + c.dropped_version + c.dropped_nan + c.dropped_unknown_robot + c.dropped_foreign
-}
-
 #[test]
 fn the_three_host_preset_is_paper_simulation_with_hosts() {
     let base = preset("paper-simulation.toml");
@@ -72,7 +53,13 @@ fn a_lockstep_fleet_across_three_hosts_is_byte_identical_to_one_host() {
     let one = set(&one, "summary", "settle_after", "10.0");
     let split = set(&three_hosts(), "", "duration", "20.0");
     let split = set(&split, "summary", "settle_after", "10.0");
-    let (a, b) = same_trajectory(&dir, &one, &split);
+    let (a, b) = (dir.run_dir("one"), dir.run_dir("three"));
+    run_scenario(&dir.file("one.toml", &one), &a, &[]).expect_success();
+    run_scenario(&dir.file("three.toml", &split), &b, &[]).expect_success();
+    let ta = std::fs::read(a.join("trajectory.csv")).expect("one host's trajectory");
+    let tb = std::fs::read(b.join("trajectory.csv")).expect("three hosts' trajectory");
+    assert!(ta.len() > 1000);
+    assert!(ta == tb, "three hosts and one host differ");
     let sum = summary(&b);
     let hosts: Vec<&str> = sum["hosts"]
         .as_array()
@@ -119,7 +106,13 @@ fn a_lockstep_fleet_across_three_hosts_is_byte_identical_to_one_host() {
             shelf.bundles_sent
         );
         for l in shelf.links.iter().chain(&base.links) {
-            assert_eq!(refused(l), 0, "{} refused messages: {l:?}", shelf.host);
+            let c = l.counters;
+            let refused = c.dropped_size
+                + c.dropped_version
+                + c.dropped_nan
+                + c.dropped_unknown_robot
+                + c.dropped_foreign;
+            assert_eq!(refused, 0, "{} refused messages: {l:?}", shelf.host);
         }
     }
     assert_clean(&a);
@@ -189,7 +182,15 @@ fn lockstep_faults_across_hosts_are_byte_identical_to_one_host() {
         (13.0, "leader", "restart"),
     ]);
     let split = format!("{one}\n{hosts}");
-    let (a, b) = same_trajectory(&dir, &one, &split);
+    let (a, b) = (dir.run_dir("one"), dir.run_dir("three"));
+    run_scenario(&dir.file("one.toml", &one), &a, &[]).expect_success();
+    run_scenario(&dir.file("three.toml", &split), &b, &[]).expect_success();
+    let ta = std::fs::read(a.join("trajectory.csv")).expect("one host's trajectory");
+    let tb = std::fs::read(b.join("trajectory.csv")).expect("three hosts' trajectory");
+    assert!(
+        ta == tb,
+        "three hosts and one host differ under the same faults"
+    );
     let faults = summary(&b)["faults"].as_array().map(Vec::len);
     assert_eq!(faults, Some(6));
     let shelf = bridge_report(&b, "shelf-a");
@@ -220,7 +221,16 @@ fn a_leader_on_a_host_of_its_own_is_byte_identical_to_one_host() {
         [[hosts]]\nname = \"leader-bot\"\nprocesses = [\"leader\", \"follower-1\", \"follower-2\"]\n\
         [[hosts]]\nname = \"shelf\"\nprocesses = [\"follower-3\", \"follower-4\", \"follower-5\", \"follower-6\", \"follower-7\", \"follower-8\"]\n";
     let split = format!("{one}{hosts}");
-    let (a, b) = same_trajectory(&dir, &one, &split);
+    let (a, b) = (dir.run_dir("one"), dir.run_dir("apart"));
+    run_scenario(&dir.file("one.toml", &one), &a, &[]).expect_success();
+    run_scenario(&dir.file("apart.toml", &split), &b, &[]).expect_success();
+    let ta = std::fs::read(a.join("trajectory.csv")).expect("one host's trajectory");
+    let tb = std::fs::read(b.join("trajectory.csv")).expect("three hosts' trajectory");
+    assert!(ta.len() > 1000);
+    assert!(
+        ta == tb,
+        "the leader on a host of its own and one host differ"
+    );
     let (base, bot, shelf) = (
         bridge_report(&b, "base"),
         bridge_report(&b, "leader-bot"),
@@ -241,7 +251,13 @@ fn a_leader_on_a_host_of_its_own_is_byte_identical_to_one_host() {
     );
     for r in [&base, &bot, &shelf] {
         for l in &r.links {
-            assert_eq!(refused(l), 0, "{} refused messages: {l:?}", r.host);
+            let c = l.counters;
+            let refused = c.dropped_size
+                + c.dropped_version
+                + c.dropped_nan
+                + c.dropped_unknown_robot
+                + c.dropped_foreign;
+            assert_eq!(refused, 0, "{} refused messages: {l:?}", r.host);
         }
     }
     let latency = &summary(&b)["latency"];

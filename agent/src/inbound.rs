@@ -4,7 +4,7 @@
 //! hand-over to another thread (measured: that hand-over was a wake-up per bundle on the path).
 
 use crate::control::Cuts;
-use crate::links::{self, Hosts, RingTo, Route, Slot};
+use crate::links::{self, Hosts, Route, Slot};
 use bridge::wire::next_in_bundle;
 use bridge::{Count, Counters};
 use common::ipc;
@@ -34,12 +34,8 @@ pub struct Inbound {
     origins: HashMap<usize, Origin>,
     wake: WakeCtx,
     bells: HashMap<String, Ringer>,
-    /// Woken when delivering fails, so that the agent stops, and when a ring is to go on.
+    /// Woken when delivering fails, so that the agent stops.
     agent: Ringer,
-    /// The first host's: rings from one host for a process of another, for this agent to send
-    /// on (`agent/rings`).
-    onward: Option<iceoryx2::port::publisher::Publisher<ipc::Svc, RingNote, ()>>,
-    onward_pending: bool,
     failed: Option<RunError>,
 }
 
@@ -78,9 +74,6 @@ impl Inbound {
             ..rc.wake.clone()
         };
         let agent = Ringer::open_here(&wake, &node, wake::AGENT)?;
-        let onward = (hosts.here == 0)
-            .then(|| common::services::relay().publisher(&node, &rc.limits))
-            .transpose()?;
         Ok(Inbound {
             node,
             s: rc.scenario,
@@ -89,8 +82,6 @@ impl Inbound {
             wake,
             bells: HashMap::new(),
             agent,
-            onward,
-            onward_pending: false,
             failed: None,
         })
     }
@@ -132,24 +123,14 @@ impl Inbound {
                     d.deliver(msg)?;
                 }
                 Some(Slot::Rings { opener, counters }) => {
-                    let at = (self.here, from);
-                    match open_ring(opener, counters, msg, &self.s, at) {
-                        Some((RingTo::Here(target), note)) => {
-                            ring(&mut self.bells, (&self.wake, &self.node), &target, &note)?;
-                        }
-                        Some((RingTo::Onward, note)) => {
-                            send_on(self.onward.as_ref(), &note)?;
-                            self.onward_pending = true;
-                        }
-                        None => {}
-                    }
+                    let Some((target, note)) = open_ring(opener, counters, msg, &self.s, self.here)
+                    else {
+                        continue;
+                    };
+                    ring(&mut self.bells, (&self.wake, &self.node), &target, &note)?;
                 }
                 None => origin.unrouted.dropped_unknown_robot += 1,
             }
-        }
-        if self.onward_pending {
-            self.onward_pending = false;
-            self.agent.ring(wake::source::RELAY)?;
         }
         Ok(())
     }
@@ -227,8 +208,8 @@ fn open_ring(
     counters: &mut Counters,
     msg: &[u8],
     s: &FleetScenario,
-    at: (usize, usize),
-) -> Option<(RingTo, RingNote)> {
+    here: usize,
+) -> Option<(String, RingNote)> {
     let note: RingNote = match opener.open(msg) {
         Ok(n) => n,
         Err(e) => {
@@ -237,27 +218,12 @@ fn open_ring(
             return None;
         }
     };
-    let Some(target) = links::ring_target(&note, s, at) else {
+    let Some(target) = links::ring_target(&note, s, here) else {
         counters.dropped_unknown_robot += 1;
         return None;
     };
     counters.forwarded += 1;
     Some((target, note))
-}
-
-/// Hands a ring for a third host to this agent's sending side, as a process of this host would;
-/// what it wakes for has been delivered here already, so it goes on in the same bundle.
-fn send_on(
-    onward: Option<&iceoryx2::port::publisher::Publisher<ipc::Svc, RingNote, ()>>,
-    note: &RingNote,
-) -> Result<(), RunError> {
-    let Some(onward) = onward else {
-        return Ok(());
-    };
-    ipc::ctx(onward.send_copy(*note), || {
-        format!("agent: sending a ring on, on {}", ipc::names::RELAY)
-    })?;
-    Ok(())
 }
 
 fn ring(

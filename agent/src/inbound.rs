@@ -4,7 +4,7 @@
 //! hand-over to another thread (measured: that hand-over was a wake-up per bundle on the path).
 
 use crate::control::Cuts;
-use crate::links::{self, Hosts, Route, Slot};
+use crate::links::{self, Hosts, RingTo, Route, Slot};
 use bridge::wire::next_in_bundle;
 use bridge::{Count, Counters};
 use common::ipc;
@@ -34,8 +34,12 @@ pub struct Inbound {
     origins: HashMap<usize, Origin>,
     wake: WakeCtx,
     bells: HashMap<String, Ringer>,
-    /// Woken when delivering fails, so that the agent stops.
+    /// Woken when delivering fails, so that the agent stops, and when a ring is to go on.
     agent: Ringer,
+    /// The first host's: rings from one host for a process of another, for this agent to send
+    /// on (`agent/rings`).
+    onward: Option<iceoryx2::port::publisher::Publisher<ipc::Svc, RingNote, ()>>,
+    onward_pending: bool,
     failed: Option<RunError>,
 }
 
@@ -74,6 +78,9 @@ impl Inbound {
             ..rc.wake.clone()
         };
         let agent = Ringer::open_here(&wake, &node, wake::AGENT)?;
+        let onward = (hosts.here == 0)
+            .then(|| common::services::relay().publisher(&node, &rc.limits))
+            .transpose()?;
         Ok(Inbound {
             node,
             s: rc.scenario,
@@ -82,6 +89,8 @@ impl Inbound {
             wake,
             bells: HashMap::new(),
             agent,
+            onward,
+            onward_pending: false,
             failed: None,
         })
     }
@@ -91,7 +100,10 @@ impl Inbound {
         if self.failed.is_some() {
             return false;
         }
-        match self.unbundle(from, bytes) {
+        match self
+            .unbundle(from, bytes)
+            .and_then(|()| self.wake_for_onward())
+        {
             Ok(()) => true,
             Err(e) => {
                 self.failed = Some(e);
@@ -123,14 +135,28 @@ impl Inbound {
                     d.deliver(msg)?;
                 }
                 Some(Slot::Rings { opener, counters }) => {
-                    let Some((target, note)) = open_ring(opener, counters, msg, &self.s, self.here)
-                    else {
-                        continue;
-                    };
-                    ring(&mut self.bells, (&self.wake, &self.node), &target, &note)?;
+                    let at = (self.here, from);
+                    match open_ring(opener, counters, msg, &self.s, at) {
+                        Some((RingTo::Here(target), note)) => {
+                            ring(&mut self.bells, (&self.wake, &self.node), &target, &note)?;
+                        }
+                        Some((RingTo::Onward, note)) => {
+                            send_on(self.onward.as_ref(), &note)?;
+                            self.onward_pending = true;
+                        }
+                        None => {}
+                    }
                 }
                 None => origin.unrouted.dropped_unknown_robot += 1,
             }
+        }
+        Ok(())
+    }
+
+    /// Wakes this agent's sending side once per bundle that had rings to send on.
+    fn wake_for_onward(&mut self) -> Result<(), RunError> {
+        if std::mem::take(&mut self.onward_pending) {
+            self.agent.ring(wake::source::RELAY)?;
         }
         Ok(())
     }
@@ -208,8 +234,8 @@ fn open_ring(
     counters: &mut Counters,
     msg: &[u8],
     s: &FleetScenario,
-    here: usize,
-) -> Option<(String, RingNote)> {
+    at: (usize, usize),
+) -> Option<(RingTo, RingNote)> {
     let note: RingNote = match opener.open(msg) {
         Ok(n) => n,
         Err(e) => {
@@ -218,12 +244,27 @@ fn open_ring(
             return None;
         }
     };
-    let Some(target) = links::ring_target(&note, s, here) else {
+    let Some(target) = links::ring_target(&note, s, at) else {
         counters.dropped_unknown_robot += 1;
         return None;
     };
     counters.forwarded += 1;
     Some((target, note))
+}
+
+/// Hands a ring for a third host to this agent's sending side, as a process of this host would;
+/// what it wakes for has been delivered here already, so it goes on in the same bundle.
+fn send_on(
+    onward: Option<&iceoryx2::port::publisher::Publisher<ipc::Svc, RingNote, ()>>,
+    note: &RingNote,
+) -> Result<(), RunError> {
+    let Some(onward) = onward else {
+        return Ok(());
+    };
+    ipc::ctx(onward.send_copy(*note), || {
+        format!("agent: sending a ring on, on {}", ipc::names::RELAY)
+    })?;
+    Ok(())
 }
 
 fn ring(

@@ -181,7 +181,7 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
             }
             notes.clear();
             ipc::drain(&relay, names::RELAY, |n| notes.push(n))?;
-            send(&mut outs, &notes, &mut dests, (&s, &cuts))?;
+            send(&mut outs, &notes, &mut dests, (&s, here, &cuts))?;
             if here == 0 {
                 tell_stalls(&mut dests, &session, &hosts, &mut stall_seq)?;
             }
@@ -330,7 +330,7 @@ fn send(
     outs: &mut [Out],
     notes: &[RingNote],
     dests: &mut [Dest],
-    (s, cuts): (&FleetScenario, &control::Cuts),
+    (s, here, cuts): (&FleetScenario, usize, &control::Cuts),
 ) -> Result<(), RunError> {
     for o in outs.iter_mut() {
         if let Some(d) = dests.iter_mut().find(|d| d.to == o.to) {
@@ -341,7 +341,8 @@ fn send(
         }
     }
     for n in notes {
-        let to = if n.target == RingNote::STATION {
+        // Every other host exchanges with the first alone (`bridge::route`), which sends on.
+        let to = if n.target == RingNote::STATION || here != 0 {
             Some(0)
         } else {
             s.host_index_of(common::id::ProcessId::of_member_index(n.target as usize))

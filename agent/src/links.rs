@@ -103,6 +103,7 @@ pub fn route_of(header: &Header, msg: &[u8]) -> Option<Route> {
         }
         k if k == Command::KIND => Route::Service(Service::Cmd(robot::<Command>(body)?)),
         k if k == common::messages::LeaderState::KIND => Route::Service(Service::LeaderState),
+        k if k == common::messages::Mission::KIND => Route::Service(Service::Mission),
         k if k == RingNote::KIND => Route::Ring,
         bridge::wire::FLEET_KIND => Route::Service(Service::Fleet),
         _ => return None,
@@ -146,13 +147,15 @@ pub struct Out {
     pub link: Box<dyn Collect>,
 }
 
-/// Poses and views before the leader's broadcast, commands in between: a reader woken by the
-/// broadcast finds what came with it already delivered.
+/// The mission first (a leader woken by its pose has its curve), poses and views before the
+/// leader's broadcast, commands in between: a reader woken by the broadcast finds what came
+/// with it already delivered.
 fn send_order(s: &Service) -> u8 {
     match s {
-        Service::Pose(_) | Service::Neighbours(_) => 0,
-        Service::Cmd(_) | Service::Fleet => 1,
-        Service::LeaderState => 2,
+        Service::Mission => 0,
+        Service::Pose(_) | Service::Neighbours(_) => 1,
+        Service::Cmd(_) | Service::Fleet => 2,
+        Service::LeaderState => 3,
     }
 }
 
@@ -197,6 +200,7 @@ fn collector(
         Service::Neighbours(r) => open(services::neighbours(r), node, lim, sealer),
         Service::Cmd(r) => open(services::cmd(r), node, lim, sealer),
         Service::LeaderState => open(services::leader_state(), node, lim, sealer),
+        Service::Mission => open(services::mission(), node, lim, sealer),
         Service::Fleet => Ok(Box::new(FleetCollector::open(node, lim, sealer)?)),
     }
 }
@@ -278,26 +282,40 @@ fn delivery(
         Service::Neighbours(r) => open(services::neighbours(r), node, lim, opener),
         Service::Cmd(r) => open(services::cmd(r), node, lim, opener),
         Service::LeaderState => open(services::leader_state(), node, lim, opener),
+        Service::Mission => open(services::mission(), node, lim, opener),
         Service::Fleet => Ok(Box::new(FleetDelivery::open(node, lim, opener)?)),
     }
 }
 
-/// The process a ring from another host may ring here: one of this host's, or the station on
-/// the first host.
+/// Where a ring from host `from` goes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RingTo {
+    /// A process of this host, by name.
+    Here(String),
+    /// A process of a third host: the first host sends it on (`route`'s star).
+    Onward,
+}
+
+/// Where a ring from host `from` may go: to one of this host's processes, or the station on the
+/// first host; at the first host also on to a process of a third host.
 pub fn ring_target<C>(
     n: &RingNote,
     s: &common::scenario::Scenario<C>,
-    here: usize,
-) -> Option<String> {
+    (here, from): (usize, usize),
+) -> Option<RingTo> {
     if n.target == RingNote::STATION {
-        return (here == 0).then(|| common::wake::STATION.to_string());
+        return (here == 0).then(|| RingTo::Here(common::wake::STATION.to_string()));
     }
     let i = n.target as usize;
     if i >= s.robot_count() + 2 {
         return None;
     }
     let p = common::id::ProcessId::of_member_index(i);
-    (s.host_index_of(p) == Some(here)).then(|| p.to_string())
+    match s.host_index_of(p)? {
+        h if h == here => Some(RingTo::Here(p.to_string())),
+        h if here == 0 && h != from => Some(RingTo::Onward),
+        _ => None,
+    }
 }
 
 /// `station/fleet` on the station's host, sealed into bundles: a slice, so not a `Collector`.

@@ -1,6 +1,12 @@
 //! Which bridged services cross between which hosts, from the scenario's `[[hosts]]`: a
 //! service crosses when one of its readers runs on another host than its single writer. Only
-//! the writer's host may send it, which is what the receiving side checks.
+//! the sending host may send it, which is what the receiving side checks.
+//!
+//! The hosts form a star around the first host, the station's, as robots around a base
+//! station's access point: every other host exchanges with the first alone. A service written
+//! off the first host for readers on a third (the leader's broadcast, when the leader runs on a
+//! robot of its own) goes to the first host, whose agent sends it on; so cutting a host's link
+//! at the first host cuts it off from every host (docs/hosts.md, "What runs where").
 
 use common::id::ProcessId;
 use common::scenario::Scenario;
@@ -18,6 +24,8 @@ pub enum Service {
     LeaderState,
     /// `station/fleet`: station → every process.
     Fleet,
+    /// `mission`: station → leader.
+    Mission,
 }
 
 impl Service {
@@ -30,6 +38,7 @@ impl Service {
             Service::Cmd(r) => services::cmd(r).name,
             Service::LeaderState => services::leader_state().name,
             Service::Fleet => common::ipc::names::FLEET.to_string(),
+            Service::Mission => services::mission().name,
         }
     }
 
@@ -37,13 +46,22 @@ impl Service {
     pub fn robot(self) -> Option<usize> {
         match self {
             Service::Pose(r) | Service::Neighbours(r) | Service::Cmd(r) => Some(r),
-            Service::LeaderState | Service::Fleet => None,
+            Service::LeaderState | Service::Fleet | Service::Mission => None,
         }
     }
 
     /// Its one writer (None: the station, on the first host), and its readers, in a fleet of
-    /// `n` followers.
-    pub fn ends(self, n: usize) -> (Option<ProcessId>, Vec<ProcessId>) {
+    /// `n` followers (None: the station's host, where the recorder and external clients read).
+    pub fn ends(self, n: usize) -> (Option<ProcessId>, Vec<Option<ProcessId>>) {
+        let (writer, readers) = self.processes(n);
+        let mut readers: Vec<Option<ProcessId>> = readers.into_iter().map(Some).collect();
+        if self == Service::LeaderState {
+            readers.push(None);
+        }
+        (writer, readers)
+    }
+
+    fn processes(self, n: usize) -> (Option<ProcessId>, Vec<ProcessId>) {
         match self {
             Service::Pose(r) | Service::Neighbours(r) => {
                 (Some(ProcessId::Tracker), vec![ProcessId::robot(r)])
@@ -60,6 +78,7 @@ impl Service {
                     .chain((0..=n).map(ProcessId::robot))
                     .collect(),
             ),
+            Service::Mission => (None, vec![ProcessId::Leader]),
         }
     }
 }
@@ -75,7 +94,7 @@ pub struct Crossing {
 
 /// Every bridged service of the fleet, crossing or not.
 pub fn services(n: usize) -> Vec<Service> {
-    let mut all = vec![Service::LeaderState, Service::Fleet];
+    let mut all = vec![Service::LeaderState, Service::Fleet, Service::Mission];
     for r in 0..=n {
         all.push(Service::Pose(r));
         if r > 0 {
@@ -86,7 +105,7 @@ pub fn services(n: usize) -> Vec<Service> {
     all
 }
 
-/// The services that cross hosts in `s`; none on one host.
+/// The services that cross hosts in `s`, each leg of the star once; none on one host.
 pub fn crossings<C>(s: &Scenario<C>) -> Vec<Crossing> {
     let n = s.follower_count();
     // One look-up table: a fleet has up to 4099 processes and three times as many services.
@@ -96,19 +115,39 @@ pub fn crossings<C>(s: &Scenario<C>) -> Vec<Crossing> {
         .enumerate()
         .flat_map(|(i, h)| h.processes.iter().map(move |&p| (p, i)))
         .collect();
-    let host = |p: ProcessId| placed.get(&p).copied();
-    services(n)
-        .into_iter()
-        .filter_map(|service| {
-            let (writer, readers) = service.ends(n);
-            let from = writer.map_or(Some(0), host)?;
-            let mut to: Vec<usize> = readers.into_iter().filter_map(host).collect();
-            to.sort_unstable();
-            to.dedup();
-            to.retain(|&h| h != from);
-            (!to.is_empty()).then_some(Crossing { service, from, to })
-        })
-        .collect()
+    let host = |p: Option<ProcessId>| p.map_or(Some(0), |p| placed.get(&p).copied());
+    let mut out = vec![];
+    for service in services(n) {
+        let (writer, readers) = service.ends(n);
+        let Some(from) = host(writer) else {
+            continue;
+        };
+        let mut to: Vec<usize> = readers.into_iter().filter_map(host).collect();
+        to.sort_unstable();
+        to.dedup();
+        to.retain(|&h| h != from);
+        if to.is_empty() {
+            continue;
+        }
+        if from == 0 {
+            out.push(Crossing { service, from, to });
+            continue;
+        }
+        out.push(Crossing {
+            service,
+            from,
+            to: vec![0],
+        });
+        let onward: Vec<usize> = to.into_iter().filter(|&h| h != 0).collect();
+        if !onward.is_empty() {
+            out.push(Crossing {
+                service,
+                from: 0,
+                to: onward,
+            });
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -167,5 +206,37 @@ mod tests {
         assert_eq!(of(Service::Fleet), fleet);
         assert_eq!(c.len(), 8, "{c:?}");
         assert_eq!(Service::Cmd(3).name(), "robot/3/cmd");
+    }
+
+    /// The leader on a robot of its own (host 1), followers on it and on host 2: its broadcast
+    /// goes to the first host only, which sends it on to host 2; its mission, pose and command
+    /// go between it and the first host; no leg joins two hosts but the first.
+    #[test]
+    fn a_leader_off_the_first_host_reaches_a_third_through_the_first() {
+        let s = scenario(
+            "[followers]\ncount = 2\n[[hosts]]\nname = \"base\"\nprocesses = [\"plant\"]\n[[hosts]]\nname = \"bot\"\nprocesses = [\"leader\", \"follower-1\"]\n[[hosts]]\nname = \"shelf\"\nprocesses = [\"follower-2\"]\n",
+        );
+        let c = crossings(&s);
+        let legs = |service| -> Vec<(usize, Vec<usize>)> {
+            c.iter()
+                .filter(|x| x.service == service)
+                .map(|x| (x.from, x.to.clone()))
+                .collect()
+        };
+        assert_eq!(
+            legs(Service::LeaderState),
+            [(1, vec![0]), (0, vec![2])],
+            "{c:?}"
+        );
+        assert_eq!(legs(Service::Mission), [(0, vec![1])]);
+        assert_eq!(legs(Service::Pose(0)), [(0, vec![1])]);
+        assert_eq!(legs(Service::Cmd(0)), [(1, vec![0])]);
+        assert_eq!(legs(Service::Fleet), [(0, vec![1, 2])]);
+        assert_eq!(legs(Service::Cmd(2)), [(2, vec![0])]);
+        assert!(
+            c.iter().all(|x| x.from == 0 || x.to == [0]),
+            "a leg between two hosts but the first: {c:?}"
+        );
+        assert_eq!(Service::Mission.name(), "mission");
     }
 }

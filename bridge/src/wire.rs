@@ -12,8 +12,8 @@
 
 use bytemuck::{Pod, Zeroable};
 use common::messages::{
-    all_finite, liveness, Command, ExecOrder, FleetHeader, LeaderState, Neighbours, Pose,
-    ProcessEntry, ProcessReport, RingNote, MAX_NEIGHBOURS,
+    all_finite, curve_kind, liveness, Command, ExecOrder, FleetHeader, LeaderState, Mission,
+    Neighbours, Pose, ProcessEntry, ProcessReport, RingNote, MAX_NEIGHBOURS,
 };
 use hmac::{Hmac, Mac};
 use iceoryx2::prelude::ZeroCopySend;
@@ -25,7 +25,7 @@ pub const MAGIC: u32 = u32::from_le_bytes(*b"RLZB");
 
 /// The bridge protocol's version: bump it with any change of the header, of a bridged message's
 /// layout or of the tag.
-pub const VERSION: u16 = 3;
+pub const VERSION: u16 = 4;
 
 pub const TAG_LEN: usize = 16;
 
@@ -136,6 +136,32 @@ impl Wire for RingNote {
             return Err(DecodeError::Ring {
                 id: self.source,
                 urgent: self.urgent,
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Wire for Mission {
+    const KIND: u16 = 9;
+    const NAME: &'static str = "Mission";
+    fn finite(&self) -> bool {
+        all_finite(&[
+            self.center,
+            self.semi_axes,
+            [self.k, self.b],
+            [self.omega, 0.0],
+        ])
+    }
+    fn robot(&self) -> Option<u32> {
+        None
+    }
+    fn check_fields(&self) -> Result<(), DecodeError> {
+        if self.kind > curve_kind::ELLIPSE {
+            return Err(DecodeError::Code {
+                name: Self::NAME,
+                field: "kind",
+                value: self.kind,
             });
         }
         Ok(())
@@ -851,6 +877,39 @@ mod tests {
             ..leader
         };
         assert!(o.open::<LeaderState>(&s.seal(&bad)).is_err());
+    }
+
+    #[test]
+    fn a_mission_with_a_nan_or_an_unknown_curve_is_refused() {
+        let key = HostKey::from_bytes([5; 32]);
+        let s = Sealer::new(0, key.clone(), "k");
+        let o = Opener::new(0, key, "k", 4, None);
+        let m = Mission {
+            semi_axes: [200.0, 200.0],
+            k: 5e-5,
+            b: 5.0,
+            omega: 20.0,
+            kind: curve_kind::ELLIPSE,
+            ..Mission::default()
+        };
+        assert_eq!(o.open::<Mission>(&s.seal(&m)), Ok(m));
+        let nan = Mission {
+            omega: f64::NAN,
+            ..m
+        };
+        assert_eq!(
+            o.open::<Mission>(&s.seal(&nan)),
+            Err(DecodeError::NonFinite { name: "Mission" })
+        );
+        let unknown = Mission { kind: 2, ..m };
+        assert_eq!(
+            o.open::<Mission>(&s.seal(&unknown)),
+            Err(DecodeError::Code {
+                name: "Mission",
+                field: "kind",
+                value: 2
+            })
+        );
     }
 
     #[test]

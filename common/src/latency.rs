@@ -76,17 +76,17 @@ fn histogram() -> Option<Histogram<u64>> {
 pub struct HopRecorder {
     /// A process records one to three hops: a short list beats a map on the hot path.
     hops: Vec<(&'static str, Histogram<u64>)>,
-    /// Everything this process reads crossed hosts (a follower on another host than the
-    /// tracker's and the leader's).
-    crossing: bool,
+    /// The hops whose messages this process reads from another host (a follower off the
+    /// tracker's host reads its pose across, and off the leader's its broadcast).
+    bridged: Vec<&'static str>,
 }
 
 impl HopRecorder {
-    /// A recorder for a process whose every hop crosses hosts when `crossing`.
-    pub fn crossing(crossing: bool) -> Self {
+    /// A recorder for a process whose hops `bridged` cross hosts.
+    pub fn bridged(bridged: &[&'static str]) -> Self {
         HopRecorder {
             hops: vec![],
-            crossing,
+            bridged: bridged.to_vec(),
         }
     }
 
@@ -100,7 +100,7 @@ impl HopRecorder {
         if stamp_ns == 0 || stamp_ns > now {
             return;
         }
-        let hop = across(hop, self.crossing);
+        let hop = across(hop, self.bridged.contains(&hop));
         let at = match self
             .hops
             .iter()
@@ -253,9 +253,9 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("rl-lat-bridged-{}", std::process::id()));
         let now = 1_000_000_000;
         // A follower on another host: 200 µs; one on the tracker's host: 10 µs, twice.
-        let mut remote = HopRecorder::crossing(true);
+        let mut remote = HopRecorder::bridged(&["tracker_to_robot"]);
         remote.record_at("tracker_to_robot", now - 200_000, now);
-        let mut local = HopRecorder::crossing(false);
+        let mut local = HopRecorder::bridged(&["leader_to_follower"]);
         local.record_at("tracker_to_robot", now - 10_000, now);
         local.record_at("tracker_to_robot", now - 10_000, now);
         // The plant: one command bridged, the leader's not.

@@ -381,7 +381,9 @@ pub mod curve_kind {
 }
 
 /// The mission from the station to the leader alone (Assumption 1), on `mission`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable,
+)]
 #[repr(C)]
 #[type_name("Mission")]
 pub struct Mission {

@@ -310,6 +310,21 @@ impl RunContext {
         Self::with_scenario(run_dir, host, scenario)
     }
 
+    /// The hops a robot of this host reads from another host: its pose off the tracker's host,
+    /// the leader's broadcast off the leader's (`latency::across`).
+    pub fn bridged_hops(&self) -> Vec<&'static str> {
+        use crate::id::ProcessId;
+        let away = |p| self.scenario.host_index_of(p).unwrap_or(0) != self.host;
+        [
+            (ProcessId::Tracker, "tracker_to_robot"),
+            (ProcessId::Leader, "leader_to_follower"),
+        ]
+        .into_iter()
+        .filter(|&(p, _)| away(p))
+        .map(|(_, hop)| hop)
+        .collect()
+    }
+
     fn with_scenario(
         run_dir: &Path,
         host: usize,

@@ -238,8 +238,7 @@ pub fn run(run_dir: &Path, id: usize) -> Result<(), RunError> {
     let node = ipc::create_node(&rc.config, &name)?;
     let ports = Ports::open(&rc, &node, id)?;
     let mut fleet = ipc::FleetView::open(&node, &rc.limits, s.robot_count())?;
-    // The tracker and the leader run on the first host: off it, every input crossed hosts.
-    let mut hops = common::latency::HopRecorder::crossing(rc.host != 0);
+    let mut hops = common::latency::HopRecorder::bridged(&rc.bridged_hops());
     wake::with_waker(&rc.wake, &node, &name, |waker| {
         wake::announce_ready(&rc.wake, &node, ipc::ready_id_of_robot(id))?;
         let mut matcher = FrameMatcher::default();

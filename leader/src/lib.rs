@@ -63,7 +63,7 @@ pub fn run(run_dir: &Path) -> Result<(), RunError> {
         .map(|i| Ringer::open(&rc.wake, &node, &ipc::robot_name(i)))
         .collect::<Result<Vec<_>, _>>()?;
 
-    let mut hops = common::latency::HopRecorder::default();
+    let mut hops = common::latency::HopRecorder::bridged(&rc.bridged_hops());
     wake::with_waker(&rc.wake, &node, "leader", |waker| {
         wake::announce_ready(&rc.wake, &node, ipc::ready_id_of_robot(0))?;
         let mut rang = Rang::default();

@@ -161,17 +161,18 @@ fn open_run(opts: &RunOptions) -> Result<(Scenario, PathBuf), RunError> {
     Ok((s, run_dir))
 }
 
-/// The first host runs the station, and for now the plant, the tracker and the leader with it
-/// (docs/hosts.md, "What runs where"): the lockstep handshakes between them stay on one host.
+/// The first host runs the station, and with it the plant and the tracker (docs/hosts.md,
+/// "What runs where"): the lockstep handshakes between them stay on one host. The leader and
+/// the followers may run anywhere.
 fn check_hosts(s: &Scenario) -> Result<(), RunError> {
     use common::id::ProcessId;
     let first = &s.station_host().name;
-    for p in [ProcessId::Plant, ProcessId::Tracker, ProcessId::Leader] {
+    for p in [ProcessId::Plant, ProcessId::Tracker] {
         if s.host_index_of(p) != Some(0) {
             return Err(common::scenario::ScenarioError::Invalid {
                 field: "hosts".into(),
                 message: format!(
-                    "{p} runs on host {}; the plant, the tracker and the leader must run on the first host ({first}), the station's",
+                    "{p} runs on host {}; the plant and the tracker must run on the first host ({first}), the station's",
                     s.host_of(p).map_or("?", |h| h.name.as_str())
                 ),
             }

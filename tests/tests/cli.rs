@@ -26,7 +26,7 @@ fn refused(name: &str, scenario: &str, args: &[&str], expect: &[&str]) {
     );
 }
 
-/// For now the plant, the tracker and the leader run with the station on the first host
+/// The plant and the tracker run with the station on the first host
 /// (docs/hosts.md): a scenario that puts one elsewhere is refused, naming it.
 #[test]
 fn the_plant_on_another_host_than_the_station_is_refused() {

@@ -418,3 +418,102 @@ fn a_frozen_host_holds_nobody_else_in_lockstep() {
     }
     assert_clean(&run);
 }
+
+/// Contract: a partition of the leader's own host cuts it off from every host, the shelf's
+/// too, though the leader's broadcast for the shelf passes the first host (docs/hosts.md, "What
+/// runs where"). In lockstep, with the leader and followers 1–2 on `leader-bot` and followers
+/// 3–8 on `shelf`: the cut-off robots brake and come to rest; the shelf's followers, told by
+/// the station that the leader is cut off, hold and then brake themselves and come to rest,
+/// never marked down; not one broadcast reaches the shelf while the leader's host is cut; and
+/// after the heal every robot is commanded again within 5 s and the followers are back in the
+/// ring.
+#[test]
+fn a_partition_of_the_leaders_host_cuts_it_off_from_every_host() {
+    let dir = TestDir::new("host-faults-leader");
+    let run = dir.run_dir("run");
+    let mut text = set(
+        &preset("paper-simulation-leader-apart.toml"),
+        "",
+        "duration",
+        &format!("{DURATION:?}"),
+    );
+    text = set(&text, "summary", "settle_after", "5.0");
+    text = set(&text, "tracker", "rate_hz", "100");
+    text += &faults_toml(&[
+        (PARTITION, "host:leader-bot", "partition"),
+        (HEAL, "host:leader-bot", "heal"),
+    ]);
+    run_scenario(&dir.file("leader.toml", &text), &run, &[]).expect_success();
+    let s = scenario_of_run(&run);
+    let traj = trajectory(&run);
+    let ring = s.ring.r_inner..=s.ring.r_outer;
+    for st in steps(&traj, PARTITION + s.plant.command_timeout + 0.15, HEAL) {
+        for r in 0..=2 {
+            assert!(
+                st[r].status & BRAKING != 0 && st[r].status & PROCESS_DOWN != 0,
+                "robot {r} at {} s: status {:#x}, not braking and marked down",
+                st[0].t,
+                st[r].status
+            );
+        }
+        // The shelf's followers hold (the plant brakes them) until leader_timeout, then brake
+        // themselves: commanded, never down.
+        let holding = st[0].t < PARTITION + s.leader_timeout + 0.15;
+        for r in 3..=8 {
+            let not = if holding {
+                PROCESS_DOWN
+            } else {
+                BRAKING | PROCESS_DOWN
+            };
+            assert_eq!(st[r].status & not, 0, "follower-{r} at {} s", st[0].t);
+        }
+    }
+    let last = steps(&traj, PARTITION, HEAL)
+        .last()
+        .expect("steps in the outage");
+    for (r, row) in last.iter().enumerate() {
+        assert!(speed(row) < AT_REST, "robot {r} at {} cm/s", speed(row));
+    }
+    let commanded = |r: usize| {
+        steps(&traj, HEAL, DURATION)
+            .find(|st| st[r].status & (BRAKING | WAITING | PROCESS_DOWN) == 0)
+            .map(|st| st[0].t)
+    };
+    for r in 0..=8 {
+        let back = if r == 0 {
+            commanded(0)
+        } else {
+            back_in_ring(&traj, r, (HEAL, DURATION), &ring)
+        };
+        assert!(
+            back.is_some_and(|t| t - HEAL <= REJOIN_WITHIN),
+            "robot {r} back at {back:?}, heal at {HEAL} s"
+        );
+    }
+    // The first host sent every broadcast it took from the leader's host on to the shelf, and
+    // none passed while the link was cut: the leader, given no pose, broadcast nothing, and
+    // what the first host had for it was dropped.
+    let report = |host: &str| -> common::report::BridgeReport {
+        let path = run.join("bridge").join(format!("{host}.json"));
+        serde_json::from_str(&std::fs::read_to_string(&path).expect("a bridge report"))
+            .expect("a bridge report")
+    };
+    let (base, bot, shelf) = (report("base"), report("leader-bot"), report("shelf"));
+    let link = |r: &common::report::BridgeReport, service: &str, direction: &str, peer: &str| {
+        r.links
+            .iter()
+            .find(|l| l.service == service && l.direction == direction && l.peer == peer)
+            .map_or(Default::default(), |l| l.counters)
+    };
+    let sent = link(&bot, "leader/state", "out", "base").forwarded;
+    let flow = [
+        link(&base, "leader/state", "in", "leader-bot").forwarded,
+        link(&base, "leader/state", "out", "shelf").forwarded,
+        link(&shelf, "leader/state", "in", "base").forwarded,
+    ];
+    assert_eq!(flow, [sent; 3]);
+    // 22 s at 100 Hz, of which 5 s cut off.
+    assert!((1600..=1750).contains(&sent), "{sent} broadcasts");
+    assert!(link(&base, "bundle", "out", "leader-bot").dropped_cut > 0);
+    assert_clean(&run);
+}

@@ -2,7 +2,7 @@
 //! and its own agent, the hosts linked by Zenoh alone; checked from what the robots did and
 //! from what each agent carried.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use tests::*;
 
 /// The shipped three-host preset: paper-simulation.toml, then its `[[hosts]]`.
@@ -32,15 +32,39 @@ fn link<'a>(
         })
 }
 
+/// Runs `one` (one host) and `split` (the same over hosts) in `dir` and asserts that their
+/// trajectory.csv are byte-identical; returns the two run folders.
+fn same_trajectory(dir: &TestDir, one: &str, split: &str) -> (PathBuf, PathBuf) {
+    let (a, b) = (dir.run_dir("one"), dir.run_dir("split"));
+    run_scenario(&dir.file("one.toml", one), &a, &[]).expect_success();
+    run_scenario(&dir.file("split.toml", split), &b, &[]).expect_success();
+    let ta = std::fs::read(a.join("trajectory.csv")).expect("one host's trajectory");
+    let tb = std::fs::read(b.join("trajectory.csv")).expect("the split fleet's trajectory");
+    assert!(ta.len() > 1000);
+    assert!(ta == tb, "over hosts and on one host differ");
+    (a, b)
+}
+
+/// What a link refused, for any reason but a cut.
+fn refused(l: &common::report::BridgeLink) -> u64 {
+    let c = l.counters;
+    c.dropped_size + c.dropped_version + c.dropped_nan + c.dropped_unknown_robot + c.dropped_foreign
+}
+
 #[test]
-fn the_three_host_preset_is_paper_simulation_with_hosts() {
+fn the_host_presets_are_paper_simulation_with_hosts() {
     let base = preset("paper-simulation.toml");
-    let split = three_hosts();
-    assert!(
-        split.starts_with(&base),
-        "paper-simulation-3-hosts.toml must begin with paper-simulation.toml unchanged"
-    );
-    assert!(split[base.len()..].contains("[[hosts]]"));
+    for name in [
+        "paper-simulation-3-hosts.toml",
+        "paper-simulation-leader-apart.toml",
+    ] {
+        let split = preset(name);
+        assert!(
+            split.starts_with(&base),
+            "{name} must begin with paper-simulation.toml unchanged"
+        );
+        assert!(split[base.len()..].contains("[[hosts]]"), "{name}");
+    }
 }
 
 /// Contract: a lockstep run split over three hosts writes the same trajectory.csv, byte for
@@ -53,13 +77,7 @@ fn a_lockstep_fleet_across_three_hosts_is_byte_identical_to_one_host() {
     let one = set(&one, "summary", "settle_after", "10.0");
     let split = set(&three_hosts(), "", "duration", "20.0");
     let split = set(&split, "summary", "settle_after", "10.0");
-    let (a, b) = (dir.run_dir("one"), dir.run_dir("three"));
-    run_scenario(&dir.file("one.toml", &one), &a, &[]).expect_success();
-    run_scenario(&dir.file("three.toml", &split), &b, &[]).expect_success();
-    let ta = std::fs::read(a.join("trajectory.csv")).expect("one host's trajectory");
-    let tb = std::fs::read(b.join("trajectory.csv")).expect("three hosts' trajectory");
-    assert!(ta.len() > 1000);
-    assert!(ta == tb, "three hosts and one host differ");
+    let (a, b) = same_trajectory(&dir, &one, &split);
     let sum = summary(&b);
     let hosts: Vec<&str> = sum["hosts"]
         .as_array()
@@ -106,13 +124,7 @@ fn a_lockstep_fleet_across_three_hosts_is_byte_identical_to_one_host() {
             shelf.bundles_sent
         );
         for l in shelf.links.iter().chain(&base.links) {
-            let c = l.counters;
-            let refused = c.dropped_size
-                + c.dropped_version
-                + c.dropped_nan
-                + c.dropped_unknown_robot
-                + c.dropped_foreign;
-            assert_eq!(refused, 0, "{} refused messages: {l:?}", shelf.host);
+            assert_eq!(refused(l), 0, "{} refused messages: {l:?}", shelf.host);
         }
     }
     assert_clean(&a);
@@ -182,19 +194,72 @@ fn lockstep_faults_across_hosts_are_byte_identical_to_one_host() {
         (13.0, "leader", "restart"),
     ]);
     let split = format!("{one}\n{hosts}");
-    let (a, b) = (dir.run_dir("one"), dir.run_dir("three"));
-    run_scenario(&dir.file("one.toml", &one), &a, &[]).expect_success();
-    run_scenario(&dir.file("three.toml", &split), &b, &[]).expect_success();
-    let ta = std::fs::read(a.join("trajectory.csv")).expect("one host's trajectory");
-    let tb = std::fs::read(b.join("trajectory.csv")).expect("three hosts' trajectory");
-    assert!(
-        ta == tb,
-        "three hosts and one host differ under the same faults"
-    );
+    let (a, b) = same_trajectory(&dir, &one, &split);
     let faults = summary(&b)["faults"].as_array().map(Vec::len);
     assert_eq!(faults, Some(6));
     let shelf = bridge_report(&b, "shelf-a");
     assert!(link(&shelf, "station/fleet", "in").counters.forwarded >= 6);
+    assert_clean(&a);
+    assert_clean(&b);
+}
+
+/// Contract: the leader may run on a robot of its own. Over three hosts (base: plant and
+/// tracker; the leader's with two followers; a shelf with six) a lockstep run with the leader
+/// killed and restarted and a follower killed and restarted writes the same trajectory.csv as
+/// one host; the mission reached the leader's host at its start and at its restart; the
+/// leader's broadcast went to the first host only, which sent it on to the shelf, with the rings
+/// it wakes, and the recorder there had every one; its followers tell local broadcasts from
+/// bridged ones; nothing was refused.
+#[test]
+fn a_leader_on_a_host_of_its_own_is_byte_identical_to_one_host() {
+    let dir = TestDir::new("hosts-leader-apart");
+    let mut one = set(&preset("paper-simulation.toml"), "", "duration", "12.0");
+    one = set(&one, "summary", "settle_after", "6.0");
+    one = set(&one, "tracker", "rate_hz", "100");
+    one += &faults_toml(&[
+        (3.0, "leader", "kill"),
+        (5.0, "leader", "restart"),
+        (6.0, "follower-4", "kill"),
+        (8.0, "follower-4", "restart"),
+    ]);
+    let base = preset("paper-simulation.toml");
+    let hosts = preset("paper-simulation-leader-apart.toml")[base.len()..].to_string();
+    // The recorder runs with the station: the leader's broadcast must reach the first host.
+    let split = set(&format!("{one}{hosts}"), "record", "mcap", "true");
+    let (a, b) = same_trajectory(&dir, &one, &split);
+    let (base, bot, shelf) = (
+        bridge_report(&b, "base"),
+        bridge_report(&b, "leader-bot"),
+        bridge_report(&b, "shelf"),
+    );
+    assert_eq!(link(&bot, "mission", "in").counters.forwarded, 2);
+    let sent = link(&bot, "leader/state", "out").counters.forwarded;
+    let at_base = link(&base, "leader/state", "in").counters.forwarded;
+    let onward = link(&base, "leader/state", "out").counters.forwarded;
+    let at_shelf = link(&shelf, "leader/state", "in").counters.forwarded;
+    // 12 s at 100 Hz, less the two seconds the leader was dead.
+    assert!(sent > 900 && sent < 1100, "{sent} broadcasts");
+    assert_eq!((at_base, onward, at_shelf), (sent, sent, sent));
+    let recorded = summary(&b)["recording"]["received"]["leader_state"].as_u64();
+    assert_eq!(recorded, Some(sent), "the recorder's leader/state");
+    assert!(
+        !shelf.links.iter().any(|l| l.peer == "leader-bot"),
+        "the shelf exchanged with the leader's host directly: {:?}",
+        shelf.links
+    );
+    for r in [&base, &bot, &shelf] {
+        for l in &r.links {
+            assert_eq!(refused(l), 0, "{} refused messages: {l:?}", r.host);
+        }
+    }
+    let latency = &summary(&b)["latency"];
+    let count = |hop: &str| latency[hop]["count"].as_u64().unwrap_or(0);
+    assert!(count("leader_to_follower.local") > 0, "{latency}");
+    assert!(count("leader_to_follower.bridged") > 0, "{latency}");
+    assert_eq!(
+        count("leader_to_follower.local") + count("leader_to_follower.bridged"),
+        count("leader_to_follower")
+    );
     assert_clean(&a);
     assert_clean(&b);
 }

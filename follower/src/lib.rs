@@ -173,6 +173,16 @@ impl FrameMatcher {
         self.last_answered = Some(frame);
     }
 
+    /// The oldest pose that came after the last answer and before `frame`: in lockstep every
+    /// frame is answered in turn, so one is a frame this follower will never answer.
+    pub fn skipped_before(&self, frame: u64) -> Option<u64> {
+        self.poses
+            .iter()
+            .map(|p| p.frame)
+            .filter(|&f| f < frame && self.last_answered.is_none_or(|a| f > a))
+            .min()
+    }
+
     /// The newest unanswered frame for which pose and broadcast are both here.
     pub fn ready(&mut self) -> Option<(Pose, LeaderState, Option<Neighbours>)> {
         let l = self.leader?;
@@ -313,13 +323,26 @@ fn answer(
     leader_running: bool,
     s: &common::scenario::FleetScenario,
 ) -> Result<(), RunError> {
+    let lockstep = s.clock == ClockMode::Lockstep;
+    let skipped = matcher
+        .leader_frame()
+        .and_then(|f| matcher.skipped_before(f).map(|k| (k, f)));
     if let Some((p, l, v)) = matcher.ready() {
+        if let Some((frame, answered)) = skipped.filter(|_| lockstep) {
+            // Lockstep answers every frame; a gap means the broadcast of `frame` never came
+            // (or came after a newer one), and the plant timed this robot out there.
+            tracing::warn!(
+                robot = me.id,
+                frame,
+                answered,
+                "frame never answered: no broadcast of it was here before a newer one"
+            );
+        }
         return ports.send(me.step(&p, &l, v.as_ref()));
     }
     let Some((p, age)) = matcher.unanswered() else {
         return Ok(());
     };
-    let lockstep = s.clock == ClockMode::Lockstep;
     match on_silence(lockstep && leader_running, lockstep, age, s.leader_timeout) {
         Silence::Wait => Ok(()),
         Silence::Hold => {
@@ -394,6 +417,28 @@ mod tests {
             ..Default::default()
         });
         assert_eq!(m.ready().map(|r| r.0.frame), Some(2));
+    }
+
+    #[test]
+    fn a_frame_left_behind_by_a_newer_broadcast_is_named() {
+        let mut m = FrameMatcher::default();
+        let pose = |frame| Pose {
+            frame,
+            valid: 1,
+            ..Default::default()
+        };
+        m.pose(pose(0));
+        m.pose(pose(1));
+        m.leader(LeaderState {
+            frame: 1,
+            valid: 1,
+            ..Default::default()
+        });
+        assert_eq!(m.skipped_before(1), Some(0), "frame 0 had no broadcast");
+        assert_eq!(m.ready().map(|r| r.0.frame), Some(1));
+        m.pose(pose(2));
+        assert_eq!(m.skipped_before(2), None, "answered in turn");
+        assert_eq!(m.skipped_before(3), Some(2));
     }
 
     #[test]

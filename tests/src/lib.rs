@@ -159,6 +159,42 @@ impl Ran {
     }
 }
 
+/// Every WARN and ERROR line of a run's process logs, named by log: what a failed comparison
+/// prints, so that a CI log alone says which process saw what.
+pub fn warnings(run_dir: &Path) -> String {
+    let mut out = String::new();
+    let Ok(rd) = std::fs::read_dir(run_dir.join("logs")) else {
+        return out;
+    };
+    let mut logs: Vec<PathBuf> = rd.flatten().map(|e| e.path()).collect();
+    logs.sort();
+    for log in logs {
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        let name = log.file_name().map(|n| n.to_string_lossy().to_string());
+        for l in text
+            .lines()
+            .filter(|l| l.contains(" WARN ") || l.contains(" ERROR "))
+            .take(20)
+        {
+            out += &format!("{}: {l}\n", name.as_deref().unwrap_or("?"));
+        }
+    }
+    out
+}
+
+/// The first line where two texts differ, with its number, or None when they are equal.
+pub fn first_difference(a: &str, b: &str) -> Option<String> {
+    let (mut la, mut lb) = (a.lines(), b.lines());
+    for n in 1.. {
+        match (la.next(), lb.next()) {
+            (None, None) => return None,
+            (x, y) if x == y => continue,
+            (x, y) => return Some(format!("line {n}:\n  {x:?}\n  {y:?}")),
+        }
+    }
+    None
+}
+
 pub fn run_cmd(mut c: Command, run_dir: Option<&Path>) -> Ran {
     let cmd = format!("{c:?}");
     let out = c.output().expect("start ringleader");

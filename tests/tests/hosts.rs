@@ -38,10 +38,16 @@ fn same_trajectory(dir: &TestDir, one: &str, split: &str) -> (PathBuf, PathBuf) 
     let (a, b) = (dir.run_dir("one"), dir.run_dir("split"));
     run_scenario(&dir.file("one.toml", one), &a, &[]).expect_success();
     run_scenario(&dir.file("split.toml", split), &b, &[]).expect_success();
-    let ta = std::fs::read(a.join("trajectory.csv")).expect("one host's trajectory");
-    let tb = std::fs::read(b.join("trajectory.csv")).expect("the split fleet's trajectory");
+    let ta = std::fs::read_to_string(a.join("trajectory.csv")).expect("one host's trajectory");
+    let tb = std::fs::read_to_string(b.join("trajectory.csv")).expect("the split's trajectory");
     assert!(ta.len() > 1000);
-    assert!(ta == tb, "over hosts and on one host differ");
+    if let Some(d) = first_difference(&ta, &tb) {
+        panic!(
+            "over hosts and on one host differ at {d}\n--- one host\n{}--- over hosts\n{}",
+            warnings(&a),
+            warnings(&b)
+        );
+    }
     (a, b)
 }
 

@@ -159,10 +159,9 @@ impl Domain {
         }
         report.root_files_removed = self.root_files().len();
         let _ = std::fs::remove_dir_all(&self.root);
-        // Leave /tmp/ringleader itself when other runs use it.
-        if let Some(parent) = self.root.parent() {
-            let _ = std::fs::remove_dir(parent);
-        }
+        // The folder above the root (/tmp/ringleader) stays, even empty: removed, it was gone
+        // for a run that was creating its root in it at that moment, and that run's first node
+        // failed (found in CI, two tests in parallel).
         report.shm_files_left = self.shm_files().len();
         report.root_left = self.root.exists();
         report

@@ -33,17 +33,10 @@ impl Drop for Claim {
     }
 }
 
+/// Removes the claim only: the claims folder stays, so that a station creating its claim there
+/// at the same moment never finds the folder gone between creating and locking it.
 fn remove_claim(path: &std::path::Path) {
     let _ = std::fs::remove_file(path);
-    // Leave the folders when other runs use them.
-    if let Some(dir) = path.parent() {
-        let _ = std::fs::remove_dir(dir);
-        if let Some(up) = dir.parent() {
-            if up == std::path::Path::new("/tmp/ringleader") {
-                let _ = std::fs::remove_dir(up);
-            }
-        }
-    }
 }
 
 /// CPUs the runs alive now have claimed, one entry per run and CPU.

@@ -161,7 +161,8 @@ fn two_runs_at_once_take_different_cpus() {
     let cpu_of = |run: &Path| processes(run)[0]["cpus"].as_str().map(String::from);
     let (x, y) = (cpu_of(&a), cpu_of(&b));
     assert!(x.is_some() && x != y, "both runs on {x:?}");
-    assert!(!claims.exists(), "the claims are left behind");
+    let left = std::fs::read_dir(&claims).map_or(0, |d| d.count());
+    assert_eq!(left, 0, "claims left behind in {}", claims.display());
     assert_clean(&a);
     assert_clean(&b);
 }

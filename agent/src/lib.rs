@@ -332,9 +332,16 @@ fn send(
     dests: &mut [Dest],
     (s, here, cuts): (&FleetScenario, usize, &control::Cuts),
 ) -> Result<(), RunError> {
+    // Collected in the reverse of the sending order, which is the order they were written in:
+    // once a message is collected, every one written before it is in its queue and is
+    // collected in this pass too, so no bundle carries a message ahead of its predecessors.
+    for o in outs.iter_mut().rev() {
+        o.pending.clear();
+        o.link.collect(&mut o.pending)?;
+    }
     for o in outs.iter_mut() {
         if let Some(d) = dests.iter_mut().find(|d| d.to == o.to) {
-            o.link.collect(&mut d.buf)?;
+            d.buf.extend_from_slice(&o.pending);
             if d.buf.len() >= MAX_BUNDLE {
                 d.flush(cuts)?;
             }

@@ -145,17 +145,26 @@ pub struct Out {
     pub service: Service,
     pub to: usize,
     pub link: Box<dyn Collect>,
+    /// What the last pass collected, before it goes into the bundle in sending order.
+    pub pending: Vec<u8>,
 }
 
-/// The mission first (a leader woken by its pose has its curve), poses and views before the
-/// leader's broadcast, commands in between: a reader woken by the broadcast finds what came
-/// with it already delivered.
+/// The order the writers publish in, which is the order the agent delivers in: the station's
+/// mission and `station/fleet` before the frame; the tracker's views, then the followers'
+/// poses, then the leader's; the leader's broadcast, computed from its pose; the commands,
+/// computed from the broadcast. So a process that reads a message on another host, woken or
+/// not, finds there every message its writer published before it, as on one host (found with
+/// the leader on a host of its own: with its pose sent first, one follower there answered
+/// without its view and one was never woken for its pose; docs/hosts.md, "Bundles").
 fn send_order(s: &Service) -> u8 {
     match s {
         Service::Mission => 0,
-        Service::Pose(_) | Service::Neighbours(_) => 1,
-        Service::Cmd(_) | Service::Fleet => 2,
-        Service::LeaderState => 3,
+        Service::Fleet => 1,
+        Service::Neighbours(_) => 2,
+        Service::Pose(r) if *r > 0 => 3,
+        Service::Pose(_) => 4,
+        Service::LeaderState => 5,
+        Service::Cmd(_) => 6,
     }
 }
 
@@ -174,6 +183,7 @@ pub fn outbounds(
                 service: c.service,
                 to,
                 link: collector(c.service, node, lim, sealer)?,
+                pending: vec![],
             });
         }
     }
@@ -402,5 +412,25 @@ impl Deliver for FleetDelivery {
     }
     fn counters(&self) -> Counters {
         self.counters
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn services_go_out_in_the_order_their_writers_publish_them() {
+        let before = |a: Service, b: Service| send_order(&a) < send_order(&b);
+        // The station's news comes before the frame it applies to.
+        assert!(before(Service::Mission, Service::Neighbours(1)));
+        assert!(before(Service::Fleet, Service::Neighbours(1)));
+        // The tracker: every view, then the followers' poses, then the leader's.
+        assert!(before(Service::Neighbours(8), Service::Pose(1)));
+        assert!(before(Service::Pose(8), Service::Pose(0)));
+        // The broadcast is computed from the leader's pose, the commands from the broadcast.
+        assert!(before(Service::Pose(0), Service::LeaderState));
+        assert!(before(Service::LeaderState, Service::Cmd(0)));
+        assert!(before(Service::LeaderState, Service::Cmd(1)));
     }
 }

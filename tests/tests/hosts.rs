@@ -362,9 +362,13 @@ fn a_foreign_zenoh_session_cannot_command_a_robot() {
         .expect("robot 1's commands come from shelf-a")
         .counters;
     assert_eq!(cmd.dropped_foreign, 100, "{cmd:?}");
-    // Nothing of it was delivered: the first host published exactly what shelf-a sent.
+    // Nothing of it was delivered: the first host published no more than shelf-a sent (in
+    // realtime the last commands may still be under way when the first host's agent stops).
     let sent = link(&bridge_report(&run, "shelf-a"), "robot/1/cmd", "out").counters;
-    assert_eq!(cmd.forwarded, sent.forwarded, "{cmd:?} against {sent:?}");
+    assert!(
+        cmd.forwarded <= sent.forwarded && cmd.forwarded > 0,
+        "{cmd:?} against {sent:?}"
+    );
     // shelf-a's agent carried out the station's orders and the probe, and counted the forgery.
     let orders = link(&bridge_report(&run, "shelf-a"), "exec", "in").counters;
     assert_eq!(orders.dropped_foreign, 1, "{orders:?}");

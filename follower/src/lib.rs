@@ -324,11 +324,13 @@ fn answer(
     s: &common::scenario::FleetScenario,
 ) -> Result<(), RunError> {
     let lockstep = s.clock == ClockMode::Lockstep;
-    let skipped = matcher
-        .leader_frame()
+    // Only lockstep answers every frame in turn; in realtime answering the newest is the rule.
+    let skipped = lockstep
+        .then(|| matcher.leader_frame())
+        .flatten()
         .and_then(|f| matcher.skipped_before(f).map(|k| (k, f)));
     if let Some((p, l, v)) = matcher.ready() {
-        if let Some((frame, answered)) = skipped.filter(|_| lockstep) {
+        if let Some((frame, answered)) = skipped {
             // Lockstep answers every frame; a gap means the broadcast of `frame` never came
             // (or came after a newer one), and the plant timed this robot out there.
             tracing::warn!(

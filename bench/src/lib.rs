@@ -556,11 +556,39 @@ impl Beside {
             let (receivers, rate) = (o.hosts - 1, o.camera_hz);
             // Long enough for any fleet; stopped when the fleet has ended.
             let limit = Duration::from_secs_f64(o.duration * 10.0 + 600.0);
+            let (warm, is_warm) = std::sync::mpsc::channel();
             beside.zenoh = Some(std::thread::spawn(move || {
-                bridge::latency::one_to_n_until(&endpoint, receivers, rate, &stop, limit)
+                // A receiver gone means the bench has given up waiting: nothing to tell.
+                let warm = move || {
+                    let _ = warm.send(());
+                };
+                bridge::latency::one_to_n_until(&endpoint, receivers, rate, (&stop, limit), warm)
             }));
+            beside.wait_until_sending(&is_warm)?;
         }
         Ok(beside)
+    }
+
+    /// Holds the fleet back until bare Zenoh is sending, so that it runs through all of the
+    /// plant's ticks: under load its sessions may take longer to warm than the fleet to start.
+    fn wait_until_sending(
+        &mut self,
+        is_warm: &std::sync::mpsc::Receiver<()>,
+    ) -> Result<(), RunError> {
+        use std::sync::mpsc::RecvTimeoutError;
+        match is_warm.recv_timeout(Duration::from_secs(60)) {
+            Ok(()) => Ok(()),
+            // The thread ended before it was warm: its error says why.
+            Err(RecvTimeoutError::Disconnected) => match self.shut_down() {
+                Some(Err(e)) => Err(e),
+                _ => Err(RunError::ChildFailed(
+                    "the bare Zenoh baseline beside the fleet ended before sending".into(),
+                )),
+            },
+            Err(RecvTimeoutError::Timeout) => Err(RunError::ChildFailed(
+                "the bare Zenoh baseline beside the fleet was not sending after 60 s".into(),
+            )),
+        }
     }
 
     /// Stops both and cuts what they measured to the fleet's ticks.

@@ -142,31 +142,34 @@ pub fn one_to_n(
 ) -> Result<OneToN, BridgeError> {
     let period = 1_000_000_000 / u64::from(rate_hz.max(1));
     let count = (duration.as_nanos() as u64 / period).max(1);
-    measure(endpoint, receivers, rate_hz, |k| k < count)?.whole()
+    measure(endpoint, receivers, rate_hz, || {}, |k| k < count)?.whole()
 }
 
 /// As [`one_to_n`], from when the sessions are warm until `stop` is set (or `limit` has
 /// passed): a baseline that runs beside something else, windowed afterwards
-/// ([`Series::within`]).
+/// ([`Series::within`]). `warm` is called once the sessions are warm, just before the first
+/// message is due, so that what it runs beside can wait to start until it is sending.
 pub fn one_to_n_until(
     endpoint: &EndPoint,
     receivers: usize,
     rate_hz: u32,
-    stop: &AtomicBool,
-    limit: Duration,
+    (stop, limit): (&AtomicBool, Duration),
+    warm: impl FnOnce(),
 ) -> Result<Series, BridgeError> {
     let period = 1_000_000_000 / u64::from(rate_hz.max(1));
     let count = (limit.as_nanos() as u64 / period).max(1);
-    measure(endpoint, receivers, rate_hz, |k| {
+    measure(endpoint, receivers, rate_hz, warm, |k| {
         k < count && !stop.load(Ordering::Relaxed)
     })
 }
 
-/// Publishes message k at its due time while `go_on(k)`, to `receivers` warmed-up sessions.
+/// Publishes message k at its due time while `go_on(k)`, to `receivers` warmed-up sessions,
+/// calling `warm` once they are warm.
 fn measure(
     endpoint: &EndPoint,
     receivers: usize,
     rate_hz: u32,
+    warm: impl FnOnce(),
     go_on: impl Fn(u64) -> bool,
 ) -> Result<Series, BridgeError> {
     let shared = std::sync::Arc::new(Shared {
@@ -204,6 +207,7 @@ fn measure(
     warm_up(&shared, &publisher)?;
     let period = 1_000_000_000 / u64::from(rate_hz.max(1));
     let first_due_ns = monotonic_ns() + period;
+    warm();
     let mut sent = 0;
     while go_on(sent) {
         sleep_until_ns(first_due_ns + sent * period);

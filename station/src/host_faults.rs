@@ -136,7 +136,8 @@ impl HostCondition {
     }
 
     /// The condition after `action`, and what it does, or why it cannot apply now.
-    /// `unplanned`: the link's own loss (a partition) or return (a heal).
+    /// `unplanned`: the link's own loss (a partition) or return (a heal), or the agent's death
+    /// (a kill, which ends the host as a planned one does).
     pub fn after(
         self,
         action: FaultAction,
@@ -145,7 +146,7 @@ impl HostCondition {
         if self.planned == HostState::Dead {
             return Err("the host was killed before");
         }
-        if !unplanned {
+        if !unplanned || action == FaultAction::Kill {
             let next = HostCondition {
                 planned: self.planned.after(action)?,
                 ..self
@@ -260,9 +261,25 @@ mod tests {
         assert_eq!(killed[1], Ok((false, true, Effect::Apply)));
         assert_eq!(killed[2], Err("the host was killed before"));
         assert_eq!(killed[3], Err("the host was killed before"));
+    }
+
+    #[test]
+    fn an_agents_death_kills_its_host_whatever_its_link() {
+        use Effect::Apply;
+        let dead = Err("the host was killed before");
+        // The agent exits while all is well, or after its link was seen to close.
         assert_eq!(
-            run(&[(Kill, true)]),
-            [Err("a link is lost or comes back, nothing else")]
+            run(&[(Kill, true), (Heal, true), (Kill, true)]),
+            [Ok((false, false, Apply)), dead, dead]
+        );
+        assert_eq!(
+            run(&[(Partition, true), (Kill, true), (Heal, true)]),
+            [Ok((false, true, Apply)), Ok((false, true, Apply)), dead]
+        );
+        // During a scheduled partition too, and nothing planned revives it.
+        assert_eq!(
+            run(&[(Partition, false), (Kill, true), (Heal, false)]),
+            [Ok((false, false, Apply)), Ok((false, false, Apply)), dead]
         );
     }
 }

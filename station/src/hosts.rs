@@ -232,16 +232,26 @@ impl Agents {
 
     /// An agent that has exited, as an error naming its host, its log and the error it gave.
     pub fn failed(&mut self, run_dir: &Path) -> Option<RunError> {
-        let i = self.fleet.poll().into_iter().next()?;
-        let m = &self.fleet.members[i];
+        let h = self.exited().into_iter().next()?;
+        Some(RunError::PeerLost(self.exit_of(h, run_dir)))
+    }
+
+    /// The hosts whose agents have exited since the last call (an agent's index is its host's).
+    pub fn exited(&mut self) -> Vec<usize> {
+        self.fleet.poll()
+    }
+
+    /// How host `h`'s agent ended: its exit, the error it gave and its log.
+    pub fn exit_of(&self, h: usize, run_dir: &Path) -> String {
+        let m = &self.fleet.members[h];
         let log = run_dir.join(format!("logs/{}.log", m.id));
         let said = last_error_in(&log).map_or(String::new(), |e| format!(": {e}"));
-        Some(RunError::PeerLost(format!(
+        format!(
             "{} exited ({}){said}; see {}",
             m.id,
             crate::describe(m.exit),
             log.display()
-        )))
+        )
     }
 
     /// Removes what dead nodes left in every host's domain (a restarted process must not trip

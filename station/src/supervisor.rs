@@ -454,6 +454,30 @@ impl State<'_, '_, '_> {
         Ok(())
     }
 
+    /// An agent that exited without the station asking. In realtime, that of a host but the
+    /// first is the host's death, as a process's exit is a fault: an unplanned kill of the host
+    /// (its robots brake; its processes went with their agent). The first host's agent carries
+    /// everything that crosses, and a lockstep frame would wait for the dead host's robots (as
+    /// for a remote host lost to a lockstep run): either ends the run, naming the agent.
+    fn observe_agents(&mut self, ports: &Ports) -> Result<(), RunError> {
+        let mut changed = false;
+        for h in self.agents.exited() {
+            let how = self.agents.exit_of(h, self.run_dir);
+            if h == 0 || self.s.clock == ClockMode::Lockstep {
+                return Err(RunError::PeerLost(how));
+            }
+            let name = &self.s.hosts[h].name;
+            tracing::warn!(host = %name, t = self.sim_t, "{how}: taken as the death of host {name}");
+            let target = FaultTarget::Host(h);
+            let why = (FaultOrigin::Unplanned, None);
+            changed |= self.apply_to(ports, target, FaultAction::Kill, why)?;
+        }
+        if changed {
+            self.publish_fleet(ports)?;
+        }
+        Ok(())
+    }
+
     /// The members that host `h` runs.
     fn members_of(&self, h: usize) -> Vec<usize> {
         (0..self.fleet.members.len())
@@ -474,9 +498,7 @@ impl State<'_, '_, '_> {
 
     /// A process that exited without the station asking: a fault too, unless it is the plant.
     fn observe_exits(&mut self, ports: &Ports) -> Result<(), RunError> {
-        if let Some(e) = self.agents.failed(self.run_dir) {
-            return Err(e);
-        }
+        self.observe_agents(ports)?;
         self.observe_links(ports)?;
         let exited = self.fleet.poll();
         let mut changed = false;

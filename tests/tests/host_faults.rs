@@ -339,6 +339,64 @@ fn a_scheduled_heal_while_a_host_is_frozen_waits_for_its_link() {
     assert_clean(&run);
 }
 
+/// Contract: in realtime an emulated host whose agent dies without the station asking (here
+/// SIGKILLed by hand, as a machine that loses its power) is that host's death, as a process's
+/// exit is a fault: the station reports an unplanned kill of it, its robots brake, are marked
+/// down and come to rest, the other shelf's are commanded at every step, the run ends in order
+/// and nothing of the dead host is left. Before, the run failed (exit 4). The link's close may
+/// reach the station a moment before the agent's exit: then an unplanned partition comes first.
+#[test]
+fn an_agent_that_dies_in_a_realtime_run_is_its_hosts_death() {
+    let dir = TestDir::new("host-agent-dies");
+    let run = dir.run_dir("dies");
+    let scenario = dir.file("dies.toml", &three_hosts(14.0, 1.0));
+    let station = spawn_run(&scenario, &run, &["--clock", "realtime"]);
+    wait_until_logged(&run, 4.0);
+    // SAFETY: signals a process of this test's own run.
+    unsafe { libc::kill(emulated_agent(&run, "shelf-a"), libc::SIGKILL) };
+    let out = station.wait_with_output().expect("the run ends");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let faults = host_faults(&run);
+    let kinds: Vec<_> = faults.iter().map(|f| (&*f.0, &*f.1, &*f.2)).collect();
+    let kill = ("shelf-a", "kill", "unplanned");
+    let closed = ("shelf-a", "partition", "unplanned");
+    assert!(kinds == [kill] || kinds == [closed, kill], "{faults:?}");
+    let killed = &faults[faults.len() - 1].3;
+    let at = killed["injected_at"].as_f64().unwrap_or(f64::NAN);
+    assert!((4.0..14.0).contains(&at), "killed at {at} s");
+    assert_eq!(
+        killed["robots"].as_array().map(Vec::len),
+        Some(4),
+        "{killed}"
+    );
+    assert!(killed["all_at_rest_at"].is_number(), "{killed}");
+    let s = scenario_of_run(&run);
+    let traj = trajectory(&run);
+    for st in steps(&traj, at + s.plant.command_timeout + 0.15, f64::INFINITY) {
+        for r in SHELF_A {
+            let down = BRAKING | PROCESS_DOWN;
+            assert_eq!(st[r].status & down, down, "follower-{r} at {} s", st[0].t);
+        }
+    }
+    for st in steps(&traj, at, f64::INFINITY) {
+        for r in SHELF_B {
+            let off = st[r].status & (BRAKING | WAITING | PROCESS_DOWN);
+            assert_eq!(off, 0, "follower-{r} of shelf-b at {} s", st[0].t);
+        }
+    }
+    let last = traj.steps.last().expect("logged steps");
+    for r in SHELF_A {
+        assert!(
+            speed(&last[r]) < AT_REST,
+            "follower-{r} at {} cm/s",
+            speed(&last[r])
+        );
+    }
+    assert!(!run.join("bridge/shelf-a.json").exists());
+    assert_clean(&run);
+}
+
 /// The pid of the agent of emulated host `host` of the run in `run`, found by its command line.
 fn emulated_agent(run: &Path, host: &str) -> i32 {
     let run = run.to_string_lossy();

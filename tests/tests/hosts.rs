@@ -490,7 +490,8 @@ fn agent_pid(run: &Path, host: &str) -> i32 {
         .unwrap_or_else(|| panic!("no agent of {host}: {:?}", processes_of(run)))
 }
 
-/// An agent killed during the run fails it, naming the agent, and every host is cleaned up.
+/// In lockstep an agent killed during the run fails it, naming the agent, and every host is
+/// cleaned up (in realtime it is its host's death: tests/host_faults.rs).
 #[test]
 fn a_killed_agent_fails_the_run_and_every_host_is_cleaned() {
     let dir = TestDir::new("hosts-agent-killed");

@@ -126,7 +126,7 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
     };
     let crossings = bridge::route::crossings(&s);
     let session = open_session(o)?;
-    let mut presence = presence::Presence::declare(&session, &hosts.run, &o.host)?;
+    let mut presence = presence::Presence::declare(&session, &hosts, &o.host)?;
     // Declared before the peers are awaited: once the first host's agent is ready, the station
     // can launch this host's processes.
     let launcher =
@@ -252,6 +252,7 @@ fn hosts_of(s: &FleetScenario, o: &AgentOptions) -> Result<Hosts, RunError> {
         keys,
         run: RunKeys::new(&id)?,
         robots: s.robot_count(),
+        clock: Default::default(),
     })
 }
 

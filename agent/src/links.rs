@@ -7,7 +7,8 @@
 use bridge::route::{Crossing, Service};
 use bridge::wire::{Header, HEADER_LEN};
 use bridge::{
-    BridgeError, Collector, Count, Counters, Delivery, HostKey, Opener, RunKeys, Sealer, Wire,
+    link::SimClock, BridgeError, Collector, Count, Counters, Delivery, HostKey, Opener, RunKeys,
+    Sealer, Wire,
 };
 use common::ipc::{Limits, Svc};
 use common::messages::{Command, FleetHeader, Neighbours, Pose, ProcessEntry, RingNote};
@@ -23,6 +24,8 @@ pub struct Hosts {
     pub keys: Vec<HostKey>,
     pub run: RunKeys,
     pub robots: usize,
+    /// The newest frame this agent carried: what its own observations are dated in.
+    pub clock: bridge::link::SimClock,
 }
 
 impl Hosts {
@@ -182,7 +185,7 @@ pub fn outbounds(
             out.push(Out {
                 service: c.service,
                 to,
-                link: collector(c.service, node, lim, sealer)?,
+                link: collector(c.service, node, lim, sealer, &hosts.clock)?,
                 pending: vec![],
             });
         }
@@ -196,21 +199,24 @@ fn collector(
     node: &Node<Svc>,
     lim: &Limits,
     sealer: Sealer,
+    clock: &SimClock,
 ) -> Result<Box<dyn Collect>, BridgeError> {
     fn open<T: Wire + Copy + 'static>(
         topic: Topic<T>,
-        node: &Node<Svc>,
-        lim: &Limits,
+        (node, lim): (&Node<Svc>, &Limits),
         sealer: Sealer,
+        clock: &SimClock,
     ) -> Result<Box<dyn Collect>, BridgeError> {
-        Ok(Box::new(Collector::open(node, lim, &topic, sealer)?))
+        let c = Collector::open(node, lim, &topic, sealer)?;
+        Ok(Box::new(c.with_clock(clock.clone())))
     }
+    let at = (node, lim);
     match service {
-        Service::Pose(r) => open(services::pose(r), node, lim, sealer),
-        Service::Neighbours(r) => open(services::neighbours(r), node, lim, sealer),
-        Service::Cmd(r) => open(services::cmd(r), node, lim, sealer),
-        Service::LeaderState => open(services::leader_state(), node, lim, sealer),
-        Service::Mission => open(services::mission(), node, lim, sealer),
+        Service::Pose(r) => open(services::pose(r), at, sealer, clock),
+        Service::Neighbours(r) => open(services::neighbours(r), at, sealer, clock),
+        Service::Cmd(r) => open(services::cmd(r), at, sealer, clock),
+        Service::LeaderState => open(services::leader_state(), at, sealer, clock),
+        Service::Mission => open(services::mission(), at, sealer, clock),
         Service::Fleet => Ok(Box::new(FleetCollector::open(node, lim, sealer)?)),
     }
 }
@@ -260,7 +266,7 @@ pub fn slots_from(
         let opener = hosts.opener(from, route)?;
         slots.insert(
             route,
-            Slot::Service(delivery(c.service, node, lim, opener)?),
+            Slot::Service(delivery(c.service, node, lim, opener, &hosts.clock)?),
         );
     }
     slots.insert(
@@ -278,21 +284,24 @@ fn delivery(
     node: &Node<Svc>,
     lim: &Limits,
     opener: Opener,
+    clock: &SimClock,
 ) -> Result<Box<dyn Deliver>, BridgeError> {
     fn open<T: Wire + Copy + 'static>(
         topic: Topic<T>,
-        node: &Node<Svc>,
-        lim: &Limits,
+        (node, lim): (&Node<Svc>, &Limits),
         opener: Opener,
+        clock: &SimClock,
     ) -> Result<Box<dyn Deliver>, BridgeError> {
-        Ok(Box::new(Delivery::open(node, lim, &topic, opener)?))
+        let d = Delivery::open(node, lim, &topic, opener)?;
+        Ok(Box::new(d.with_clock(clock.clone())))
     }
+    let at = (node, lim);
     match service {
-        Service::Pose(r) => open(services::pose(r), node, lim, opener),
-        Service::Neighbours(r) => open(services::neighbours(r), node, lim, opener),
-        Service::Cmd(r) => open(services::cmd(r), node, lim, opener),
-        Service::LeaderState => open(services::leader_state(), node, lim, opener),
-        Service::Mission => open(services::mission(), node, lim, opener),
+        Service::Pose(r) => open(services::pose(r), at, opener, clock),
+        Service::Neighbours(r) => open(services::neighbours(r), at, opener, clock),
+        Service::Cmd(r) => open(services::cmd(r), at, opener, clock),
+        Service::LeaderState => open(services::leader_state(), at, opener, clock),
+        Service::Mission => open(services::mission(), at, opener, clock),
         Service::Fleet => Ok(Box::new(FleetDelivery::open(node, lim, opener)?)),
     }
 }

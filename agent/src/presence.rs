@@ -8,7 +8,7 @@
 //! is finished before the first host's agent is asked to stop, and every one of its runs would
 //! otherwise report the link to each remote host closed at its end.
 
-use bridge::{zctx, BridgeError, RunKeys};
+use bridge::{zctx, BridgeError};
 use common::report::LinkEvent;
 use std::collections::HashSet;
 use std::sync::{Arc, Mutex};
@@ -29,9 +29,10 @@ pub struct Presence {
 impl Presence {
     pub fn declare(
         session: &zenoh::Session,
-        run: &RunKeys,
+        hosts: &crate::links::Hosts,
         here: &str,
     ) -> Result<Self, BridgeError> {
+        let run = &hosts.run;
         let token_key = run.service(&format!("agents/{here}"))?;
         let token = session.liveliness().declare_token(token_key.clone()).wait();
         let token = zctx(token, || {
@@ -49,6 +50,7 @@ impl Presence {
             })?;
         let events = Arc::new(Mutex::new(vec![]));
         let (seen, started, me) = (events.clone(), Instant::now(), here.to_string());
+        let clock = hosts.clock.clone();
         let watch = bridge::exec::watch_agents(session, run, move |peer, up| {
             // Once this agent is asked to stop the run is ending, and its peers go with it.
             if peer == me || common::ipc::termination_requested() {
@@ -68,6 +70,7 @@ impl Presence {
                     peer: peer.to_string(),
                     up,
                     at_s: started.elapsed().as_secs_f64(),
+                    t: clock.now(),
                 });
             }
         })?;

@@ -19,6 +19,36 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh::{Session, Wait};
 
+/// The simulated time of the newest frame a bridge carried, either way (from the poses'
+/// capture times): what an agent's own observations, such as a link closing, are dated in, so
+/// that they read on the run's clock whatever the host's wall clock says. Shared by every half
+/// of one agent; a relaxed store per pose.
+#[derive(Clone, Debug)]
+pub struct SimClock(std::sync::Arc<std::sync::atomic::AtomicU64>);
+
+impl Default for SimClock {
+    fn default() -> Self {
+        SimClock(std::sync::Arc::new(f64::NAN.to_bits().into()))
+    }
+}
+
+impl SimClock {
+    /// Notes a carried frame's time; an older one (a late message) leaves it as it is.
+    pub fn note(&self, t: f64) {
+        use std::sync::atomic::Ordering::Relaxed;
+        let _ = self.0.fetch_update(Relaxed, Relaxed, |now| {
+            let now = f64::from_bits(now);
+            (t.is_finite() && (now.is_nan() || t > now)).then_some(t.to_bits())
+        });
+    }
+
+    /// The newest frame's time so far; None before the first.
+    pub fn now(&self) -> Option<f64> {
+        let t = f64::from_bits(self.0.load(std::sync::atomic::Ordering::Relaxed));
+        t.is_finite().then_some(t)
+    }
+}
+
 /// What one half of a bridged service did: the report's own type, so the two cannot drift.
 pub type Counters = common::report::LinkCounters;
 
@@ -53,6 +83,7 @@ pub struct Collector<T: Wire + Copy + 'static> {
     subscriber: IoxSubscriber<Svc, T, ()>,
     sealer: Sealer,
     counters: Counters,
+    clock: Option<SimClock>,
 }
 
 impl<T: Wire + Copy + 'static> Collector<T> {
@@ -68,7 +99,16 @@ impl<T: Wire + Copy + 'static> Collector<T> {
             subscriber: topic.subscriber(node, limits)?,
             sealer,
             counters: Counters::default(),
+            clock: None,
         })
+    }
+
+    /// Notes the time of every frame it collects on `clock`.
+    pub fn with_clock(self, clock: SimClock) -> Self {
+        Collector {
+            clock: Some(clock),
+            ..self
+        }
     }
 
     /// Appends the oldest sample the subscriber holds, sealed, to `out`; false when none.
@@ -80,6 +120,7 @@ impl<T: Wire + Copy + 'static> Collector<T> {
             return Ok(false);
         };
         self.sealer.seal_into(sample.payload(), out);
+        note(&self.clock, sample.payload());
         self.counters.forwarded += 1;
         Ok(true)
     }
@@ -95,6 +136,12 @@ impl<T: Wire + Copy + 'static> Collector<T> {
 
     pub fn counters(&self) -> Counters {
         self.counters
+    }
+}
+
+fn note<T: Wire>(clock: &Option<SimClock>, msg: &T) {
+    if let (Some(c), Some(t)) = (clock, msg.sim_time()) {
+        c.note(t);
     }
 }
 
@@ -153,6 +200,7 @@ pub struct Delivery<T: Wire + Copy + 'static> {
     publisher: IoxPublisher<Svc, T, ()>,
     opener: Opener,
     counters: Counters,
+    clock: Option<SimClock>,
 }
 
 impl<T: Wire + Copy + 'static> Delivery<T> {
@@ -168,7 +216,16 @@ impl<T: Wire + Copy + 'static> Delivery<T> {
             publisher: topic.publisher(node, limits)?,
             opener,
             counters: Counters::default(),
+            clock: None,
         })
+    }
+
+    /// Notes the time of every frame it delivers on `clock`.
+    pub fn with_clock(self, clock: SimClock) -> Self {
+        Delivery {
+            clock: Some(clock),
+            ..self
+        }
     }
 
     /// Publishes the message in `bytes` if it passes every check, and returns it; counts it
@@ -179,6 +236,7 @@ impl<T: Wire + Copy + 'static> Delivery<T> {
                 common::ipc::ctx(self.publisher.send_copy(msg), || {
                     format!("sending on {}", self.name)
                 })?;
+                note(&self.clock, &msg);
                 self.counters.forwarded += 1;
                 Ok(Some(msg))
             }
@@ -306,5 +364,27 @@ pub fn wait_matched(publisher: &Publisher<'_>, timeout: Duration) -> Result<bool
             Some(_) if !left.is_zero() => continue,
             _ => return Ok(false),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SimClock;
+
+    #[test]
+    fn the_sim_clock_keeps_the_newest_frame_shared_by_its_clones() {
+        let clock = SimClock::default();
+        assert_eq!(clock.now(), None);
+        let other = clock.clone();
+        other.note(2.5);
+        assert_eq!(clock.now(), Some(2.5));
+        // A late message, or one that says nothing a time can be, leaves it as it is.
+        for t in [1.0, f64::NAN, f64::INFINITY] {
+            clock.note(t);
+            assert_eq!(clock.now(), Some(2.5), "after {t}");
+        }
+        clock.note(0.0);
+        other.note(2.501);
+        assert_eq!(clock.now(), Some(2.501));
     }
 }

@@ -63,6 +63,11 @@ pub trait Wire: Pod + ZeroCopySend + core::fmt::Debug {
     fn check_fields(&self) -> Result<(), DecodeError> {
         Ok(())
     }
+
+    /// The simulated time of the frame the message belongs to, for the messages that say.
+    fn sim_time(&self) -> Option<f64> {
+        None
+    }
 }
 
 impl Wire for Pose {
@@ -73,6 +78,9 @@ impl Wire for Pose {
     }
     fn robot(&self) -> Option<u32> {
         Some(self.robot)
+    }
+    fn sim_time(&self) -> Option<f64> {
+        Some(self.t_capture)
     }
 }
 

@@ -561,12 +561,17 @@ impl BridgeReport {
     }
 }
 
-/// A peer agent appeared (`up`) or its link closed, `at_s` wall seconds after this agent started.
+/// A peer agent appeared (`up`) or its link closed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct LinkEvent {
     pub peer: String,
     pub up: bool,
+    /// Wall seconds after this agent started.
     pub at_s: f64,
+    /// Simulated time, s: that of the newest frame this agent had carried then, either way
+    /// (None: it had carried none yet, as when its peers first appear).
+    #[serde(default)]
+    pub t: Option<f64>,
 }
 
 /// One bridged service between this host and `peer`, one way.

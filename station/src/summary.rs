@@ -725,7 +725,13 @@ fn hosts_line(out: &mut String, sum: &Summary) {
                 cut += &format!(", {full} bundles dropped that a peer did not take");
             }
             for e in h.links_closed() {
-                cut += &format!(", link to {} closed at {:.1} s", e.peer, e.at_s);
+                cut += &match e.t {
+                    Some(t) => format!(", link to {} closed at {t:.2} s", e.peer),
+                    None => format!(
+                        ", link to {} closed {:.1} s after the agent started",
+                        e.peer, e.at_s
+                    ),
+                };
             }
             format!(
                 "{} {sent} out in {} bundles, {got} in, {refused} refused{cut}",

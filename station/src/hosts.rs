@@ -144,6 +144,11 @@ impl Agents {
         remote.hand_over(r.wait, AGENT_TIMEOUT, &r.listen)
     }
 
+    /// Whether the hosts but the first are on other machines (`--agents remote`).
+    pub fn remote(&self) -> bool {
+        self.remote.is_some()
+    }
+
     /// Remote hosts that took the run and whose link is down now (cut off, or frozen).
     pub fn lost_hosts(&mut self) -> Vec<usize> {
         self.remote_line()
@@ -181,11 +186,10 @@ impl Agents {
     }
 
     /// The station's line to the agents, which launch the processes of their hosts; None on
-    /// one host. `on_exit` rings the station when an agent reports an exit. In a realtime run
-    /// over emulated hosts, their links are followed on the same session as remote hosts' are:
-    /// a host that takes none of its bundles, or whose agent's token goes, is cut off until it
-    /// is back (docs/hosts.md, "A frozen peer"). Not in lockstep: a run goes on without a
-    /// frozen emulated host's robots after one timeout.
+    /// one host. `on_exit` rings the station when an agent reports an exit. Over emulated
+    /// hosts, their links are followed on the same session as remote hosts' are: a host that
+    /// takes none of its bundles, or whose agent's token goes, is cut off until it is back
+    /// (docs/hosts.md, "A frozen peer").
     pub fn exec_client(
         &mut self,
         s: &Scenario,
@@ -205,7 +209,7 @@ impl Agents {
         let run = bridge::RunKeys::new(&Domain::of_run(run_dir)?.id())?;
         let ring = || common::doorbell::ring_own_bell(common::wake::source::CHILD);
         let client = bridge::exec::ExecClient::open(&self.endpoint, &run, &keys, ring)?;
-        if self.remote.is_none() && s.clock == common::scenario::ClockMode::Realtime {
+        if self.remote.is_none() {
             let names = keys.iter().map(|(n, _)| n.clone()).collect();
             let first = keys[0].1.clone();
             let w = crate::remote::LinkWatch::open(client.session(), &run, first, names)?;

@@ -213,11 +213,12 @@ pub fn host_fault_summaries(
             .map(|h| h.injected_at)
             .fold(s.duration, f64::min);
         let robots: Vec<ProcessId> = g.iter().map(|f| f.record.target).collect();
-        let latest = |at: fn(&FaultSummary) -> Option<f64>| {
+        let latest = |at: &dyn Fn(&FaultSummary) -> Option<f64>| {
             g.iter()
                 .map(|f| at(f))
                 .try_fold(f64::NEG_INFINITY, |m, t| t.map(|t| m.max(t)))
         };
+        let braking = |f: &FaultSummary| f.braking_at.or_else(|| braking_already(traj, f));
         let ends = !r.action.revives();
         out.push(HostFaultSummary {
             host,
@@ -225,15 +226,24 @@ pub fn host_fault_summaries(
             origin: r.origin,
             scheduled_at: r.scheduled_at,
             injected_at: r.injected_at,
-            all_braking_at: latest(|f| f.braking_at).filter(|_| ends),
+            all_braking_at: latest(&braking).filter(|_| ends),
             all_at_rest_at: ends
                 .then(|| at_rest_from(traj, &robots, r.injected_at, horizon))
                 .flatten(),
-            all_rejoined_at: latest(|f| f.rejoined_at).filter(|_| !ends),
+            all_rejoined_at: latest(&|f| f.rejoined_at).filter(|_| !ends),
             robots,
         });
     }
     out
+}
+
+/// The fault's own time, for a robot that the watchdog was braking already when it came (its
+/// commands had stopped before, as a frozen host's robots' do in lockstep before its link is
+/// seen lost): the watchdog noticed nothing new (`braking_at`), yet the robot is braking.
+fn braking_already(traj: &Trajectory, f: &FaultSummary) -> Option<f64> {
+    let (r, at) = (f.record.target.robot_id()?, f.record.injected_at);
+    let st = traj.steps.iter().find(|st| st[0].t >= at - 1e-9)?;
+    (st.get(r)?.status & common::messages::status::BRAKING != 0).then_some(at)
 }
 
 /// The first logged time from which every one of `robots` is at rest until `to`.
@@ -799,7 +809,7 @@ mod tests {
     //! Made-up trajectories whose answers are known by hand.
     use super::*;
     use crate::supervisor::{FaultOrigin, FaultRecord};
-    use common::messages::status::PROCESS_DOWN;
+    use common::messages::status::{BRAKING, PROCESS_DOWN};
     use common::scenario::Overrides;
     use common::trajectory::Row;
     use serde_json::{json, Value};
@@ -1271,6 +1281,15 @@ mod tests {
             host_fault_summaries(&s, &traj, &faults)[1].all_rejoined_at,
             Some(10.0)
         );
+        // Follower 2 braked since 2 s, before the partition (the watchdog noticed nothing new
+        // at it): every robot is braking by 3.2 s. Not braking, it never was: none.
+        faults[2].braking_at = None;
+        let mut braked = traj.clone();
+        for st in &mut braked.steps {
+            st[2].status = if st[0].t >= 2.0 { BRAKING } else { 0 };
+        }
+        let all = |t: &Trajectory| host_fault_summaries(&s, t, &faults)[0].all_braking_at;
+        assert_eq!((all(&braked), all(&traj)), (Some(3.2), None));
     }
 
     fn fault_summary_of(record: FaultRecord) -> FaultSummary {

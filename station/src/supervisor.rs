@@ -420,15 +420,15 @@ impl State<'_, '_, '_> {
         Some((target, action))
     }
 
-    /// A host whose link was lost (remote, or emulated in realtime): in realtime a partition of
-    /// it, healed when the link comes back (its robots brake, then rejoin, as after a scheduled
-    /// one); in lockstep, where a frame would wait for a remote host, the end of the run, naming
-    /// it.
+    /// A host whose link was lost: a partition of it, healed when the link comes back (its
+    /// robots brake, then rejoin, as after a scheduled one); in lockstep over remote hosts,
+    /// where a frame would wait for the lost host, the end of the run, naming it. (An emulated
+    /// host's robots cost a lockstep run one `lockstep_timeout`, as frozen processes do.)
     fn observe_links(&mut self, ports: &Ports) -> Result<(), RunError> {
         let mut changed = false;
         for (h, up) in self.agents.link_changes() {
             let name = &self.s.hosts[h].name;
-            if self.s.clock == ClockMode::Lockstep {
+            if self.s.clock == ClockMode::Lockstep && self.agents.remote() {
                 if up {
                     continue;
                 }

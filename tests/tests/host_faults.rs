@@ -446,6 +446,9 @@ fn emulated_agent(run: &Path, host: &str) -> i32 {
 /// while the run goes on; once the host runs again they answer, are waited for again and rejoin
 /// the ring within 5 s. Before, the first host's agent was held in its put to the frozen host,
 /// the other shelf's robots were starved with it, and the run raced to its end without any.
+/// The station reports it as in realtime: an unplanned partition once the first host's agent
+/// says the host takes none of its bundles, and a heal once it takes them again (before
+/// 2026-12-21, nothing: the station did not follow an emulated host's link in lockstep).
 #[test]
 fn a_frozen_host_holds_nobody_else_in_lockstep() {
     let dir = TestDir::new("host-frozen-lockstep");
@@ -456,6 +459,23 @@ fn a_frozen_host_holds_nobody_else_in_lockstep() {
     let out = station.wait_with_output().expect("the run ends");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
+    let faults = host_faults(&run);
+    let kinds: Vec<_> = faults.iter().map(|f| (&*f.0, &*f.1, &*f.2)).collect();
+    let (cut, healed) = (
+        ("shelf-a", "partition", "unplanned"),
+        ("shelf-a", "heal", "unplanned"),
+    );
+    assert_eq!(kinds, [cut, healed], "{faults:?}");
+    let at = |k: usize| faults[k].3["injected_at"].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        at(0) > freeze && at(0) < resume && at(1) > resume,
+        "frozen from {freeze} s to {resume} s: {faults:?}"
+    );
+    let lost = &faults[0].3;
+    assert!(
+        lost["all_braking_at"].is_number() && lost["all_at_rest_at"].is_number(),
+        "{lost}"
+    );
     let sc = scenario_of_run(&run);
     // The frame after the freeze waits one lockstep_timeout (2 s), and the next one again for a
     // robot that had still answered it (its agent stopped between two of its deliveries); from

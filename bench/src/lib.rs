@@ -585,9 +585,14 @@ impl Beside {
                     "the bare Zenoh baseline beside the fleet ended before sending".into(),
                 )),
             },
-            Err(RecvTimeoutError::Timeout) => Err(RunError::ChildFailed(
-                "the bare Zenoh baseline beside the fleet was not sending after 60 s".into(),
-            )),
+            Err(RecvTimeoutError::Timeout) => {
+                // Stuck in its set-up, it would not see `stop`: left to end with the bench.
+                self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                drop(self.zenoh.take());
+                Err(RunError::ChildFailed(
+                    "the bare Zenoh baseline beside the fleet was not sending after 60 s".into(),
+                ))
+            }
         }
     }
 

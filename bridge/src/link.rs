@@ -22,7 +22,7 @@ use zenoh::{Session, Wait};
 /// The simulated time of the newest frame a bridge carried, either way (from the poses'
 /// capture times): what an agent's own observations, such as a link closing, are dated in, so
 /// that they read on the run's clock whatever the host's wall clock says. Shared by every half
-/// of one agent; a relaxed store per pose.
+/// of one agent; an atomic maximum per pose, uncontended.
 #[derive(Clone, Debug)]
 pub struct SimClock(std::sync::Arc<std::sync::atomic::AtomicU64>);
 

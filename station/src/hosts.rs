@@ -35,7 +35,7 @@ pub struct Agents {
     netns_of: Option<std::path::PathBuf>,
     /// Hosts on other machines: how to reach them, then the line to them once handed over.
     remote: Option<(RemoteHosts, Option<crate::remote::Remote>)>,
-    /// Emulated hosts' links, followed in realtime runs (opened by `exec_client`).
+    /// Emulated hosts' links (opened by `exec_client`).
     emulated: Option<crate::remote::LinkWatch>,
 }
 
@@ -149,15 +149,19 @@ impl Agents {
         self.remote.is_some()
     }
 
-    /// Remote hosts that took the run and whose link is down now (cut off, or frozen).
+    /// Hosts whose link is down now (cut off, or frozen): emulated ones, or remote ones that
+    /// took the run.
     pub fn lost_hosts(&mut self) -> Vec<usize> {
+        if let Some(w) = self.emulated.as_ref() {
+            return w.down_hosts();
+        }
         self.remote_line()
             .map(|r| r.lost_hosts())
             .unwrap_or_default()
     }
 
     /// Hosts whose link went or came back since the last call, as (host, up): remote hosts,
-    /// and emulated ones in realtime once `exec_client` has opened the line.
+    /// and emulated ones once `exec_client` has opened the line.
     pub fn link_changes(&mut self) -> Vec<(usize, bool)> {
         if let Some(w) = self.emulated.as_mut() {
             return w.changes();
@@ -243,6 +247,14 @@ impl Agents {
     /// The hosts whose agents have exited since the last call (an agent's index is its host's).
     pub fn exited(&mut self) -> Vec<usize> {
         self.fleet.poll()
+    }
+
+    /// Whether host `h`'s agent ended by a signal (killed, or crashed on one), not by itself.
+    pub fn killed_by_signal(&self, h: usize) -> bool {
+        use std::os::unix::process::ExitStatusExt;
+        self.fleet.members[h]
+            .exit
+            .is_some_and(|e| e.signal().is_some())
     }
 
     /// How host `h`'s agent ended: its exit, the error it gave and its log.

@@ -33,7 +33,7 @@ pub struct Remote {
 
 /// The links of a run's hosts as the station sees them: each run agent's liveliness token and
 /// the first host's agent's word that a host takes none of its bundles. Followed for hosts on
-/// other machines, and for emulated hosts in realtime (docs/hosts.md, "A frozen peer").
+/// other machines, and for emulated hosts (docs/hosts.md, "A frozen peer").
 pub struct LinkWatch {
     names: Vec<String>,
     /// Every appearance and going of a run agent's liveliness token, and every stall notice of
@@ -100,6 +100,11 @@ impl LinkWatch {
     /// Whether host `h`, not killed, had its link down at the last `changes`.
     fn is_down(&self, h: usize) -> bool {
         !self.killed[h] && !self.linked[h].up()
+    }
+
+    /// The hosts but the first whose link was down at the last `changes`.
+    pub fn down_hosts(&self) -> Vec<usize> {
+        (1..self.names.len()).filter(|&h| self.is_down(h)).collect()
     }
 }
 

@@ -455,15 +455,18 @@ impl State<'_, '_, '_> {
     }
 
     /// An agent that exited without the station asking. In realtime, that of a host but the
-    /// first is the host's death, as a process's exit is a fault: an unplanned kill of the host
-    /// (its robots brake; its processes went with their agent). The first host's agent carries
-    /// everything that crosses, and a lockstep frame would wait for the dead host's robots (as
-    /// for a remote host lost to a lockstep run): either ends the run, naming the agent.
+    /// first, killed by a signal, is the host's death, as a process's exit is a fault: an
+    /// unplanned kill of the host (its robots brake; its processes went with their agent). An
+    /// agent that ended by itself gave up on an error, which must not pass for a fault of the
+    /// simulated world; the first host's agent carries everything that crosses; and a lockstep
+    /// frame would wait for the dead host's robots (as for a remote host lost to a lockstep
+    /// run): each of these ends the run, naming the agent.
     fn observe_agents(&mut self, ports: &Ports) -> Result<(), RunError> {
         let mut changed = false;
         for h in self.agents.exited() {
             let how = self.agents.exit_of(h, self.run_dir);
-            if h == 0 || self.s.clock == ClockMode::Lockstep {
+            let signalled = self.agents.killed_by_signal(h);
+            if h == 0 || self.s.clock == ClockMode::Lockstep || !signalled {
                 return Err(RunError::PeerLost(how));
             }
             let name = &self.s.hosts[h].name;
@@ -485,9 +488,10 @@ impl State<'_, '_, '_> {
             .collect()
     }
 
-    /// The processes of remote hosts whose link is down are taken as gone before the run ends
-    /// (normally, or because such a host is lost to a lockstep run): an order to a frozen host
-    /// would wait for an answer that does not come, once per order.
+    /// The processes of hosts whose link is down are taken as gone before the run ends
+    /// (normally, or because a remote host is lost to a lockstep run): an order to a frozen
+    /// host would wait for an answer that does not come, once per order. An emulated host's
+    /// agent, woken (SIGCONT) and stopped with the others, takes its processes with it.
     fn forget_lost_hosts(&mut self) {
         for h in self.agents.lost_hosts() {
             for m in self.members_of(h) {

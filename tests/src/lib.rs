@@ -282,6 +282,32 @@ pub fn frozen_for(run: &Path, pid: i32, secs: u64) -> (f64, f64) {
     (freeze, resume)
 }
 
+/// Whether `child` exits within `limit` (it is not reaped).
+pub fn exits_within(child: &mut std::process::Child, limit: std::time::Duration) -> bool {
+    let deadline = std::time::Instant::now() + limit;
+    while std::time::Instant::now() < deadline {
+        if let Ok(Some(_)) = child.try_wait() {
+            return true;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    false
+}
+
+/// Freezes `pid` (a host's agent) until `station`'s run has ended, then lets it go on, and
+/// checks that the run ended in order without waiting on it: within 45 s, a liveness bound,
+/// not a speed one (the runs that use it have 7 s left; an end that waits took minutes).
+pub fn ends_while_frozen(mut station: std::process::Child, pid: i32) -> std::process::Output {
+    let frozen = Frozen::new(pid);
+    let ended = exits_within(&mut station, std::time::Duration::from_secs(45));
+    drop(frozen);
+    let out = station.wait_with_output().expect("the run ends");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(ended, "the run's end waited on the frozen host\n{err}");
+    assert!(out.status.success(), "{err}");
+    out
+}
+
 /// A robot's speed in one logged row (cm/s).
 pub fn speed(r: &common::trajectory::Row) -> f64 {
     r.v[0].hypot(r.v[1])

@@ -411,6 +411,28 @@ fn an_agent_that_dies_in_a_realtime_run_is_its_hosts_death() {
     assert_clean(&run);
 }
 
+/// Contract: an emulated host still frozen when a realtime run ends holds up neither the end nor
+/// the reports of the other hosts, as a remote one does not: the station sends it no orders
+/// (none would be answered) and stops its agent with the others, which takes its processes
+/// with it. Before, each of the host's processes cost orders of 10 s: the run's end took 4 min.
+#[test]
+fn an_emulated_host_frozen_at_the_end_holds_up_nothing() {
+    let dir = TestDir::new("host-frozen-end");
+    let run = dir.run_dir("frozen-end");
+    let scenario = dir.file("frozen-end.toml", &three_hosts(10.0, 1.0));
+    let station = spawn_run(&scenario, &run, &["--clock", "realtime"]);
+    wait_until_logged(&run, 3.0);
+    let out = ends_while_frozen(station, emulated_agent(&run, "shelf-a"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let faults = host_faults(&run);
+    let kinds: Vec<_> = faults.iter().map(|f| (&*f.0, &*f.1, &*f.2)).collect();
+    assert_eq!(kinds, [("shelf-a", "partition", "unplanned")], "{faults:?}");
+    for f in ["bridge/base.json", "bridge/shelf-b.json"] {
+        assert!(run.join(f).exists(), "{f} was not written\n{err}");
+    }
+    assert_clean(&run);
+}
+
 /// The pid of the agent of emulated host `host` of the run in `run`, found by its command line.
 fn emulated_agent(run: &Path, host: &str) -> i32 {
     let run = run.to_string_lossy();

@@ -614,18 +614,6 @@ fn a_frozen_host_ends_a_lockstep_run_naming_it() {
     assert_clean(&run);
 }
 
-/// Whether `child` exits within `limit` (it is not reaped).
-fn exits_within(child: &mut Child, limit: Duration) -> bool {
-    let deadline = Instant::now() + limit;
-    while Instant::now() < deadline {
-        if let Ok(Some(_)) = child.try_wait() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    false
-}
-
 /// Contract: a host still frozen when a realtime run ends holds up neither the end nor what the
 /// other hosts hand back: the station sends the lost host no orders (none would be answered)
 /// and the first host's agent writes its report without waiting on it. Before, each of the
@@ -642,16 +630,10 @@ fn a_host_frozen_at_the_end_holds_up_nothing() {
     } = Shelves::stand_by(&dir);
     let run = dir.run_dir("frozen-end");
     let scenario = preset_file(&dir, "frozen-end.toml", 10.0);
-    let mut station = spawn_remote(&scenario, &run, port, &key, REALTIME);
+    let station = spawn_remote(&scenario, &run, port, &key, REALTIME);
     wait_until_logged(&run, 3.0);
-    let frozen = Frozen::new(run_agent_of(&a));
-    // A liveness bound, not a speed one: the run has 7 s left, the old end took minutes.
-    let ended = exits_within(&mut station, Duration::from_secs(45));
-    drop(frozen);
-    let out = station.wait_with_output().expect("the run ends");
+    let out = ends_while_frozen(station, run_agent_of(&a));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(ended, "the run's end waited on the frozen host\n{err}");
-    assert!(out.status.success(), "{err}");
     let faults = host_faults(&run);
     assert_eq!(faults.len(), 1, "{faults:?}");
     assert_eq!(

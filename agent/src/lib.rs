@@ -62,6 +62,8 @@ struct Dest {
     bundles_cut: u64,
     /// Whether the station was last told that this host's courier is stalled (first host only).
     stalled: bool,
+    /// Since when a stalled host's courier has not been stalled.
+    calm_since: Option<std::time::Instant>,
 }
 
 /// How a peer's bundles are put: by a courier, so that a peer that takes nothing holds no one
@@ -294,6 +296,7 @@ fn dests(
                 rings_sent: 0,
                 bundles_cut: 0,
                 stalled: false,
+                calm_since: None,
             })
         })
         .collect()
@@ -381,7 +384,14 @@ fn tell_stalls(
     seq: &mut u64,
 ) -> Result<(), RunError> {
     for d in dests.iter_mut() {
-        let stalled = matches!(&d.put, Put::Courier(c) if c.stalled());
+        let now = matches!(&d.put, Put::Courier(c) if c.stalled());
+        let stalled = if d.stalled && !now {
+            let since = *d.calm_since.get_or_insert_with(std::time::Instant::now);
+            since.elapsed() < TAKES_AGAIN_AFTER
+        } else {
+            d.calm_since = None;
+            now
+        };
         if stalled == d.stalled {
             continue;
         }
@@ -402,6 +412,12 @@ fn tell_stalls(
     }
     Ok(())
 }
+
+/// A stalled host takes its bundles again once its courier has not been stalled for this long,
+/// longer than a stall takes to be seen: a frozen peer's kernel may still take one more put,
+/// and the next one then waits again (seen: a frozen emulated host healed for 0.3 s, then cut
+/// off again).
+const TAKES_AGAIN_AFTER: std::time::Duration = std::time::Duration::from_millis(1500);
 
 /// Bundles are cut at about this size (one service's backlog may follow the cut). Zenoh's
 /// low-latency transport sends a message whole in one batch of at most 64 KiB and closes the

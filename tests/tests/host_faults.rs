@@ -465,12 +465,13 @@ fn emulated_agent(run: &Path, host: &str) -> i32 {
 /// holds nobody else. The first host's agent puts each host's bundles by a courier, so the other
 /// shelf's followers are commanded at every step throughout; the frozen host's robots cost the
 /// fleet one `clock.lockstep_timeout`, as a frozen process does on one host, and are braked
-/// while the run goes on; once the host runs again they answer, are waited for again and rejoin
-/// the ring within 5 s. Before, the first host's agent was held in its put to the frozen host,
-/// the other shelf's robots were starved with it, and the run raced to its end without any.
-/// The station reports it as in realtime: an unplanned partition once the first host's agent
-/// says the host takes none of its bundles, and a heal once it takes them again (before
-/// 2026-12-21, nothing: the station did not follow an emulated host's link in lockstep).
+/// while the run goes on. Before, the first host's agent was held in its put to the frozen
+/// host, the other shelf's robots were starved with it, and the run raced to its end without
+/// any. The station reports it as in realtime: an unplanned partition once the first host's
+/// agent says the host takes none of its bundles, and a heal once it takes them again, after
+/// which its robots rejoin the ring within 5 s (before 2026-12-21 the station did not follow an
+/// emulated host's link in lockstep: nothing was reported, and the robots answered as soon as
+/// the host ran again).
 #[test]
 fn a_frozen_host_holds_nobody_else_in_lockstep() {
     let dir = TestDir::new("host-frozen-lockstep");
@@ -523,11 +524,16 @@ fn a_frozen_host_holds_nobody_else_in_lockstep() {
         }
     }
     let ring = sc.ring.r_inner..=sc.ring.r_outer;
+    // Cut off until the heal, which the first host's agent gives once the host has taken its
+    // bundles for a while again (agent::TAKES_AGAIN_AFTER, wall time: in lockstep some
+    // simulated seconds after the resume).
+    let heal = at(1);
     for r in [1, 2, 3, 4] {
-        let back = back_in_ring(&traj, r, (resume, f64::INFINITY), &ring);
+        let back = back_in_ring(&traj, r, (heal, f64::INFINITY), &ring);
         assert!(
-            back.is_some_and(|t| t - resume <= REJOIN_WITHIN),
-            "follower-{r} back in the ring at {back:?}, running again at {resume} s"
+            back.is_some_and(|t| t - heal <= REJOIN_WITHIN),
+            "follower-{r} back in the ring at {back:?}, healed at {heal} s (running again at \
+             {resume} s)"
         );
     }
     assert_clean(&run);

@@ -381,12 +381,16 @@ pub fn keygen(dir: &TestDir, name: &str) -> PathBuf {
     key
 }
 
-/// The peers whose link `host`'s agent saw close, in order (`bridge/<host>.json`).
-pub fn links_closed(run: &Path, host: &str) -> Vec<String> {
+/// What `host`'s agent carried (`bridge/<host>.json`).
+pub fn bridge_report(run: &Path, host: &str) -> common::report::BridgeReport {
     let path = run.join(format!("bridge/{host}.json"));
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
-    let report: common::report::BridgeReport =
-        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path:?}: {e}"));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path:?}: {e}"))
+}
+
+/// The peers whose link `host`'s agent saw close, in order (`bridge/<host>.json`).
+pub fn links_closed(run: &Path, host: &str) -> Vec<String> {
+    let report = bridge_report(run, host);
     report.links_closed().map(|e| e.peer.clone()).collect()
 }
 

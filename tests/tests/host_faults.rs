@@ -170,10 +170,7 @@ fn check_reports(run: &Path, origin: &str) {
     assert_eq!(per_robot, 9);
     // The first host's agent dropped what it had for shelf-a while cut; shelf-b's agent died
     // with its host and wrote nothing.
-    let base: common::report::BridgeReport = serde_json::from_str(
-        &std::fs::read_to_string(run.join("bridge/base.json")).expect("the base agent's report"),
-    )
-    .expect("a bridge report");
+    let base = bridge_report(run, "base");
     let cut: u64 = base
         .links
         .iter()
@@ -397,10 +394,7 @@ fn an_agent_that_dies_in_a_realtime_run_is_its_hosts_death() {
     // The first host's agent saw the link close, dated on the run's clock: in realtime the
     // station's and the agent's sightings of one event are wall milliseconds apart, and 0.5 s
     // leaves room for a loaded machine. Before, only the agent's uptime was reported.
-    let base: common::report::BridgeReport = serde_json::from_str(
-        &std::fs::read_to_string(run.join("bridge/base.json")).expect("the base agent's report"),
-    )
-    .expect("a bridge report");
+    let base = bridge_report(&run, "base");
     let closed: Vec<_> = base.links_closed().collect();
     assert_eq!(closed.len(), 1, "{:?}", base.link_events);
     let seen = closed[0].t.unwrap_or(f64::NAN);

@@ -10,12 +10,6 @@ fn three_hosts() -> String {
     preset("paper-simulation-3-hosts.toml")
 }
 
-fn bridge_report(run: &Path, host: &str) -> common::report::BridgeReport {
-    let path = run.join("bridge").join(format!("{host}.json"));
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
 fn link<'a>(
     r: &'a common::report::BridgeReport,
     service: &str,

@@ -272,10 +272,7 @@ fn agents_standing_by_take_runs_and_hand_back_what_their_hosts_wrote() {
         !remote.join("bridge/shelf-b.json").exists(),
         "a killed host's agent wrote its report"
     );
-    let shelf_a: common::report::BridgeReport = serde_json::from_str(
-        &std::fs::read_to_string(remote.join("bridge/shelf-a.json")).expect("shelf-a's report"),
-    )
-    .expect("a bridge report");
+    let shelf_a = bridge_report(&remote, "shelf-a");
     assert!(shelf_a.links.iter().any(|l| l.counters.forwarded > 0));
     let faults: Vec<String> = host_faults(&remote).into_iter().map(|f| f.1).collect();
     assert_eq!(faults, ["partition", "kill", "heal"]);

@@ -47,6 +47,11 @@ struct Ports {
 const APPLIED: u32 = 0;
 const REFUSED: u32 = 1;
 
+/// How long before its agent's exit is seen an unplanned partition of an emulated host may be
+/// that same death: the kernel closes a killed agent's sockets at once, and the first host's
+/// agent can report the closed link (wall milliseconds) before the station reaps the agent.
+const DEATH_CLOSES_LINK_WITHIN: Duration = Duration::from_millis(500);
+
 impl Ports {
     fn open(s: &Scenario, node: &Node<Svc>, wake: &WakeCtx) -> Result<Self, RunError> {
         let lim = wake.limits;
@@ -127,7 +132,24 @@ struct State<'a, 'w, 'x> {
     agents: &'a mut crate::hosts::Agents,
     /// What faults and the links left of each host.
     host_states: Vec<HostCondition>,
+    /// Per host, when (wall, run's time) an unplanned partition that is not healed cut it.
+    link_lost: Vec<Option<(Instant, f64)>>,
     line: Option<crate::host_faults::AgentLine>,
+}
+
+/// Host `host`'s unplanned partition at `cut` and its unplanned kill recorded last, at
+/// `killed`, become one kill injected at `cut` (its `detected_at` stays `killed`).
+fn fold_partition_into_kill(faults: &mut Vec<FaultRecord>, host: &str, (cut, killed): (f64, f64)) {
+    let of_host = |r: &FaultRecord, kind| {
+        r.host.as_deref() == Some(host) && r.action == kind && r.origin == FaultOrigin::Unplanned
+    };
+    faults.retain(|r| !(of_host(r, FaultKind::Partition) && r.injected_at == cut));
+    for r in faults.iter_mut().rev() {
+        if !(of_host(r, FaultKind::Kill) && r.injected_at == killed) {
+            break;
+        }
+        r.injected_at = cut;
+    }
 }
 
 /// The process names of a fleet, in member order: plant, tracker, leader, follower-1 ….
@@ -446,7 +468,11 @@ impl State<'_, '_, '_> {
                 FaultAction::Partition
             };
             let target = FaultTarget::Host(h);
-            changed |= self.apply_to(ports, target, action, (FaultOrigin::Unplanned, None))?;
+            let applied = self.apply_to(ports, target, action, (FaultOrigin::Unplanned, None))?;
+            if applied {
+                self.link_lost[h] = (!up).then(|| (Instant::now(), self.sim_t));
+            }
+            changed |= applied;
         }
         if changed {
             self.publish_fleet(ports)?;
@@ -473,12 +499,28 @@ impl State<'_, '_, '_> {
             tracing::warn!(host = %name, t = self.sim_t, "{how}: taken as the death of host {name}");
             let target = FaultTarget::Host(h);
             let why = (FaultOrigin::Unplanned, None);
-            changed |= self.apply_to(ports, target, FaultAction::Kill, why)?;
+            let closed = self.link_lost[h].take();
+            if self.apply_to(ports, target, FaultAction::Kill, why)? {
+                changed = true;
+                if let Some((when, t)) = closed {
+                    if when.elapsed() < DEATH_CLOSES_LINK_WITHIN {
+                        self.merge_closed_link_into_kill(h, t);
+                    }
+                }
+            }
         }
         if changed {
             self.publish_fleet(ports)?;
         }
         Ok(())
+    }
+
+    /// The unplanned partition of host `h` at `t` was its agent's death seen first: the
+    /// host's kill just recorded takes its place and its time, and is detected now.
+    fn merge_closed_link_into_kill(&mut self, h: usize, t: f64) {
+        let name = &self.s.hosts[h].name;
+        fold_partition_into_kill(&mut self.faults, name, (t, self.sim_t));
+        tracing::info!(host = %name, t, "the link closed as its agent died: one kill");
     }
 
     /// The members that host `h` runs.
@@ -642,6 +684,7 @@ pub fn supervise(
             tick: 0,
             agents,
             host_states: vec![HostCondition::UP; s.hosts.len()],
+            link_lost: vec![None; s.hosts.len()],
             line: None,
         };
         st.start_agents()?;
@@ -870,5 +913,82 @@ impl State<'_, '_, '_> {
             })?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(
+        robot: usize,
+        action: FaultKind,
+        origin: FaultOrigin,
+        at: f64,
+        host: &str,
+    ) -> FaultRecord {
+        FaultRecord {
+            target: ProcessId::robot(robot),
+            action,
+            origin,
+            scheduled_at: None,
+            injected_at: at,
+            detected_at: at,
+            apply_ms: 0.0,
+            host: Some(host.into()),
+        }
+    }
+
+    fn kinds(faults: &[FaultRecord]) -> Vec<(usize, FaultKind, f64, f64)> {
+        let id = |r: &FaultRecord| r.target.robot_id().unwrap_or(usize::MAX);
+        faults
+            .iter()
+            .map(|r| (id(r), r.action, r.injected_at, r.detected_at))
+            .collect()
+    }
+
+    #[test]
+    fn a_closed_link_and_the_agent_s_death_read_as_one_kill_at_the_close() {
+        use FaultKind::{Kill, Partition};
+        use FaultOrigin::{Scenario, Unplanned};
+        let mut faults = vec![
+            rec(1, Partition, Scenario, 2.0, "shelf-a"),
+            rec(5, Partition, Unplanned, 4.4, "shelf-b"),
+            rec(1, Partition, Unplanned, 4.4, "shelf-a"),
+            rec(2, Partition, Unplanned, 4.4, "shelf-a"),
+            rec(1, Kill, Unplanned, 4.45, "shelf-a"),
+            rec(2, Kill, Unplanned, 4.45, "shelf-a"),
+        ];
+        fold_partition_into_kill(&mut faults, "shelf-a", (4.4, 4.45));
+        assert_eq!(
+            kinds(&faults),
+            [
+                (1, Partition, 2.0, 2.0),
+                (5, Partition, 4.4, 4.4),
+                (1, Kill, 4.4, 4.45),
+                (2, Kill, 4.4, 4.45),
+            ]
+        );
+    }
+
+    #[test]
+    fn only_the_kill_recorded_last_takes_the_close_s_time() {
+        use FaultKind::{Kill, Partition};
+        use FaultOrigin::{Hand, Unplanned};
+        let mut faults = vec![
+            rec(6, Kill, Hand, 4.45, "shelf-b"),
+            rec(1, Partition, Unplanned, 4.4, "shelf-a"),
+            rec(5, Kill, Unplanned, 4.45, "shelf-b"),
+            rec(1, Kill, Unplanned, 4.45, "shelf-a"),
+        ];
+        fold_partition_into_kill(&mut faults, "shelf-a", (4.4, 4.45));
+        assert_eq!(
+            kinds(&faults),
+            [
+                (6, Kill, 4.45, 4.45),
+                (5, Kill, 4.45, 4.45),
+                (1, Kill, 4.4, 4.45)
+            ]
+        );
     }
 }

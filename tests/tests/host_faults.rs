@@ -341,7 +341,8 @@ fn a_scheduled_heal_while_a_host_is_frozen_waits_for_its_link() {
 /// exit is a fault: the station reports an unplanned kill of it, its robots brake, are marked
 /// down and come to rest, the other shelf's are commanded at every step, the run ends in order
 /// and nothing of the dead host is left. Before, the run failed (exit 4). The link's close may
-/// reach the station a moment before the agent's exit: then an unplanned partition comes first.
+/// reach the station a moment before the agent's exit: that is the same death, one kill (before,
+/// some runs read an unplanned partition, then the kill).
 #[test]
 fn an_agent_that_dies_in_a_realtime_run_is_its_hosts_death() {
     let dir = TestDir::new("host-agent-dies");
@@ -357,8 +358,7 @@ fn an_agent_that_dies_in_a_realtime_run_is_its_hosts_death() {
     let faults = host_faults(&run);
     let kinds: Vec<_> = faults.iter().map(|f| (&*f.0, &*f.1, &*f.2)).collect();
     let kill = ("shelf-a", "kill", "unplanned");
-    let closed = ("shelf-a", "partition", "unplanned");
-    assert!(kinds == [kill] || kinds == [closed, kill], "{faults:?}");
+    assert_eq!(kinds, [kill], "{faults:?}");
     let killed = &faults[faults.len() - 1].3;
     let at = killed["injected_at"].as_f64().unwrap_or(f64::NAN);
     assert!((4.0..14.0).contains(&at), "killed at {at} s");

@@ -888,6 +888,173 @@ mod tests {
     }
 
     #[test]
+    fn a_pose_is_checked_field_by_field_and_dates_the_run() {
+        let key = HostKey::from_bytes([4; 32]);
+        let s = Sealer::new(0, key.clone(), "k");
+        let o = Opener::new(0, key, "k", 4, Some(2));
+        let pose = Pose {
+            t_capture: 4.25,
+            q: [1.0, -2.0],
+            v: [0.5, 0.0],
+            robot: 2,
+            valid: 1,
+            ..Pose::default()
+        };
+        assert_eq!(o.open::<Pose>(&s.seal(&pose)), Ok(pose));
+        assert_eq!(pose.sim_time(), Some(4.25));
+        let nan = |p: Pose| {
+            matches!(
+                o.open::<Pose>(&s.seal(&p)),
+                Err(DecodeError::NonFinite { .. })
+            )
+        };
+        assert!(nan(Pose {
+            t_capture: f64::NAN,
+            ..pose
+        }));
+        assert!(nan(Pose {
+            q: [0.0, f64::INFINITY],
+            ..pose
+        }));
+        assert!(nan(Pose {
+            v: [f64::NAN, 0.0],
+            ..pose
+        }));
+        assert_eq!(
+            o.open::<Pose>(&s.seal(&Pose { robot: 1, ..pose })),
+            Err(DecodeError::WrongRobot {
+                robot: 1,
+                expected: 2
+            })
+        );
+        assert_eq!(
+            o.open::<Pose>(&s.seal(&Pose { robot: 4, ..pose })),
+            Err(DecodeError::UnknownRobot {
+                robot: 4,
+                robots: 4
+            })
+        );
+    }
+
+    #[test]
+    fn only_a_pose_carries_the_run_s_time() {
+        assert_eq!(cmd(3).sim_time(), None);
+        let leader = LeaderState {
+            t_capture: 2.0,
+            ..LeaderState::default()
+        };
+        assert_eq!(leader.sim_time(), None);
+        assert_eq!(Neighbours::default().sim_time(), None);
+    }
+
+    #[test]
+    fn a_full_view_opens_and_a_view_on_another_robot_s_key_does_not() {
+        let key = HostKey::from_bytes([3; 32]);
+        let s = Sealer::new(0, key.clone(), "k");
+        let o = Opener::new(0, key, "k", 40, Some(2));
+        let full = Neighbours {
+            robot: 2,
+            count: MAX_NEIGHBOURS as u32,
+            ..Neighbours::default()
+        };
+        assert_eq!(o.open::<Neighbours>(&s.seal(&full)), Ok(full));
+        assert_eq!(
+            o.open::<Neighbours>(&s.seal(&Neighbours { robot: 3, ..full })),
+            Err(DecodeError::WrongRobot {
+                robot: 3,
+                expected: 2
+            })
+        );
+    }
+
+    /// Opens `msg` sealed on key `k` by host 0, for a fleet of 4 robots.
+    fn reopen<T: Wire + PartialEq>(msg: &T) -> Result<T, DecodeError> {
+        let key = HostKey::from_bytes([6; 32]);
+        let s = Sealer::new(0, key.clone(), "k");
+        Opener::new(0, key, "k", 4, None).open::<T>(&s.seal(msg))
+    }
+
+    #[test]
+    fn a_ring_opens_only_with_a_known_doorbell_source_and_urgency() {
+        let ring = |source: u32, urgent| RingNote {
+            target: 3,
+            source,
+            urgent,
+            _pad: 0,
+        };
+        let last = common::doorbell::SOURCES as u32 - 1;
+        for ok in [ring(0, 0), ring(last, 1)] {
+            assert_eq!(reopen(&ok), Ok(ok));
+        }
+        for (source, urgent) in [(last + 1, 0), (0, 2), (last + 1, 2)] {
+            assert_eq!(
+                reopen(&ring(source, urgent)),
+                Err(DecodeError::Ring { id: source, urgent })
+            );
+        }
+    }
+
+    #[test]
+    fn an_order_or_a_report_with_a_code_this_ringleader_does_not_know_is_refused() {
+        use common::messages::{exec_op, process_report};
+        let order = ExecOrder {
+            op: exec_op::LAST,
+            batch: 1,
+            ..ExecOrder::default()
+        };
+        assert_eq!(reopen(&order), Ok(order));
+        let code = |name, field, value| DecodeError::Code { name, field, value };
+        let op = exec_op::LAST + 1;
+        assert_eq!(
+            reopen(&ExecOrder { op, ..order }),
+            Err(code("ExecOrder", "op", op))
+        );
+        assert_eq!(
+            reopen(&ExecOrder { batch: 2, ..order }),
+            Err(code("ExecOrder", "batch", 2))
+        );
+        let report = ProcessReport {
+            kind: process_report::LAST,
+            cpu_seconds: 0.5,
+            wall_seconds: 2.0,
+            ..ProcessReport::default()
+        };
+        assert_eq!(reopen(&report), Ok(report));
+        let kind = process_report::LAST + 1;
+        assert_eq!(
+            reopen(&ProcessReport { kind, ..report }),
+            Err(code("ProcessReport", "kind", kind))
+        );
+        for bad in [
+            ProcessReport {
+                cpu_seconds: f64::NAN,
+                ..report
+            },
+            ProcessReport {
+                wall_seconds: f64::INFINITY,
+                ..report
+            },
+        ] {
+            assert_eq!(
+                reopen(&bad),
+                Err(DecodeError::NonFinite {
+                    name: "ProcessReport"
+                })
+            );
+        }
+    }
+
+    #[test]
+    fn only_the_messages_of_a_robot_name_one() {
+        assert_eq!(LeaderState::default().robot(), None);
+        assert_eq!(RingNote::default().robot(), None);
+        assert_eq!(Mission::default().robot(), None);
+        assert_eq!(ExecOrder::default().robot(), None);
+        assert_eq!(ProcessReport::default().robot(), None);
+        assert_eq!(cmd(3).robot(), Some(3));
+    }
+
+    #[test]
     fn a_mission_with_a_nan_or_an_unknown_curve_is_refused() {
         let key = HostKey::from_bytes([5; 32]);
         let s = Sealer::new(0, key.clone(), "k");

@@ -693,7 +693,8 @@ mod tests {
         let entries: Vec<ProcessEntry> = (0..6)
             .map(|i| ProcessEntry {
                 pid: 100 + i,
-                liveness: i % 3,
+                // Every liveness, CUT (the last) too.
+                liveness: i % 4,
             })
             .collect();
         let mut good = vec![];
@@ -1042,6 +1043,100 @@ mod tests {
                 })
             );
         }
+    }
+
+    #[test]
+    fn a_bundle_splits_into_its_messages_in_order() {
+        let (s, o) = pair();
+        let ring = RingNote {
+            target: 5,
+            source: 2,
+            urgent: 1,
+            _pad: 0,
+        };
+        let mut bundle = vec![];
+        s.seal_into(&cmd(3), &mut bundle);
+        s.seal_into(&ring, &mut bundle);
+        s.seal_into(&cmd(3), &mut bundle);
+        let mut rest = bundle.as_slice();
+        let mut kinds = vec![];
+        while !rest.is_empty() {
+            let (header, len) = next_in_bundle(rest).expect("framed");
+            assert_eq!(len, HEADER_LEN + header.len as usize);
+            match header.kind {
+                Command::KIND => assert_eq!(o.open::<Command>(&rest[..len]), Ok(cmd(3))),
+                RingNote::KIND => assert_eq!(o.open::<RingNote>(&rest[..len]), Ok(ring)),
+                k => panic!("kind {k} was not bundled"),
+            }
+            kinds.push(header.kind);
+            rest = &rest[len..];
+        }
+        assert_eq!(kinds, [Command::KIND, RingNote::KIND, Command::KIND]);
+        let sizes = [136, core::mem::size_of::<RingNote>(), 136];
+        assert_eq!(
+            bundle.len(),
+            sizes.iter().map(|n| HEADER_LEN + n).sum::<usize>()
+        );
+    }
+
+    #[test]
+    fn a_bundle_that_cannot_be_framed_says_why() {
+        let empty = Header {
+            len: 0,
+            ..Header::of::<Command>(2)
+        };
+        let head = bytemuck::bytes_of(&empty);
+        assert_eq!(next_in_bundle(head), Ok((empty, HEADER_LEN)));
+        assert_eq!(
+            next_in_bundle(&head[..HEADER_LEN - 1]),
+            Err(DecodeError::Size {
+                got: HEADER_LEN - 1,
+                want: HEADER_LEN,
+                name: "header"
+            })
+        );
+        let (s, _) = pair();
+        let one = s.seal(&cmd(3));
+        assert_eq!(next_in_bundle(&one).map(|(_, n)| n), Ok(one.len()));
+        let cut = &one[..one.len() - 1];
+        assert_eq!(
+            next_in_bundle(cut),
+            Err(DecodeError::Size {
+                got: one.len() - 1,
+                want: one.len(),
+                name: "bundled message"
+            })
+        );
+        let swapped = Header {
+            magic: MAGIC.swap_bytes(),
+            ..empty
+        };
+        assert_eq!(
+            next_in_bundle(bytemuck::bytes_of(&swapped)),
+            Err(DecodeError::Magic {
+                got: MAGIC.swap_bytes()
+            })
+        );
+        let newer = Header {
+            version: VERSION + 1,
+            ..empty
+        };
+        assert_eq!(
+            next_in_bundle(bytemuck::bytes_of(&newer)),
+            Err(DecodeError::Version { got: VERSION + 1 })
+        );
+    }
+
+    #[test]
+    fn a_key_is_never_printed() {
+        let key = HostKey::from_bytes([0xab; 32]);
+        assert_eq!(format!("{key:?}"), "HostKey(..)");
+        let sealer = format!("{:?}", Sealer::new(1, key, "k"));
+        assert!(sealer.contains("Keyed(..)"), "{sealer}");
+        assert!(
+            !sealer.contains("171") && !sealer.contains("ab"),
+            "{sealer}"
+        );
     }
 
     #[test]

@@ -446,7 +446,7 @@ impl State<'_, '_, '_> {
     /// robots brake, then rejoin, as after a scheduled one); in lockstep over remote hosts,
     /// where a frame would wait for the lost host, the end of the run, naming it. (An emulated
     /// host's robots cost a lockstep run one `lockstep_timeout`, as frozen processes do.)
-    fn observe_links(&mut self, ports: &Ports) -> Result<(), RunError> {
+    fn observe_links(&mut self, ports: &Ports) -> Result<bool, RunError> {
         let mut changed = false;
         for (h, up) in self.agents.link_changes() {
             let name = &self.s.hosts[h].name;
@@ -474,10 +474,7 @@ impl State<'_, '_, '_> {
             }
             changed |= applied;
         }
-        if changed {
-            self.publish_fleet(ports)?;
-        }
-        Ok(())
+        Ok(changed)
     }
 
     /// An agent that exited without the station asking. In realtime, that of a host but the
@@ -487,7 +484,7 @@ impl State<'_, '_, '_> {
     /// simulated world; the first host's agent carries everything that crosses; and a lockstep
     /// frame would wait for the dead host's robots (as for a remote host lost to a lockstep
     /// run): each of these ends the run, naming the agent.
-    fn observe_agents(&mut self, ports: &Ports) -> Result<(), RunError> {
+    fn observe_agents(&mut self, ports: &Ports) -> Result<bool, RunError> {
         let mut changed = false;
         for h in self.agents.exited() {
             let how = self.agents.exit_of(h, self.run_dir);
@@ -509,10 +506,7 @@ impl State<'_, '_, '_> {
                 }
             }
         }
-        if changed {
-            self.publish_fleet(ports)?;
-        }
-        Ok(())
+        Ok(changed)
     }
 
     /// The unplanned partition of host `h` at `t` was its agent's death seen first: the
@@ -543,11 +537,11 @@ impl State<'_, '_, '_> {
     }
 
     /// A process that exited without the station asking: a fault too, unless it is the plant.
+    /// What the hosts' agents and links did first; one new `station/fleet` for all of it.
     fn observe_exits(&mut self, ports: &Ports) -> Result<(), RunError> {
-        self.observe_agents(ports)?;
-        self.observe_links(ports)?;
+        let mut changed = self.observe_agents(ports)?;
+        changed |= self.observe_links(ports)?;
         let exited = self.fleet.poll();
-        let mut changed = false;
         for i in exited {
             let m = &self.fleet.members[i];
             if i == 0 {

@@ -682,6 +682,16 @@ mod tests {
         )
     }
 
+    /// Host 0's sealer and an opener of its messages, in a fleet of `robots`, on `robot`'s key
+    /// (None: a key that names no robot).
+    fn pair_in(robots: usize, robot: Option<usize>) -> (Sealer, Opener) {
+        let key = HostKey::from_bytes([3; 32]);
+        (
+            Sealer::new(0, key.clone(), "k"),
+            Opener::new(0, key, "k", robots, robot),
+        )
+    }
+
     #[test]
     fn station_fleet_arrives_equal_and_every_bad_one_is_refused() {
         // 5 robots: 6 entries (robots, then the tracker).
@@ -854,9 +864,7 @@ mod tests {
 
     #[test]
     fn neighbour_views_and_leader_states_are_checked_too() {
-        let key = HostKey::from_bytes([3; 32]);
-        let s = Sealer::new(0, key.clone(), "k");
-        let o = Opener::new(0, key, "k", 4, Some(2));
+        let (s, o) = pair_in(4, Some(2));
         let view = Neighbours {
             robot: 2,
             count: 1,
@@ -874,7 +882,7 @@ mod tests {
             o.open::<Neighbours>(&s.seal(&many)),
             Err(DecodeError::Count { count: 33 })
         );
-        let o = Opener::new(0, HostKey::from_bytes([3; 32]), "k", 4, None);
+        let (_, o) = pair_in(4, None);
         let leader = LeaderState {
             q: [1.0, 2.0],
             valid: 1,
@@ -890,9 +898,7 @@ mod tests {
 
     #[test]
     fn a_pose_is_checked_field_by_field_and_dates_the_run() {
-        let key = HostKey::from_bytes([4; 32]);
-        let s = Sealer::new(0, key.clone(), "k");
-        let o = Opener::new(0, key, "k", 4, Some(2));
+        let (s, o) = pair_in(4, Some(2));
         let pose = Pose {
             t_capture: 4.25,
             q: [1.0, -2.0],
@@ -950,9 +956,7 @@ mod tests {
 
     #[test]
     fn a_full_view_opens_and_a_view_on_another_robot_s_key_does_not() {
-        let key = HostKey::from_bytes([3; 32]);
-        let s = Sealer::new(0, key.clone(), "k");
-        let o = Opener::new(0, key, "k", 40, Some(2));
+        let (s, o) = pair_in(40, Some(2));
         let full = Neighbours {
             robot: 2,
             count: MAX_NEIGHBOURS as u32,
@@ -970,9 +974,8 @@ mod tests {
 
     /// Opens `msg` sealed on key `k` by host 0, for a fleet of 4 robots.
     fn reopen<T: Wire + PartialEq>(msg: &T) -> Result<T, DecodeError> {
-        let key = HostKey::from_bytes([6; 32]);
-        let s = Sealer::new(0, key.clone(), "k");
-        Opener::new(0, key, "k", 4, None).open::<T>(&s.seal(msg))
+        let (s, o) = pair_in(4, None);
+        o.open::<T>(&s.seal(msg))
     }
 
     #[test]
@@ -1151,9 +1154,7 @@ mod tests {
 
     #[test]
     fn a_mission_with_a_nan_or_an_unknown_curve_is_refused() {
-        let key = HostKey::from_bytes([5; 32]);
-        let s = Sealer::new(0, key.clone(), "k");
-        let o = Opener::new(0, key, "k", 4, None);
+        let (s, o) = pair_in(4, None);
         let m = Mission {
             semi_axes: [200.0, 200.0],
             k: 5e-5,

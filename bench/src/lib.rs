@@ -244,6 +244,7 @@ pub fn bench(o: &BenchOptions) -> Result<BenchReport, RunError> {
     report.timer_apart = Some(timer_apart);
     if let Some(z) = zenoh {
         zenoh_ratios(&mut report.ratios, &report.hops, &z.latency, "zenoh");
+        report.free_bridge = free_bridge(&report, &z.latency);
         report.zenoh = Some(z);
     }
     if let Some(z) = zenoh_apart {
@@ -380,6 +381,20 @@ fn zenoh_ratios(
     }
 }
 
+/// The bare hops of a bridged `leader_to_follower`, added ([`report::FreeBridge`]).
+fn free_bridge(r: &BenchReport, zenoh: &Percentiles) -> Option<report::FreeBridge> {
+    let fan_out = &r.baselines.get("iceoryx2")?.one_to_many;
+    let bridged = r
+        .hops
+        .get(&format!("leader_to_follower{}", latency::BRIDGED))?;
+    let p50_us = r.floor.p50_us + zenoh.p50_us + fan_out.p50_us;
+    Some(report::FreeBridge {
+        p50_us,
+        over_zenoh_p50: ratio(p50_us, zenoh.p50_us),
+        bridged_over_free_p50: ratio(bridged.p50_us, p50_us),
+    })
+}
+
 /// Every transport's baseline, one after the other.
 fn run_baselines(
     o: &BenchOptions,
@@ -453,6 +468,7 @@ fn assemble(
         zenoh: None,
         timer_apart: None,
         zenoh_apart: None,
+        free_bridge: None,
     }
 }
 
@@ -984,6 +1000,12 @@ fn table_zenoh(r: &BenchReport) -> String {
                 get(format!("{hop}_bridged_p99_over_zenoh_apart_p99")),
             );
         }
+    }
+    if let Some(f) = &r.free_bridge {
+        s += &format!(
+            "a free bridge: leader_to_follower p50 {:.1} µs, the floor + zenoh 1→{} + iceoryx2 1→{} added, {:.1}× zenoh's; the bridged hop's is {:.1}× it\n",
+            f.p50_us, z.receivers, r.config.followers, f.over_zenoh_p50, f.bridged_over_free_p50
+        );
     }
     for (what, z) in [
         ("beside the fleet", Some(z)),

@@ -51,6 +51,27 @@ pub struct BenchReport {
     /// The same on its own after the fleet, for the baselines' seconds.
     #[serde(default)]
     pub zenoh_apart: Option<ZenohBaseline>,
+    /// `--hosts` > 1: what a bridged `leader_to_follower` would take if the bridge cost
+    /// nothing but the bare hops it is made of.
+    #[serde(default)]
+    pub free_bridge: Option<FreeBridge>,
+}
+
+/// A bridged `leader_to_follower` is three hops in a row, each with a bare baseline in the
+/// same invocation: the leader's sample to its host's agent (the floor, a hand-off 1 → 1), the
+/// agent's put to the shelf (bare Zenoh beside the fleet), and the shelf's agent's delivery to
+/// its followers (iceoryx2 1 → N). Their p50s added are the median of a bridge that did no
+/// work of its own; p99s are not added, since the p99 of a sum is not the sum of the p99s.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FreeBridge {
+    #[serde(deserialize_with = "nan")]
+    pub p50_us: f64,
+    /// `p50_us` over bare Zenoh's p50: the least a bridged hop's p50 can be over Zenoh's.
+    #[serde(deserialize_with = "nan")]
+    pub over_zenoh_p50: f64,
+    /// The bridged `leader_to_follower` p50 over `p50_us`: what the bridge's own work costs.
+    #[serde(deserialize_with = "nan")]
+    pub bridged_over_free_p50: f64,
 }
 
 /// Bare Zenoh pub-sub, one publisher session to one session per other host, over TCP on

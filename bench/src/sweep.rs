@@ -192,6 +192,7 @@ mod tests {
             zenoh: None,
             timer_apart: None,
             zenoh_apart: None,
+            free_bridge: None,
         }
     }
 

@@ -147,6 +147,8 @@ fn bench_measures_every_hop_and_every_baseline() {
         (ratio - hop / bare).abs() <= 1e-12 * ratio,
         "{ratio} vs {hop} / {bare}"
     );
+    // One host: nothing crossed, so there is no Zenoh baseline and no free bridge.
+    assert!(b["zenoh"].is_null() && b["free_bridge"].is_null(), "{text}");
     for d in bench_dirs(&out) {
         assert_clean(&d);
     }
@@ -231,6 +233,24 @@ fn bench_over_hosts_sets_bridged_hops_against_bare_zenoh() {
             "{key}: {ratio} vs {bridged} / {bare}"
         );
     }
+    // A free bridge: the p50s of the floor, Zenoh beside the fleet and iceoryx2 1 → N, added.
+    let p50 = |v: &serde_json::Value| v["p50_us"].as_f64().expect("p50_us");
+    let free = p50(&b["floor"])
+        + p50(&b["zenoh"]["latency"])
+        + p50(&b["baselines"]["iceoryx2"]["one_to_many"]);
+    let f = &b["free_bridge"];
+    assert!((p50(f) - free).abs() <= 1e-9 * free, "{f} vs {free}");
+    let over = f["over_zenoh_p50"].as_f64().expect("over_zenoh_p50");
+    assert!(
+        (over - free / p50(&b["zenoh"]["latency"])).abs() <= 1e-12 * over,
+        "{f}"
+    );
+    let cost = f["bridged_over_free_p50"]
+        .as_f64()
+        .expect("bridged_over_free_p50");
+    let bridged_p50 = p50(&hops["leader_to_follower.bridged"]);
+    assert!((cost - bridged_p50 / free).abs() <= 1e-12 * cost, "{f}");
+    assert!(table.contains("a free bridge"), "{table}");
     for d in bench_dirs(&out) {
         assert_clean(&d);
     }

@@ -239,4 +239,59 @@ mod tests {
         );
         assert_eq!(Service::Mission.name(), "mission");
     }
+
+    /// The recorder and external clients read `leader/state` on the first host: a leader on a
+    /// robot of its own sends it there even when all its followers are with it.
+    #[test]
+    fn the_leaders_broadcast_goes_to_the_first_host_without_followers_there() {
+        let s = scenario(
+            "[followers]\ncount = 2\n[[hosts]]\nname = \"base\"\nprocesses = [\"plant\"]\n[[hosts]]\nname = \"bot\"\nprocesses = [\"leader\", \"follower-1\", \"follower-2\"]\n",
+        );
+        let c = crossings(&s);
+        let leader: Vec<_> = c
+            .iter()
+            .filter(|x| x.service == Service::LeaderState)
+            .collect();
+        let expected = Crossing {
+            service: Service::LeaderState,
+            from: 1,
+            to: vec![0],
+        };
+        assert_eq!(leader, [&expected], "{c:?}");
+        // Only the broadcast has the station's host among its readers.
+        for service in services(2) {
+            let (_, readers) = service.ends(2);
+            let station_reads = readers.contains(&None);
+            assert_eq!(
+                station_reads,
+                service == Service::LeaderState,
+                "{service:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn every_robot_service_names_its_robot_and_the_others_none() {
+        for r in [0, 1, 7] {
+            assert_eq!(Service::Pose(r).robot(), Some(r));
+            assert_eq!(Service::Neighbours(r).robot(), Some(r));
+            assert_eq!(Service::Cmd(r).robot(), Some(r));
+        }
+        for s in [Service::LeaderState, Service::Fleet, Service::Mission] {
+            assert_eq!(s.robot(), None, "{s:?}");
+        }
+    }
+
+    /// The leader has a pose and commands but no neighbour view (the tracker sends views to
+    /// followers only).
+    #[test]
+    fn the_services_are_a_pose_and_a_command_per_robot_and_a_view_per_follower() {
+        let all = services(3);
+        assert_eq!(all.len(), 3 + 2 * 4 + 3, "{all:?}");
+        assert!(!all.contains(&Service::Neighbours(0)), "{all:?}");
+        for r in 0..=3 {
+            assert!(all.contains(&Service::Pose(r)) && all.contains(&Service::Cmd(r)));
+            assert_eq!(all.contains(&Service::Neighbours(r)), r > 0);
+        }
+    }
 }

@@ -1,4 +1,5 @@
-//! Realtime bundles for one peer, put by a thread of their own (docs/hosts.md, "A frozen peer").
+//! Bundles for one peer, put by a thread of their own when a put might wait (docs/hosts.md, "A
+//! frozen peer").
 //!
 //! The low-latency transport writes a put on the caller's thread, and a peer that reads nothing
 //! (a frozen machine, a pulled cable without a TCP reset) fills the TCP buffers until the write
@@ -11,9 +12,14 @@
 //! tells the station ([`STALLED_AFTER`]). Zenoh's own dropping congestion control (on its
 //! queued transport) is not used: it got stuck dropping every message of a live link here, as
 //! in zenoh#1738.
+//!
+//! The hand-over costs a wake-up of the courier per bundle, on the path of every frame. So a
+//! bundle that cannot wait is put on the caller's thread instead ([`Courier::send`]): nothing
+//! handed over is still to be put, and fewer than [`UNANSWERED`] bytes went to the peer since
+//! it was last heard from ([`Heard`]), which the kernel takes whether the peer reads or not.
 
 use common::messages::monotonic_ns;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -26,9 +32,45 @@ pub const QUEUE: usize = 64;
 /// A courier held in one put for this long has a stalled peer.
 pub const STALLED_AFTER: std::time::Duration = std::time::Duration::from_secs(1);
 
+/// Bytes put on the caller's thread since the peer was last heard from, at most. A TCP
+/// connection takes this much without its peer reading: Linux sizes an established
+/// connection's send buffer for ten segments at least (about 46 KB), and the peer's receive
+/// buffer starts at 128 KB (`net.ipv4.tcp_rmem`). A frame's bundle to a shelf of four
+/// followers is about 3.3 KB, and the shelf answers every frame.
+pub const UNANSWERED: usize = 8 * 1024;
+
+/// How many bundles each host has sent this one, counted by the receiving side: a peer that
+/// sends is one whose Zenoh thread runs, and so reads what it is sent.
+pub struct Heard(Vec<AtomicU64>);
+
+impl Heard {
+    pub fn new(hosts: usize) -> Self {
+        Heard((0..hosts).map(|_| AtomicU64::new(0)).collect())
+    }
+
+    pub fn note(&self, from: usize) {
+        if let Some(h) = self.0.get(from) {
+            h.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    fn count(&self, from: usize) -> u64 {
+        self.0.get(from).map_or(0, |h| h.load(Ordering::Relaxed))
+    }
+}
+
 pub struct Courier {
     queue: Option<SyncSender<Vec<u8>>>,
     thread: Option<JoinHandle<()>>,
+    publisher: Arc<Publisher<'static>>,
+    /// Bundles handed over and not yet put (or dropped).
+    pending: Arc<AtomicUsize>,
+    /// The peer, and what it had sent when [`Courier::unanswered`] was last reset.
+    peer: (usize, Arc<Heard>, u64),
+    /// Bytes put on the caller's thread since the peer was last heard from.
+    unanswered: usize,
+    /// Bundles put on the caller's thread.
+    put_here: u64,
     /// Bundles put on Zenoh.
     put: Arc<AtomicU64>,
     /// Bundles the queue could not take.
@@ -42,38 +84,62 @@ pub struct Courier {
 /// What became of a bundle handed to a courier.
 #[derive(Debug, PartialEq, Eq)]
 pub enum Handed {
+    /// Put on the caller's thread.
+    Put,
     Queued,
     Dropped,
 }
 
 impl Courier {
-    /// A thread that puts, in order, every bundle handed over, on `publisher`.
-    pub fn start(publisher: Publisher<'static>, peer: &str) -> std::io::Result<Courier> {
+    /// A thread that puts, in order, every bundle handed over, on `publisher`, for the peer
+    /// `(index, name)` whose bundles `heard` counts.
+    pub fn start(
+        publisher: Publisher<'static>,
+        (index, name): (usize, &str),
+        heard: Arc<Heard>,
+    ) -> std::io::Result<Courier> {
         let (queue, bundles) = sync_channel::<Vec<u8>>(QUEUE);
+        let publisher = Arc::new(publisher);
         let put = Arc::new(AtomicU64::new(0));
+        let pending = Arc::new(AtomicUsize::new(0));
         let failed = Arc::new(Mutex::new(None));
         let busy_since = Arc::new(AtomicU64::new(0));
-        let (count, fail, busy) = (put.clone(), failed.clone(), busy_since.clone());
+        let (count, left, fail, busy) = (
+            put.clone(),
+            pending.clone(),
+            failed.clone(),
+            busy_since.clone(),
+        );
+        let p = publisher.clone();
         let thread = std::thread::Builder::new()
-            .name(format!("to-{peer}"))
+            .name(format!("to-{name}"))
             .spawn(move || {
                 let mut carry = None;
                 while let Some(bundle) = carry.take().or_else(|| bundles.recv().ok()) {
-                    let bundle = coalesce(bundle, &bundles, &mut carry);
+                    let (bundle, n) = coalesce(bundle, &bundles, &mut carry);
                     busy.store(monotonic_ns().max(1), Ordering::Relaxed);
-                    let done = publisher.put(bundle).wait();
+                    let done = p.put(bundle).wait();
                     busy.store(0, Ordering::Relaxed);
                     if let Err(e) = done {
-                        let what = format!("putting on {}: {e}", publisher.key_expr());
+                        let what = format!("putting on {}: {e}", p.key_expr());
                         *fail.lock().unwrap_or_else(|p| p.into_inner()) = Some(what);
                         return;
                     }
                     count.fetch_add(1, Ordering::Relaxed);
+                    // Released after the put: a put on the owner's thread that sees none
+                    // pending goes on the link behind this one.
+                    left.fetch_sub(n, Ordering::Release);
                 }
             })?;
+        let at = heard.count(index);
         Ok(Courier {
             queue: Some(queue),
             thread: Some(thread),
+            publisher,
+            pending,
+            peer: (index, heard, at),
+            unanswered: 0,
+            put_here: 0,
             put,
             dropped: 0,
             busy_since,
@@ -81,12 +147,38 @@ impl Courier {
         })
     }
 
+    /// Puts `bundle` on this thread when that cannot wait for the peer (see [`UNANSWERED`])
+    /// and nothing handed over is still to be put, so that bundles keep their order; hands it
+    /// over otherwise. An error names the put that failed.
+    pub fn send(&mut self, bundle: Vec<u8>) -> Result<Handed, String> {
+        let (index, heard, at) = &mut self.peer;
+        let now = heard.count(*index);
+        if now != *at {
+            *at = now;
+            self.unanswered = 0;
+        }
+        let room = self.unanswered + bundle.len() <= UNANSWERED;
+        if !room || self.queue.is_none() || self.pending.load(Ordering::Acquire) != 0 {
+            return self.hand(bundle);
+        }
+        self.unanswered += bundle.len();
+        self.publisher
+            .put(bundle)
+            .wait()
+            .map_err(|e| format!("putting on {}: {e}", self.publisher.key_expr()))?;
+        self.put.fetch_add(1, Ordering::Relaxed);
+        self.put_here += 1;
+        Ok(Handed::Put)
+    }
+
     /// Hands `bundle` over without waiting; an error names the put that ended the courier.
     pub fn hand(&mut self, bundle: Vec<u8>) -> Result<Handed, String> {
         let queue = self.queue.as_ref().ok_or("the courier has stopped")?;
+        self.pending.fetch_add(1, Ordering::Relaxed);
         match queue.try_send(bundle) {
             Ok(()) => Ok(Handed::Queued),
             Err(TrySendError::Full(_)) => {
+                self.pending.fetch_sub(1, Ordering::Relaxed);
                 self.dropped += 1;
                 Ok(Handed::Dropped)
             }
@@ -105,6 +197,11 @@ impl Courier {
 
     pub fn dropped(&self) -> u64 {
         self.dropped
+    }
+
+    /// Bundles put on the caller's thread; the rest of [`Courier::put`] the courier put.
+    pub fn put_here(&self) -> u64 {
+        self.put_here
     }
 
     /// Whether the put under way has waited [`STALLED_AFTER`] for the peer.
@@ -138,20 +235,23 @@ impl Drop for Courier {
 const COALESCE_UP_TO: usize = 48 * 1024;
 
 /// `first` and the bundles queued behind it that fit, one after the other (each message in a
-/// bundle delimits itself); the first that does not fit is left in `carry`.
+/// bundle delimits itself), and how many bundles that is; the first that does not fit is left
+/// in `carry`.
 fn coalesce(
     mut first: Vec<u8>,
     queued: &std::sync::mpsc::Receiver<Vec<u8>>,
     carry: &mut Option<Vec<u8>>,
-) -> Vec<u8> {
+) -> (Vec<u8>, usize) {
+    let mut n = 1;
     while let Ok(next) = queued.try_recv() {
         if first.len() + next.len() > COALESCE_UP_TO {
             *carry = Some(next);
             break;
         }
         first.extend_from_slice(&next);
+        n += 1;
     }
-    first
+    (first, n)
 }
 
 fn stalled_at(busy_since: u64, now: u64) -> bool {
@@ -165,6 +265,96 @@ mod tests {
     fn publisher(session: &zenoh::Session) -> Publisher<'static> {
         let key = zenoh::key_expr::KeyExpr::try_from("ringleader/test/courier").expect("key");
         bridge::link::declare_publisher(session, key).expect("publisher")
+    }
+
+    /// A courier to host 1, whose bundles `heard` counts.
+    fn courier(session: &zenoh::Session, heard: Heard) -> Courier {
+        Courier::start(publisher(session), (1, "nobody"), Arc::new(heard)).expect("courier")
+    }
+
+    fn session_and_sink() -> (zenoh::Session, Arc<Mutex<Vec<u8>>>, impl Drop) {
+        let session = zenoh::open(bridge::config(&[], &[]).expect("config"))
+            .wait()
+            .expect("session");
+        let got = Arc::new(Mutex::new(Vec::new()));
+        let sink = got.clone();
+        let sub = session
+            .declare_subscriber("ringleader/test/courier")
+            .callback(move |s| {
+                sink.lock()
+                    .expect("sink")
+                    .extend(s.payload().to_bytes().iter().copied())
+            })
+            .wait()
+            .expect("subscriber");
+        (session, got, sub)
+    }
+
+    /// Put here while the peer answers, handed over once UNANSWERED bytes went unanswered,
+    /// and here again only when the peer is heard from and the courier has put all it was
+    /// handed: every byte arrives, in order.
+    #[test]
+    fn bundles_are_put_here_while_the_peer_answers_and_in_order_when_it_does_not() {
+        let (session, got, _sub) = session_and_sink();
+        let heard = Arc::new(Heard::new(2));
+        let mut c =
+            Courier::start(publisher(&session), (1, "nobody"), heard.clone()).expect("courier");
+        let size = UNANSWERED / 4;
+        let mut sent = vec![];
+        let mut send = |c: &mut Courier, k: u8| {
+            sent.extend(std::iter::repeat_n(k, size));
+            c.send(vec![k; size]).expect("send")
+        };
+        for k in 0..4 {
+            assert_eq!(send(&mut c, k), Handed::Put, "bundle {k}");
+        }
+        assert_eq!(
+            send(&mut c, 4),
+            Handed::Queued,
+            "UNANSWERED bytes went unanswered"
+        );
+        heard.note(0);
+        assert_eq!(send(&mut c, 5), Handed::Queued, "another host is no answer");
+        heard.note(1);
+        // Heard from, but 4 and 5 may still be queued: 6 goes behind them until they are put.
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        while c.pending.load(Ordering::Acquire) != 0 {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "the courier put nothing"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        assert_eq!(send(&mut c, 6), Handed::Put);
+        assert_eq!(
+            c.send(vec![7; UNANSWERED + 1]),
+            Ok(Handed::Queued),
+            "too large to put here"
+        );
+        sent.extend(std::iter::repeat_n(7, UNANSWERED + 1));
+        c.finish();
+        assert_eq!(*got.lock().expect("got"), sent);
+        assert_eq!(c.dropped(), 0);
+        assert_eq!(c.put_here(), 5, "0 to 3 and 6");
+        assert!(
+            (7..=8).contains(&c.put()),
+            "{} puts: 4 to 5 in one or two",
+            c.put()
+        );
+    }
+
+    /// While a bundle handed over is still queued, the next is handed over too, even with the
+    /// peer heard from, so that it cannot overtake it.
+    #[test]
+    fn a_bundle_never_overtakes_one_handed_over() {
+        let (session, _got, _sub) = session_and_sink();
+        let mut c = courier(&session, Heard::new(2));
+        c.finish();
+        let (tx, _held) = sync_channel::<Vec<u8>>(QUEUE);
+        c.queue = Some(tx);
+        assert_eq!(c.hand(vec![1]), Ok(Handed::Queued));
+        assert_eq!(c.send(vec![2]), Ok(Handed::Queued));
+        assert_eq!(c.pending.load(Ordering::Acquire), 2);
     }
 
     #[test]
@@ -183,7 +373,7 @@ mod tests {
             })
             .wait()
             .expect("subscriber");
-        let mut c = Courier::start(publisher(&session), "nobody").expect("courier");
+        let mut c = courier(&session, Heard::new(2));
         for k in 0..10u8 {
             assert_eq!(c.hand(vec![k]), Ok(Handed::Queued));
         }
@@ -201,7 +391,7 @@ mod tests {
         let session = zenoh::open(bridge::config(&[], &[]).expect("config"))
             .wait()
             .expect("session");
-        let mut c = Courier::start(publisher(&session), "nobody").expect("courier");
+        let mut c = courier(&session, Heard::new(2));
         c.finish();
         let (tx, _held) = sync_channel::<Vec<u8>>(QUEUE);
         c.queue = Some(tx);
@@ -227,14 +417,16 @@ mod tests {
             tx.try_send(b).expect("room");
         }
         let mut carry = None;
-        let first = coalesce(vec![0; 1], &rx, &mut carry);
+        let (first, n) = coalesce(vec![0; 1], &rx, &mut carry);
+        assert_eq!(n, 4);
         assert_eq!(first.len(), 1 + 10 + 20 + big);
         assert_eq!((first[0], first[1], first[11], first[31]), (0, 1, 2, 3));
-        let next = coalesce(
+        let (next, n) = coalesce(
             carry.take().expect("the one that did not fit"),
             &rx,
             &mut carry,
         );
+        assert_eq!(n, 2);
         assert_eq!(next.len(), big + 5);
         assert_eq!((next[0], next[big]), (4, 5));
         assert!(carry.is_none());

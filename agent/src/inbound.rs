@@ -4,6 +4,7 @@
 //! hand-over to another thread (measured: that hand-over was a wake-up per bundle on the path).
 
 use crate::control::Cuts;
+use crate::courier::Heard;
 use crate::links::{self, Hosts, RingTo, Route, Slot};
 use bridge::wire::next_in_bundle;
 use bridge::{Count, Counters};
@@ -53,6 +54,7 @@ pub struct Shared {
     cell: Mutex<Option<Exclusive>>,
     pub failed: AtomicBool,
     cuts: Arc<Cuts>,
+    heard: Arc<Heard>,
 }
 
 struct Exclusive(Inbound);
@@ -184,11 +186,12 @@ impl Inbound {
 }
 
 impl Shared {
-    pub fn new(inbound: Inbound, cuts: Arc<Cuts>) -> Arc<Self> {
+    pub fn new(inbound: Inbound, (cuts, heard): (Arc<Cuts>, Arc<Heard>)) -> Arc<Self> {
         Arc::new(Shared {
             cell: Mutex::new(Some(Exclusive(inbound))),
             failed: AtomicBool::new(false),
             cuts,
+            heard,
         })
     }
 
@@ -202,6 +205,7 @@ impl Shared {
                 inbound.count_cut(from);
                 return;
             }
+            self.heard.note(from);
             if !inbound.on_bundle(from, bytes) {
                 self.failed.store(true, Ordering::SeqCst);
             }

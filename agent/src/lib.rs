@@ -66,10 +66,10 @@ struct Dest {
     calm_since: Option<std::time::Instant>,
 }
 
-/// How a peer's bundles are put: by a courier, so that a peer that takes nothing holds no one
-/// else, in realtime and at the first host, which every other host exchanges with; on the
-/// agent's thread at the other hosts in lockstep, where a frame waits for the first host anyway
-/// and a hand-over would cost a wake-up per hop.
+/// How a peer's bundles are put: with a courier, so that a peer that takes nothing holds no one
+/// else, in realtime and at the first host, which every other host exchanges with (the agent
+/// still puts on its own thread while that cannot wait, `Courier::send`); on the agent's
+/// thread at the other hosts in lockstep, where a frame waits for the first host anyway.
 enum Put {
     Direct(Publisher<'static>),
     Courier(courier::Courier),
@@ -139,9 +139,10 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
     let peers = links::peers(&crossings, here);
     let mut dests = dests(&peers, &hosts, &session)?;
     let cuts = std::sync::Arc::new(control::Cuts::new(hosts.names.len()));
+    let heard = std::sync::Arc::new(courier::Heard::new(hosts.names.len()));
     let inbound = inbound::Shared::new(
         inbound::Inbound::open(&o.run_dir, &hosts, &peers)?,
-        cuts.clone(),
+        (cuts.clone(), heard.clone()),
     );
     // Every other host exchanges its services with the first only: host faults are cut there.
     let control = (here == 0)
@@ -161,7 +162,7 @@ fn serve(o: &AgentOptions) -> Result<(), RunError> {
     if s.clock == common::scenario::ClockMode::Realtime || here == 0 {
         dests = dests
             .into_iter()
-            .map(|d| d.by_courier(&hosts))
+            .map(|d| d.by_courier(&hosts, &heard))
             .collect::<Result<_, _>>()?;
     }
     tracing::info!(host = %o.host, services = outs.len(), "agent linked to its peers");
@@ -445,7 +446,7 @@ impl Dest {
                 self.bundles += 1;
             }
             Put::Courier(c) => {
-                c.hand(bytes).map_err(BridgeError::Put)?;
+                c.send(bytes).map_err(BridgeError::Put)?;
             }
         }
         Ok(())
@@ -459,6 +460,13 @@ impl Dest {
         }
     }
 
+    fn put_here(&self) -> u64 {
+        match &self.put {
+            Put::Direct(_) => self.bundles,
+            Put::Courier(c) => c.put_here(),
+        }
+    }
+
     fn dropped_full(&self) -> u64 {
         match &self.put {
             Put::Direct(_) => 0,
@@ -467,12 +475,16 @@ impl Dest {
     }
 
     /// This peer's bundles by courier from here on (a realtime run, once the peer is there).
-    fn by_courier(self, hosts: &Hosts) -> Result<Dest, RunError> {
+    fn by_courier(
+        self,
+        hosts: &Hosts,
+        heard: &std::sync::Arc<courier::Heard>,
+    ) -> Result<Dest, RunError> {
         let Put::Direct(publisher) = self.put else {
             return Ok(self);
         };
         let peer = &hosts.names[self.to];
-        let c = courier::Courier::start(publisher, peer)
+        let c = courier::Courier::start(publisher, (self.to, peer), heard.clone())
             .map_err(RunError::io(format!("starting the courier to {peer}")))?;
         Ok(Dest {
             put: Put::Courier(c),
@@ -515,6 +527,7 @@ fn write_report(
     let report = BridgeReport {
         host: hosts.here_name().to_string(),
         bundles_sent: dests.iter().map(Dest::sent).sum(),
+        bundles_put_here: dests.iter().map(Dest::put_here).sum(),
         links,
         link_events,
     };

@@ -549,6 +549,10 @@ pub struct BridgeReport {
     pub host: String,
     /// Zenoh puts: one bundle per wake-up and peer host, however many messages it holds.
     pub bundles_sent: u64,
+    /// Of those, the puts made on the agent's own thread rather than by a courier (every put
+    /// of a host that has none; docs/hosts.md, "A frozen peer").
+    #[serde(default)]
+    pub bundles_put_here: u64,
     pub links: Vec<BridgeLink>,
     /// When each peer's agent appeared and when its link closed, from Zenoh's liveliness.
     pub link_events: Vec<LinkEvent>,

@@ -295,6 +295,15 @@ fn a_frozen_emulated_host_is_cut_off_in_realtime_and_heals() {
         String::from_utf8_lossy(&out.stderr)
     );
     check_cut_off_while_frozen(&run, (freeze, resume), (&SHELF_A, &SHELF_B), &[]);
+    // The base's agent put bundles on its own thread while its peers answered, and handed the
+    // frozen shelf's to its courier once that shelf had gone unanswered.
+    let base = bridge_report(&run, "base");
+    assert!(
+        base.bundles_put_here > 0 && base.bundles_put_here < base.bundles_sent,
+        "base: {} of {} bundles put on the agent's thread",
+        base.bundles_put_here,
+        base.bundles_sent
+    );
     assert_clean(&run);
 }
 

@@ -126,7 +126,19 @@ fn a_lockstep_fleet_across_three_hosts_is_byte_identical_to_one_host() {
         for l in shelf.links.iter().chain(&base.links) {
             assert_eq!(refused(l), 0, "{} refused messages: {l:?}", shelf.host);
         }
+        assert_eq!(
+            shelf.bundles_put_here, shelf.bundles_sent,
+            "{host} has no courier in lockstep"
+        );
     }
+    // The base has couriers, but in lockstep each shelf answers every frame before the next,
+    // so its agent puts on its own thread, bar what start-up may hand over.
+    assert!(
+        base.bundles_put_here * 100 >= base.bundles_sent * 99,
+        "base: {} of {} bundles put on the agent's thread",
+        base.bundles_put_here,
+        base.bundles_sent
+    );
     assert_clean(&a);
     assert_clean(&b);
 }

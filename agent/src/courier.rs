@@ -33,10 +33,11 @@ pub const QUEUE: usize = 64;
 pub const STALLED_AFTER: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// Bytes put on the caller's thread since the peer was last heard from, at most. A TCP
-/// connection takes this much without its peer reading: Linux sizes an established
-/// connection's send buffer for ten segments at least (about 46 KB), and the peer's receive
-/// buffer starts at 128 KB (`net.ipv4.tcp_rmem`). A frame's bundle to a shelf of four
-/// followers is about 3.3 KB, and the shelf answers every frame.
+/// connection takes this much without its peer reading or acknowledging: Linux gives an
+/// established connection a send buffer of twice ten segments at least (`tcp_sndbuf_expand`,
+/// tens of KB; the bridge sets no buffer size in Zenoh), and the peer's receive buffer starts at 128 KB
+/// (`net.ipv4.tcp_rmem`). A frame's bundle to a shelf of four followers is about 3.3 KB, and
+/// the shelf answers every frame.
 pub const UNANSWERED: usize = 8 * 1024;
 
 /// How many bundles each host has sent this one, counted by the receiving side: a peer that

@@ -427,6 +427,271 @@ impl Deliver for FleetDelivery {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use bridge::wire::next_in_bundle;
+    use common::messages::{LeaderState, Mission};
+    use common::scenario::{Overrides, Scenario};
+
+    const NAMES: [&str; 3] = ["base", "shelf-a", "shelf-b"];
+
+    /// Three hosts and five robots, seen from host `here`.
+    fn hosts(here: usize) -> Hosts {
+        Hosts {
+            names: NAMES.iter().map(|n| n.to_string()).collect(),
+            here,
+            keys: (1..=3u8).map(|k| HostKey::from_bytes([k; 32])).collect(),
+            run: RunKeys::new("0a1b2c3d").expect("run keys"),
+            robots: 5,
+            clock: Default::default(),
+        }
+    }
+
+    fn command(robot: u32) -> Command {
+        let mut c: Command = bytemuck::Zeroable::zeroed();
+        c.robot = robot;
+        c.seq = 7;
+        c
+    }
+
+    /// The documented keys: `to/<host>/<service>` for a message, `to/<host>/from/<host>` for a
+    /// bundle, and a ring's under the ringing host's relay.
+    #[test]
+    fn keys_name_the_receiving_host_the_service_and_a_rings_sender() {
+        let h = hosts(1);
+        assert_eq!(h.here_name(), "shelf-a");
+        let cmd = Route::Service(Service::Cmd(2));
+        assert_eq!(
+            h.sealed_key(0, cmd).expect("key"),
+            "ringleader/0a1b2c3d/to/base/robot/2/cmd"
+        );
+        assert_eq!(
+            h.sealed_key(0, Route::Ring).expect("key"),
+            "ringleader/0a1b2c3d/to/base/agent/rings/shelf-a"
+        );
+        assert_eq!(
+            h.bundle_key(0, 1).expect("key").as_str(),
+            "ringleader/0a1b2c3d/to/base/from/shelf-a"
+        );
+    }
+
+    /// What host 1 seals for host 0 opens there under the same route from host 1, and under no
+    /// other route or sender.
+    #[test]
+    fn a_message_sealed_at_one_host_opens_at_its_peer_on_its_route_only() {
+        let (shelf, base) = (hosts(1), hosts(0));
+        let cmd = Route::Service(Service::Cmd(2));
+        let sealed = shelf.sealer(0, cmd).expect("sealer").seal(&command(2));
+        let open = |from, route| {
+            base.opener(from, route)
+                .expect("opener")
+                .open::<Command>(&sealed)
+        };
+        assert_eq!(open(1, cmd), Ok(command(2)));
+        assert!(open(2, cmd).is_err(), "another host");
+        assert!(
+            open(1, Route::Service(Service::Cmd(3))).is_err(),
+            "another robot's service"
+        );
+        // A ring's key names its sender: host 1's opens as host 1's only.
+        let note = RingNote {
+            target: 0,
+            source: 1,
+            urgent: 0,
+            _pad: 0,
+        };
+        let ring = shelf.sealer(0, Route::Ring).expect("sealer").seal(&note);
+        let open_ring = |from| {
+            base.opener(from, Route::Ring)
+                .expect("opener")
+                .open::<RingNote>(&ring)
+        };
+        assert_eq!(open_ring(1), Ok(note));
+        assert!(open_ring(2).is_err());
+    }
+
+    /// The route of each kind of message, from its header and its robot field.
+    #[test]
+    fn every_message_kind_is_routed_to_its_service_and_robot() {
+        let sealer = hosts(0).sealer(1, Route::Ring).expect("sealer");
+        let route = |bytes: &[u8]| {
+            let (header, len) = next_in_bundle(bytes).expect("framed");
+            assert_eq!(len, bytes.len());
+            route_of(&header, bytes)
+        };
+        let mut pose: Pose = bytemuck::Zeroable::zeroed();
+        pose.robot = 3;
+        let mut view: Neighbours = bytemuck::Zeroable::zeroed();
+        view.robot = 4;
+        let leader: LeaderState = bytemuck::Zeroable::zeroed();
+        let mission: Mission = bytemuck::Zeroable::zeroed();
+        let note: RingNote = bytemuck::Zeroable::zeroed();
+        let service = |s| Some(Route::Service(s));
+        assert_eq!(route(&sealer.seal(&pose)), service(Service::Pose(3)));
+        assert_eq!(route(&sealer.seal(&view)), service(Service::Neighbours(4)));
+        assert_eq!(route(&sealer.seal(&command(2))), service(Service::Cmd(2)));
+        assert_eq!(route(&sealer.seal(&leader)), service(Service::LeaderState));
+        assert_eq!(route(&sealer.seal(&mission)), service(Service::Mission));
+        assert_eq!(route(&sealer.seal(&note)), Some(Route::Ring));
+        let mut fleet = vec![];
+        let entries = [ProcessEntry {
+            pid: 1,
+            liveness: 0,
+        }; 7];
+        sealer.seal_fleet_into(&FleetHeader { epoch: 1, tick: 2 }, &entries, &mut fleet);
+        assert_eq!(route(&fleet), service(Service::Fleet));
+        // A robot's message without its whole body names no robot; an unknown kind no route.
+        let sealed = sealer.seal(&pose);
+        let (header, _) = next_in_bundle(&sealed).expect("framed");
+        assert_eq!(route_of(&header, &sealed[..sealed.len() - 1]), None);
+        let unknown = Header { kind: 99, ..header };
+        assert_eq!(route_of(&unknown, &sealed), None);
+    }
+
+    fn three_hosts() -> Scenario {
+        let text = "[followers]\ncount = 3\n[[hosts]]\nname = \"base\"\nprocesses = [\"plant\"]\n[[hosts]]\nname = \"shelf-a\"\nprocesses = [\"follower-1\", \"follower-2\"]\n[[hosts]]\nname = \"shelf-b\"\nprocesses = [\"follower-3\"]\n";
+        Scenario::parse(text, std::path::Path::new("t.toml"), &Overrides::default()).expect("valid")
+    }
+
+    /// A ring from a peer goes to a process of this host, to the station at the first host, or
+    /// (the first host only) on to a third host's process; nowhere else.
+    #[test]
+    fn a_ring_goes_to_this_hosts_process_or_on_through_the_first_host() {
+        let s = three_hosts();
+        let to = |target: common::id::ProcessId| RingNote {
+            target: target.member_index() as u32,
+            ..bytemuck::Zeroable::zeroed()
+        };
+        let station = RingNote {
+            target: RingNote::STATION,
+            ..bytemuck::Zeroable::zeroed()
+        };
+        let f = common::id::ProcessId::Follower;
+        let here = |p: &str| Some(RingTo::Here(p.to_string()));
+        assert_eq!(
+            ring_target(&station, &s, (0, 1)),
+            here(common::wake::STATION)
+        );
+        assert_eq!(ring_target(&station, &s, (1, 0)), None);
+        assert_eq!(ring_target(&to(f(1)), &s, (1, 0)), here("follower-1"));
+        assert_eq!(
+            ring_target(&to(common::id::ProcessId::Plant), &s, (0, 1)),
+            here("plant")
+        );
+        assert_eq!(ring_target(&to(f(3)), &s, (0, 1)), Some(RingTo::Onward));
+        assert_eq!(
+            ring_target(&to(f(3)), &s, (0, 2)),
+            None,
+            "back to its own host"
+        );
+        assert_eq!(ring_target(&to(f(3)), &s, (1, 0)), None, "not this host's");
+        let beyond = RingNote {
+            target: (s.robot_count() + 2) as u32,
+            ..bytemuck::Zeroable::zeroed()
+        };
+        assert_eq!(ring_target(&beyond, &s, (0, 1)), None);
+    }
+
+    #[test]
+    fn the_first_host_exchanges_with_every_host_and_the_others_with_it_alone() {
+        let c = bridge::route::crossings(&three_hosts());
+        assert_eq!(peers(&c, 0), [1, 2]);
+        assert_eq!(peers(&c, 1), [0]);
+        assert_eq!(peers(&c, 2), [0]);
+    }
+
+    /// Through iceoryx2: what a writer of host 1 publishes is collected, sealed, and delivered
+    /// at host 0 equal; a message that does not open is counted and not delivered.
+    #[test]
+    fn a_collected_command_is_delivered_equal_and_a_bad_one_counted() {
+        let scratch = Scratch::new();
+        let node = common::ipc::create_node(&scratch.1, "links-test").expect("node");
+        let lim = Limits::new(5);
+        let (shelf, base) = (hosts(1), hosts(0));
+        let route = Route::Service(Service::Cmd(2));
+        let sealer = shelf.sealer(0, route).expect("sealer");
+        let mut collect =
+            collector(Service::Cmd(2), &node, &lim, sealer, &shelf.clock).expect("collector");
+        let writer = services::cmd(2).publisher(&node, &lim).expect("writer");
+        for seq in [1, 2] {
+            writer
+                .send_copy(Command { seq, ..command(2) })
+                .expect("send");
+        }
+        let mut bundle = vec![];
+        assert_eq!(collect.collect(&mut bundle).expect("collect"), 2);
+        assert_eq!(collect.counters().forwarded, 2);
+        // A robot's command service takes one publisher: at host 0 it is the delivery's.
+        drop(writer);
+        let opener = base.opener(1, route).expect("opener");
+        let mut deliver =
+            delivery(Service::Cmd(2), &node, &lim, opener, &base.clock).expect("delivery");
+        let reader = services::cmd(2).subscriber(&node, &lim).expect("reader");
+        let (_, len) = next_in_bundle(&bundle).expect("framed");
+        let (first, second) = bundle.split_at(len);
+        assert!(deliver.deliver(first).expect("deliver"));
+        let mut bad = second.to_vec();
+        bad[HEADER_LEN] ^= 1;
+        let refused = !deliver.deliver(&bad).expect("deliver");
+        assert!(refused, "a flipped bit fails the tag");
+        let counters = deliver.counters();
+        assert_eq!(
+            (counters.forwarded, counters.dropped_foreign),
+            (1, 1),
+            "{counters:?}"
+        );
+        let mut got = vec![];
+        while let Some(s) = reader.receive().expect("receive") {
+            got.push(*s);
+        }
+        assert_eq!(
+            got,
+            [Command {
+                seq: 1,
+                ..command(2)
+            }]
+        );
+        drop((collect, deliver, reader, node));
+    }
+
+    /// A host sends what its writers publish for another host, in the order they publish it.
+    #[test]
+    fn a_host_collects_what_its_writers_publish_for_other_hosts_in_sending_order() {
+        let scratch = Scratch::new();
+        let node = common::ipc::create_node(&scratch.1, "links-out").expect("node");
+        let lim = Limits::new(5);
+        let c = bridge::route::crossings(&three_hosts());
+        let outs = |here| -> Vec<(Service, usize)> {
+            outbounds(&c, &hosts(here), &node, &lim)
+                .expect("outbounds")
+                .iter()
+                .map(|o| (o.service, o.to))
+                .collect()
+        };
+        assert_eq!(outs(1), [(Service::Cmd(1), 0), (Service::Cmd(2), 0)]);
+        assert_eq!(outs(2), [(Service::Cmd(3), 0)]);
+        let base = outs(0);
+        assert_eq!(base.len(), 2 + 3 + 3 + 2, "{base:?}");
+        assert_eq!(&base[..2], [(Service::Fleet, 1), (Service::Fleet, 2)]);
+        assert_eq!(base.last(), Some(&(Service::LeaderState, 2)));
+        let orders: Vec<u8> = base.iter().map(|(s, _)| send_order(s)).collect();
+        assert!(orders.is_sorted(), "{base:?}");
+    }
+
+    /// A domain of its own, removed however the test ends.
+    struct Scratch(common::domain::Domain, iceoryx2::config::Config);
+
+    impl Scratch {
+        fn new() -> Self {
+            let domain = common::domain::Domain::fresh();
+            let config = common::ipc::run_config(&domain.prefix, &domain.root).expect("config");
+            Scratch(domain, config)
+        }
+    }
+
+    impl Drop for Scratch {
+        fn drop(&mut self) {
+            self.0.remove_all(&self.1);
+        }
+    }
 
     #[test]
     fn services_go_out_in_the_order_their_writers_publish_them() {

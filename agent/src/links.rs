@@ -676,6 +676,35 @@ mod tests {
         assert!(orders.is_sorted(), "{base:?}");
     }
 
+    /// A host accepts from a peer exactly the services whose writer runs there, and its rings.
+    #[test]
+    fn a_host_accepts_from_a_peer_the_services_written_there_and_its_rings() {
+        let scratch = Scratch::new();
+        let node = common::ipc::create_node(&scratch.1, "links-in").expect("node");
+        let lim = Limits::new(5);
+        let c = bridge::route::crossings(&three_hosts());
+        let routes = |here, from| -> Vec<Route> {
+            let slots = slots_from(&c, &hosts(here), from, &node, &lim).expect("slots");
+            let mut r: Vec<Route> = slots.into_keys().collect();
+            r.sort_by_key(|r| format!("{r:?}"));
+            r
+        };
+        let svc = Route::Service;
+        assert_eq!(
+            routes(0, 1),
+            [Route::Ring, svc(Service::Cmd(1)), svc(Service::Cmd(2))]
+        );
+        let mut shelf_b = vec![
+            Route::Ring,
+            svc(Service::Fleet),
+            svc(Service::LeaderState),
+            svc(Service::Neighbours(3)),
+            svc(Service::Pose(3)),
+        ];
+        shelf_b.sort_by_key(|r| format!("{r:?}"));
+        assert_eq!(routes(2, 0), shelf_b);
+    }
+
     /// A domain of its own, removed however the test ends.
     struct Scratch(common::domain::Domain, iceoryx2::config::Config);
 

@@ -705,6 +705,46 @@ mod tests {
         assert_eq!(routes(2, 0), shelf_b);
     }
 
+    /// `station/fleet` opened at a shelf is published there as the station published it, and
+    /// what a collector takes from the service is sealed again equal; a bad one is counted.
+    #[test]
+    fn station_fleet_is_delivered_and_collected_equal() {
+        let scratch = Scratch::new();
+        let node = common::ipc::create_node(&scratch.1, "links-fleet").expect("node");
+        let lim = Limits::new(5);
+        let route = Route::Service(Service::Fleet);
+        let (base, shelf) = (hosts(0), hosts(1));
+        let sealer = base.sealer(1, route).expect("sealer");
+        let opener = || shelf.opener(0, route).expect("opener");
+        let mut collect = FleetCollector::open(&node, &lim, sealer.clone()).expect("collector");
+        let mut deliver = FleetDelivery::open(&node, &lim, opener()).expect("delivery");
+        let header = FleetHeader { epoch: 3, tick: 40 };
+        let entries: Vec<ProcessEntry> = (0..6)
+            .map(|i| ProcessEntry {
+                pid: 10 + i,
+                liveness: i % 3,
+            })
+            .collect();
+        let mut sealed = vec![];
+        sealer.seal_fleet_into(&header, &entries, &mut sealed);
+        assert!(deliver.deliver(&sealed).expect("deliver"));
+        let refused = !deliver
+            .deliver(&sealed[..sealed.len() - 8])
+            .expect("deliver");
+        assert!(refused, "one entry short");
+        assert_eq!(
+            (
+                deliver.counters().forwarded,
+                deliver.counters().dropped_size
+            ),
+            (1, 1)
+        );
+        let mut again = vec![];
+        assert_eq!(collect.collect(&mut again).expect("collect"), 1);
+        assert_eq!(collect.counters().forwarded, 1);
+        assert_eq!(opener().open_fleet(&again), Ok((header, entries)));
+    }
+
     /// A domain of its own, removed however the test ends.
     struct Scratch(common::domain::Domain, iceoryx2::config::Config);
 

@@ -360,20 +360,7 @@ mod tests {
 
     #[test]
     fn a_courier_puts_every_bundle_in_order_and_then_ends() {
-        let session = zenoh::open(bridge::config(&[], &[]).expect("config"))
-            .wait()
-            .expect("session");
-        let got = Arc::new(Mutex::new(Vec::new()));
-        let sink = got.clone();
-        let _sub = session
-            .declare_subscriber("ringleader/test/courier")
-            .callback(move |s| {
-                sink.lock()
-                    .expect("sink")
-                    .extend(s.payload().to_bytes().iter().copied())
-            })
-            .wait()
-            .expect("subscriber");
+        let (session, got, _sub) = session_and_sink();
         let mut c = courier(&session, Heard::new(2));
         for k in 0..10u8 {
             assert_eq!(c.hand(vec![k]), Ok(Handed::Queued));

@@ -8,25 +8,6 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// The tests of one binary run in parallel threads, and a lockstep fleet takes every cycle of
-/// both CPUs it is given. A test whose checks hold only at the timing of a realtime run (how far
-/// a follower strays past the ring's edge grows with every millisecond its command is late)
-/// takes the CPUs alone with `cpus_alone`; the other tests of its binary hold `cpus_shared`.
-/// Cargo runs test binaries one after another, so a lock within the process is enough.
-static CPUS: std::sync::RwLock<()> = std::sync::RwLock::new(());
-
-/// Held by a timing-sensitive test while it runs: no `cpus_shared` test of its binary runs.
-pub fn cpus_alone() -> std::sync::RwLockWriteGuard<'static, ()> {
-    CPUS.write()
-        .unwrap_or_else(std::sync::PoisonError::into_inner)
-}
-
-/// Held by the other tests of a binary that has a `cpus_alone` one; they share with each other.
-pub fn cpus_shared() -> std::sync::RwLockReadGuard<'static, ()> {
-    CPUS.read()
-        .unwrap_or_else(std::sync::PoisonError::into_inner)
-}
-
 /// Where the release binaries are (`cargo build --release` puts them there).
 pub fn bin_dir() -> PathBuf {
     if let Ok(d) = std::env::var("RINGLEADER_BIN_DIR") {

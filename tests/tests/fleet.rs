@@ -25,7 +25,6 @@ fn perfect_camera(text: &str) -> String {
 /// (docs/design.md), to 1e-6 cm in position, at every logged step, for every robot.
 #[test]
 fn lockstep_matches_sampled_data_loop() {
-    let _cpus = cpus_shared();
     let dir = TestDir::new("exact");
     let text = perfect_camera(&preset("paper-simulation.toml"));
     let text = set(&text, "", "duration", "20.0");
@@ -45,7 +44,6 @@ fn lockstep_matches_sampled_data_loop() {
 /// latency and dropouts on.
 #[test]
 fn lockstep_runs_are_byte_identical_with_noise() {
-    let _cpus = cpus_shared();
     let dir = TestDir::new("determinism");
     let text = preset("paper-experiment.toml");
     let text = set(&text, "", "duration", "60.0");
@@ -102,7 +100,6 @@ fn check_followers(sum: &serde_json::Value, r_in: f64, r_out: f64, tol: f64, dir
 /// no two followers closer than r_d after settling, everyone clockwise.
 #[test]
 fn paper_simulation_reproduces_figures_5_to_8() {
-    let _cpus = cpus_shared();
     let dir = TestDir::new("paper-sim");
     let run = dir.run_dir("run");
     let sc = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-simulation.toml");
@@ -158,7 +155,6 @@ fn paper_simulation_reproduces_figures_5_to_8() {
 /// Figs. 9–12 with a webcam-like tracker: noise, latency, dropouts, velocity by differences.
 #[test]
 fn paper_experiment_reproduces_figures_9_to_12() {
-    let _cpus = cpus_shared();
     let dir = TestDir::new("paper-exp");
     let run = dir.run_dir("run");
     let sc = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-experiment.toml");
@@ -175,7 +171,6 @@ fn paper_experiment_reproduces_figures_9_to_12() {
 /// The leader also tracks an ellipse, f = ((x−cx)/a)² + ((y−cy)/b)² − 1.
 #[test]
 fn leader_tracks_an_ellipse() {
-    let _cpus = cpus_shared();
     let dir = TestDir::new("ellipse");
     let text = preset("paper-simulation.toml");
     let text = set(&text, "", "duration", "120.0");
@@ -199,9 +194,6 @@ fn leader_tracks_an_ellipse() {
 /// with tolerances a few times looser.
 #[test]
 fn realtime_fleet_keeps_the_paper_checks_at_speed_4() {
-    // Its tolerances are a realtime run's: a lockstep fleet beside it would make them a
-    // measure of the neighbour.
-    let _cpus = cpus_alone();
     let dir = TestDir::new("realtime");
     let text = preset("paper-simulation.toml");
     let text = set(&text, "tracker", "rate_hz", "100");
@@ -264,7 +256,6 @@ fn realtime_fleet_keeps_the_paper_checks_at_speed_4() {
 /// Two runs at once, in different folders, each with its own correct result.
 #[test]
 fn two_runs_at_once_do_not_see_each_other() {
-    let _cpus = cpus_shared();
     let dir = TestDir::new("isolation");
     let base = perfect_camera(&preset("paper-simulation.toml"));
     let base = set(&base, "", "duration", "8.0");

@@ -345,6 +345,57 @@ pub fn back_in_ring(
         .map(|st| st[0].t)
 }
 
+/// How long after avoidance last acted on a follower it may still be off the ring's band (s):
+/// a generous bound on the region force's way back (in the runs seen, a follower was off the
+/// band for one or two logged steps, always with a robot within R_d).
+pub const AVOIDED_WITHIN: f64 = 2.0;
+
+/// The distance from follower `r` to the nearest other follower (the leader sits at the
+/// ring's centre, outside any follower's sensing range once the ring holds).
+pub fn nearest_other(st: &[common::trajectory::Row], r: usize) -> f64 {
+    st.iter()
+        .skip(1)
+        .filter(|o| o.robot != st[r].robot)
+        .map(|o| (o.q[0] - st[r].q[0]).hypot(o.q[1] - st[r].q[1]))
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The first logged step in `from < t < to` at which one of `robots` is more than `tol` off
+/// the ring with no other follower within the sensing range R_d in the last
+/// [`AVOIDED_WITHIN`] seconds, described. Followers ride the ring's edges, where the region
+/// force starts; avoidance (eq. 9–10) may push one over an edge, as it should, and the region
+/// force must bring it back. Nothing else may take it off.
+pub fn strays_from_ring(
+    traj: &common::trajectory::Trajectory,
+    s: &common::scenario::Scenario,
+    robots: &[usize],
+    (from, to): (f64, f64),
+    tol: f64,
+) -> Option<String> {
+    let band = s.ring.r_inner - tol..=s.ring.r_outer + tol;
+    let mut near_since = vec![f64::NEG_INFINITY; robots.len()];
+    for st in steps(traj, from, to) {
+        let t = st[0].t;
+        for (k, &r) in robots.iter().enumerate() {
+            if nearest_other(st, r) < s.barrier.sensing_range {
+                near_since[k] = t;
+            }
+            if !band.contains(&rho(st, r)) && t - near_since[k] > AVOIDED_WITHIN {
+                return Some(format!(
+                    "follower-{r} at {t} s is {} cm from the leader, outside [{}, {}] cm, with no \
+                     robot within R_d = {} cm since {} s",
+                    rho(st, r),
+                    band.start(),
+                    band.end(),
+                    s.barrier.sensing_range,
+                    near_since[k]
+                ));
+            }
+        }
+    }
+    None
+}
+
 /// The host faults of a finished run: (host, action, origin) and each record.
 pub fn host_faults(run: &Path) -> Vec<(String, String, String, serde_json::Value)> {
     summary(run)["host_faults"]
@@ -695,4 +746,87 @@ pub fn set(toml_text: &str, section: &str, key: &str, value: &str) -> String {
         out.push(format!("{key} = {value}"));
     }
     out.join("\n") + "\n"
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use common::trajectory::{Row, Trajectory};
+
+    fn row(t: f64, robot: usize, q: [f64; 2]) -> Row {
+        Row {
+            t,
+            robot,
+            q,
+            v: [0.0; 2],
+            u: [0.0; 2],
+            status: 0,
+        }
+    }
+
+    /// The leader at the origin, follower 1 at `rho1(t)` on the x axis, follower 2 at `q2(t)`:
+    /// only follower 1 is checked, follower 2 is its neighbour.
+    fn run_of(rho1: impl Fn(f64) -> f64, q2: impl Fn(f64) -> [f64; 2]) -> Trajectory {
+        let steps = (1..50)
+            .map(|k| {
+                let t = k as f64 * 0.1;
+                vec![
+                    row(t, 0, [0.0, 0.0]),
+                    row(t, 1, [rho1(t), 0.0]),
+                    row(t, 2, q2(t)),
+                ]
+            })
+            .collect();
+        Trajectory { steps }
+    }
+
+    fn preset_scenario() -> common::scenario::Scenario {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-simulation.toml");
+        common::scenario::Scenario::load(&path, &Default::default()).expect("the preset loads")
+    }
+
+    /// Contract: off the ring by more than the tolerance is a stray unless another follower
+    /// came within R_d in the last AVOIDED_WITHIN seconds; within the tolerance is none.
+    #[test]
+    fn a_follower_off_the_ring_strays_unless_avoidance_acted_on_it_lately() {
+        let s = preset_scenario();
+        assert_eq!((s.ring.r_inner, s.ring.r_outer), (20.0, 60.0));
+        assert_eq!(s.barrier.sensing_range, 25.0);
+        let dip = |from: f64| {
+            move |t: f64| {
+                if t >= from && t < from + 0.5 {
+                    17.0
+                } else {
+                    30.0
+                }
+            }
+        };
+        let far = |_t: f64| [0.0, 100.0];
+        let check = |traj: &Trajectory| strays_from_ring(traj, &s, &[1], (0.0, 5.0), 2.0);
+        // Alone, 3 cm inside r₁ against a tolerance of 2: named, with where and when.
+        let alone = check(&run_of(dip(1.0), far)).expect("a stray");
+        assert!(alone.starts_with("follower-1 at 1 s is 17 cm"), "{alone}");
+        // 1.5 cm inside: within the tolerance.
+        assert_eq!(check(&run_of(|_| 18.5, far)), None);
+        // Past r₂ as well.
+        let out = check(&run_of(|t| if t > 2.0 { 62.5 } else { 30.0 }, far));
+        assert!(
+            out.as_ref().is_some_and(|w| w.contains("62.5 cm")),
+            "{out:?}"
+        );
+        // Follower 2 at (0, 20), 26 cm from follower 1 at 17 cm: outside R_d = 25, a stray.
+        assert!(check(&run_of(dip(1.0), |_| [0.0, 20.0])).is_some());
+        // Follower 2 at (0, 10) while follower 1 dips: 19.7 cm apart, avoidance acts.
+        let beside = |t: f64| if t < 1.6 { [0.0, 10.0] } else { [0.0, 100.0] };
+        assert_eq!(check(&run_of(dip(1.0), beside)), None);
+        // Follower 2 10 cm from follower 1 until 1 s, then gone: a dip 1.5 s later is still
+        // avoidance's; one 2.5 s later is a stray.
+        let left = |t: f64| if t < 1.05 { [30.0, 10.0] } else { [0.0, 100.0] };
+        assert_eq!(check(&run_of(dip(2.5), left)), None);
+        let late = check(&run_of(dip(3.5), left)).expect("a stray");
+        assert!(late.contains("since 1 s"), "{late}");
+        // Steps outside (from, to) are not looked at.
+        let traj = run_of(dip(1.0), far);
+        assert_eq!(strays_from_ring(&traj, &s, &[1], (2.0, 5.0), 2.0), None);
+    }
 }

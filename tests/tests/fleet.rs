@@ -209,7 +209,22 @@ fn realtime_fleet_keeps_the_paper_checks_at_speed_4() {
     let sum = summary(&run);
     assert_eq!(sum["clock"], "realtime");
     check_leader(&sum, 2.0, 0.04, "clockwise");
-    check_followers(&sum, 20.0, 60.0, 2.0, "clockwise");
+    // Within 2 cm of the ring unless avoidance acts: a realtime run's trajectory is not the
+    // same from run to run, and in the ones looked at every dip past r₁ came with another
+    // follower within R_d (CI saw one of 2.3 cm).
+    let s = scenario_of_run(&run);
+    let followers: Vec<usize> = (1..=s.follower_count()).collect();
+    let strayed = strays_from_ring(
+        &trajectory(&run),
+        &s,
+        &followers,
+        (s.settle_after, s.duration),
+        2.0,
+    );
+    assert!(strayed.is_none(), "{strayed:?}");
+    for fl in sum["followers"].as_array().expect("followers") {
+        assert_eq!(fl["circulation"], "clockwise", "{fl}");
+    }
     assert!(f(&sum["plant"], &["min_pairwise_after_settle", "distance"]) >= 10.0 - 2.0);
     // Timing is reported, not bounded (these machines are shared), but it must be consistent:
     // the percentiles are ordered, and the share of ticks that started more than a period

@@ -3,7 +3,6 @@
 //! the robots did in trajectory.csv, from the agents' reports and from what is left.
 
 use common::messages::status::{BRAKING, PROCESS_DOWN, WAITING};
-use common::trajectory::Row;
 use std::path::Path;
 use tests::*;
 
@@ -19,10 +18,6 @@ const DURATION: f64 = 22.0;
 const REJOIN_WITHIN: f64 = 5.0;
 /// At rest: slower than this, cm/s (the brake's decay never reaches zero).
 const AT_REST: f64 = 0.5;
-/// How long after avoidance last acted on a follower it may still be off the ring's band (s):
-/// a generous bound on the region force's way back (in the runs seen, a follower was off the
-/// band for one or two logged steps, always with a robot within R_d).
-const AVOIDED_WITHIN: f64 = 2.0;
 
 /// paper-simulation over four hosts: the base station, and followers 1–3, 4–6 and 7–8 on
 /// three shelves.
@@ -91,44 +86,20 @@ fn check_trajectory(run: &Path, (partition, kill, heal): (f64, f64, f64)) {
         );
     }
     // The other shelf's followers keep the ring while the others are cut off or dead:
-    // commanded at every step, and within 1 cm of the ring (they ride its edges, where the
-    // region force starts, and a sampled step carries them a few mm over) unless avoidance
-    // (eq. 9–10) acts on them: a braked robot left behind, or a returning one after the heal,
-    // within the sensing range R_d in the last AVOIDED_WITHIN seconds may push one off the edge,
-    // as it should.
-    let band = s.ring.r_inner - 1.0..=s.ring.r_outer + 1.0;
-    let mut near_since = [f64::NEG_INFINITY; UNTOUCHED.len()];
+    // commanded at every step, and within 1 cm of the ring unless avoidance acts on them (a
+    // braked robot left behind, or a returning one after the heal, may push one off the edge).
     for st in steps(&traj, partition, DURATION) {
-        let t = st[0].t;
-        for (k, r) in UNTOUCHED.into_iter().enumerate() {
+        for r in UNTOUCHED {
             assert_eq!(
                 st[r].status & (BRAKING | WAITING | PROCESS_DOWN),
                 0,
-                "follower-{r} at {t} s"
-            );
-            if nearest_other(st, r) < s.barrier.sensing_range {
-                near_since[k] = t;
-            }
-            assert!(
-                band.contains(&rho(st, r)) || t - near_since[k] <= AVOIDED_WITHIN,
-                "follower-{r} at {t} s is {} cm from the leader with no robot within R_d = {} cm \
-                 since {} s",
-                rho(st, r),
-                s.barrier.sensing_range,
-                near_since[k]
+                "follower-{r} at {} s",
+                st[0].t
             );
         }
     }
-}
-
-/// The distance from follower `r` to the nearest other follower (the leader sits at the
-/// ring's centre, outside any follower's sensing range once the ring holds).
-fn nearest_other(st: &[Row], r: usize) -> f64 {
-    st.iter()
-        .skip(1)
-        .filter(|o| o.robot != st[r].robot)
-        .map(|o| (o.q[0] - st[r].q[0]).hypot(o.q[1] - st[r].q[1]))
-        .fold(f64::INFINITY, f64::min)
+    let strayed = strays_from_ring(&traj, &s, &UNTOUCHED, (partition, DURATION), 1.0);
+    assert!(strayed.is_none(), "{strayed:?}");
 }
 
 /// What summary.json and the agents' reports say of the host faults.

@@ -432,4 +432,57 @@ mod tests {
             "a start after now (another CPU's clock) is no stall"
         );
     }
+
+    /// A courier's stall is the put under way on its thread, read from the time it started: a
+    /// put started STALLED_AFTER ago is one, none under way is none, and a stalled courier is
+    /// not waited for when it finishes.
+    #[test]
+    fn a_courier_is_stalled_while_its_put_has_waited_stalled_after() {
+        let (session, _got, _sub) = session_and_sink();
+        let mut c = courier(&session, Heard::new(2));
+        assert!(!c.stalled(), "no put under way");
+        let waited = STALLED_AFTER.as_nanos() as u64 + 1_000_000;
+        c.busy_since
+            .store(monotonic_ns() - waited, Ordering::Relaxed);
+        assert!(c.stalled());
+        c.finish();
+        assert!(
+            c.thread.is_some(),
+            "a stalled courier is left to end with the process"
+        );
+        c.busy_since.store(0, Ordering::Relaxed);
+        c.finish();
+        assert!(c.thread.is_none());
+    }
+
+    /// UNANSWERED is what a put on the agent's thread may carry with no answer: at least two
+    /// frames' bundles to a shelf of four followers (about 3.3 KB each, so that lockstep never
+    /// falls back to the courier), and no more than a TCP connection on this machine takes
+    /// while its peer reads nothing (measured here on loopback, the peer never reading).
+    #[test]
+    fn unanswered_holds_two_frames_and_fits_in_what_the_kernel_takes_unread() {
+        use std::io::Write;
+        const FRAME_TO_A_SHELF: usize = 3300;
+        let (session, _got, _sub) = session_and_sink();
+        let mut c = courier(&session, Heard::new(2));
+        for frame in 0..2 {
+            let sent = c.send(vec![0; FRAME_TO_A_SHELF]);
+            assert_eq!(sent, Ok(Handed::Put), "frame {frame}");
+        }
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("listener");
+        let mut to =
+            std::net::TcpStream::connect(listener.local_addr().expect("addr")).expect("connect");
+        let (_unread, _) = listener.accept().expect("accept");
+        to.set_nonblocking(true).expect("non-blocking");
+        let mut taken = 0;
+        loop {
+            match to.write(&[0; 1024]) {
+                Ok(n) => taken += n,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                Err(e) => panic!("writing to a peer that does not read: {e}"),
+            }
+            assert!(taken < 1 << 30, "the kernel took a GiB unread");
+        }
+        assert!(taken >= UNANSWERED, "{taken} bytes taken unread");
+    }
 }

@@ -485,4 +485,38 @@ mod tests {
         }
         assert!(taken >= UNANSWERED, "{taken} bytes taken unread");
     }
+
+    /// Dropped without `finish`, a courier still puts what it was handed before it goes.
+    #[test]
+    fn a_dropped_courier_puts_what_it_was_handed_first() {
+        let (session, got, _sub) = session_and_sink();
+        {
+            let mut c = courier(&session, Heard::new(2));
+            for k in 0..20u8 {
+                assert_eq!(c.hand(vec![k; 1000]), Ok(Handed::Queued));
+            }
+        }
+        let want: Vec<u8> = (0..20u8).flat_map(|k| [k; 1000]).collect();
+        assert_eq!(*got.lock().expect("got"), want);
+    }
+
+    /// A courier that fell behind catches up in few puts: ten frames' bundles to a shelf go in
+    /// one, and no put comes near the low-latency transport's 64 KiB, over which it closes the
+    /// link.
+    #[test]
+    fn a_courier_behind_catches_up_in_few_puts_each_under_the_transports_limit() {
+        let (tx, rx) = sync_channel::<Vec<u8>>(QUEUE);
+        for _ in 0..QUEUE - 1 {
+            tx.try_send(vec![0; 3300]).expect("room");
+        }
+        let (mut carry, mut puts, mut bundles) = (Some(vec![0; 3300]), 0, 0);
+        while let Some(first) = carry.take() {
+            let (put, n) = coalesce(first, &rx, &mut carry);
+            assert!(n >= 10 || carry.is_none(), "put {puts}: {n} bundles");
+            assert!(put.len() <= 56 * 1024, "put {puts}: {} bytes", put.len());
+            (puts, bundles) = (puts + 1, bundles + n);
+        }
+        assert_eq!(bundles, QUEUE);
+        assert!(puts <= QUEUE.div_ceil(10), "{puts} puts");
+    }
 }

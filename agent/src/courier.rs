@@ -519,4 +519,16 @@ mod tests {
         assert_eq!(bundles, QUEUE);
         assert!(puts <= QUEUE.div_ceil(10), "{puts} puts");
     }
+
+    /// "Up to" the limit: a bundle that fills a put to exactly COALESCE_UP_TO goes with it.
+    #[test]
+    fn a_put_may_fill_to_the_limit_exactly() {
+        let (tx, rx) = sync_channel::<Vec<u8>>(QUEUE);
+        tx.try_send(vec![1; 100]).expect("room");
+        tx.try_send(vec![2; 1]).expect("room");
+        let mut carry = None;
+        let (put, n) = coalesce(vec![0; COALESCE_UP_TO - 100], &rx, &mut carry);
+        assert_eq!((put.len(), n), (COALESCE_UP_TO, 2));
+        assert_eq!(carry, Some(vec![2]));
+    }
 }

@@ -268,6 +268,9 @@ mod tests {
         bridge::link::declare_publisher(session, key).expect("publisher")
     }
 
+    /// A frame's bundle to a shelf of four followers, about (see [`UNANSWERED`]).
+    const FRAME_TO_A_SHELF: usize = 3300;
+
     /// A courier to host 1, whose bundles `heard` counts.
     fn courier(session: &zenoh::Session, heard: Heard) -> Courier {
         Courier::start(publisher(session), (1, "nobody"), Arc::new(heard)).expect("courier")
@@ -462,7 +465,6 @@ mod tests {
     #[test]
     fn unanswered_holds_two_frames_and_fits_in_what_the_kernel_takes_unread() {
         use std::io::Write;
-        const FRAME_TO_A_SHELF: usize = 3300;
         let (session, _got, _sub) = session_and_sink();
         let mut c = courier(&session, Heard::new(2));
         for frame in 0..2 {
@@ -507,9 +509,9 @@ mod tests {
     fn a_courier_behind_catches_up_in_few_puts_each_under_the_transports_limit() {
         let (tx, rx) = sync_channel::<Vec<u8>>(QUEUE);
         for _ in 0..QUEUE - 1 {
-            tx.try_send(vec![0; 3300]).expect("room");
+            tx.try_send(vec![0; FRAME_TO_A_SHELF]).expect("room");
         }
-        let (mut carry, mut puts, mut bundles) = (Some(vec![0; 3300]), 0, 0);
+        let (mut carry, mut puts, mut bundles) = (Some(vec![0; FRAME_TO_A_SHELF]), 0, 0);
         while let Some(first) = carry.take() {
             let (put, n) = coalesce(first, &rx, &mut carry);
             assert!(n >= 10 || carry.is_none(), "put {puts}: {n} bundles");

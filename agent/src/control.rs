@@ -24,7 +24,7 @@ impl Cuts {
         self.0.get(host).is_some_and(|c| c.load(Ordering::SeqCst))
     }
 
-    fn set(&self, host: usize, cut: bool) {
+    pub(crate) fn set(&self, host: usize, cut: bool) {
         if let Some(c) = self.0.get(host) {
             c.store(cut, Ordering::SeqCst);
         }

@@ -55,7 +55,7 @@ impl Heard {
         }
     }
 
-    fn count(&self, from: usize) -> u64 {
+    pub(crate) fn count(&self, from: usize) -> u64 {
         self.0.get(from).map_or(0, |h| h.load(Ordering::Relaxed))
     }
 }

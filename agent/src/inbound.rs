@@ -74,11 +74,8 @@ impl Inbound {
             let unrouted = Counters::default();
             origins.insert(from, Origin { slots, unrouted });
         }
-        // The agent rings the processes of its own host only.
-        let wake = WakeCtx {
-            away: Default::default(),
-            ..rc.wake.clone()
-        };
+        // The agent rings the processes of its own host only: every bell is opened `here`.
+        let wake = rc.wake.clone();
         let agent = Ringer::open_here(&wake, &node, wake::AGENT)?;
         let onward = (hosts.here == 0)
             .then(|| common::services::relay().publisher(&node, &rc.limits))
@@ -288,4 +285,288 @@ fn ring(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::{hosts, RunFolder};
+    use bridge::route::Service;
+    use common::id::ProcessId;
+    use common::messages::{monotonic_ns, Command};
+    use common::wake::source;
+
+    const SHELF_A: usize = 1;
+
+    fn command(robot: u32, seq: u64) -> Command {
+        Command {
+            robot,
+            seq,
+            ..bytemuck::Zeroable::zeroed()
+        }
+    }
+
+    fn ring_for(p: ProcessId, from_robot: usize) -> RingNote {
+        RingNote {
+            target: p.member_index() as u32,
+            source: source::robot(from_robot) as u32,
+            ..bytemuck::Zeroable::zeroed()
+        }
+    }
+
+    /// What shelf-a seals for the first host, one message after another.
+    #[derive(Default)]
+    struct Bundle(Vec<u8>);
+
+    impl Bundle {
+        fn cmd(mut self, c: Command) -> Self {
+            let route = Route::Service(Service::Cmd(c.robot as usize));
+            let sealer = hosts(SHELF_A).sealer(0, route).expect("sealer");
+            sealer.seal_into(&c, &mut self.0);
+            self
+        }
+        fn ring(mut self, n: RingNote) -> Self {
+            let sealer = hosts(SHELF_A).sealer(0, Route::Ring).expect("sealer");
+            sealer.seal_into(&n, &mut self.0);
+            self
+        }
+        fn raw(mut self, bytes: &[u8]) -> Self {
+            self.0.extend_from_slice(bytes);
+            self
+        }
+    }
+
+    /// The first host's inbound half, from both shelves, with a node of the test's own.
+    struct Base {
+        run: RunFolder,
+        rc: RunContext,
+        node: iceoryx2::node::Node<ipc::Svc>,
+    }
+
+    impl Base {
+        fn new() -> Self {
+            let run = RunFolder::new();
+            let rc = RunContext::open_on(&run.dir, 0).expect("run context");
+            let node = ipc::create_node(run.config(), "inbound-test").expect("node");
+            Base { run, rc, node }
+        }
+        fn inbound(&self) -> Inbound {
+            Inbound::open(&self.run.dir, &hosts(0), &[1, 2]).expect("inbound")
+        }
+        fn reader(
+            &self,
+            robot: usize,
+        ) -> iceoryx2::port::subscriber::Subscriber<ipc::Svc, Command, ()> {
+            common::services::cmd(robot)
+                .subscriber(&self.node, &self.rc.limits)
+                .expect("reader")
+        }
+        /// Waits up to a second on `process`'s doorbell, for `wake_at` counted rings or an
+        /// urgent one, for what `f` rings.
+        fn rung_by(&self, process: &str, wake_at: u32, f: impl FnOnce()) -> common::doorbell::Rang {
+            wake::with_waker(&self.rc.wake, &self.node, process, |w| {
+                f();
+                let mut rang = common::doorbell::Rang::default();
+                w.wait(wake_at, Some(monotonic_ns() + 1_000_000_000), &mut rang)
+                    .expect("wait");
+                rang
+            })
+            .expect("doorbell")
+        }
+    }
+
+    fn seqs(reader: &iceoryx2::port::subscriber::Subscriber<ipc::Svc, Command, ()>) -> Vec<u64> {
+        let mut got = vec![];
+        while let Some(s) = reader.receive().expect("receive") {
+            got.push(s.seq);
+        }
+        got
+    }
+
+    fn link<'a>(report: &'a [BridgeLink], service: &str, peer: &str) -> &'a BridgeLink {
+        report
+            .iter()
+            .find(|l| l.service == service && l.peer == peer)
+            .unwrap_or_else(|| panic!("no link {service} from {peer} in {report:?}"))
+    }
+
+    #[test]
+    fn a_bundle_is_delivered_in_order_and_its_ring_rung() {
+        let base = Base::new();
+        let mut inbound = base.inbound();
+        let (one, two) = (base.reader(1), base.reader(2));
+        let bundle = Bundle::default()
+            .cmd(command(1, 1))
+            .cmd(command(2, 1))
+            .cmd(command(1, 2))
+            .ring(ring_for(ProcessId::Plant, 2));
+        let rang = base.rung_by(
+            "plant",
+            1,
+            || assert!(inbound.on_bundle(SHELF_A, &bundle.0)),
+        );
+        assert!(rang.has(source::robot(2)) && !rang.urgent, "{rang:?}");
+        assert_eq!((seqs(&one), seqs(&two)), (vec![1, 2], vec![1]));
+        let report = inbound.report(&hosts(0));
+        assert_eq!(
+            link(&report, "robot/1/cmd", "shelf-a").counters.forwarded,
+            2
+        );
+        assert_eq!(
+            link(&report, "robot/2/cmd", "shelf-a").counters.forwarded,
+            1
+        );
+        assert_eq!(
+            link(&report, ipc::names::RELAY, "shelf-a")
+                .counters
+                .forwarded,
+            1
+        );
+        let unrouted = link(&report, "bundle", "shelf-a").counters;
+        assert_eq!(unrouted.dropped(), 0, "{unrouted:?}");
+    }
+
+    /// A message that cannot be framed ends its bundle: what came before it is delivered, what
+    /// follows it is lost and the bundle counted; the next bundle is delivered again.
+    #[test]
+    fn what_cannot_be_framed_ends_its_bundle_and_the_next_is_delivered() {
+        let base = Base::new();
+        let mut inbound = base.inbound();
+        let one = base.reader(1);
+        let mut bad_magic = Bundle::default().cmd(command(2, 1)).0;
+        bad_magic[0] ^= 0xff;
+        let broken = Bundle::default()
+            .cmd(command(1, 1))
+            .raw(&bad_magic)
+            .cmd(command(1, 2));
+        assert!(inbound.on_bundle(SHELF_A, &broken.0));
+        let short = Bundle::default().cmd(command(1, 3)).raw(&[0; 5]);
+        assert!(inbound.on_bundle(SHELF_A, &short.0));
+        assert!(inbound.on_bundle(SHELF_A, &Bundle::default().cmd(command(1, 4)).0));
+        assert_eq!(seqs(&one), [1, 3, 4]);
+        let report = inbound.report(&hosts(0));
+        let unrouted = link(&report, "bundle", "shelf-a").counters;
+        assert_eq!(
+            (
+                unrouted.dropped_version,
+                unrouted.dropped_size,
+                unrouted.dropped()
+            ),
+            (1, 1, 2),
+            "{unrouted:?}"
+        );
+        assert_eq!(
+            link(&report, "robot/2/cmd", "shelf-a").counters.forwarded,
+            0
+        );
+    }
+
+    /// shelf-a may not write robot 3's commands (follower-3 runs at shelf-b), and may ring no
+    /// process the fleet does not have; a bundle from a host that is no peer is ignored.
+    #[test]
+    fn what_has_no_route_from_its_sender_is_counted_and_not_delivered() {
+        let base = Base::new();
+        let mut inbound = base.inbound();
+        let three = base.reader(3);
+        let stranger = RingNote {
+            target: 99,
+            ..ring_for(ProcessId::Plant, 1)
+        };
+        let bundle = Bundle::default().cmd(command(3, 1)).ring(stranger);
+        assert!(inbound.on_bundle(SHELF_A, &bundle.0));
+        assert!(inbound.on_bundle(7, &Bundle::default().cmd(command(1, 1)).0));
+        assert_eq!(seqs(&three), Vec::<u64>::new());
+        let report = inbound.report(&hosts(0));
+        let unrouted = link(&report, "bundle", "shelf-a").counters;
+        assert_eq!(unrouted.dropped_unknown_robot, 1, "{unrouted:?}");
+        let rings = link(&report, ipc::names::RELAY, "shelf-a").counters;
+        assert_eq!((rings.forwarded, rings.dropped_unknown_robot), (0, 1));
+        assert_eq!(
+            link(&report, "robot/3/cmd", "shelf-b").counters.forwarded,
+            0
+        );
+    }
+
+    /// At the first host, a ring from shelf-a for follower-3 (at shelf-b) goes on through this
+    /// agent's sending side, which is woken for it once per bundle.
+    #[test]
+    fn a_ring_for_a_third_hosts_process_goes_on_and_wakes_the_agent() {
+        let base = Base::new();
+        let mut inbound = base.inbound();
+        let onward = common::services::relay()
+            .subscriber(&base.node, &base.rc.limits)
+            .expect("relay reader");
+        let note = ring_for(ProcessId::Follower(3), 1);
+        let bundle = Bundle::default().ring(note).ring(note);
+        let rang = base.rung_by(wake::AGENT, 1, || {
+            assert!(inbound.on_bundle(SHELF_A, &bundle.0))
+        });
+        assert!(rang.has(source::RELAY), "{rang:?}");
+        let mut sent_on = vec![];
+        while let Some(n) = onward.receive().expect("receive") {
+            sent_on.push(*n);
+        }
+        assert_eq!(sent_on, [note, note]);
+        assert!(!inbound.onward_pending, "the wake-up was sent");
+    }
+
+    /// A bundle from a host whose link is cut is dropped whole and does not count as heard.
+    #[test]
+    fn a_cut_hosts_bundle_is_dropped_whole_and_not_heard() {
+        let base = Base::new();
+        let cuts = Arc::new(Cuts::new(3));
+        let heard = Arc::new(Heard::new(3));
+        let shared = Shared::new(base.inbound(), (cuts.clone(), heard.clone()));
+        let one = base.reader(1);
+        let bundle = Bundle::default().cmd(command(1, 1)).cmd(command(1, 2));
+        cuts.set(SHELF_A, true);
+        shared.on_bundle(SHELF_A, &bundle.0);
+        assert_eq!((seqs(&one), heard.count(SHELF_A)), (vec![], 0));
+        cuts.set(SHELF_A, false);
+        shared.on_bundle(SHELF_A, &Bundle::default().cmd(command(1, 3)).0);
+        assert_eq!((seqs(&one), heard.count(SHELF_A)), (vec![3], 1));
+        assert!(!shared.failed.load(Ordering::SeqCst));
+        let inbound = shared.take().expect("inbound");
+        let report = inbound.report(&hosts(0));
+        let unrouted = link(&report, "bundle", "shelf-a").counters;
+        assert_eq!(unrouted.dropped_cut, 1, "{unrouted:?}");
+        assert_eq!(
+            link(&report, "robot/1/cmd", "shelf-a").counters.forwarded,
+            1
+        );
+        assert!(shared.take().is_none(), "taken once");
+    }
+
+    /// A ring sent urgent is rung urgent: it wakes its process whatever that waits for.
+    #[test]
+    fn an_urgent_ring_stays_urgent() {
+        let base = Base::new();
+        let mut inbound = base.inbound();
+        let note = RingNote {
+            urgent: 1,
+            ..ring_for(ProcessId::Plant, 1)
+        };
+        let bundle = Bundle::default().ring(note);
+        let rang = base.rung_by(
+            "plant",
+            2,
+            || assert!(inbound.on_bundle(SHELF_A, &bundle.0)),
+        );
+        assert!(rang.urgent && rang.has(source::robot(1)), "{rang:?}");
+    }
+
+    /// Once delivering has failed, an `Inbound` delivers nothing more, and hands its error to
+    /// the agent once.
+    #[test]
+    fn after_a_failure_nothing_is_delivered_and_the_error_is_handed_over_once() {
+        let base = Base::new();
+        let mut inbound = base.inbound();
+        let one = base.reader(1);
+        inbound.failed = Some(RunError::Usage("a failed delivery".into()));
+        assert!(!inbound.on_bundle(SHELF_A, &Bundle::default().cmd(command(1, 1)).0));
+        assert_eq!(seqs(&one), Vec::<u64>::new());
+        let failure = inbound.take_failure().map(|e| e.to_string());
+        assert!(failure.is_some_and(|e| e.contains("a failed delivery")));
+        assert!(inbound.take_failure().is_none(), "handed over once");
+    }
 }

@@ -19,6 +19,8 @@ pub mod links;
 mod namespace;
 mod presence;
 pub mod standby;
+#[cfg(test)]
+mod testing;
 
 use bridge::{zctx, BridgeError, HostKey, RunKeys, Sealer};
 use common::doorbell::Rang;

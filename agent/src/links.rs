@@ -427,23 +427,9 @@ impl Deliver for FleetDelivery {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::{hosts, three_hosts, Scratch};
     use bridge::wire::next_in_bundle;
     use common::messages::{LeaderState, Mission};
-    use common::scenario::{Overrides, Scenario};
-
-    const NAMES: [&str; 3] = ["base", "shelf-a", "shelf-b"];
-
-    /// Three hosts and five robots, seen from host `here`.
-    fn hosts(here: usize) -> Hosts {
-        Hosts {
-            names: NAMES.iter().map(|n| n.to_string()).collect(),
-            here,
-            keys: (1..=3u8).map(|k| HostKey::from_bytes([k; 32])).collect(),
-            run: RunKeys::new("0a1b2c3d").expect("run keys"),
-            robots: 5,
-            clock: Default::default(),
-        }
-    }
 
     fn command(robot: u32) -> Command {
         let mut c: Command = bytemuck::Zeroable::zeroed();
@@ -544,11 +530,6 @@ mod tests {
         assert_eq!(route_of(&header, &sealed[..sealed.len() - 1]), None);
         let unknown = Header { kind: 99, ..header };
         assert_eq!(route_of(&unknown, &sealed), None);
-    }
-
-    fn three_hosts() -> Scenario {
-        let text = "[followers]\ncount = 3\n[[hosts]]\nname = \"base\"\nprocesses = [\"plant\"]\n[[hosts]]\nname = \"shelf-a\"\nprocesses = [\"follower-1\", \"follower-2\"]\n[[hosts]]\nname = \"shelf-b\"\nprocesses = [\"follower-3\"]\n";
-        Scenario::parse(text, std::path::Path::new("t.toml"), &Overrides::default()).expect("valid")
     }
 
     /// A ring from a peer goes to a process of this host, to the station at the first host, or
@@ -743,23 +724,6 @@ mod tests {
         assert_eq!(collect.collect(&mut again).expect("collect"), 1);
         assert_eq!(collect.counters().forwarded, 1);
         assert_eq!(opener().open_fleet(&again), Ok((header, entries)));
-    }
-
-    /// A domain of its own, removed however the test ends.
-    struct Scratch(common::domain::Domain, iceoryx2::config::Config);
-
-    impl Scratch {
-        fn new() -> Self {
-            let domain = common::domain::Domain::fresh();
-            let config = common::ipc::run_config(&domain.prefix, &domain.root).expect("config");
-            Scratch(domain, config)
-        }
-    }
-
-    impl Drop for Scratch {
-        fn drop(&mut self) {
-            self.0.remove_all(&self.1);
-        }
     }
 
     #[test]

@@ -337,10 +337,11 @@ mod tests {
     }
 
     /// The first host's inbound half, from both shelves, with a node of the test's own.
+    /// Fields drop in order: the node before its run folder's domain is removed.
     struct Base {
-        run: RunFolder,
-        rc: RunContext,
         node: iceoryx2::node::Node<ipc::Svc>,
+        rc: RunContext,
+        run: RunFolder,
     }
 
     impl Base {
@@ -348,7 +349,7 @@ mod tests {
             let run = RunFolder::new();
             let rc = RunContext::open_on(&run.dir, 0).expect("run context");
             let node = ipc::create_node(run.config(), "inbound-test").expect("node");
-            Base { run, rc, node }
+            Base { node, rc, run }
         }
         fn inbound(&self) -> Inbound {
             Inbound::open(&self.run.dir, &hosts(0), &[1, 2]).expect("inbound")

@@ -378,16 +378,16 @@ mod tests {
 
     fn seqs(reader: &iceoryx2::port::subscriber::Subscriber<ipc::Svc, Command, ()>) -> Vec<u64> {
         let mut got = vec![];
-        while let Some(s) = reader.receive().expect("receive") {
-            got.push(s.seq);
-        }
+        ipc::drain(reader, "a command", |c| got.push(c.seq)).expect("receive");
         got
     }
 
-    fn link<'a>(report: &'a [BridgeLink], service: &str, peer: &str) -> &'a BridgeLink {
+    /// What the inbound link of `service` from `peer` counted.
+    fn counted(report: &[BridgeLink], service: &str, peer: &str) -> Counters {
         report
             .iter()
             .find(|l| l.service == service && l.peer == peer)
+            .map(|l| l.counters)
             .unwrap_or_else(|| panic!("no link {service} from {peer} in {report:?}"))
     }
 
@@ -409,21 +409,10 @@ mod tests {
         assert!(rang.has(source::robot(2)) && !rang.urgent, "{rang:?}");
         assert_eq!((seqs(&one), seqs(&two)), (vec![1, 2], vec![1]));
         let report = inbound.report(&hosts(0));
-        assert_eq!(
-            link(&report, "robot/1/cmd", "shelf-a").counters.forwarded,
-            2
-        );
-        assert_eq!(
-            link(&report, "robot/2/cmd", "shelf-a").counters.forwarded,
-            1
-        );
-        assert_eq!(
-            link(&report, ipc::names::RELAY, "shelf-a")
-                .counters
-                .forwarded,
-            1
-        );
-        let unrouted = link(&report, "bundle", "shelf-a").counters;
+        assert_eq!(counted(&report, "robot/1/cmd", "shelf-a").forwarded, 2);
+        assert_eq!(counted(&report, "robot/2/cmd", "shelf-a").forwarded, 1);
+        assert_eq!(counted(&report, ipc::names::RELAY, "shelf-a").forwarded, 1);
+        let unrouted = counted(&report, "bundle", "shelf-a");
         assert_eq!(unrouted.dropped(), 0, "{unrouted:?}");
     }
 
@@ -446,7 +435,7 @@ mod tests {
         assert!(inbound.on_bundle(SHELF_A, &Bundle::default().cmd(command(1, 4)).0));
         assert_eq!(seqs(&one), [1, 3, 4]);
         let report = inbound.report(&hosts(0));
-        let unrouted = link(&report, "bundle", "shelf-a").counters;
+        let unrouted = counted(&report, "bundle", "shelf-a");
         assert_eq!(
             (
                 unrouted.dropped_version,
@@ -456,10 +445,7 @@ mod tests {
             (1, 1, 2),
             "{unrouted:?}"
         );
-        assert_eq!(
-            link(&report, "robot/2/cmd", "shelf-a").counters.forwarded,
-            0
-        );
+        assert_eq!(counted(&report, "robot/2/cmd", "shelf-a").forwarded, 0);
     }
 
     /// shelf-a may not write robot 3's commands (follower-3 runs at shelf-b), and may ring no
@@ -478,14 +464,11 @@ mod tests {
         assert!(inbound.on_bundle(7, &Bundle::default().cmd(command(1, 1)).0));
         assert_eq!(seqs(&three), Vec::<u64>::new());
         let report = inbound.report(&hosts(0));
-        let unrouted = link(&report, "bundle", "shelf-a").counters;
+        let unrouted = counted(&report, "bundle", "shelf-a");
         assert_eq!(unrouted.dropped_unknown_robot, 1, "{unrouted:?}");
-        let rings = link(&report, ipc::names::RELAY, "shelf-a").counters;
+        let rings = counted(&report, ipc::names::RELAY, "shelf-a");
         assert_eq!((rings.forwarded, rings.dropped_unknown_robot), (0, 1));
-        assert_eq!(
-            link(&report, "robot/3/cmd", "shelf-b").counters.forwarded,
-            0
-        );
+        assert_eq!(counted(&report, "robot/3/cmd", "shelf-b").forwarded, 0);
     }
 
     /// At the first host, a ring from shelf-a for follower-3 (at shelf-b) goes on through this
@@ -504,9 +487,7 @@ mod tests {
         });
         assert!(rang.has(source::RELAY), "{rang:?}");
         let mut sent_on = vec![];
-        while let Some(n) = onward.receive().expect("receive") {
-            sent_on.push(*n);
-        }
+        ipc::drain(&onward, ipc::names::RELAY, |n| sent_on.push(n)).expect("receive");
         assert_eq!(sent_on, [note, note]);
         assert!(!inbound.onward_pending, "the wake-up was sent");
     }
@@ -529,12 +510,9 @@ mod tests {
         assert!(!shared.failed.load(Ordering::SeqCst));
         let inbound = shared.take().expect("inbound");
         let report = inbound.report(&hosts(0));
-        let unrouted = link(&report, "bundle", "shelf-a").counters;
+        let unrouted = counted(&report, "bundle", "shelf-a");
         assert_eq!(unrouted.dropped_cut, 1, "{unrouted:?}");
-        assert_eq!(
-            link(&report, "robot/1/cmd", "shelf-a").counters.forwarded,
-            1
-        );
+        assert_eq!(counted(&report, "robot/1/cmd", "shelf-a").forwarded, 1);
         assert!(shared.take().is_none(), "taken once");
     }
 

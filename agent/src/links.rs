@@ -692,15 +692,16 @@ mod tests {
     fn station_fleet_is_delivered_and_collected_equal() {
         let scratch = Scratch::new();
         let node = common::ipc::create_node(&scratch.1, "links-fleet").expect("node");
-        let lim = Limits::new(5);
         let route = Route::Service(Service::Fleet);
         let (base, shelf) = (hosts(0), hosts(1));
+        let lim = Limits::new(base.robots);
         let sealer = base.sealer(1, route).expect("sealer");
         let opener = || shelf.opener(0, route).expect("opener");
         let mut collect = FleetCollector::open(&node, &lim, sealer.clone()).expect("collector");
         let mut deliver = FleetDelivery::open(&node, &lim, opener()).expect("delivery");
         let header = FleetHeader { epoch: 3, tick: 40 };
-        let entries: Vec<ProcessEntry> = (0..6)
+        // The station's list: one entry per robot and one for the tracker.
+        let entries: Vec<ProcessEntry> = (0..base.robots as u32 + 1)
             .map(|i| ProcessEntry {
                 pid: 10 + i,
                 liveness: i % 3,

@@ -4,16 +4,17 @@ use crate::links::Hosts;
 use bridge::{HostKey, RunKeys};
 use common::scenario::{Overrides, Scenario};
 
-pub const NAMES: [&str; 3] = ["base", "shelf-a", "shelf-b"];
+const NAMES: [&str; 3] = ["base", "shelf-a", "shelf-b"];
 
-/// Three hosts and five robots, seen from host `here`.
+/// The hosts of [`three_hosts`] and its four robots (the leader and three followers), seen from
+/// host `here`.
 pub fn hosts(here: usize) -> Hosts {
     Hosts {
         names: NAMES.iter().map(|n| n.to_string()).collect(),
         here,
         keys: (1..=3u8).map(|k| HostKey::from_bytes([k; 32])).collect(),
         run: RunKeys::new("0a1b2c3d").expect("run keys"),
-        robots: 5,
+        robots: 4,
         clock: Default::default(),
     }
 }

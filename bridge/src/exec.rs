@@ -265,6 +265,192 @@ mod tests {
         Seals::new(&run, (2, "shelf-b"), (&a, &b)).expect("seals")
     }
 
+    /// A hand-made agent of host 1, `shelf-a`, on a real Zenoh link, and the station's client
+    /// connected to it.
+    struct Line {
+        agent: zenoh::Session,
+        client: ExecClient,
+        run: RunKeys,
+        seals: Seals,
+        rung: std::sync::mpsc::Receiver<()>,
+    }
+
+    fn line() -> Line {
+        let ep = crate::free_tcp_endpoint().expect("a port");
+        let agent = zenoh::open(crate::config(std::slice::from_ref(&ep), &[]).expect("config"))
+            .wait()
+            .expect("agent");
+        let run = RunKeys::new("r1").expect("run id");
+        let (first, own) = (HostKey::from_bytes([1; 32]), HostKey::from_bytes([2; 32]));
+        let hosts = [
+            ("base".to_string(), first.clone()),
+            ("shelf-a".into(), own.clone()),
+        ];
+        let (tx, rung) = std::sync::mpsc::channel();
+        let tx = Arc::new(Mutex::new(tx));
+        let on_exit = move || {
+            let _ = tx.lock().map(|t| t.send(()));
+        };
+        let client = ExecClient::open(&ep.to_string(), &run, &hosts, on_exit).expect("client");
+        let seals = Seals::new(&run, (1, "shelf-a"), (&first, &own)).expect("seals");
+        Line {
+            agent,
+            client,
+            run,
+            seals,
+            rung,
+        }
+    }
+
+    fn launch() -> ExecOrder {
+        ExecOrder {
+            op: exec_op::LAUNCH,
+            member: 3,
+            ..Default::default()
+        }
+    }
+
+    /// The agent answers orders from `delay` on, one reply a query (Zenoh keeps one reply per
+    /// key of a query): an order's first query with a stale report (another order's id), its
+    /// second with one sealed with a stranger's key, every later one with its own (pid 4242).
+    fn answer_orders(l: &Line, delay: Duration) -> std::thread::JoinHandle<impl Sized> {
+        let (agent, key) = (l.agent.clone(), order_key(&l.run, "shelf-a").expect("key"));
+        let opener = l.seals.order_opener.clone();
+        let (own, stranger) = (l.seals.reports.clone(), seals(1, 9).reports);
+        let asked = Mutex::new(HashMap::<u64, u32>::new());
+        std::thread::spawn(move || {
+            std::thread::sleep(delay);
+            agent
+                .declare_queryable(key)
+                .callback(move |q| {
+                    let Some(Ok(order)) =
+                        q.payload().map(|p| opener.open::<ExecOrder>(&p.to_bytes()))
+                    else {
+                        return;
+                    };
+                    let report = |id, pid| ProcessReport {
+                        id,
+                        pid,
+                        kind: process_report::LAUNCHED,
+                        ..Default::default()
+                    };
+                    let Ok(mut asked) = asked.lock() else { return };
+                    let n = asked.entry(order.id).or_default();
+                    *n += 1;
+                    let bytes = match *n {
+                        1 => own.seal(&report(order.id + 100, 1)),
+                        2 => stranger.seal(&report(order.id, 2)),
+                        _ => own.seal(&report(order.id, 4242)),
+                    };
+                    let _ = q.reply(q.key_expr().clone(), bytes).wait();
+                })
+                .wait()
+                .expect("queryable")
+        })
+    }
+
+    #[test]
+    fn an_order_is_answered_by_its_own_report_once_the_agent_is_there() {
+        let l = line();
+        let asked = Instant::now();
+        let agent = answer_orders(&l, Duration::from_millis(300));
+        let r = l
+            .client
+            .order(1, launch(), Duration::from_secs(10))
+            .expect("answered");
+        assert!(asked.elapsed() >= Duration::from_millis(300));
+        assert_eq!((r.pid, r.kind), (4242, process_report::LAUNCHED));
+        let again = l
+            .client
+            .order(1, launch(), Duration::from_secs(10))
+            .expect("answered");
+        assert_eq!(again.id, r.id + 1, "each order has an id of its own");
+        let _queryable = agent.join().expect("joined");
+        // The first host's processes are the station's own: no line to it.
+        assert!(l.client.order(0, launch(), Duration::from_secs(1)).is_err());
+    }
+
+    #[test]
+    fn an_order_nobody_answers_times_out_naming_its_key() {
+        let l = line();
+        let asked = Instant::now();
+        let e = l
+            .client
+            .order(1, launch(), Duration::from_millis(400))
+            .expect_err("no agent answers");
+        assert!(asked.elapsed() >= Duration::from_millis(400));
+        assert!(
+            e.to_string()
+                .contains("no answer on ringleader/r1/exec/shelf-a"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn an_order_to_an_agent_that_has_gone_fails_at_once() {
+        let l = line();
+        let key = l.run.service("agents/shelf-a").expect("key");
+        let token = l
+            .agent
+            .liveliness()
+            .declare_token(key)
+            .wait()
+            .expect("token");
+        let seen = |up: bool| {
+            let deadline = Instant::now() + Duration::from_secs(10);
+            let now = || {
+                l.client
+                    .present
+                    .lock()
+                    .is_ok_and(|p| p.get("shelf-a") == Some(&up))
+            };
+            while !now() && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            now()
+        };
+        assert!(seen(true), "its token is seen");
+        assert!(l.client.may_answer("shelf-a"));
+        drop(token);
+        assert!(seen(false), "its token's going is seen");
+        let asked = Instant::now();
+        let e = l
+            .client
+            .order(1, launch(), Duration::from_secs(10))
+            .expect_err("gone");
+        assert!(asked.elapsed() < Duration::from_secs(5));
+        assert!(
+            e.to_string().contains("the agent of host shelf-a is gone"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn exit_reports_under_the_hosts_key_are_queued_and_rung_once_each() {
+        let l = line();
+        let key = report_key(&l.run, "shelf-a").expect("key");
+        let publisher = crate::link::declare_publisher(&l.agent, key).expect("publisher");
+        assert!(crate::link::wait_matched(&publisher, Duration::from_secs(10)).expect("match"));
+        let exit = |pid| ProcessReport {
+            kind: process_report::EXITED,
+            pid,
+            ..Default::default()
+        };
+        for bytes in [
+            seals(1, 9).reports.seal(&exit(1)),
+            l.seals.reports.seal(&exit(7)),
+        ] {
+            publisher.put(bytes).wait().expect("put");
+        }
+        l.rung.recv_timeout(Duration::from_secs(10)).expect("rung");
+        assert_eq!(l.client.take_exits(), vec![(1, exit(7))]);
+        assert!(l.client.take_exits().is_empty(), "taken once");
+        assert!(
+            l.rung.try_recv().is_err(),
+            "the stranger's report rang nobody"
+        );
+    }
+
     #[test]
     fn an_order_opens_only_under_the_first_hosts_key_and_with_a_known_op() {
         let (station, agent, stranger) = (seals(1, 2), seals(1, 2), seals(9, 2));

@@ -55,10 +55,22 @@ impl FleetKey {
 
 /// `$RINGLEADER_FLEET_KEY`, else `~/.config/ringleader/fleet.key`.
 pub fn default_fleet_key_path() -> PathBuf {
-    if let Some(p) = std::env::var_os("RINGLEADER_FLEET_KEY") {
+    fleet_key_path(
+        std::env::var_os("RINGLEADER_FLEET_KEY"),
+        std::env::var_os("HOME"),
+    )
+}
+
+/// The fleet key's path given `$RINGLEADER_FLEET_KEY` and `$HOME` (the working folder without
+/// either).
+fn fleet_key_path(
+    explicit: Option<std::ffi::OsString>,
+    home: Option<std::ffi::OsString>,
+) -> PathBuf {
+    if let Some(p) = explicit {
         return PathBuf::from(p);
     }
-    let home = std::env::var_os("HOME").map_or_else(|| PathBuf::from("."), PathBuf::from);
+    let home = home.map_or_else(|| PathBuf::from("."), PathBuf::from);
     home.join(".config/ringleader/fleet.key")
 }
 
@@ -372,6 +384,128 @@ mod tests {
         ] {
             assert!(!returnable(bad, "shelf-b"), "{bad}");
         }
+    }
+
+    #[test]
+    fn the_fleet_key_is_where_the_environment_says_else_under_home() {
+        let path =
+            |e: Option<&str>, h: Option<&str>| fleet_key_path(e.map(Into::into), h.map(Into::into));
+        assert_eq!(
+            path(Some("/k/fleet.key"), Some("/home/u")),
+            PathBuf::from("/k/fleet.key")
+        );
+        assert_eq!(
+            path(None, Some("/home/u")),
+            PathBuf::from("/home/u/.config/ringleader/fleet.key")
+        );
+        assert_eq!(
+            path(None, None),
+            PathBuf::from("./.config/ringleader/fleet.key")
+        );
+        // Whatever this process's environment says, the default names a file.
+        assert!(default_fleet_key_path().file_name().is_some());
+    }
+
+    #[test]
+    fn a_runs_keys_of_a_host_differ_by_purpose_and_host() {
+        let run = crate::RunKeys::new("0a1b2c3d").expect("run");
+        let k = |f: fn(&crate::RunKeys, &str) -> Result<KeyExpr<'static>, BridgeError>, h| {
+            f(&run, h).expect("key").to_string()
+        };
+        assert_eq!(
+            k(handover_key, "shelf-a"),
+            "ringleader/0a1b2c3d/handover/shelf-a"
+        );
+        assert_eq!(
+            k(finish_key, "shelf-a"),
+            "ringleader/0a1b2c3d/finish/shelf-a"
+        );
+        assert_eq!(
+            k(stall_key, "shelf-a"),
+            "ringleader/0a1b2c3d/stalled/shelf-a"
+        );
+        assert_ne!(k(stall_key, "shelf-a"), k(stall_key, "shelf-b"));
+        assert_eq!(standby_all().expect("key").as_str(), "ringleader/standby/*");
+    }
+
+    /// Two sessions over a real Zenoh link: a notice opens under the first host's key only, and
+    /// one no newer than the last (a replay) is refused.
+    #[test]
+    fn stall_notices_need_the_first_hosts_key_and_a_newer_number() {
+        let ep = crate::free_tcp_endpoint().expect("a port");
+        let watcher = zenoh::open(crate::config(std::slice::from_ref(&ep), &[]).expect("config"))
+            .wait()
+            .expect("watcher");
+        let sender = zenoh::open(crate::config(&[], &[ep]).expect("config"))
+            .wait()
+            .expect("sender");
+        let run = crate::RunKeys::new("0a1b2c3d").expect("run");
+        let first = HostKey::from_bytes([5; 32]);
+        let (tx, rx) = std::sync::mpsc::channel();
+        let tx = std::sync::Mutex::new(tx);
+        let _watch = watch_stalls(&watcher, &run, first.clone(), move |host, stalled| {
+            let _ = tx.lock().map(|t| t.send((host.to_string(), stalled)));
+        })
+        .expect("watch");
+        let ke = stall_key(&run, "shelf-a").expect("key");
+        let publisher = crate::link::declare_publisher(&sender, ke.clone()).expect("publisher");
+        assert!(crate::link::wait_matched(&publisher, Duration::from_secs(10)).expect("match"));
+        let put = |key: &HostKey, stalled, seq| {
+            let notice = seal(key, ke.as_str(), &Stall { stalled, seq });
+            publisher.put(notice).wait().expect("put");
+        };
+        put(&first, true, 1);
+        put(&first, false, 1); // a replay of number 1
+        put(&HostKey::from_bytes([6; 32]), false, 2); // not the first host's
+        put(&first, false, 2);
+        put(&first, true, 2); // no newer than the last
+        put(&first, true, 7);
+        let seen: Vec<_> = (0..3)
+            .map(|_| rx.recv_timeout(Duration::from_secs(10)).expect("a notice"))
+            .collect();
+        let a = |stalled| ("shelf-a".to_string(), stalled);
+        assert_eq!(seen, vec![a(true), a(false), a(true)]);
+        assert!(
+            rx.recv_timeout(Duration::from_millis(200)).is_err(),
+            "nothing more"
+        );
+    }
+
+    /// An ask made before anyone answers on its key is asked again until someone does.
+    #[test]
+    fn an_ask_before_anyone_answers_is_asked_again() {
+        let ep = crate::free_tcp_endpoint().expect("a port");
+        let server = zenoh::open(crate::config(std::slice::from_ref(&ep), &[]).expect("config"))
+            .wait()
+            .expect("server");
+        let client = zenoh::open(crate::config::client(&[ep]).expect("config"))
+            .wait()
+            .expect("client");
+        let key = HostKey::from_bytes([3; 32]);
+        let ke = standby_key("shelf-a").expect("key");
+        let asked = Instant::now();
+        let late = std::thread::spawn({
+            let (key, ke) = (key.clone(), ke.clone());
+            move || {
+                std::thread::sleep(Duration::from_millis(300));
+                let answer = Answer {
+                    ringleader: RINGLEADER.into(),
+                    refused: None,
+                };
+                server
+                    .declare_queryable(ke)
+                    .callback(move |q| {
+                        let _ = reply(&q, &key, &answer);
+                    })
+                    .wait()
+                    .map(|q| (q, server))
+            }
+        });
+        let back: Answer =
+            ask(&client, &ke, vec![], &key, Duration::from_secs(10)).expect("an answer");
+        assert!(asked.elapsed() >= Duration::from_millis(300));
+        assert_eq!(back.refused, None);
+        drop(late.join().expect("joined").expect("queryable"));
     }
 
     /// The whole round trip over a real Zenoh link: an answer of many chunks comes back whole.

@@ -62,6 +62,7 @@ mod tests {
     #[test]
     fn keys_are_the_service_names_under_the_run() {
         let k = RunKeys::new("0a1b2c3d").expect("run id");
+        assert_eq!(k.run_id(), "0a1b2c3d");
         let key = k.topic(&services::cmd(3)).expect("key");
         assert_eq!(key.as_str(), "ringleader/0a1b2c3d/robot/3/cmd");
         let key = k.topic(&services::leader_state()).expect("key");

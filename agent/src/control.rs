@@ -107,3 +107,71 @@ fn apply(r: &ControlRequest, hosts: &Hosts, cuts: &Cuts) -> Result<(), &'static 
     );
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::hosts;
+    use common::messages::control_action;
+
+    fn request(target: &[u8], action: u32) -> ControlRequest {
+        let mut r = ControlRequest {
+            id: 9,
+            action,
+            ..Default::default()
+        };
+        r.target[..target.len()].copy_from_slice(target);
+        r
+    }
+
+    #[test]
+    fn a_partition_cuts_another_hosts_link_and_a_heal_restores_it() {
+        let (base, cuts) = (hosts(0), Cuts::new(3));
+        let apply = |t: &[u8], a| apply(&request(t, a), &base, &cuts);
+        assert_eq!(apply(b"shelf-b", control_action::PARTITION), Ok(()));
+        assert_eq!((cuts.is_cut(1), cuts.is_cut(2)), (false, true));
+        assert_eq!(apply(b"shelf-a", control_action::PARTITION), Ok(()));
+        assert_eq!(apply(b"shelf-b", control_action::HEAL), Ok(()));
+        assert_eq!((cuts.is_cut(1), cuts.is_cut(2)), (true, false));
+        // A name that fills the whole field, with no NUL after it, is read whole: no host.
+        assert!(apply(&[b'x'; 32], control_action::HEAL).is_err());
+        assert!(!cuts.is_cut(3), "a host the fleet lacks is never cut");
+    }
+
+    #[test]
+    fn what_an_agent_cannot_apply_is_refused_and_cuts_nothing() {
+        let (base, cuts) = (hosts(0), Cuts::new(3));
+        let apply = |t: &[u8], a| apply(&request(t, a), &base, &cuts);
+        for (target, action, why) in [
+            (
+                &b"base"[..],
+                control_action::PARTITION,
+                "not another host of this fleet",
+            ),
+            (
+                b"shelf-c",
+                control_action::PARTITION,
+                "not another host of this fleet",
+            ),
+            (
+                b"shelf",
+                control_action::PARTITION,
+                "not another host of this fleet",
+            ),
+            (
+                b"shelf-a",
+                control_action::KILL,
+                "an agent cuts and restores links only",
+            ),
+            (b"shelf-a", 99, "an agent cuts and restores links only"),
+            (
+                &[0xff, 0xfe][..],
+                control_action::PARTITION,
+                "the host is not UTF-8",
+            ),
+        ] {
+            assert_eq!(apply(target, action), Err(why), "{target:?} {action}");
+        }
+        assert!((0..3).all(|h| !cuts.is_cut(h)));
+    }
+}

@@ -102,3 +102,57 @@ impl Presence {
         self.events.lock().map(|e| e.clone()).unwrap_or_default()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::hosts;
+
+    /// `base` and `shelf-a` over a real Zenoh link, each with its presence declared.
+    fn pair() -> [(zenoh::Session, Presence); 2] {
+        let ep = bridge::free_tcp_endpoint().expect("a port");
+        let open = |listen: &[_], connect: &[_]| {
+            zenoh::open(bridge::config(listen, connect).expect("config"))
+                .wait()
+                .expect("session")
+        };
+        let base = open(std::slice::from_ref(&ep), &[]);
+        let shelf = open(&[], &[ep]);
+        let (hb, hs) = (hosts(0), hosts(1));
+        let pb = Presence::declare(&base, &hb, "base").expect("base's presence");
+        let ps = Presence::declare(&shelf, &hs, "shelf-a").expect("shelf-a's presence");
+        [(base, pb), (shelf, ps)]
+    }
+
+    /// The peers and directions of `p`'s events, once it has `n` of them (or after 10 s).
+    fn events_once(p: &Presence, n: usize) -> Vec<(String, bool)> {
+        let deadline = Instant::now() + std::time::Duration::from_secs(10);
+        while p.events().len() < n && Instant::now() < deadline {
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        p.events().into_iter().map(|e| (e.peer, e.up)).collect()
+    }
+
+    #[test]
+    fn a_peer_that_goes_without_leaving_is_a_closed_link() {
+        let [(_base, pb), (shelf, ps)] = pair();
+        let up = ("shelf-a".to_string(), true);
+        assert_eq!(events_once(&pb, 1), vec![up.clone()]);
+        assert_eq!(events_once(&ps, 1), vec![("base".to_string(), true)]);
+        drop((ps, shelf));
+        let events = events_once(&pb, 2);
+        assert_eq!(events, vec![up, ("shelf-a".to_string(), false)]);
+        assert!(pb.events().windows(2).all(|w| w[0].at_s <= w[1].at_s));
+    }
+
+    #[test]
+    fn a_peer_that_leaves_first_is_no_closed_link() {
+        let [(_base, pb), (shelf, mut ps)] = pair();
+        assert_eq!(events_once(&pb, 1), vec![("shelf-a".to_string(), true)]);
+        ps.leave(&shelf);
+        // The leaving token travels ahead of the token's going, over the same link.
+        drop((ps, shelf));
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        assert_eq!(events_once(&pb, 1), vec![("shelf-a".to_string(), true)]);
+    }
+}

@@ -471,9 +471,8 @@ mod tests {
         );
     }
 
-    /// An ask made before anyone answers on its key is asked again until someone does.
-    #[test]
-    fn an_ask_before_anyone_answers_is_asked_again() {
+    /// A peer session listening on a free port, and a client session connected to it.
+    fn server_and_client() -> (zenoh::Session, zenoh::Session) {
         let ep = crate::free_tcp_endpoint().expect("a port");
         let server = zenoh::open(crate::config(std::slice::from_ref(&ep), &[]).expect("config"))
             .wait()
@@ -481,6 +480,13 @@ mod tests {
         let client = zenoh::open(crate::config::client(&[ep]).expect("config"))
             .wait()
             .expect("client");
+        (server, client)
+    }
+
+    /// An ask made before anyone answers on its key is asked again until someone does.
+    #[test]
+    fn an_ask_before_anyone_answers_is_asked_again() {
+        let (server, client) = server_and_client();
         let key = HostKey::from_bytes([3; 32]);
         let ke = standby_key("shelf-a").expect("key");
         let asked = Instant::now();
@@ -511,13 +517,7 @@ mod tests {
     /// The whole round trip over a real Zenoh link: an answer of many chunks comes back whole.
     #[test]
     fn an_answer_of_many_chunks_arrives_whole() {
-        let ep = crate::free_tcp_endpoint().expect("a port");
-        let server = zenoh::open(crate::config(std::slice::from_ref(&ep), &[]).expect("config"))
-            .wait()
-            .expect("server");
-        let client = zenoh::open(crate::config::client(&[ep]).expect("config"))
-            .wait()
-            .expect("client");
+        let (server, client) = server_and_client();
         let key = HostKey::from_bytes([3; 32]);
         let ke = standby_key("shelf-a").expect("key");
         let files = Files {
